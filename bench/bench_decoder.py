@@ -16,8 +16,11 @@ measured = the best GFLOP/s of a 4096^3 fp32 ``torch.matmul`` on the same thread
 runs on AMX here, for context). The goal (>= 50% of the fp32 peak) is checked against the
 theoretical peak, by wall time and by process CPU time / threads (an estimate for dedicated cores
 when other jobs share the machine).
-Diagnostics: a batch-size sweep and the same layer GEMMs without activations (``gemm-only``) show
-where the time goes.
+Diagnostics: a batch-size sweep and the same layer GEMMs without activations (``gemm-only``, on the
+whole batch at once) show where the time goes. The decoder's inference path runs the batch in chunks of
+``SDFDecoder.inference_chunk_points`` points with the per-shape terms fused into the GEMMs, so it can beat
+``gemm-only``: at 65,536 points every unchunked ``(N, 512)`` activation is a fresh 128 MB mmap whose page
+faults cost more than the bias and activation passes.
 """
 
 from __future__ import annotations
@@ -86,7 +89,7 @@ def runner(dec: SDFDecoder, latent: torch.Tensor, xyz: torch.Tensor, mode: str):
 
 
 def gemm_only(dec: SDFDecoder, n: int):
-    """The decoder's per-point GEMMs (same shapes, contiguous weights) with no activation or bias."""
+    """The decoder's per-point GEMMs (same shapes, contiguous weights, all n points at once), no activation or bias."""
     ws = []
     for i, layer in enumerate(dec.layers):
         w = layer.weight.detach()
@@ -173,7 +176,7 @@ def main() -> None:
         seconds, cpu = time_best_cpu(gemm_only(dec, args.points), repeats=args.repeats, warmup=1)
         gflops, gflops_cpu = args.points * fpp / seconds / 1e9, args.points * fpp / (cpu / threads) / 1e9
         print(f"  {'gemm-only fp32':14s} {args.points / seconds:12,.0f} points/s  {gflops:7.1f} GFLOP/s  "
-              f"(same GEMMs, no bias/activation/slicing: the ceiling of this layout); by CPU time {gflops_cpu:.1f} GFLOP/s")
+              f"(same GEMMs on the whole batch at once, no bias/activation/chunking); by CPU time {gflops_cpu:.1f} GFLOP/s")
         table.add(f"{preset} fp32 GEMMs alone", f"{args.points / seconds:,.0f} points/s ({gflops:.1f} GFLOP/s; "
                   f"by CPU time {gflops_cpu:.1f})")
         if not args.quick and preset == "paper":

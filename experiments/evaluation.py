@@ -189,17 +189,26 @@ def save_ground_truth_meshes(cfg: DictConfig, ids: list[str], out_dir: Path, res
         atomic_export_mesh(mesh, out_dir / f"gt_{shape_id}.ply")
 
 
-def _near_surface_motion(before, after, handle_start: np.ndarray, handle_moved: float, radius: float = 0.25) -> float:
-    """Mean distance the before-surface near the handle moved (nearest point on the after mesh) / handle motion."""
+def near_surface_motion(before, after, handle_start: np.ndarray, handle_moved: float,
+                        fraction: float = 0.01) -> tuple[float, float]:
+    """How far the surface next to a moved handle followed it: (motion ratio, mean distance of that surface).
+
+    The `fraction` of 20,000 before-surface samples closest to the handle's start stand for "the surface
+    next to the handle" (a fixed radius finds nothing when a blobby reconstruction sits far from its
+    handle); each one's motion is its distance to the nearest of 40,000 after-surface samples. Returns
+    (mean motion / handle_moved, mean distance of those samples from the handle); NaNs when a mesh is
+    empty or the handle did not move.
+    """
     from scipy.spatial import cKDTree
 
+    if len(before.faces) == 0 or len(after.faces) == 0 or handle_moved <= 0:
+        return float("nan"), float("nan")
     pts_before, _, _ = sample_mesh_surface(before, 20000, seed=5)
     pts_after, _, _ = sample_mesh_surface(after, 40000, seed=6)
-    near = pts_before[np.linalg.norm(pts_before - handle_start, axis=1) < radius]
-    if len(near) == 0 or handle_moved <= 0:
-        return float("nan")
-    dist, _ = cKDTree(pts_after).query(near)
-    return float(dist.mean() / handle_moved)
+    to_handle = np.linalg.norm(pts_before - np.asarray(handle_start, dtype=np.float64), axis=1)
+    nearest = np.argsort(to_handle)[: max(1, int(round(fraction * len(pts_before))))]
+    dist, _ = cKDTree(pts_after).query(pts_before[nearest])
+    return float(dist.mean() / handle_moved), float(to_handle[nearest].mean())
 
 
 def demo_edit(editor, cfg: DictConfig, shape_id: str, out_dir: Path) -> dict:
@@ -232,14 +241,13 @@ def demo_edit(editor, cfg: DictConfig, shape_id: str, out_dir: Path) -> dict:
                                                          "mirror_handle": mirror, "trajectory": result.trajectory})
     if len(before.faces) and len(after.faces):
         save_png(np.concatenate([render_mesh(before, handles), render_mesh(after, new)], axis=1), out_dir / "edit.png")
-        surface_ratio = _near_surface_motion(before, after, handles[idx], float(np.linalg.norm(new[idx] - handles[idx])))
-    else:
-        surface_ratio = float("nan")
+    surface_ratio, surface_distance = near_surface_motion(before, after, handles[idx],
+                                                          float(np.linalg.norm(new[idx] - handles[idx])))
     return {
         "edit_shape": shape_id, "edit_handle": idx, "edit_rounds": result.rounds, "edit_seconds": edit_seconds,
         "edit_handle_moved": moved, "edit_mirror_handle": mirror, "edit_mirror_moved": mirror_moved,
         "edit_mirror_ratio": mirror_moved / moved if abs(moved) > 1e-9 else float("nan"),
-        "edit_surface_motion_ratio": surface_ratio,
+        "edit_surface_motion_ratio": surface_ratio, "edit_surface_distance": surface_distance,
         "edit_before_mesh": str(paths["edit_before"]), "edit_after_mesh": str(paths["edit_after"]),
     }
 
@@ -364,7 +372,7 @@ def format_summary(metrics: dict, run_dir: Path) -> str:
     """The end-of-run summary lines."""
     def f(key: str, fmt: str = "{:.3f}") -> str:
         v = metrics.get(key)
-        return fmt.format(v) if isinstance(v, (int, float)) else "n/a"
+        return fmt.format(v) if isinstance(v, (int, float)) and v == v else "n/a"
 
     lines = [
         f"run folder: {run_dir}",
@@ -394,7 +402,8 @@ def format_summary(metrics: dict, run_dir: Path) -> str:
                      f"style {f('abl_swap_style_error')}")
     lines += [
         f"demo edit: handle {metrics.get('edit_handle')} moved {f('edit_handle_moved')}, mirrored handle ratio "
-        f"{f('edit_mirror_ratio')}, surface motion ratio {f('edit_surface_motion_ratio')}",
+        f"{f('edit_mirror_ratio')}, surface next to it (mean {f('edit_surface_distance')} away) moved "
+        f"{f('edit_surface_motion_ratio')} x as far",
         f"edited meshes: {metrics.get('edit_before_mesh')} -> {metrics.get('edit_after_mesh')}",
         f"style transfer: {metrics.get('transfer_handles_a_style_b')} , {metrics.get('transfer_handles_b_style_a')}",
         f"evaluation time: {f('evaluation_seconds', '{:.0f}')} s",

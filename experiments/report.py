@@ -40,7 +40,7 @@ REPORT_METRICS: list[tuple[str, str, str]] = [
     ("common_edit_lost_mean", "edit lost, least unique shapes", "%"),
     ("cov_percent", "COV % (variations)", "f1"),
     ("mmd_x100", "MMD x100, 4096 points", "f"),
-    ("mmd_x100_rescaled", "MMD x100, rescaled (~100k points)", "f"),
+    ("mmd_x100_rescaled", "MMD x100, rescaled to evaluation.cov_rescale_points", "f"),
     ("cov_floor_x100", "  4096-point sampling floor", "f"),
     ("noedit_cov_percent", "COV % no edit (A reconstructed)", "f1"),
     ("noedit_mmd_x100", "MMD x100 no edit, 4096 points", "f"),
@@ -383,7 +383,8 @@ def build_report(run_dirs: Sequence[str | Path], out: str | Path = "report.md", 
              "Our numbers are on procedural collections (airplanes, chairs, tables, cars made by `datamodules/procedural`); "
              "the paper's are on ShapeNet (Tables 1 and 2, Section 4.3), so they compare methods' behaviour, not "
              "the same data. The paper's MMD is its 4096-point Chamfer rescaled to approximate 100k points; our "
-             "`rescaled` row does the same with a coefficient estimated on our collection.", "",
+             "`rescaled` row does the same toward `evaluation.cov_rescale_points` (100k in the paper preset, 30k in "
+             "the cpu preset) with a coefficient estimated on our collection.", "",
              "## Runs", ""]
     lines += [f"- **{r.name}**: `{r.path}`, collection {r.family}, preset {r.preset}, ablation {r.ablation}" for r in runs]
     lines += ["", "## Metrics", "", _markdown_table(header, rows), ""]

@@ -32,6 +32,11 @@ class SDFDecoder(nn.Module):
     Shapes: latent `(B, L)`, xyz `(B, N, 3)` -> sdf `(B, N)`.
     """
 
+    #: Points per GEMM chain on the inference path. Bounded so every `(chunk, width)` activation stays
+    #: small enough for the allocator to reuse heap memory: larger arrays are fresh mmaps whose page
+    #: faults, not the GEMMs, then dominate (65,536 points at width 512 ran 1.7x slower than 4,096).
+    inference_chunk_points: int = 4096
+
     def __init__(self, latent_dim: int, width: int, depth: int, skip_layers: list[int] | tuple[int, ...] = (4,),
                  negative_slope: float = 0.01) -> None:
         super().__init__()
@@ -72,9 +77,17 @@ class SDFDecoder(nn.Module):
         return DecoderCache(first=part(0), skips={s: part(s) for s in self.skip_layers})
 
     def forward_cached(self, cache: DecoderCache, xyz: torch.Tensor) -> torch.Tensor:
-        """cache (from `latent_cache`, B shapes), xyz `(B, N, 3)` -> sdf `(B, N)`."""
+        """cache (from `latent_cache`, B shapes), xyz `(B, N, 3)` -> sdf `(B, N)`.
+
+        With gradients off (extraction, editing previews, evaluation) each shape goes through
+        `_inference_one_shape`; with gradients on, the batched path below, which autograd handles as
+        a few large ops. The two agree to float rounding (a test checks)."""
         if xyz.dim() != 3 or xyz.shape[-1] != 3 or xyz.shape[0] != cache.first.shape[0]:
             raise ValueError(f"SDFDecoder: expected xyz ({cache.first.shape[0]}, N, 3), got {tuple(xyz.shape)}")
+        if not torch.is_grad_enabled() and xyz.shape[0] > 0:
+            step = self.inference_chunk_points
+            return torch.stack([torch.cat([self._inference_one_shape(cache, b, part) for part in xyz[b].split(step)])
+                                for b in range(xyz.shape[0])])
         L = self.latent_dim
         h = xyz
         for i, layer in enumerate(self.layers):
@@ -88,6 +101,32 @@ class SDFDecoder(nn.Module):
                 pre = layer(h)
             h = F.leaky_relu(pre, self.negative_slope)
         return self.output(h).squeeze(-1)
+
+    def _inference_one_shape(self, cache: DecoderCache, b: int, xyz: torch.Tensor) -> torch.Tensor:
+        """Shape `b` of `cache` at points `(N, 3)` -> `(N,)`, gradients off.
+
+        Every per-shape term rides inside a GEMM as its `addmm` input (beta = 1): layer 0 and the xyz
+        columns of every skip layer are ONE `(N, 3) @ (3, width * (1 + skips))` product whose input
+        rows are [first | skip caches], and a skip layer then accumulates its hidden-column GEMM onto
+        its block. Activations run in place. With the chunking in `forward_cached` this path ran the paper
+        decoder 1.26x and the cpu-preset decoder 3.0x faster than the batched path on 2 cores
+        (bench/bench_decoder.py, 65,536 points): the batched path's separate bias / cache adds and fresh
+        activation tensors are memory-bound passes over `(N, width)` arrays."""
+        L, W = self.latent_dim, self.width
+        w0 = [self.layers[0].weight[:, L:]] + [self.layers[s].weight[:, W + L:] for s in self.skip_layers]
+        rows = torch.cat([cache.first[b]] + [cache.skips[s][b] for s in self.skip_layers])
+        xyz_terms = torch.addmm(rows, xyz, torch.cat(w0).t())
+        h = F.leaky_relu(xyz_terms[:, :W], self.negative_slope, inplace=True)
+        block = 1
+        for i in range(1, self.depth):
+            layer = self.layers[i]
+            if i in self.skip_layers:
+                h = torch.addmm(xyz_terms[:, block * W:(block + 1) * W], h, layer.weight[:, :W].t())
+                block += 1
+            else:
+                h = torch.addmm(layer.bias, h, layer.weight.t())
+            h = F.leaky_relu(h, self.negative_slope, inplace=True)
+        return torch.addmm(self.output.bias, h, self.output.weight.t()).squeeze(-1)
 
     def forward(self, latent: torch.Tensor, xyz: torch.Tensor) -> torch.Tensor:
         """latent `(B, L)`, xyz `(B, N, 3)` -> sdf `(B, N)`."""

@@ -66,6 +66,36 @@ def test_decoder_cached_path_matches_concatenated_reference():
     assert torch.allclose(lat1.grad, lat2.grad, atol=1e-4)
 
 
+@pytest.mark.parametrize("skips", [[3], [2, 4]])
+def test_decoder_inference_path_matches_the_autograd_path(skips):
+    """With gradients off, forward_cached runs shape by shape with the per-shape terms fused into the
+    GEMMs; it must give the batched (autograd) path's values, in fp32 and in bf16."""
+    torch.manual_seed(0)
+    dec = SDFDecoder(latent_dim=11, width=24, depth=6, skip_layers=skips)
+    lat, xyz = torch.randn(3, 11), torch.randn(3, 50, 3)
+    with torch.enable_grad():
+        batched = dec(lat, xyz)
+    with torch.no_grad():
+        fused = dec(lat, xyz)
+        cached = dec.forward_cached(dec.latent_cache(lat), xyz)
+    assert fused.shape == (3, 50)
+    assert torch.allclose(fused, batched, atol=1e-5)
+    assert torch.equal(fused, cached)
+    dec.inference_chunk_points = 7  # 50 points in chunks of 7: the last chunk is short
+    with torch.no_grad():
+        assert torch.allclose(dec(lat, xyz), batched, atol=1e-5)
+    with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16):
+        autocast = dec(lat, xyz)
+    assert torch.allclose(autocast.float(), batched, atol=0.05 * batched.abs().max().item())
+    half = SDFDecoder(latent_dim=11, width=24, depth=6, skip_layers=skips)
+    half.load_state_dict(dec.state_dict())
+    half = half.to(torch.bfloat16)
+    with torch.inference_mode():
+        out = half(lat.to(torch.bfloat16), xyz.to(torch.bfloat16))
+    assert out.dtype == torch.bfloat16
+    assert torch.allclose(out.float(), batched, atol=0.05 * batched.abs().max().item())
+
+
 def test_decoder_skip_layer_sees_the_input_again():
     dec = SDFDecoder(latent_dim=5, width=16, depth=8, skip_layers=[4])
     assert dec.layers[4].in_features == 16 + 5 + 3 and dec.layers[0].in_features == 5 + 3
