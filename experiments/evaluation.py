@@ -17,6 +17,7 @@ protocol's parameters are written beside its numbers in `metrics.json` (`protoco
 
 from __future__ import annotations
 
+import math
 import time
 from pathlib import Path
 from typing import Any
@@ -372,7 +373,7 @@ def format_summary(metrics: dict, run_dir: Path) -> str:
     """The end-of-run summary lines."""
     def f(key: str, fmt: str = "{:.3f}") -> str:
         v = metrics.get(key)
-        return fmt.format(v) if isinstance(v, (int, float)) and v == v else "n/a"
+        return fmt.format(v) if isinstance(v, (int, float)) and not math.isnan(v) else "n/a"
 
     lines = [
         f"run folder: {run_dir}",

@@ -79,15 +79,13 @@ class SDFDecoder(nn.Module):
     def forward_cached(self, cache: DecoderCache, xyz: torch.Tensor) -> torch.Tensor:
         """cache (from `latent_cache`, B shapes), xyz `(B, N, 3)` -> sdf `(B, N)`.
 
-        With gradients off (extraction, editing previews, evaluation) each shape goes through
-        `_inference_one_shape`; with gradients on, the batched path below, which autograd handles as
+        With gradients off (extraction, editing previews, evaluation) `_forward_inference` runs;
+        with gradients on, the batched path below, which autograd handles as
         a few large ops. The two agree to float rounding (a test checks)."""
         if xyz.dim() != 3 or xyz.shape[-1] != 3 or xyz.shape[0] != cache.first.shape[0]:
             raise ValueError(f"SDFDecoder: expected xyz ({cache.first.shape[0]}, N, 3), got {tuple(xyz.shape)}")
         if not torch.is_grad_enabled() and xyz.shape[0] > 0:
-            step = self.inference_chunk_points
-            return torch.stack([torch.cat([self._inference_one_shape(cache, b, part) for part in xyz[b].split(step)])
-                                for b in range(xyz.shape[0])])
+            return self._forward_inference(cache, xyz)
         L = self.latent_dim
         h = xyz
         for i, layer in enumerate(self.layers):
@@ -102,20 +100,32 @@ class SDFDecoder(nn.Module):
             h = F.leaky_relu(pre, self.negative_slope)
         return self.output(h).squeeze(-1)
 
-    def _inference_one_shape(self, cache: DecoderCache, b: int, xyz: torch.Tensor) -> torch.Tensor:
-        """Shape `b` of `cache` at points `(N, 3)` -> `(N,)`, gradients off.
+    def _forward_inference(self, cache: DecoderCache, xyz: torch.Tensor) -> torch.Tensor:
+        """cache (B shapes), xyz `(B, N, 3)` -> `(B, N)`, gradients off: shape by shape, in chunks of
+        `inference_chunk_points` points.
 
         Every per-shape term rides inside a GEMM as its `addmm` input (beta = 1): layer 0 and the xyz
         columns of every skip layer are ONE `(N, 3) @ (3, width * (1 + skips))` product whose input
         rows are [first | skip caches], and a skip layer then accumulates its hidden-column GEMM onto
-        its block. Activations run in place. With the chunking in `forward_cached` this path ran the paper
-        decoder 1.26x and the cpu-preset decoder 3.0x faster than the batched path on 2 cores
-        (bench/bench_decoder.py, 65,536 points): the batched path's separate bias / cache adds and fresh
-        activation tensors are memory-bound passes over `(N, width)` arrays."""
+        its block. Activations run in place. This path ran the paper decoder 1.26-1.45x and the cpu-preset
+        decoder 2.1-3.0x faster than the batched path on 2 cores (bench/bench_decoder.py, 65,536 points):
+        the batched path's separate bias / cache adds and fresh activation tensors are memory-bound
+        passes over `(N, width)` arrays."""
         L, W = self.latent_dim, self.width
-        w0 = [self.layers[0].weight[:, L:]] + [self.layers[s].weight[:, W + L:] for s in self.skip_layers]
-        rows = torch.cat([cache.first[b]] + [cache.skips[s][b] for s in self.skip_layers])
-        xyz_terms = torch.addmm(rows, xyz, torch.cat(w0).t())
+        xyz_weight = torch.cat([self.layers[0].weight[:, L:]]
+                               + [self.layers[s].weight[:, W + L:] for s in self.skip_layers]).t()
+        sdf = []
+        for b in range(xyz.shape[0]):
+            rows = torch.cat([cache.first[b]] + [cache.skips[s][b] for s in self.skip_layers])
+            sdf.append(torch.cat([self._inference_chunk(rows, xyz_weight, part)
+                                  for part in xyz[b].split(self.inference_chunk_points)]))
+        return torch.stack(sdf)
+
+    def _inference_chunk(self, rows: torch.Tensor, xyz_weight: torch.Tensor, xyz: torch.Tensor) -> torch.Tensor:
+        """One shape's fused chain (see `_forward_inference`): rows `(width * (1 + skips),)`, xyz_weight
+        `(3, width * (1 + skips))`, xyz `(n, 3)` -> `(n,)`."""
+        W = self.width
+        xyz_terms = torch.addmm(rows, xyz, xyz_weight)
         h = F.leaky_relu(xyz_terms[:, :W], self.negative_slope, inplace=True)
         block = 1
         for i in range(1, self.depth):
