@@ -80,6 +80,28 @@ class EditResult:
     stopped_because: str
 
 
+@dataclass
+class EditRetention:
+    """Outcome of :meth:`ShapeEditor.edit_retention` (fractions of the shift, see there)."""
+
+    kept: float
+    base_error: float
+    lost: float
+
+
+@dataclass
+class OutwardEdit:
+    """Outcome of :meth:`ShapeEditor.outward_edit`: the edited and the mirrored handle's indices, the target,
+    the fraction of the requested move kept, the mirror's motion as a fraction of it, and the edit itself."""
+
+    handle: int
+    mirror: int
+    target: list
+    kept: float
+    mirror_ratio: float
+    result: EditResult
+
+
 ShapeLike = Union[str, int, Path, np.ndarray, torch.Tensor, Latent]
 
 
@@ -146,7 +168,9 @@ class ShapeEditor:
     def from_run(cls, run_dir: str | Path, device: str | torch.device = "cpu", **kwargs: Any) -> "ShapeEditor":
         """Load ``run_dir/autoencoder/autoencoder.ckpt`` and the collection named in
         ``run_dir/prepare/collection.json`` ({"root": path}). A stage the run reused from another run
-        (its config's ``shared_run``: ablations, sweep trials) is read from that run's folder.
+        (its config's ``shared_run``: ablations, sweep trials) is read from that run's folder. Unless
+        given, ``n_encode_points`` is the run's ``data.uniform_per_item``: the encoders see as many samples
+        as in training (PointNet's max pool depends on the count).
 
         Raises FileNotFoundError naming the missing file when the run lacks one of them.
         """
@@ -156,8 +180,8 @@ class ShapeEditor:
         run_dir = Path(run_dir)
         if not run_dir.is_dir():
             raise FileNotFoundError(f"run folder {run_dir} does not exist (expected a folder made by `shape-edit train`)")
-        ckpt = _stage_file(run_dir, "autoencoder/autoencoder.ckpt")
-        coll_json = _stage_file(run_dir, "prepare/collection.json")
+        ckpt = stage_file(run_dir, "autoencoder/autoencoder.ckpt")
+        coll_json = stage_file(run_dir, "prepare/collection.json")
         for needed, stage in ((ckpt, "autoencoder"), (coll_json, "prepare")):
             if not needed.is_file():
                 raise FileNotFoundError(
@@ -174,6 +198,13 @@ class ShapeEditor:
         if not root_path.exists():
             raise FileNotFoundError(f"collection root {root} named in {coll_json} does not exist")
         collection = open_collection(root_path)
+        config = run_dir / "config.yaml"
+        if "n_encode_points" not in kwargs and config.is_file():
+            from omegaconf import OmegaConf
+
+            count = OmegaConf.select(OmegaConf.load(config), "data.uniform_per_item", default=None)
+            if count:
+                kwargs["n_encode_points"] = int(count)
         module = StyleAutoencoderModule.load_from_checkpoint(str(ckpt), map_location=torch.device(device))
         module.to(device)
         module.eval()
@@ -484,6 +515,7 @@ class ShapeEditor:
         step: float = 0.075,
         max_rounds: int = 10,
         min_progress: float = 0.03,
+        pin: bool = False,
     ) -> EditResult:
         """Move handles toward targets with the paper's gradual projection (Section 3.4).
 
@@ -494,6 +526,9 @@ class ShapeEditor:
         them) less than ``min_progress`` closer to their targets ("min_progress"; that round's result is
         kept), or when every edited handle is already closer than ``min_progress`` to its target
         ("target_reached").
+        pin: keep the edited handles where each round put them instead of taking them from the
+            re-encoding (only the other handles come from it): an edit the decoder barely shows is then
+            not snapped back round by round. The paper's procedure is ``pin=False``.
         Raises ValueError on a bad index/target or parameter, naming the value and what is allowed.
         """
         if not (math.isfinite(step) and step > 0):
@@ -543,6 +578,8 @@ class ShapeEditor:
             moved[idx] = handles[idx] + delta * scale
             new_h, _ = self._project(moved[None], style[None])
             handles = new_h[0].cpu()
+            if pin:
+                handles[idx] = moved[idx]
             new_dist = distances(handles)
             progress = float((dist - new_dist).mean())
             dist = new_dist
@@ -752,12 +789,16 @@ class ShapeEditor:
         return float(left / eps.abs().mean())
 
     @_inference
-    def edit_lost(self, shape: ShapeLike, shift: float = 0.1, seed: int = 0, n_trials: int = 1) -> float:
-        """Fraction of a random handle shift lost by re-encoding (paper Section 4.3: 58-75% on chairs).
+    def edit_retention(self, shape: ShapeLike, shift: float = 0.1, seed: int = 0, n_trials: int = 1) -> "EditRetention":
+        """How much of a random handle shift survives one decode/encode, with the re-encoding's own bias
+        taken out (Section 4.3's experiment, measured so that each number means one thing).
 
-        All handles are shifted by u ~ U[-shift, shift]^3 each; (h + u, style) is decoded at the fixed
-        positions and re-encoded to h':
-            edit_lost = mean_j ||h'_j - (h_j + u_j)|| / mean_j ||u_j||   (means over handles and trials).
+        Every handle is shifted by u ~ U[-shift, shift]^3; the unshifted and the shifted latents are
+        decoded at the fixed positions and re-encoded in one batch: hb = P(h0, s), hs = P(h0 + u, s).
+            kept       = sum <hs - hb, u> / sum ||u||^2            (1: the shift is kept, 0: reverted)
+            base_error = mean_j ||hb_j - h0_j|| / mean_j ||u_j||     (the re-encoding's bias, apart)
+            lost       = mean_j ||hs_j - (h0_j + u_j)|| / mean_j ||u_j||   (the paper's "edit lost")
+        Sums and means run over the handles and the n_trials shifts.
         """
         if not (math.isfinite(shift) and shift > 0):
             raise ValueError(f"shift must be a positive finite number, got {shift}")
@@ -767,14 +808,77 @@ class ShapeEditor:
         gen = torch.Generator().manual_seed(int(seed))
         t = int(n_trials)
         u = (torch.rand(t, *latent.handles.shape, generator=gen) * 2 - 1) * shift  # (T, k, 3)
-        shifted = latent.handles[None] + u
-        h2, _ = self._project(shifted, latent.style[None].expand(t, -1))
-        lost = torch.linalg.norm(h2.cpu() - shifted, dim=-1).mean()
-        return float(lost / torch.linalg.norm(u, dim=-1).mean())
+        handles = torch.cat([latent.handles[None], latent.handles[None] + u])  # (1 + T, k, 3)
+        projected, _ = self._project(handles, latent.style[None].expand(t + 1, -1))
+        projected = projected.cpu()
+        hb, hs = projected[:1], projected[1:]
+        u_norm = torch.linalg.norm(u, dim=-1).mean()
+        return EditRetention(
+            kept=float(((hs - hb) * u).sum() / (u * u).sum()),
+            base_error=float(torch.linalg.norm(hb[0] - latent.handles, dim=-1).mean() / u_norm),
+            lost=float(torch.linalg.norm(hs - handles[1:], dim=-1).mean() / u_norm),
+        )
 
+    def edit_lost(self, shape: ShapeLike, shift: float = 0.1, seed: int = 0, n_trials: int = 1) -> float:
+        """The paper's fraction of a random handle shift lost by re-encoding (Section 4.3: 58-75% on chairs):
+        mean_j ||h'_j - (h_j + u_j)|| / mean_j ||u_j||. It mixes reverting with the re-encoding's bias;
+        :meth:`edit_retention` separates the two."""
+        return self.edit_retention(shape, shift=shift, seed=seed, n_trials=n_trials).lost
+
+    @_inference
+    def surface_follows_handle(self, shape: ShapeLike, distance: float = 0.15, samples: int = 2048) -> float:
+        """How far the decoded surface follows a moved handle, with no projection: the handle farthest from
+        the handles' centroid c moves ``distance`` further away from c; on the ray from c through it, the
+        outermost zero crossing of the decoded SDF is found before and after (to 1/``samples`` of the ray,
+        then refined linearly). Returns (t_after - t_before) / distance (1: the surface moved as far as
+        the handle); NaN when either SDF has no crossing on the ray inside the box.
+        """
+        if not (math.isfinite(distance) and distance > 0):
+            raise ValueError(f"distance must be a positive finite number, got {distance}")
+        latent = self.encode(shape)
+        handles = latent.handles.double()
+        centroid = handles.mean(dim=0)
+        j = int(torch.linalg.norm(handles - centroid, dim=-1).argmax())
+        direction = handles[j] - centroid
+        direction = direction / torch.linalg.norm(direction).clamp_min(1e-12)
+        moved = latent.handles.clone()
+        moved[j] = (handles[j] + distance * direction).float()
+        t = _ray_to_box(centroid.numpy(), direction.numpy(), BOX_BOUND) * np.linspace(0.0, 1.0, int(samples))
+        points = (centroid.numpy()[None] + t[:, None] * direction.numpy()[None]).astype(np.float32)
+        sdf = self._decode_batch(torch.stack([latent.handles, moved]), latent.style[None].expand(2, -1), points).cpu().numpy()
+        before, after = (_outermost_crossing(t, row) for row in sdf)
+        return float((after - before) / distance)
+
+    @_inference
+    def outward_edit(self, shape: ShapeLike, offset: float = 0.2, pin: bool = False, **edit_kwargs: Any) -> "OutwardEdit":
+        """The full edit: :meth:`edit` moves the outermost handle (largest |x|, a wing tip on airplanes)
+        ``offset`` outward along x; then the start and the result are re-encoded in one batch (so the
+        re-encoding's own bias cancels) and
+            kept         = <P(h_end)_j - P(h_0)_j, r> / ||r||^2     (r: the requested move of handle j)
+            mirror_ratio = <P(h_end)_m - P(h_0)_m, M r> / <P(h_end)_j - P(h_0)_j, r>
+        where m is the handle nearest to j's mirror image M h_j (M: x -> -x; the collections are mirror
+        symmetric about x = 0). mirror_ratio is NaN when j is its own mirror or did not move.
+        """
+        if not (math.isfinite(offset) and offset > 0):
+            raise ValueError(f"offset must be a positive finite number, got {offset}")
+        latent = self.encode(shape)
+        h = latent.handles.double()
+        j = int(h[:, 0].abs().argmax())
+        direction = torch.tensor([float(torch.sign(h[j, 0])) or 1.0, 0.0, 0.0], dtype=torch.float64)
+        target = (h[j] + offset * direction).clamp(-BOX_BOUND, BOX_BOUND)
+        mirror = torch.tensor([-1.0, 1.0, 1.0], dtype=torch.float64)
+        m = int(torch.linalg.norm(h - h[j] * mirror, dim=-1).argmin())
+        result = self.edit(latent, {j: target.numpy()}, pin=pin, **edit_kwargs)
+        start_end, _ = self._project(torch.stack([latent.handles, result.latent.handles]), latent.style[None].expand(2, -1))
+        motion = (start_end[1] - start_end[0]).cpu().double()
+        request = target - h[j]
+        along = float(motion[j] @ request)
+        kept = along / max(float(request @ request), 1e-12)
+        ratio = float(motion[m] @ (request * mirror)) / along if m != j and abs(along) > 1e-12 else float("nan")
+        return OutwardEdit(handle=j, mirror=m, target=target.tolist(), kept=kept, mirror_ratio=ratio, result=result)
 
 # ---------------------------------------------------------------------- module-level helpers
-def _stage_file(run_dir: Path, rel: str) -> Path:
+def stage_file(run_dir: Path, rel: str) -> Path:
     """``run_dir/rel``, or the same file of the run named by ``run_dir/config.yaml``'s ``shared_run`` when
     the run reused that stage; ``run_dir/rel`` (missing) when neither has it."""
     own = run_dir / rel
@@ -787,6 +891,24 @@ def _stage_file(run_dir: Path, rel: str) -> Path:
     if shared and (Path(str(shared)) / rel).is_file():
         return Path(str(shared)) / rel
     return own
+
+
+def _ray_to_box(origin: np.ndarray, direction: np.ndarray, bound: float) -> float:
+    """Length t >= 0 at which origin + t * direction (unit) leaves the box [-bound, bound]^3 (origin inside)."""
+    with np.errstate(divide="ignore"):
+        exits = np.where(direction > 0, (bound - origin) / direction, np.where(direction < 0, (-bound - origin) / direction, np.inf))
+    return float(max(0.0, exits.min()))
+
+
+def _outermost_crossing(t: np.ndarray, sdf: np.ndarray) -> float:
+    """Largest t where sdf changes sign along a ray, linearly interpolated; NaN when it never does."""
+    sign = sdf <= 0
+    change = np.nonzero(sign[:-1] != sign[1:])[0]
+    if len(change) == 0:
+        return float("nan")
+    i = change[-1]
+    a, b = float(sdf[i]), float(sdf[i + 1])
+    return float(t[i] + (t[i + 1] - t[i]) * (a / (a - b) if a != b else 0.5))
 
 
 def score_segmentation(pred: np.ndarray, truth: np.ndarray, n_parts: int) -> dict:

@@ -15,7 +15,7 @@ from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import ConfigKeyError, OmegaConfBaseException, ValidationError
 
 from datamodules.config import DataConfig
-from lightning_modules.config import LossConfig, NetworkConfig, OptimConfig
+from lightning_modules.config import AugmentConfig, LossConfig, NetworkConfig, OptimConfig
 
 
 @dataclass
@@ -28,6 +28,23 @@ class StageConfig:
     batch_size: int = 16  # shapes per batch
     check_val_every_n_epoch: int = 10  # validation frequency in epochs
     optim: OptimConfig = field(default_factory=OptimConfig)  # optimiser of this stage
+
+
+@dataclass
+class HandleEncoderStageConfig(StageConfig):
+    """The handle encoder stage: a training stage with geometric augmentation of its batches."""
+
+    augment: AugmentConfig = field(default_factory=AugmentConfig)  # translations, stretches, warps of the training clouds
+
+
+@dataclass
+class HandlesConfig:
+    """How stage 3 places the canonical handles on every shape."""
+
+    placement: str = "decoded"  # "decoded": the canonicalizer's output points (paper); "surface": those clouds refined onto each shape's surface, the handles snapped to it
+    refine_steps: int = 60  # "surface": Adam steps fitting each decoded cloud to its surface
+    refine_smoothness: float = 1.0  # "surface": weight of the displacement's graph Laplacian (keeps the correspondence)
+    refine_surface_points: int = 1024  # "surface": surface points per shape the clouds are fitted to
 
 
 @dataclass
@@ -84,7 +101,9 @@ class EvaluationConfig:
     n_edit_trials: int = 32  # random handle shift trials (edit_lost)
     segmentation_shapes: int = 8  # labelled held-out shapes segmented
     segmentation_shifts: int = 256  # handle shifts per segmentation (paper: 1024)
-    edit_offset: float = 0.2  # outward move of the demo edit (normalised units)
+    edit_offset: float = 0.2  # outward move of the demo edit and the full-edit measure (normalised units)
+    surface_follow_distance: float = 0.15  # handle move of the surface-follows-handle measure
+    encoder_response_shapes: int = 8  # held-out shapes of the handle-encoder translation/stretch probe (0: off)
     # Protocol sizes below default to the cpu preset (the whole stage in ~4 min on 2 cores); the paper's
     # values are in brackets. 0 turns a protocol off.
     noise_amplitude: float = 0.03  # 1a: SDF noise U[-a, a] per sample (paper 0.03)
@@ -123,7 +142,8 @@ class ExperimentConfig:
     network: NetworkConfig = field(default_factory=NetworkConfig)
     losses: LossConfig = field(default_factory=LossConfig)
     canonicalizer: StageConfig = field(default_factory=StageConfig)
-    handle_encoder: StageConfig = field(default_factory=StageConfig)
+    handles: HandlesConfig = field(default_factory=HandlesConfig)
+    handle_encoder: HandleEncoderStageConfig = field(default_factory=HandleEncoderStageConfig)
     autoencoder: StageConfig = field(default_factory=StageConfig)
     trainer: TrainerConfig = field(default_factory=TrainerConfig)
     logger: LoggerConfig = field(default_factory=LoggerConfig)
@@ -224,6 +244,7 @@ def validate(cfg: DictConfig) -> None:
     choices = {
         "logger.mode": ("offline", "online", "disabled"),
         "data.source": ("procedural", "mesh_folder"),
+        "handles.placement": ("decoded", "surface"),
     }
     for key, allowed in choices.items():
         value = OmegaConf.select(cfg, key)

@@ -49,20 +49,56 @@ def _splits(cfg: DictConfig, collection) -> tuple[list[str], list[str], list[str
     return tuple([ids[i] for i in part] for part in parts)  # type: ignore[return-value]
 
 
-def surface_sampler(cfg: DictConfig):
-    """`sample(shape_id, n, seed) -> (n, 3)` exact ground-truth surface points, from the shape's source."""
+def geometry_loader(cfg: DictConfig):
+    """`geometry(shape_id) -> ShapeGeometry` (exact signed distance and surface sampler), cached per shape."""
     from datamodules.sources import load_geometry, resolve_source
 
     source = resolve_source(OmegaConf.to_object(cfg.data))
     items = {item.shape_id: item for item in source.items}
     geometries: dict = {}
 
-    def sample(shape_id: str, n: int, seed: int) -> np.ndarray:
+    def geometry(shape_id: str):
         if shape_id not in geometries:
             geometries[shape_id] = load_geometry(items[shape_id], source.settings)
-        return np.asarray(geometries[shape_id].sample_surface(n, seed)[0])
+        return geometries[shape_id]
+
+    return geometry
+
+
+def surface_sampler(cfg: DictConfig, geometry=None):
+    """`sample(shape_id, n, seed) -> (n, 3)` exact ground-truth surface points, from the shape's source
+    (`geometry`: a `geometry_loader` to share, else a new one)."""
+    geometry = geometry or geometry_loader(cfg)
+
+    def sample(shape_id: str, n: int, seed: int) -> np.ndarray:
+        return np.asarray(geometry(shape_id).sample_surface(n, seed)[0])
 
     return sample
+
+
+def part_iou(decoded_sdf, true_sdf, surface_points: np.ndarray, surface_labels: np.ndarray, label: int,
+             n_points: int = 20000, margin: float = 0.05, seed: int = 0) -> float:
+    """Volumetric IoU of {sdf < 0} between a reconstruction and the truth in one labelled part's region.
+
+    The region: points drawn uniformly in the part's surface-point bounding box grown by `margin`, kept
+    where the nearest labelled surface point carries `label` (so a chair's seat does not count for its
+    legs). decoded_sdf, true_sdf: `(N, 3) -> (N,)`. NaN when the part is absent or the region is empty
+    in both.
+    """
+    from scipy.spatial import cKDTree
+
+    pts, labels = np.asarray(surface_points, dtype=np.float64), np.asarray(surface_labels)
+    mine = pts[labels == label]
+    if len(mine) == 0:
+        return float("nan")
+    lo, hi = mine.min(axis=0) - margin, mine.max(axis=0) + margin
+    query = np.random.default_rng(seed).uniform(lo, hi, (int(n_points), 3))
+    _, nearest = cKDTree(pts).query(query)
+    query = query[labels[nearest] == label]
+    truth = np.asarray(true_sdf(query)) < 0
+    pred = np.asarray(decoded_sdf(query.astype(np.float32))) < 0
+    union = np.sum(truth | pred)
+    return float(np.sum(truth & pred) / union) if union else float("nan")
 
 
 def reconstruction_metrics(editor, collection, cfg: DictConfig, test_ids: list[str], train_ids: list[str],
@@ -74,14 +110,17 @@ def reconstruction_metrics(editor, collection, cfg: DictConfig, test_ids: list[s
     """
     ev = cfg.evaluation
     n_points = int(ev.surface_points)
-    sampler = surface_sampler(cfg)
+    geometry = geometry_loader(cfg)
+    label_names = list(collection.label_names or [])
+    sampler = surface_sampler(cfg, geometry)
     train_sdf = np.stack([collection.load(i)["uniform_sdf"] for i in train_ids])
     rows = []
     n_saved = int(ev.get("saved_reconstructions", 0) or 0)
     for position, shape_id in enumerate(test_ids):
         truth = sampler(shape_id, n_points, 1)
         truth_again = sampler(shape_id, n_points, 2)
-        mesh = editor.decode_mesh(editor.encode(shape_id), resolution=int(ev.mesh_resolution), level=float(ev.mesh_level))
+        latent = editor.encode(shape_id)
+        mesh = editor.decode_mesh(latent, resolution=int(ev.mesh_resolution), level=float(ev.mesh_level))
         if mesh_dir is not None and position < n_saved:
             mesh_dir.mkdir(parents=True, exist_ok=True)
             atomic_export_mesh(mesh, mesh_dir / f"recon_{shape_id}.ply")
@@ -93,12 +132,24 @@ def reconstruction_metrics(editor, collection, cfg: DictConfig, test_ids: list[s
         sdf = collection.load(shape_id)["uniform_sdf"]
         candidates = np.argsort(np.abs(train_sdf - sdf[None]).mean(axis=1))[:RETRIEVAL_CANDIDATES]
         retrieval = min(_chamfer_x100(sampler(train_ids[c], n_points, 1), truth) for c in candidates)
-        rows.append({"shape": shape_id, "recon": recon, "floor": _chamfer_x100(truth_again, truth), "retrieval": retrieval})
+        row = {"shape": shape_id, "recon": recon, "floor": _chamfer_x100(truth_again, truth), "retrieval": retrieval}
+        if label_names:
+            data = collection.load(shape_id)
+            decoded = editor.sdf_function(latent)
+            for label, name in enumerate(label_names):
+                row[f"iou_{name}"] = part_iou(decoded, geometry(shape_id).signed_distance, data["surface_points"],
+                                              data["surface_labels"], label, seed=position)
+        rows.append(row)
     recon = np.array([r["recon"] for r in rows])
     retrieval = np.array([r["retrieval"] for r in rows])
     ok = np.isfinite(recon)
     diff = recon[ok] - retrieval[ok]
+    part_ious = {}
+    for name in label_names:
+        values = np.array([r[f"iou_{name}"] for r in rows], dtype=np.float64)
+        part_ious[f"recon_iou_{name}"] = float(np.nanmean(values)) if np.isfinite(values).any() else float("nan")
     return {
+        **part_ious,
         "recon_chamfer_x100": float(np.mean(recon[ok])) if ok.any() else float("nan"),
         "recon_chamfer_x100_median": float(np.median(recon[ok])) if ok.any() else float("nan"),
         "floor_chamfer_x100": float(np.mean([r["floor"] for r in rows])),
@@ -113,14 +164,39 @@ def reconstruction_metrics(editor, collection, cfg: DictConfig, test_ids: list[s
 
 
 def latent_metrics(editor, cfg: DictConfig, ids: list[str], seed: int = 0) -> dict:
-    """Noise re-projection (protocol 1a) and edit loss (paper Section 4.3) on random held-out shapes."""
-    from experiments.protocols.latent_properties import noise_reprojection
+    """Noise re-projection (protocol 1a) and editability (1c) on held-out shapes."""
+    from experiments.protocols.latent_properties import editability, noise_reprojection
 
     ev = cfg.evaluation
     out = noise_reprojection(editor, ids, int(ev.n_noise_trials), noise=float(ev.get("noise_amplitude", 0.03)), seed=seed)
-    rng = np.random.default_rng(seed + 1)
-    lost = [editor.edit_lost(ids[rng.integers(len(ids))], seed=int(s)) for s in rng.integers(1 << 30, size=int(ev.n_edit_trials))]
-    out.update({"edit_lost_mean": float(np.mean(lost)), "edit_lost_median": float(np.median(lost)), "edit_trials": len(lost)})
+    out.update(editability(editor, ids, int(ev.n_edit_trials), shift=float(ev.uniqueness_shift),
+                           surface_distance=float(ev.surface_follow_distance), edit_offset=float(ev.edit_offset), seed=seed))
+    return out
+
+
+def handle_metrics(editor, cfg: DictConfig, run_dir: Path, collection, ids: list[str]) -> dict:
+    """Do the handles follow the geometry (experiments/protocols/handle_geometry.py): the canonical handles
+    of every shape and the encoded handles of the held-out shapes against the shapes' half extents, and
+    the handle encoder's response to translated and stretched exact SDFs."""
+    from editing.api import stage_file
+    from experiments.protocols.handle_geometry import extent_metrics, handle_encoder_response
+
+    ev = cfg.evaluation
+    handles_file = stage_file(run_dir, "handles/handles.npz")
+    out: dict = {}
+    if handles_file.is_file():
+        with np.load(handles_file) as z:
+            canonical, shape_ids = z["handles"], [str(i) for i in z["shape_ids"]]
+        surfaces = [collection.load(i)["surface_points"] for i in shape_ids]
+        out.update(extent_metrics("canonical_extent", canonical, surfaces))
+    if len(ids) >= 3:
+        encoded = np.stack([lat.handles.numpy() for lat in editor.encode_many(ids)])
+        out.update(extent_metrics("encoded_extent", encoded, [collection.load(i)["surface_points"] for i in ids]))
+    n = int(ev.encoder_response_shapes)
+    if n > 0:
+        geometry = geometry_loader(cfg)
+        out.update(handle_encoder_response(editor, lambda i: geometry(i).signed_distance, ids[:n],
+                                           mesh_resolution=int(ev.mesh_resolution)))
     return out
 
 
@@ -213,21 +289,18 @@ def near_surface_motion(before, after, handle_start: np.ndarray, handle_moved: f
 
 
 def demo_edit(editor, cfg: DictConfig, shape_id: str, out_dir: Path) -> dict:
-    """Move the outermost handle (largest |x|: a wing tip on airplanes) outward; measure its mirror's motion."""
+    """The full edit (`ShapeEditor.outward_edit`: the outermost handle, a wing tip on airplanes, 0.2 outward)
+    on one shape, written as meshes and a before/after render; how far its mirror and the surface next to it moved."""
     from geometry.render import render_mesh, save_png
 
     ev = cfg.evaluation
     latent = editor.encode(shape_id)
     handles = latent.handles.detach().cpu().numpy().astype(np.float64)
-    idx = int(np.argmax(np.abs(handles[:, 0])))
-    direction = np.array([np.sign(handles[idx, 0]) or 1.0, 0.0, 0.0])
-    target = np.clip(handles[idx] + float(ev.edit_offset) * direction, -1.1, 1.1)
-    mirror_pos = handles[idx] * np.array([-1.0, 1.0, 1.0])
-    others = [j for j in range(len(handles)) if j != idx]
-    mirror = others[int(np.argmin(np.linalg.norm(handles[others] - mirror_pos, axis=1)))] if others else idx
     t0 = time.perf_counter()
-    result = editor.edit(latent, {idx: target})
+    outward = editor.outward_edit(latent, offset=float(ev.edit_offset))
     edit_seconds = time.perf_counter() - t0
+    result, idx, mirror = outward.result, outward.handle, outward.mirror
+    direction = np.sign(np.asarray(outward.target) - handles[idx])
     new = result.latent.handles.detach().cpu().numpy().astype(np.float64)
     moved = float(np.dot(new[idx] - handles[idx], direction))
     mirror_moved = float(np.dot(new[mirror] - handles[mirror], -direction))
@@ -238,7 +311,7 @@ def demo_edit(editor, cfg: DictConfig, shape_id: str, out_dir: Path) -> dict:
     paths = {"edit_before": out_dir / "edit_before.ply", "edit_after": out_dir / "edit_after.ply"}
     atomic_export_mesh(before, paths["edit_before"])
     atomic_export_mesh(after, paths["edit_after"])
-    atomic_write_json(out_dir / "edit_trajectory.json", {"shape": shape_id, "handle": idx, "target": target.tolist(),
+    atomic_write_json(out_dir / "edit_trajectory.json", {"shape": shape_id, "handle": idx, "target": outward.target,
                                                          "mirror_handle": mirror, "trajectory": result.trajectory})
     if len(before.faces) and len(after.faces):
         save_png(np.concatenate([render_mesh(before, handles), render_mesh(after, new)], axis=1), out_dir / "edit.png")
@@ -248,6 +321,7 @@ def demo_edit(editor, cfg: DictConfig, shape_id: str, out_dir: Path) -> dict:
         "edit_shape": shape_id, "edit_handle": idx, "edit_rounds": result.rounds, "edit_seconds": edit_seconds,
         "edit_handle_moved": moved, "edit_mirror_handle": mirror, "edit_mirror_moved": mirror_moved,
         "edit_mirror_ratio": mirror_moved / moved if abs(moved) > 1e-9 else float("nan"),
+        "edit_kept": outward.kept, "edit_reencoded_mirror_ratio": outward.mirror_ratio,
         "edit_surface_motion_ratio": surface_ratio, "edit_surface_distance": surface_distance,
         "edit_before_mesh": str(paths["edit_before"]), "edit_after_mesh": str(paths["edit_after"]),
     }
@@ -267,9 +341,10 @@ def demo_transfer(editor, cfg: DictConfig, a: str, b: str, out_dir: Path) -> dic
 
 #: Per-shape / per-row lists: kept in evaluate/metrics.json and evaluate/details.json, not in the flat summary.
 DETAIL_KEYS = ("per_shape", "segmentation_per_shape", "uniqueness_rows", "noise_left_values", "cov_rescale_pairs_x100",
-               "abl_handle_sensitivity_per_handle")
+               "abl_handle_sensitivity_per_handle", "editability_rows")
 #: Each protocol's parameter block (moved under `protocols` in metrics.json).
 PARAM_KEYS = {"noise_params": "noise_reprojection", "uniqueness_params": "uniqueness_editability",
+              "editability_params": "editability", "encoder_response_params": "handle_encoder_response",
               "cov_params": "cov_mmd", "segmentation_params": "segmentation", "ablation_params": "ablation_measures"}
 
 
@@ -297,7 +372,8 @@ def evaluate_run(run_dir: Path, cfg: DictConfig) -> dict[str, Any]:
         timings[name] = time.perf_counter() - t
 
     timed("reconstruction", reconstruction_metrics, editor, collection, cfg, held, train_ids, mesh_dir=out_dir / "meshes")
-    timed("latent", latent_metrics, editor, cfg, held_out, seed=seed)
+    timed("latent", latent_metrics, editor, cfg, held, seed=seed)
+    timed("handles", handle_metrics, editor, cfg, run_dir, collection, held)
     timed("uniqueness", uniqueness_metrics, editor, collection, cfg, seed=seed)
     timed("cov_mmd", cov_mmd_metrics, editor, collection, cfg, seed=seed)
     timed("segmentation", segmentation_metrics, editor, collection, cfg, held_out, seed=seed)
@@ -381,12 +457,25 @@ def format_summary(metrics: dict, run_dir: Path) -> str:
         f"{f('recon_chamfer_x100')}  | sampling floor {f('floor_chamfer_x100')}  | retrieval baseline {f('retrieval_chamfer_x100')}"
         f"  | mean paired difference {f('recon_minus_retrieval_x100')}",
         f"noise left: mean {f('noise_left_mean', '{:.1%}')}, median {f('noise_left_median', '{:.1%}')} "
-        f"({metrics.get('noise_trials', '?')} trials)  | edit lost: mean {f('edit_lost_mean', '{:.1%}')}",
+        f"({metrics.get('noise_trials', '?')} trials)",
+        f"random handle shifts: edit kept median {f('edit_kept_median')} (mean {f('edit_kept_mean')}), base re-encoding "
+        f"error / shift {f('edit_base_error_median')}, paper edit lost {f('edit_lost_mean', '{:.1%}')}",
+        f"surface follows a moved handle: {f('surface_follows_median')} x | full edit kept {f('full_edit_kept_median')}, "
+        f"mirror {f('full_edit_mirror_ratio_median')} x | pinned: kept {f('pinned_edit_kept_median')}, "
+        f"mirror {f('pinned_edit_mirror_ratio_median')} x",
     ]
+    if "canonical_extent_x_correlation" in metrics or "encoder_translation_response" in metrics:
+        lines.append(f"handles vs half extent x: canonical corr {f('canonical_extent_x_correlation')} slope "
+                     f"{f('canonical_extent_x_slope')}, encoded corr {f('encoded_extent_x_correlation')} slope "
+                     f"{f('encoded_extent_x_slope')} | encoder response: translation {f('encoder_translation_response')}, "
+                     f"stretch {f('encoder_stretch_response')}")
+    ious = [k for k in metrics if k.startswith("recon_iou_")]
+    if ious:
+        lines.append("reconstruction part IoU: " + ", ".join(f"{k[len('recon_iou_'):]} {f(k, '{:.2f}')}" for k in ious))
     if "unique_edit_lost_mean" in metrics:
-        lines.append(f"uniqueness vs editability ({metrics.get('uniqueness_group')} shapes per group): edit lost "
-                     f"most unique {f('unique_edit_lost_mean', '{:.1%}')} (median {f('unique_edit_lost_median', '{:.1%}')}), "
-                     f"least unique {f('common_edit_lost_mean', '{:.1%}')} (median {f('common_edit_lost_median', '{:.1%}')})")
+        lines.append(f"uniqueness vs editability ({metrics.get('uniqueness_group')} shapes per group): edit kept "
+                     f"most unique {f('unique_edit_kept_median')}, least unique {f('common_edit_kept_median')} (medians); "
+                     f"edit lost most unique {f('unique_edit_lost_mean', '{:.1%}')}, least unique {f('common_edit_lost_mean', '{:.1%}')}")
     if "cov_percent" in metrics:
         lines.append(f"COV/MMD (4096 pts): variations COV {f('cov_percent', '{:.1f}')}%, MMD x100 {f('mmd_x100')} "
                      f"(rescaled {f('mmd_x100_rescaled')}, coef {f('cov_rescale_coefficient')}) | sampling floor {f('cov_floor_x100')}"

@@ -24,6 +24,7 @@ _STAGES = {
                        "segmentation_shifts": 1024, "segmentation_shapes": 32, "uniqueness_group": 100, "cov_a": 500,
                        "cov_b": None, "cov_mesh_resolution": 200, "cov_rescale_points": 100000, "cov_rescale_pairs": 10,
                        "segmentation_points": 4096, "ablation_shapes": 32, "ablation_directions": 4,
+                       "encoder_response_shapes": 32,
                        "saved_reconstructions": 8},
         "trainer": {"accelerator": "auto", "devices": "auto", "precision": "32-true"},
     },
@@ -50,6 +51,7 @@ _STAGES = {
                       "n_mesh_shapes": 1, "n_projection_shapes": 2, "n_segmentation_shapes": 1,
                       "segmentation_shifts": 8},
         "evaluation": {"n_shapes": 2, "surface_points": 2000, "mesh_resolution": 24, "n_noise_trials": 2,
+                       "encoder_response_shapes": 1,
                        "n_edit_trials": 2, "segmentation_shapes": 1, "segmentation_shifts": 8, "cov_a": 2,
                        "cov_variations": 2, "cov_b": 3, "cov_mesh_resolution": 24, "cov_rescale_points": 2000,
                        "cov_rescale_pairs": 1, "uniqueness_group": 2, "uniqueness_shifts": 2,
@@ -81,7 +83,7 @@ _NETWORK_PARTS = {
     "canonicalizer": ("canonicalizer_points", "canonicalizer_embed_widths", "canonicalizer_encoder_widths",
                       "canonicalizer_decoder_widths", "negative_slope"),
     "n_handles": ("n_handles",),
-    "encoder": ("embed_widths", "handle_head_widths"),
+    "encoder": ("embed_widths", "handle_head_widths", "handle_encoder_frame", "handle_frame_temperature"),
 }
 
 

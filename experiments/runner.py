@@ -35,7 +35,7 @@ TRAINING_STAGES = ("canonicalizer", "handle_encoder", "autoencoder")
 STAGE_SECTIONS: dict[str, tuple[str, ...]] = {
     "prepare": ("data",),
     "canonicalizer": ("seed", "network.canonicalizer", "canonicalizer"),
-    "handles": ("handles_file", "network.n_handles"),
+    "handles": ("handles_file", "network.n_handles", "handles"),
     "handle_encoder": ("network.encoder", "handle_encoder"),
     "autoencoder": ("network.decoder", "losses", "autoencoder"),
     "evaluate": ("evaluation",),

@@ -240,18 +240,32 @@ def run_handles(ctx: RunContext) -> dict:
                                                           map_location="cpu")
         decoded = decode_canonical_clouds(module, collection, int(ctx.cfg.data.surface_per_item))
         indices, handles, mean_shape = canonical_handles(decoded, k)
+        if ctx.cfg.handles.placement == "surface":
+            from geometry.registration import refine_correspondences, snap_to_surface
+
+            hc = ctx.cfg.handles
+            surfaces = np.stack([collection.load(i)["surface_points"] for i in collection.shape_ids])
+            refined = refine_correspondences(decoded, surfaces[:, : int(hc.refine_surface_points)],
+                                             steps=int(hc.refine_steps), smoothness=float(hc.refine_smoothness))
+            handles = snap_to_surface(refined[:, indices], surfaces)
     atomic_save_npz(out, handles=handles.astype(np.float32), indices=np.asarray(indices), mean_shape=mean_shape.astype(np.float32),
                     shape_ids=np.asarray(collection.shape_ids))
     spacing = np.linalg.norm(mean_shape[indices][:, None] - mean_shape[indices][None], axis=-1)
     spacing = spacing[~np.eye(k, dtype=bool)].min() if k > 1 else 0.0
-    return {"n_shapes": int(handles.shape[0]), "k": k, "min_handle_spacing": float(spacing)}
+    metrics = {"n_shapes": int(handles.shape[0]), "k": k, "min_handle_spacing": float(spacing)}
+    if len(handles) >= 3:
+        from experiments.protocols.handle_geometry import extent_metrics
+
+        metrics.update(extent_metrics("canonical_extent", handles, [collection.load(i)["surface_points"] for i in collection.shape_ids]))
+    return metrics
 
 
 def run_handle_encoder(ctx: RunContext) -> dict:
     from lightning_modules.handle_encoder_module import HandleEncoderModule
 
     seed_stage(ctx)
-    module = HandleEncoderModule(network=section(ctx.cfg, "network"), optim=section(ctx.cfg, "handle_encoder.optim"))
+    module = HandleEncoderModule(network=section(ctx.cfg, "network"), optim=section(ctx.cfg, "handle_encoder.optim"),
+                                 augment=section(ctx.cfg, "handle_encoder.augment"))
     dm = make_datamodule(ctx, "handle_encoder", handles_path=ctx.stage_dir("handles") / "handles.npz")
     return fit_stage(ctx, "handle_encoder", module, dm)
 
@@ -286,6 +300,9 @@ def run_autoencoder(ctx: RunContext) -> dict:
         optim=section(ctx.cfg, "autoencoder.optim"),
         handle_encoder_checkpoint=str(ctx.stage_dir("handle_encoder") / "handle_encoder.ckpt"),
     )
+    if module.decoder.n_warp_handles:  # the warp's reference frame: the collection's mean canonical handles
+        with np.load(ctx.stage_dir("handles") / "handles.npz") as z:
+            module.decoder.reference_handles.copy_(torch.from_numpy(z["handles"].mean(axis=0)))
     return fit_stage(ctx, "autoencoder", module, make_datamodule(ctx, "autoencoder"), autoencoder_callbacks(ctx))
 
 

@@ -1,8 +1,8 @@
 """Chamfer distances between point clouds.
 
-``chamfer_distance`` / ``chamfer_matrix`` are the evaluation metric (Euclidean, not squared, summed
-over both directions, as used for COV/MMD); ``chamfer_loss_torch`` is the differentiable squared
-variant for training.
+``chamfer_distance`` / ``chamfer_matrix`` are the evaluation metric on numpy clouds (Euclidean, not
+squared, summed over both directions, as used for COV/MMD); ``chamfer_squared`` is the differentiable
+squared variant for training and ``chamfer_euclidean`` the metric on torch batches.
 """
 
 from __future__ import annotations
@@ -16,7 +16,9 @@ from scipy.spatial import cKDTree
 __all__ = [
     "chamfer_distance",
     "chamfer_matrix",
-    "chamfer_loss_torch",
+    "chamfer_squared",
+    "chamfer_euclidean",
+    "nearest_indices",
     "normalize_to_unit_sphere",
     "level_to_ground",
 ]
@@ -76,38 +78,62 @@ def chamfer_matrix(clouds_a: Sequence[np.ndarray], clouds_b: Sequence[np.ndarray
     return out
 
 
-def chamfer_loss_torch(x: torch.Tensor, y: torch.Tensor, chunk_size: int = 4096) -> torch.Tensor:
-    """Differentiable squared-distance Chamfer loss per batch item.
-
-    ``mean_i min_j |x_i - y_j|^2 + mean_j min_i |y_j - x_i|^2``, computed with ``torch.cdist`` over
-    chunks of ``x`` so that the (B, chunk, M) distance block bounds memory.
-
-    Args:
-        x: (B, N, 3) points.
-        y: (B, M, 3) points.
-
-    Returns:
-        (B,) loss per item.
-    """
-    if x.ndim != 3 or y.ndim != 3 or x.shape[-1] != y.shape[-1]:
-        raise ValueError(
-            f"chamfer_loss_torch expects x (B, N, D) and y (B, M, D), got {tuple(x.shape)} and {tuple(y.shape)}"
-        )
+def _check_batches(x: torch.Tensor, y: torch.Tensor) -> None:
+    if x.ndim != 3 or y.ndim != 3 or x.shape[-1] != 3 or y.shape[-1] != 3:
+        raise ValueError(f"Chamfer expects x (B, N, 3) and y (B, M, 3), got {tuple(x.shape)} and {tuple(y.shape)}")
     if x.shape[0] != y.shape[0]:
-        raise ValueError(f"batch sizes differ: x has {x.shape[0]}, y has {y.shape[0]}")
+        raise ValueError(f"Chamfer: batch sizes differ: x has {x.shape[0]}, y has {y.shape[0]}")
     if x.shape[1] == 0 or y.shape[1] == 0:
-        raise ValueError(f"empty point sets: x {tuple(x.shape)}, y {tuple(y.shape)}")
-    if chunk_size < 1:
-        raise ValueError(f"chunk_size must be >= 1, got {chunk_size}")
-    x_to_y: list[torch.Tensor] = []
-    y_to_x: torch.Tensor | None = None
-    for start in range(0, x.shape[1], chunk_size):
-        block = torch.cdist(x[:, start : start + chunk_size], y).square()  # (B, n, M)
-        x_to_y.append(block.min(dim=2).values)
-        block_min = block.min(dim=1).values  # (B, M)
-        y_to_x = block_min if y_to_x is None else torch.minimum(y_to_x, block_min)
-    assert y_to_x is not None
-    return torch.cat(x_to_y, dim=1).mean(dim=1) + y_to_x.mean(dim=1)
+        raise ValueError(f"Chamfer: empty point sets: x {tuple(x.shape)}, y {tuple(y.shape)}")
+
+
+def _pairwise_sq(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    """Squared distances `(B, N, M)` between x `(B, N, 3)` and y `(B, M, 3)` in float32."""
+    x, y = x.float(), y.float()
+    d = (x * x).sum(-1, keepdim=True) - 2 * x @ y.transpose(1, 2) + (y * y).sum(-1).unsqueeze(1)
+    return d.clamp_min(0.0)
+
+
+@torch.no_grad()
+def nearest_indices(x: torch.Tensor, y: torch.Tensor, max_elements: int = 1 << 24) -> tuple[torch.Tensor, torch.Tensor]:
+    """For x `(B, N, 3)`, y `(B, M, 3)`: index of each x's nearest y `(B, N)` and each y's nearest x
+    `(B, M)`, computed without autograd in batch chunks of at most `max_elements` distances."""
+    b, n, m = x.shape[0], x.shape[1], y.shape[1]
+    step = max(1, max_elements // max(1, n * m))
+    xy, yx = [], []
+    for i in range(0, b, step):
+        d = _pairwise_sq(x[i:i + step], y[i:i + step])
+        xy.append(d.min(dim=2).indices)  # min() with indices is ~2x faster than argmin() on CPU
+        yx.append(d.min(dim=1).indices)
+    return torch.cat(xy), torch.cat(yx)
+
+
+def _gather_sq(a: torch.Tensor, b: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
+    """|a_i - b_idx(i)|^2 `(B, N)` for a `(B, N, 3)`, b `(B, M, 3)`, idx `(B, N)`."""
+    nn = torch.gather(b.float(), 1, idx.unsqueeze(-1).expand(-1, -1, 3))
+    return ((a.float() - nn) ** 2).sum(-1)
+
+
+def chamfer_squared(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    """Training Chamfer: mean_x min_y |x-y|^2 + mean_y min_x |y-x|^2. x `(B, N, 3)`, y `(B, M, 3)` -> `(B,)`.
+
+    The nearest neighbours are found without autograd; the loss is then recomputed on the matched pairs,
+    which has the same value and gradient as differentiating through the min, without the `(B, N, M)`
+    backward (the expensive part on a CPU).
+    """
+    _check_batches(x, y)
+    i_xy, i_yx = nearest_indices(x, y)
+    return _gather_sq(x, y, i_xy).mean(dim=1) + _gather_sq(y, x, i_yx).mean(dim=1)
+
+
+def chamfer_euclidean(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    """The paper's evaluation Chamfer: mean Euclidean nearest distance both ways (not squared).
+
+    x `(B, N, 3)`, y `(B, M, 3)` -> `(B,)`.
+    """
+    _check_batches(x, y)
+    i_xy, i_yx = nearest_indices(x, y)
+    return _gather_sq(x, y, i_xy).sqrt().mean(dim=1) + _gather_sq(y, x, i_yx).sqrt().mean(dim=1)
 
 
 def normalize_to_unit_sphere(points: np.ndarray) -> np.ndarray:

@@ -29,6 +29,9 @@ class NetworkConfig:
         embed_widths: PointNet per-point widths of the 4D (xyz + distance) embeddings of the main network;
             the embedding vector is max-pool ++ avg-pool, i.e. 2 * embed_widths[-1] long.
         handle_head_widths: hidden widths of the handle encoder MLP (then a linear layer to 3k).
+        handle_encoder_frame: "absolute" (the paper: the MLP outputs coordinates) or "surface_centroid"
+            (samples relative to their near-surface centroid, handles = centroid + MLP output).
+        handle_frame_temperature: softmax temperature (distance units) of that centroid's weights.
         style_head_widths: hidden widths of the style/residual encoder MLP.
         shared_style_trunk: True: style and residual share the hidden MLP and get two linear output
             layers; False: two separate MLPs on the shared embedding.
@@ -38,6 +41,9 @@ class NetworkConfig:
         decoder_depth: number of hidden decoder layers (the output layer width -> 1 comes on top).
         decoder_skip_layers: 0-based indices of hidden layers whose input is concatenated with the full
             decoder input (latent ++ xyz) again; the paper's "5th layer" is index 4.
+        decoder_handle_warp: warp query points into the reference handles' frame before the decoder MLP
+            (`SDFDecoder`, beyond the paper: a moved handle moves the surface near it by construction).
+        decoder_warp_sigma: initial width of that warp's blend weights (learned).
         negative_slope: LeakyReLU slope.
         canonicalizer_points: number of points P the canonicalizer outputs.
         canonicalizer_embed_widths: PointNet widths of the canonicalizer (3D input).
@@ -48,6 +54,8 @@ class NetworkConfig:
     n_handles: int = 8
     embed_widths: list[int] = field(default_factory=lambda: [64, 128, 1024])
     handle_head_widths: list[int] = field(default_factory=lambda: [512, 256])
+    handle_encoder_frame: str = "absolute"
+    handle_frame_temperature: float = 0.05
     style_head_widths: list[int] = field(default_factory=lambda: [512, 256])
     shared_style_trunk: bool = True
     style_dim: int = 200
@@ -55,6 +63,8 @@ class NetworkConfig:
     decoder_width: int = 512
     decoder_depth: int = 8
     decoder_skip_layers: list[int] = field(default_factory=lambda: [4])
+    decoder_handle_warp: bool = False
+    decoder_warp_sigma: float = 0.3
     negative_slope: float = 0.01
     canonicalizer_points: int = 2048
     canonicalizer_embed_widths: list[int] = field(default_factory=lambda: [64, 128, 1024])
@@ -70,12 +80,14 @@ class LossConfig:
         lambda_rec, lambda_d, lambda_ind, lambda_rpen, lambda_spen: the paper's lambdas 1..5.
         use_residual: False (ablation): no residual head, no residual term in D_output, no L_rpen.
         use_ind, use_spen, use_d: False (ablations): drop L_ind, L_spen, L_d.
-        clamp: None: plain weighted L1. A float c: where the target lies beyond +-c, the prediction is
+        clamp: None: plain weighted L1. A float c, on the near-surface samples only (the uniform ones
+            always get the plain weighted L1): where the target lies beyond +-c, the prediction is
             clamped at c on that same side only (no loss once it is past c too); where |target| <= c
             nothing is clamped. (Clamping prediction and target everywhere, DeepSDF style, stalls
             training at a constant output.)
-        ind_points: uniform samples per pair used for the L_ind decode/re-encode (None: all of them);
-            a cost knob for CPUs, PointNet's pooled embedding tolerates subsampling.
+        ind_points: uniform samples per pair used for the L_ind decode/re-encode (None: all of them, the
+            count its targets are encoded from; fewer is a cost knob that leaves a floor under L_ind,
+            PointNet's max pool depends on the count).
         handle_weight_init: initial value of the learned per-handle weights w_k of D_output.
     """
 
@@ -91,6 +103,23 @@ class LossConfig:
     clamp: Optional[float] = None
     ind_points: Optional[int] = None
     handle_weight_init: float = 1.0
+
+
+@dataclass
+class AugmentConfig:
+    """Geometric augmentation of the handle encoder's batches (`lightning_modules.augment`); 0 turns one off.
+
+    Fields:
+        translation: per-axis translation U[-t, t] of the cloud and its handles.
+        scale: per-axis scaling by U[1 - s, 1 + s] about the origin.
+        blend: handle warp moving each item's handles U[0, b] of the way toward the next item's.
+        sigma: width of that warp's blend weights (normalised units).
+    """
+
+    translation: float = 0.0
+    scale: float = 0.0
+    blend: float = 0.0
+    sigma: float = 0.3
 
 
 @dataclass
@@ -145,6 +174,14 @@ def network_config(values: dict | NetworkConfig | None) -> NetworkConfig:
             raise ValueError(f"network config: {name} must not be empty")
     if cfg.canonicalizer_points <= 0:
         raise ValueError(f"network config: canonicalizer_points must be > 0, got {cfg.canonicalizer_points}")
+    return cfg
+
+
+def augment_config(values: dict | AugmentConfig | None) -> AugmentConfig:
+    """AugmentConfig from a plain dict (missing keys take the defaults)."""
+    cfg = values if isinstance(values, AugmentConfig) else _dataclass_from_dict(AugmentConfig, values, "augment config")
+    if min(cfg.translation, cfg.scale, cfg.blend) < 0 or cfg.scale >= 1 or cfg.sigma <= 0:
+        raise ValueError(f"augment config: translation, blend >= 0, 0 <= scale < 1, sigma > 0 needed, got {asdict(cfg)}")
     return cfg
 
 

@@ -9,6 +9,8 @@ All reductions are done in float32 so the losses are the same under bf16 autocas
 import torch
 import torch.nn.functional as F
 
+from geometry.chamfer import chamfer_euclidean, chamfer_squared  # noqa: F401  (the training and metric Chamfer)
+
 
 def successive_pairs(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """x `(B, ...)` -> (`x[:-1]`, `x[1:]`), both `(B-1, ...)`: the pairs (i, i+1) of L_d and L_ind."""
@@ -64,11 +66,13 @@ def reconstruction_loss(
     clamp: float | None = None,
 ) -> torch.Tensor:
     """L_rec: weighted L1 on the uniform set plus weighted L1 on the near-surface set (each normalised by
-    its own weight sum), averaged over the batch.
+    its own weight sum), averaged over the batch. The optional one-sided clamp applies to the near-surface
+    set only: the encoders read the uniform samples everywhere in the box, so the decoder is supervised
+    everywhere there (a clamped far field would leave L_ind free to write handles into far-field values).
 
     pred_uniform, target_uniform `(B, Nu)`; pred_near, target_near `(B, Ng)` or None -> scalar.
     """
-    per_shape = weighted_l1(pred_uniform, target_uniform, clamp)
+    per_shape = weighted_l1(pred_uniform, target_uniform)
     if pred_near is not None:
         per_shape = per_shape + weighted_l1(pred_near, target_near, clamp)
     return per_shape.mean()
@@ -148,53 +152,6 @@ def vector_penalty(v: torch.Tensor) -> torch.Tensor:
     if v.shape[-1] == 0:
         return v.float().sum() * 0.0
     return torch.linalg.vector_norm(v.float(), dim=-1).mean()
-
-
-def _pairwise_sq(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
-    """Squared distances `(B, N, M)` between x `(B, N, 3)` and y `(B, M, 3)` in float32."""
-    x, y = x.float(), y.float()
-    d = (x * x).sum(-1, keepdim=True) - 2 * x @ y.transpose(1, 2) + (y * y).sum(-1).unsqueeze(1)
-    return d.clamp_min(0.0)
-
-
-@torch.no_grad()
-def _nearest_indices(x: torch.Tensor, y: torch.Tensor, max_elements: int = 1 << 24) -> tuple[torch.Tensor, torch.Tensor]:
-    """For x `(B, N, 3)`, y `(B, M, 3)`: index of each x's nearest y `(B, N)` and each y's nearest x
-    `(B, M)`, computed without autograd in batch chunks of at most `max_elements` distances."""
-    b, n, m = x.shape[0], x.shape[1], y.shape[1]
-    step = max(1, max_elements // max(1, n * m))
-    xy, yx = [], []
-    for i in range(0, b, step):
-        d = _pairwise_sq(x[i:i + step], y[i:i + step])
-        xy.append(d.min(dim=2).indices)  # min() with indices is ~2x faster than argmin() on CPU
-        yx.append(d.min(dim=1).indices)
-    return torch.cat(xy), torch.cat(yx)
-
-
-def _gather_sq(a: torch.Tensor, b: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
-    """|a_i - b_idx(i)|^2 `(B, N)` for a `(B, N, 3)`, b `(B, M, 3)`, idx `(B, N)`."""
-    nn = torch.gather(b.float(), 1, idx.unsqueeze(-1).expand(-1, -1, 3))
-    return ((a.float() - nn) ** 2).sum(-1)
-
-
-def chamfer_squared(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
-    """Training Chamfer: mean_x min_y |x-y|^2 + mean_y min_x |y-x|^2. x `(B, N, 3)`, y `(B, M, 3)` -> `(B,)`.
-
-    The nearest neighbours are found without autograd; the loss is then recomputed on the matched pairs,
-    which has the same value and gradient as differentiating through the min, without the `(B, N, M)`
-    backward (the expensive part on a CPU).
-    """
-    i_xy, i_yx = _nearest_indices(x, y)
-    return _gather_sq(x, y, i_xy).mean(dim=1) + _gather_sq(y, x, i_yx).mean(dim=1)
-
-
-def chamfer_euclidean(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
-    """The paper's evaluation Chamfer: mean Euclidean nearest distance both ways (not squared).
-
-    x `(B, N, 3)`, y `(B, M, 3)` -> `(B,)`.
-    """
-    i_xy, i_yx = _nearest_indices(x, y)
-    return _gather_sq(x, y, i_xy).sqrt().mean(dim=1) + _gather_sq(y, x, i_yx).sqrt().mean(dim=1)
 
 
 def handle_l2(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:

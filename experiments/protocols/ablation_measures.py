@@ -144,7 +144,12 @@ def ablation_measures(editor, ids: Sequence[str], n_shapes: int, step: float = 0
 ABLATION_COLUMNS = [
     ("recon_chamfer_x100", "recon CD x100", "lower"),
     ("noise_left_mean", "noise left", "lower"),
-    ("edit_lost_mean", "edit lost", "lower"),
+    ("edit_kept_median", "edit kept", "higher"),
+    ("edit_base_error_median", "base error / shift", "lower"),
+    ("edit_lost_mean", "edit lost (paper)", "lower"),
+    ("surface_follows_median", "surface follows", "higher"),
+    ("full_edit_kept_median", "full edit kept", "higher"),
+    ("full_edit_mirror_ratio_median", "mirror ratio", "higher"),
     ("abl_handle_sensitivity", "dSDF/step (handles)", "-"),
     ("abl_handle_sensitivity_cv", "spread across handles (CV)", "lower"),
     ("abl_style_sensitivity", "dSDF/step (style)", "-"),

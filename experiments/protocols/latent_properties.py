@@ -8,9 +8,15 @@
 1b. Uniqueness vs editability: every shape of the pool is encoded; a shape's uniqueness is the Euclidean
     distance of its flattened handle set (3k) to the nearest other shape's. The `group` most and the
     `group` least unique shapes each get `shifts` random shifts U[-s, s]^3 of every handle (s = 0.1),
-    re-encoded once; the fraction of the edit lost is `ShapeEditor.edit_lost` (mean_j ||h'_j - (h_j+u_j)|| /
-    mean_j ||u_j|| over the handles and the shifts of one shape, batched). Mean and median over the shapes
-    of each group (paper: 75% unique, 58% common, on chairs).
+    re-encoded once (`ShapeEditor.edit_retention`, batched per shape): the edit kept (sum <P(h+u) - P(h), u> /
+    sum ||u||^2, the re-encoding's own bias taken out) and the paper's fraction lost (mean_j ||h'_j - (h_j+u_j)||
+    / mean_j ||u_j||). Mean and median over the shapes of each group (paper: 75% lost unique, 58% common, on
+    chairs).
+1c. Editability on held-out shapes: the edit kept, the base re-encoding error and the paper's edit lost of
+    random shifts; how far the decoded surface follows a handle moved 0.15 away from the handles' centroid
+    (no projection); and the full edit: `ShapeEditor.edit` moves the outermost handle 0.2 outward, the
+    fraction of the request kept and the mirrored handle's motion as a fraction of it (paper procedure and
+    with the edited handle pinned). Medians over the shapes.
 """
 
 from __future__ import annotations
@@ -73,13 +79,17 @@ def uniqueness_editability(editor, ids: Sequence[str], group: int, n_shifts: int
     out: dict = {}
     rows = []
     for name, members in groups.items():
-        lost = []
+        lost, kept = [], []
         for rank, i in enumerate(members):
-            value = editor.edit_lost(latents[int(i)], shift=float(shift), seed=int(seed) * 7919 + int(i), n_trials=int(n_shifts))
-            lost.append(value)
-            rows.append({"group": name, "rank": rank, "shape": ids[int(i)], "uniqueness": float(uniq[i]), "edit_lost": value})
+            r = editor.edit_retention(latents[int(i)], shift=float(shift), seed=int(seed) * 7919 + int(i), n_trials=int(n_shifts))
+            lost.append(r.lost)
+            kept.append(r.kept)
+            rows.append({"group": name, "rank": rank, "shape": ids[int(i)], "uniqueness": float(uniq[i]),
+                         "edit_lost": r.lost, "edit_kept": r.kept, "edit_base_error": r.base_error})
         out[f"{name}_edit_lost_mean"] = float(np.mean(lost))
         out[f"{name}_edit_lost_median"] = float(np.median(lost))
+        out[f"{name}_edit_kept_mean"] = float(np.mean(kept))
+        out[f"{name}_edit_kept_median"] = float(np.median(kept))
         out[f"{name}_uniqueness_mean"] = float(np.mean(uniq[members]))
     out.update({
         "uniqueness_group": group,
@@ -89,4 +99,38 @@ def uniqueness_editability(editor, ids: Sequence[str], group: int, n_shifts: int
         "uniqueness_params": {"group": group, "shifts": int(n_shifts), "shift": float(shift), "pool": len(ids),
                               "seed": int(seed), "uniqueness": "L2 distance of flattened handles to the nearest other shape"},
     })
+    return out
+
+
+def editability(editor, ids: Sequence[str], n_trials: int, shift: float = 0.1, surface_distance: float = 0.15,
+                edit_offset: float = 0.2, seed: int = 0) -> dict:
+    """Protocol 1c (see the module docstring): `edit_kept_*`, `edit_base_error_*`, `edit_lost_*` over
+    n_trials random (shape, shift) draws; `surface_follows_median`, `full_edit_kept_median`,
+    `full_edit_mirror_ratio_median` (and `pinned_edit_*`) over the shapes."""
+    ids = list(ids)
+    if not ids or n_trials < 1:
+        raise ValueError(f"editability needs shapes and n_trials >= 1, got {len(ids)} shapes, {n_trials} trials")
+    t0 = time.perf_counter()
+    rng = np.random.default_rng(seed + 1)
+    draws = [editor.edit_retention(ids[rng.integers(len(ids))], shift=float(shift), seed=int(s))
+             for s in rng.integers(1 << 30, size=int(n_trials))]
+    out: dict = {}
+    for key in ("kept", "base_error", "lost"):
+        values = np.array([getattr(d, key) for d in draws])
+        out[f"edit_{key}_mean"], out[f"edit_{key}_median"] = float(values.mean()), float(np.median(values))
+    follows = np.array([editor.surface_follows_handle(i, distance=float(surface_distance)) for i in ids])
+    out["surface_follows_median"] = float(np.nanmedian(follows)) if np.isfinite(follows).any() else float("nan")
+    out["surface_follows_missing"] = int((~np.isfinite(follows)).sum())
+    rows = []
+    for pin, prefix in ((False, "full_edit"), (True, "pinned_edit")):
+        edits = [editor.outward_edit(i, offset=float(edit_offset), pin=pin) for i in ids]
+        kept = np.array([e.kept for e in edits])
+        ratio = np.array([e.mirror_ratio for e in edits])
+        out[f"{prefix}_kept_median"] = float(np.median(kept))
+        out[f"{prefix}_mirror_ratio_median"] = float(np.nanmedian(ratio)) if np.isfinite(ratio).any() else float("nan")
+        rows += [{"shape": i, "pin": pin, "kept": float(k), "mirror_ratio": float(m)} for i, k, m in zip(ids, kept, ratio)]
+    out["editability_rows"] = rows + [{"shape": i, "surface_follows": float(f)} for i, f in zip(ids, follows)]
+    out["editability_seconds"] = time.perf_counter() - t0
+    out["editability_params"] = {"trials": int(n_trials), "shift": float(shift), "surface_distance": float(surface_distance),
+                                 "edit_offset": float(edit_offset), "shapes": len(ids), "seed": int(seed)}
     return out

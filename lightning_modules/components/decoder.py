@@ -2,20 +2,26 @@
 
 from dataclasses import dataclass
 
+import math
+
 import torch
 import torch.nn.functional as F
 from torch import nn
+
+from geometry.warp import handle_warp
 
 
 @dataclass
 class DecoderCache:
     """The latent's contribution to the first layer and to every skip layer, computed once per shape.
 
-    first: `(B, width)` = W0[:, latent] @ latent + b0; skips: {layer index: `(B, width)`} likewise.
+    first: `(B, width)` = W0[:, latent] @ latent + b0; skips: {layer index: `(B, width)`} likewise;
+    handles: `(B, k, 3)` for a decoder with the handle warp, else None.
     """
 
     first: torch.Tensor
     skips: dict[int, torch.Tensor]
+    handles: torch.Tensor | None = None
 
 
 class SDFDecoder(nn.Module):
@@ -29,6 +35,12 @@ class SDFDecoder(nn.Module):
     `forward(latent, xyz) == forward_cached(latent_cache(latent), xyz)` exactly, and a shape's latent is
     never repeated over its N points.
 
+    With ``n_warp_handles = k > 0`` (an option beyond the paper) the latent's first 3k entries are the
+    handles h, and query points are first warped into the frame of fixed reference handles r (a buffer,
+    the collection's mean canonical handles): x' = x + sum_k w_k(x) (r_k - h_k), with w the softmax
+    blend of `geometry.warp` (width sigma, learned, initialised to ``warp_sigma``). Moving one handle then
+    moves the surface around it with it by construction, and the MLP models shapes in a common frame.
+
     Shapes: latent `(B, L)`, xyz `(B, N, 3)` -> sdf `(B, N)`.
     """
 
@@ -38,8 +50,15 @@ class SDFDecoder(nn.Module):
     inference_chunk_points: int = 4096
 
     def __init__(self, latent_dim: int, width: int, depth: int, skip_layers: list[int] | tuple[int, ...] = (4,),
-                 negative_slope: float = 0.01) -> None:
+                 negative_slope: float = 0.01, n_warp_handles: int = 0, warp_sigma: float = 0.3) -> None:
         super().__init__()
+        if n_warp_handles < 0 or 3 * n_warp_handles > latent_dim or warp_sigma <= 0:
+            raise ValueError(f"SDFDecoder: need 0 <= 3 * n_warp_handles <= latent_dim and warp_sigma > 0, got "
+                             f"{n_warp_handles}, {latent_dim}, {warp_sigma}")
+        self.n_warp_handles = int(n_warp_handles)
+        if self.n_warp_handles:
+            self.register_buffer("reference_handles", torch.zeros(self.n_warp_handles, 3))
+            self.log_warp_sigma = nn.Parameter(torch.tensor(math.log(float(warp_sigma))))
         if latent_dim < 0 or width <= 0 or depth <= 0:
             raise ValueError(f"SDFDecoder: need latent_dim >= 0, width > 0, depth > 0, got {latent_dim}, {width}, {depth}")
         skips = sorted({int(s) for s in skip_layers})
@@ -59,7 +78,14 @@ class SDFDecoder(nn.Module):
     def from_config(cls, cfg) -> "SDFDecoder":
         """Build from a NetworkConfig: latent = 3 * n_handles + style_dim."""
         return cls(3 * cfg.n_handles + cfg.style_dim, cfg.decoder_width, cfg.decoder_depth, cfg.decoder_skip_layers,
-                   cfg.negative_slope)
+                   cfg.negative_slope, cfg.n_handles if cfg.decoder_handle_warp else 0, cfg.decoder_warp_sigma)
+
+    def warp(self, xyz: torch.Tensor, handles: torch.Tensor | None) -> torch.Tensor:
+        """Query points `(B, N, 3)` in the reference handles' frame (identity without the handle warp)."""
+        if handles is None:
+            return xyz
+        ref = self.reference_handles.to(handles.dtype).unsqueeze(0)
+        return handle_warp(xyz, handles, ref - handles, self.log_warp_sigma.exp().to(xyz.dtype))
 
     def _latent_columns(self, i: int) -> slice:
         start = 0 if i == 0 else self.width
@@ -74,7 +100,8 @@ class SDFDecoder(nn.Module):
             layer = self.layers[i]
             return F.linear(latent, layer.weight[:, self._latent_columns(i)], layer.bias)
 
-        return DecoderCache(first=part(0), skips={s: part(s) for s in self.skip_layers})
+        handles = latent[:, : 3 * self.n_warp_handles].reshape(-1, self.n_warp_handles, 3) if self.n_warp_handles else None
+        return DecoderCache(first=part(0), skips={s: part(s) for s in self.skip_layers}, handles=handles)
 
     def forward_cached(self, cache: DecoderCache, xyz: torch.Tensor) -> torch.Tensor:
         """cache (from `latent_cache`, B shapes), xyz `(B, N, 3)` -> sdf `(B, N)`.
@@ -86,6 +113,7 @@ class SDFDecoder(nn.Module):
             raise ValueError(f"SDFDecoder: expected xyz ({cache.first.shape[0]}, N, 3), got {tuple(xyz.shape)}")
         if not torch.is_grad_enabled() and xyz.shape[0] > 0:
             return self._forward_inference(cache, xyz)
+        xyz = self.warp(xyz, cache.handles)
         L = self.latent_dim
         h = xyz
         for i, layer in enumerate(self.layers):
@@ -117,7 +145,8 @@ class SDFDecoder(nn.Module):
         sdf = []
         for b in range(xyz.shape[0]):
             rows = torch.cat([cache.first[b]] + [cache.skips[s][b] for s in self.skip_layers])
-            sdf.append(torch.cat([self._inference_chunk(rows, xyz_weight, part)
+            handles = None if cache.handles is None else cache.handles[b:b + 1]
+            sdf.append(torch.cat([self._inference_chunk(rows, xyz_weight, self.warp(part[None], handles)[0])
                                   for part in xyz[b].split(self.inference_chunk_points)]))
         return torch.stack(sdf)
 
@@ -145,6 +174,8 @@ class SDFDecoder(nn.Module):
     def forward_concat(self, latent: torch.Tensor, xyz: torch.Tensor) -> torch.Tensor:
         """Reference evaluation with the latent repeated per point and concatenated (DeepSDF's way);
         equal to `forward` up to float rounding. latent `(B, L)`, xyz `(B, N, 3)` -> `(B, N)`."""
+        if self.n_warp_handles:
+            xyz = self.warp(xyz, latent[:, : 3 * self.n_warp_handles].reshape(-1, self.n_warp_handles, 3))
         inp = torch.cat([latent.unsqueeze(1).expand(-1, xyz.shape[1], -1), xyz], dim=-1)
         h = inp
         for i, layer in enumerate(self.layers):

@@ -7,28 +7,52 @@ from lightning_modules.components.mlp import MLP
 from lightning_modules.components.pointnet import PointNetEmbedding
 
 
+FRAMES = ("absolute", "surface_centroid")
+
+
 class HandleEncoderNet(nn.Module):
     """f_H: its own PointNet embedding of the 4D samples (xyz + distance), an MLP, k handles.
+
+    frame "absolute" (the paper): the MLP outputs the handles' coordinates. "surface_centroid": the
+    samples are first expressed relative to c, the mean of their positions weighted by
+    softmax(-|d| / frame_temperature) (the samples nearest the surface count), and the MLP's output is
+    added to c: a translated shape moves c, hence every handle, by the translation without the network
+    having to learn it. c is a smooth function of the distances, so gradients pass through it.
 
     Input `(B, N, 4)`, output `(B, k, 3)`.
     """
 
-    def __init__(self, n_handles: int, embed_widths: list[int], head_widths: list[int], negative_slope: float = 0.01) -> None:
+    def __init__(self, n_handles: int, embed_widths: list[int], head_widths: list[int], negative_slope: float = 0.01,
+                 frame: str = "absolute", frame_temperature: float = 0.05) -> None:
         super().__init__()
         if n_handles <= 0:
             raise ValueError(f"HandleEncoderNet: n_handles must be > 0, got {n_handles}")
+        if frame not in FRAMES or frame_temperature <= 0:
+            raise ValueError(f"HandleEncoderNet: frame must be one of {FRAMES} and frame_temperature > 0, got {frame!r}, {frame_temperature}")
         self.n_handles = int(n_handles)
+        self.frame, self.frame_temperature = frame, float(frame_temperature)
         self.embedding = PointNetEmbedding(4, embed_widths, negative_slope)
         self.head = MLP(self.embedding.out_dim, list(head_widths), 3 * self.n_handles, negative_slope)
 
     @classmethod
     def from_config(cls, cfg) -> "HandleEncoderNet":
         """Build from a NetworkConfig."""
-        return cls(cfg.n_handles, cfg.embed_widths, cfg.handle_head_widths, cfg.negative_slope)
+        return cls(cfg.n_handles, cfg.embed_widths, cfg.handle_head_widths, cfg.negative_slope,
+                   cfg.handle_encoder_frame, cfg.handle_frame_temperature)
+
+    def surface_centroid(self, samples: torch.Tensor) -> torch.Tensor:
+        """samples `(B, N, 4)` -> c `(B, 3)`, the positions' mean weighted by softmax(-|d| / temperature)."""
+        weights = torch.softmax(-samples[..., 3].float().abs() / self.frame_temperature, dim=1)
+        return (weights.unsqueeze(-1) * samples[..., :3].float()).sum(dim=1).to(samples.dtype)
 
     def forward(self, samples: torch.Tensor) -> torch.Tensor:
         """samples `(B, N, 4)` -> handles `(B, k, 3)`."""
-        return self.head(self.embedding(samples)).view(samples.shape[0], self.n_handles, 3)
+        if self.frame == "absolute":
+            return self.head(self.embedding(samples)).view(samples.shape[0], self.n_handles, 3)
+        centre = self.surface_centroid(samples)  # (B, 3)
+        local = torch.cat([samples[..., :3] - centre.unsqueeze(1), samples[..., 3:]], dim=-1)
+        offsets = self.head(self.embedding(local)).view(samples.shape[0], self.n_handles, 3)
+        return centre.unsqueeze(1) + offsets
 
 
 class StyleResidualEncoderNet(nn.Module):

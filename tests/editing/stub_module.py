@@ -5,7 +5,8 @@ features phi (L = 3k + S of them). The encoder solves the least-squares problem 
 a known linear "projection" z -> ref + P (z - ref), so the editor's manifold projection is analytic:
 - P = I, ref anything: decode/encode is the identity (an edit moves exactly `step` per round);
 - P = alpha I, ref = the shape's latent: re-encoding keeps only alpha of any change (snap-back);
-- P = a symmetrisation of two handles: moving one moves its mirror (edit propagation).
+- P = a symmetrisation of two handles: moving one moves its mirror (edit propagation);
+- a constant `bias` added after the projection: a re-encoding that is off by the same amount everywhere.
 """
 
 from __future__ import annotations
@@ -31,14 +32,16 @@ class LinearStubModule(nn.Module):
         self.register_buffer("phase", torch.rand(self.latent_dim, generator=gen) * 2 * np.pi)
         self.register_buffer("proj", torch.eye(self.latent_dim))
         self.register_buffer("ref", torch.zeros(self.latent_dim))
+        self.register_buffer("bias", torch.zeros(self.latent_dim))
         self.dummy = nn.Parameter(torch.zeros(1))  # gives the module a device
         self.decode_calls = 0
         self.modes_seen: set[tuple[bool, bool]] = set()  # (training, grad enabled) during encode
 
     # ---- the closed-form projection
-    def set_projection(self, proj: torch.Tensor, ref: torch.Tensor | None = None) -> None:
+    def set_projection(self, proj: torch.Tensor, ref: torch.Tensor | None = None, bias: torch.Tensor | None = None) -> None:
         self.proj.copy_(proj)
         self.ref.copy_(torch.zeros(self.latent_dim) if ref is None else ref)
+        self.bias.copy_(torch.zeros(self.latent_dim) if bias is None else bias)
 
     def latent(self, handles: torch.Tensor, style: torch.Tensor) -> torch.Tensor:
         return torch.cat([handles.flatten(1), style], dim=-1)
@@ -58,7 +61,7 @@ class LinearStubModule(nn.Module):
         self.modes_seen.add((self.training, torch.is_grad_enabled()))
         phi = self.features(uniform[..., :3]).double()
         z = torch.linalg.lstsq(phi, uniform[..., 3:].double()).solution[..., 0].float()  # (B, L)
-        z = self.ref + (z - self.ref) @ self.proj.T
+        z = self.ref + (z - self.ref) @ self.proj.T + self.bias
         b = z.shape[0]
         return {"handles": z[:, : 3 * self.k].reshape(b, self.k, 3), "style": z[:, 3 * self.k :],
                 "residual": torch.zeros(b, 1)}
@@ -88,3 +91,21 @@ def mirror_projection(k: int, style_dim: int, a: int, b: int) -> torch.Tensor:
     proj[ib, ia] = 0.5 * m
     proj[ib, ib] = 0.5 * torch.eye(3)
     return proj
+
+
+class SphereUnionModule(nn.Module):
+    """Decoder-only stand-in: the surface is a union of spheres of radius r whose centres follow the handles
+    by a known fraction, c_k = ref_k + follow * (h_k - ref_k), so sdf(x) = min_k |x - c_k| - r (style unused)."""
+
+    def __init__(self, ref: torch.Tensor, radius: float = 0.1, follow: float = 1.0) -> None:
+        super().__init__()
+        self.register_buffer("ref", ref.clone().float())
+        self.radius, self.follow = float(radius), float(follow)
+        self.n_handles = int(ref.shape[0])
+        self.dummy = nn.Parameter(torch.zeros(1))
+
+    def decoder_cache(self, handles: torch.Tensor, style: torch.Tensor) -> torch.Tensor:
+        return self.ref + self.follow * (handles - self.ref)  # (B, k, 3) sphere centres
+
+    def decode_cached(self, cache: torch.Tensor, xyz: torch.Tensor) -> torch.Tensor:
+        return torch.cdist(xyz, cache).min(dim=-1).values - self.radius

@@ -10,7 +10,7 @@ import torch
 
 import editing.api as api
 from editing.api import Latent, ShapeEditor, score_segmentation
-from tests.editing.stub_module import LinearStubModule, mirror_projection
+from tests.editing.stub_module import LinearStubModule, SphereUnionModule, mirror_projection
 
 K, S = 4, 3
 
@@ -191,6 +191,79 @@ def test_edit_lost_is_the_fraction_reencoding_drops(alpha: float) -> None:
     lat = make_latent()
     module.set_projection(alpha * torch.eye(3 * K + S), ref=latent_vector(lat))
     assert editor.edit_lost(lat, shift=0.1, seed=0, n_trials=3) == pytest.approx(1.0 - alpha, abs=1e-3)
+
+
+@pytest.mark.parametrize("alpha", [1.0, 0.5, 0.0])
+def test_edit_kept_is_what_the_projection_keeps_whatever_the_base_bias(alpha: float) -> None:
+    editor, module = make_editor()
+    lat = make_latent()
+    ref = latent_vector(lat)
+    module.set_projection(alpha * torch.eye(3 * K + S), ref=ref)
+    unbiased = editor.edit_retention(lat, shift=0.1, seed=0, n_trials=3)
+    assert unbiased.kept == pytest.approx(alpha, abs=1e-3)
+    assert unbiased.base_error == pytest.approx(0.0, abs=1e-3)
+    assert unbiased.lost == pytest.approx(1.0 - alpha, abs=1e-3)
+    # The same projection, re-encoding every latent 0.05 off along x: kept does not change, the bias is
+    # reported apart, and the paper's edit lost mixes the two.
+    bias = torch.zeros(3 * K + S)
+    bias[0 : 3 * K : 3] = 0.05
+    module.set_projection(alpha * torch.eye(3 * K + S), ref=ref, bias=bias)
+    biased = editor.edit_retention(lat, shift=0.1, seed=0, n_trials=3)
+    assert biased.kept == pytest.approx(alpha, abs=1e-3)
+    u = (torch.rand(3, K, 3, generator=torch.Generator().manual_seed(0)) * 2 - 1) * 0.1
+    assert biased.base_error == pytest.approx(0.05 / float(torch.linalg.norm(u, dim=-1).mean()), rel=1e-3)
+    assert biased.lost > unbiased.lost
+    assert editor.edit_lost(lat, shift=0.1, seed=0, n_trials=3) == pytest.approx(biased.lost)
+
+
+@pytest.mark.parametrize("follow", [1.0, 0.5, 0.0])
+def test_surface_follows_handle_measures_how_far_the_surface_moves(follow: float) -> None:
+    lat = make_latent()
+    editor = ShapeEditor(SphereUnionModule(lat.handles, radius=0.1, follow=follow),
+                         np.zeros((8, 3), dtype=np.float32), n_encode_points=8)
+    assert editor.surface_follows_handle(lat, distance=0.15, samples=4096) == pytest.approx(follow, abs=0.01)
+
+
+def test_surface_follows_handle_is_nan_without_a_surface_on_the_ray() -> None:
+    lat = make_latent()
+    editor = ShapeEditor(SphereUnionModule(lat.handles, radius=-0.5), np.zeros((8, 3), dtype=np.float32), n_encode_points=8)
+    assert math.isnan(editor.surface_follows_handle(lat))
+
+
+def _outer_pair_latent() -> Latent:
+    """Handles 0 and 1 mirror each other about x = 0 and are the outermost in |x|."""
+    h = torch.tensor([[-0.8, 0.1, 0.0], [0.8, 0.1, 0.0], [0.1, -0.4, 0.2], [-0.2, 0.3, -0.3]])
+    return Latent(h, torch.tensor([0.3, -0.2, 0.5]))
+
+
+def test_outward_edit_kept_and_mirror_ratio() -> None:
+    editor, module = make_editor()
+    lat = _outer_pair_latent()
+    plain = editor.outward_edit(lat, offset=0.2)
+    assert (plain.handle, plain.mirror) == (0, 1)
+    assert plain.target == pytest.approx([-1.0, 0.1, 0.0])
+    assert plain.kept == pytest.approx(1.0, abs=1e-3) and plain.mirror_ratio == pytest.approx(0.0, abs=1e-3)
+    # Symmetrising projection: each round hands half of the move to the mirror (0.0375 per round) until
+    # the fifth, clipped to the remaining 0.05, brings 0.025 < min_progress: 0.175 of 0.2 kept, the mirror alike.
+    module.set_projection(mirror_projection(K, S, 0, 1))
+    symmetric = editor.outward_edit(lat, offset=0.2)
+    assert symmetric.result.rounds == 5
+    assert symmetric.kept == pytest.approx(0.875, abs=1e-3)
+    assert symmetric.mirror_ratio == pytest.approx(1.0, abs=1e-3)
+
+
+def test_pinned_edit_reaches_the_target_when_reencoding_snaps_back() -> None:
+    editor, module = make_editor()
+    lat = make_latent()
+    module.set_projection(torch.zeros(3 * K + S, 3 * K + S), ref=latent_vector(lat))
+    target = lat.handles[1].numpy() + 0.2 * UNIT
+    snapped = editor.edit(lat, {1: target})
+    assert snapped.rounds == 1 and snapped.stopped_because == "min_progress"
+    assert torch.allclose(snapped.latent.handles, lat.handles, atol=1e-4)
+    pinned = editor.edit(lat, {1: target}, pin=True)
+    assert pinned.stopped_because == "target_reached" and pinned.rounds == 3
+    assert pinned.latent.handles[1].numpy() == pytest.approx(target, abs=1e-5)
+    assert torch.allclose(pinned.latent.handles[[0, 2, 3]], lat.handles[[0, 2, 3]], atol=1e-4)
 
 
 def test_segment_recovers_the_regions_each_handle_controls() -> None:

@@ -243,10 +243,16 @@ def test_evaluate_stage_writes_every_protocol(tiny):
     for key in ("recon_chamfer_x100", "floor_chamfer_x100", "retrieval_chamfer_x100", "noise_left_mean", "noise_left_median",
                 "edit_lost_mean", "unique_edit_lost_mean", "common_edit_lost_mean", "cov_percent", "mmd_x100",
                 "mmd_x100_rescaled", "cov_floor_x100", "noedit_cov_percent", "noedit_mmd_x100", "segmentation_accuracy",
-                "segmentation_miou", "abl_handle_sensitivity", "edit_before_mesh", "transfer_handles_a_style_b"):
+                "segmentation_miou", "abl_handle_sensitivity", "edit_before_mesh", "transfer_handles_a_style_b",
+                "edit_kept_median", "edit_base_error_median", "unique_edit_kept_median", "common_edit_kept_median",
+                "full_edit_kept_median", "pinned_edit_kept_median", "canonical_extent_x_correlation",
+                "encoder_translation_response", "recon_iou_body"):
         assert key in metrics, key
+    for key in ("edit_kept_median", "full_edit_kept_median", "pinned_edit_kept_median", "encoder_translation_response",
+                "canonical_extent_x_slope"):
+        assert math.isfinite(metrics[key]), key
     assert set(metrics["protocols"]) == {"noise_reprojection", "uniqueness_editability", "cov_mmd", "segmentation",
-                                         "ablation_measures"}
+                                         "ablation_measures", "editability", "handle_encoder_response"}
     assert metrics["protocols"]["cov_mmd"]["a"] == 2 and metrics["protocols"]["cov_mmd"]["points"] == 4096
     assert "per_shape" not in metrics
     details = json.loads((run / "evaluate" / "details.json").read_text())

@@ -57,7 +57,8 @@ def test_callbacks_write_files_and_metrics(tiny_run):
     assert len(list((stage / "meshes").rglob("*.ply"))) == sum(e["mesh/exported"] for e in exports)
     assert len(list((stage / "meshes").rglob("*.png"))) == sum(e["mesh/exported"] for e in exports)
     lines = [json.loads(l) for l in (stage / "edit_projection.jsonl").read_text().splitlines()]
-    assert any("val/noise_left" in l and "val/edit_lost" in l for l in lines)
+    assert any("val/noise_left" in l and "val/edit_lost" in l and "val/edit_kept" in l and "val/surface_follows" in l
+               for l in lines)
     seg = [json.loads(l) for l in (stage / "segmentation.jsonl").read_text().splitlines()]
     assert any("val/seg_accuracy" in l for l in seg)
 

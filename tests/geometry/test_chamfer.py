@@ -8,7 +8,7 @@ import torch
 
 from geometry.chamfer import (
     chamfer_distance,
-    chamfer_loss_torch,
+    chamfer_squared,
     chamfer_matrix,
     level_to_ground,
     normalize_to_unit_sphere,
@@ -50,41 +50,28 @@ def test_chamfer_matrix_matches_pairwise() -> None:
     assert matrix[2, 0] == 0.0
 
 
-def test_chamfer_loss_torch_hand_value_and_batch() -> None:
+def test_chamfer_squared_hand_value_and_batch() -> None:
     # Squared: a -> b 0, 1, 4 (mean 5/3); b -> a 0, 4 (mean 2).
     x = torch.tensor(np.stack([A, A[[2, 1, 0]]]), dtype=torch.float64)
     y = torch.tensor(np.stack([B, B + np.array([0.0, 0.0, 1.0])]), dtype=torch.float64)
-    loss = chamfer_loss_torch(x, y)
+    loss = chamfer_squared(x, y)
     assert loss.shape == (2,)
     assert loss[0].item() == pytest.approx(5 / 3 + 2)
     # Second item: b shifted by 1 in z adds 1 to every squared distance.
     assert loss[1].item() == pytest.approx(5 / 3 + 1 + 2 + 1)
 
 
-def test_chamfer_loss_torch_chunking_and_gradients() -> None:
-    gen = torch.Generator().manual_seed(0)
-    x = torch.randn(2, 9, 3, generator=gen, dtype=torch.float64, requires_grad=True)
-    y = torch.randn(2, 5, 3, generator=gen, dtype=torch.float64, requires_grad=True)
-    full = chamfer_loss_torch(x, y)
-    chunked = chamfer_loss_torch(x, y, chunk_size=2)
-    torch.testing.assert_close(full, chunked)
-    xs, ys = x[:1, :5].detach().requires_grad_(), y[:1, :4].detach().requires_grad_()
-    assert torch.autograd.gradcheck(lambda a, b: chamfer_loss_torch(a, b, chunk_size=2), (xs, ys), fast_mode=True)
-    full.sum().backward()
-    assert x.grad is not None and torch.isfinite(x.grad).all() and x.grad.abs().sum() > 0
-
-
-def test_chamfer_loss_torch_gradient_hand_value() -> None:
+def test_chamfer_squared_gradient_hand_value() -> None:
     # One point x against one point y: loss = 2 |x - y|^2, d/dx = 4 (x - y).
     x = torch.tensor([[[1.0, 2.0, 3.0]]], requires_grad=True)
     y = torch.tensor([[[0.0, 0.0, 1.0]]])
-    chamfer_loss_torch(x, y).sum().backward()
+    chamfer_squared(x, y).sum().backward()
     torch.testing.assert_close(x.grad, 4 * (x.detach() - y))
 
 
-def test_chamfer_loss_torch_zero_distance_gradient_is_finite() -> None:
+def test_chamfer_squared_zero_distance_gradient_is_finite() -> None:
     x = torch.zeros(1, 3, 3, requires_grad=True)
-    loss = chamfer_loss_torch(x, x.detach().clone())
+    loss = chamfer_squared(x, x.detach().clone())
     loss.sum().backward()
     assert loss.item() == 0.0 and torch.isfinite(x.grad).all()
 
@@ -102,11 +89,11 @@ def test_chamfer_distance_bad_input(a, b, message) -> None:
         chamfer_distance(a, b)
 
 
-def test_chamfer_loss_torch_bad_input() -> None:
+def test_chamfer_squared_bad_input() -> None:
     with pytest.raises(ValueError, match="batch sizes"):
-        chamfer_loss_torch(torch.zeros(2, 4, 3), torch.zeros(3, 4, 3))
+        chamfer_squared(torch.zeros(2, 4, 3), torch.zeros(3, 4, 3))
     with pytest.raises(ValueError, match="expects"):
-        chamfer_loss_torch(torch.zeros(4, 3), torch.zeros(4, 3))
+        chamfer_squared(torch.zeros(4, 3), torch.zeros(4, 3))
 
 
 def test_normalize_to_unit_sphere() -> None:

@@ -5,6 +5,7 @@ import math
 import pytest
 import torch
 
+from geometry.chamfer import nearest_indices
 from lightning_modules import losses as L
 
 
@@ -157,6 +158,6 @@ def test_chamfer_gradient_matches_dense_min():
     assert torch.allclose(L.chamfer_squared(x, y), dense.detach(), atol=1e-5)
     assert torch.allclose(g_fast, x.grad, atol=1e-5)
     # chunking over the batch gives the same matches
-    a = L._nearest_indices(x, y, max_elements=1)
-    b = L._nearest_indices(x, y)
+    a = nearest_indices(x, y, max_elements=1)
+    b = nearest_indices(x, y)
     assert all(torch.equal(p, q) for p, q in zip(a, b))

@@ -1,0 +1,101 @@
+"""Do the handles follow the geometry? Two checks of the handle side of the latent space.
+
+- Extent fit (canonical handles, or the handles an encoder reports): along an axis a, the handle whose
+  mean |coordinate a| over the shapes is largest (a wing tip along x, the nose or the tail along y) is
+  regressed against each shape's half extent along a (max |coordinate a| of its surface points, the
+  bounding box: shapes are centred in x and y). A handle at the tip of every shape gives correlation 1
+  and slope 1; handles that sit near the mean shape whatever the shape give slope ~0.
+- Handle-encoder response (the frozen f_H on exact signed distances at the editor's fixed positions):
+  a shape translated by t should move every handle by t (`translation_response` = mean_j <dh_j, t> /
+  ||t||^2 over the three axes), and a shape stretched by 1 + s along x about the mirror plane x = 0
+  should move the two outermost handles by s times their |x| (`stretch_response` = mean of
+  d|x_j| / (s |x_j|)). Stretched shapes are meshed (marching cubes of the exact SDF), scaled and
+  measured again with the mesh signed distance; the unstretched one goes through the same meshing, so
+  the meshing error cancels. Shapes whose stretched half extent would leave the sampling box are skipped.
+"""
+
+from __future__ import annotations
+
+from typing import Callable, Sequence
+
+import numpy as np
+
+AXES = "xyz"
+
+
+def extent_fit(handles: np.ndarray, surface_points: Sequence[np.ndarray], axis: int = 0) -> dict:
+    """handles `(n, k, 3)`, one `(M_i, 3)` surface cloud per shape -> the fit of the outermost handle.
+
+    Returns dict(handle: index, correlation, slope, intercept, n, extent_min, extent_max).
+    """
+    h = np.asarray(handles, dtype=np.float64)
+    if h.ndim != 3 or h.shape[2] != 3 or len(h) != len(surface_points):
+        raise ValueError(f"extent_fit: expected handles (n, k, 3) and n surface clouds, got {h.shape} and {len(surface_points)}")
+    if len(h) < 3:
+        raise ValueError(f"extent_fit needs at least 3 shapes, got {len(h)}")
+    coord = np.abs(h[:, :, axis])  # (n, k)
+    j = int(coord.mean(axis=0).argmax())
+    extent = np.array([np.abs(np.asarray(p, dtype=np.float64)[:, axis]).max() for p in surface_points])
+    x, y = extent, coord[:, j]
+    slope, intercept = np.polyfit(x, y, 1) if np.ptp(x) > 0 else (float("nan"), float("nan"))
+    corr = float(np.corrcoef(x, y)[0, 1]) if np.std(x) > 0 and np.std(y) > 0 else float("nan")
+    return {"handle": j, "correlation": corr, "slope": float(slope), "intercept": float(intercept), "n": int(len(h)),
+            "extent_min": float(x.min()), "extent_max": float(x.max())}
+
+
+def extent_metrics(prefix: str, handles: np.ndarray, surface_points: Sequence[np.ndarray], axes: str = "xy") -> dict:
+    """`extent_fit` along each named axis, flattened to `{prefix}_{axis}_correlation` / `_slope` / `_handle`."""
+    out = {}
+    for name in axes:
+        fit = extent_fit(handles, surface_points, AXES.index(name))
+        out.update({f"{prefix}_{name}_correlation": fit["correlation"], f"{prefix}_{name}_slope": fit["slope"],
+                    f"{prefix}_{name}_handle": fit["handle"]})
+    return out
+
+
+def _cloud(positions: np.ndarray, sdf: np.ndarray) -> np.ndarray:
+    return np.concatenate([positions, np.asarray(sdf, dtype=np.float32)[:, None]], axis=1)
+
+
+def handle_encoder_response(editor, signed_distance_of: Callable[[str], Callable[[np.ndarray], np.ndarray]],
+                            ids: Sequence[str], translation: float = 0.08, stretch: float = 0.15,
+                            mesh_resolution: int = 96, bound: float = 1.1) -> dict:
+    """Translation and stretch responses of the editor's handle encoder (see the module docstring).
+
+    signed_distance_of(shape_id) -> an exact SDF callable `(N, 3) -> (N,)` of the ground-truth shape.
+    """
+    from geometry.marching_cubes import extract_mesh
+    from geometry.mesh_sdf import mesh_signed_distance
+
+    if translation <= 0 or stretch <= 0:
+        raise ValueError(f"translation and stretch must be > 0, got {translation}, {stretch}")
+    pos = np.asarray(editor.encode_positions, dtype=np.float64)
+    trans, stretched, skipped = [], [], 0
+    for shape_id in ids:
+        sdf = signed_distance_of(shape_id)
+        clouds = [_cloud(pos, sdf(pos))]
+        shifts = translation * np.eye(3)
+        clouds += [_cloud(pos, sdf(pos - t)) for t in shifts]
+        mesh = extract_mesh(lambda p: np.asarray(sdf(p), dtype=np.float32), resolution=int(mesh_resolution), bound=bound)
+        v, f = np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces)
+        fits = len(f) > 0 and np.abs(v[:, 0]).max() * (1.0 + stretch) < bound
+        if fits:
+            clouds.append(_cloud(pos, mesh_signed_distance(v, f, pos)))
+            clouds.append(_cloud(pos, mesh_signed_distance(v * np.array([1.0 + stretch, 1.0, 1.0]), f, pos)))
+        latents = editor.encode_many(clouds)
+        h = [lat.handles.numpy().astype(np.float64) for lat in latents]
+        trans += [float(((h[1 + a] - h[0]) @ shifts[a]).mean() / translation**2) for a in range(3)]
+        if fits:
+            h_mesh, h_long = h[4], h[5]
+            outer = np.argsort(-np.abs(h_mesh[:, 0]))[:2]
+            stretched += [float((np.abs(h_long[j, 0]) - np.abs(h_mesh[j, 0])) / (stretch * np.abs(h_mesh[j, 0]))) for j in outer]
+        else:
+            skipped += 1
+    return {
+        "encoder_translation_response": float(np.median(trans)) if trans else float("nan"),
+        "encoder_stretch_response": float(np.median(stretched)) if stretched else float("nan"),
+        "encoder_response_shapes": len(list(ids)),
+        "encoder_stretch_skipped": skipped,
+        "encoder_response_params": {"translation": float(translation), "stretch": float(stretch),
+                                    "mesh_resolution": int(mesh_resolution), "statistic": "median"},
+    }
