@@ -1,6 +1,8 @@
-"""Training throughput of the autoencoder stage (StyleAutoencoderModule), cpu and paper presets, fp32 and bf16.
+"""Training throughput of the autoencoder stage (StyleAutoencoderModule), cpu and paper presets, fp32 and bf16:
+the plain decoder path (the reference) and the fused one side by side, the counted FLOP rate against the
+same run's measured bf16 matmul rate, and (--profile) the time of each part of a cpu-preset bf16 step.
 
-    python bench/bench_training.py [--batch 16] [--uniform 4096] [--near 4096] [--steps 8] [--paper-steps 2] [--quick]
+    python bench/bench_training.py [--batch 16] [--uniform 2048] [--near 2048] [--steps 8] [--paper-steps 1] [--quick]
 
 One step = ``compute_losses(batch)`` (every active loss of the preset: L_rec, L_d, L_ind, L_spen,
 L_rpen) + ``backward`` + the module's own AdamW(AMSGrad) ``step``, outside Lightning (no logging,
@@ -11,7 +13,13 @@ at one shared random subset of positions (as the datamodule does) and ``near`` p
 shapes/s = batch / step time; points/s counts the SDF samples of the batch (batch x (uniform +
 near)); the L_ind decode/re-encode runs on top (ind_points per pair, all uniform points when None).
 Step times are the median of the measured steps after a warm-up step; the process CPU time per step
-is printed too (on a shared machine wall time includes waiting for the cores).
+is printed too (on a shared machine wall time includes waiting for the cores). The allocator is tuned as
+the `shape-edit` CLI tunes it (large arrays stay on the heap instead of fresh mmaps).
+
+Counted FLOP = 2 x the multiply-adds of the per-point layers (decoder on the L_rec and L_ind points, the
+PointNet layers of every encoder pass), x 3 where gradients flow (forward, input and weight gradients;
+x 2 for the frozen handle encoder's L_ind pass, which needs input gradients only), latent columns and
+the per-shape heads excluded.
 """
 
 from __future__ import annotations
@@ -23,10 +31,12 @@ import time
 import numpy as np
 import torch
 
-from common import ResultTable, median, print_header
+from common import ResultTable, measured_matmul_gflops, median, print_header, time_all
 from datamodules.procedural import make_shape
 from geometry.sampling import near_surface_positions, uniform_positions
-from lightning_modules.config import PRESETS
+from experiments.cli import tune_allocator
+from lightning_modules.components.decoder import SDFDecoder
+from lightning_modules.config import PRESETS, network_config
 from lightning_modules.style_autoencoder_module import StyleAutoencoderModule
 
 
@@ -49,7 +59,24 @@ def optimizer_of(module: StyleAutoencoderModule) -> torch.optim.Optimizer:
     return conf["optimizer"] if isinstance(conf, dict) else conf
 
 
-def bench(preset: str, batch: dict, bf16: bool, steps: int, warmup: int) -> dict:
+def counted_gflop(preset: str, batch: int, n_uniform: int, n_near: int) -> float:
+    """Counted GFLOP of one training step (see the module docstring)."""
+    cfg = PRESETS[preset]
+    net = network_config(cfg["network"])
+    w, depth, skips = net.decoder_width, net.decoder_depth, set(net.decoder_skip_layers)
+    decoder = 3 * w + sum(w * w + (3 * w if i in skips else 0) for i in range(1, depth)) + w  # per point
+    widths = [4] + list(net.embed_widths)
+    pointnet = sum(a * b for a, b in zip(widths[:-1], widths[1:]))
+    ind = cfg["losses"].get("ind_points") or n_uniform
+    pairs = batch - 1
+    macs = (decoder * 3 * (batch * (n_uniform + n_near) + 2 * pairs * ind)  # L_rec and L_ind decodes
+            + pointnet * (3 * batch * n_uniform + batch * n_uniform)  # f_S trained, f_H forward only
+            + pointnet * (3 * pairs * ind + 2 * pairs * ind))  # L_ind re-encodes: f_S trained, f_H input grads
+    return 2.0 * macs / 1e9
+
+
+def bench(preset: str, batch: dict, bf16: bool, steps: int, warmup: int, fused: bool = True) -> dict:
+    SDFDecoder.fused_training = fused
     torch.manual_seed(0)
     cfg = PRESETS[preset]
     module = StyleAutoencoderModule(network=cfg["network"], losses=cfg["losses"], optim=cfg["autoencoder"]["optim"])
@@ -67,42 +94,121 @@ def bench(preset: str, batch: dict, bf16: bool, steps: int, warmup: int) -> dict
             walls.append(time.perf_counter() - w0)
             cpus.append(time.process_time() - c0)
         losses.append(float(total.detach()))
+    SDFDecoder.fused_training = True
     return {"wall": median(walls), "wall_best": min(walls), "cpu": median(cpus), "loss_first": losses[0],
             "loss_last": losses[-1], "ind_points": cfg["losses"].get("ind_points")}
+
+
+def profile_parts(preset: str, batch: dict, bf16: bool, repeats: int = 3) -> dict[str, float]:
+    """Wall seconds of each part of one step, each run alone (forward + backward where it trains).
+
+    encoders: f_H forward (frozen, no grad) + f_S/f_R forward and backward on the batch; decoder (L_rec):
+    the decoder forward and backward on uniform + near points; L_ind: the swapped decodes and both
+    re-encodes, forward and backward; L_d and penalties: the cheap terms; optimizer: the AdamW step;
+    step: the whole step as `bench` runs it. The parts overlap the step only approximately (each is
+    timed with its own backward), so they are shares, not a partition.
+    """
+    torch.manual_seed(0)
+    cfg = PRESETS[preset]
+    module = StyleAutoencoderModule(network=cfg["network"], losses=cfg["losses"], optim=cfg["autoencoder"]["optim"])
+    module.train()
+    opt = optimizer_of(module)
+    uniform, near = batch["uniform"], batch["near"]
+    ctx = lambda: torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16)  # noqa: E731
+
+    def encoders():
+        with ctx():
+            with torch.no_grad():
+                module.handle_encoder(uniform)
+            style, residual = module.style_encoder(uniform)
+        (style.float().sum() + residual.float().sum()).backward()
+
+    with torch.no_grad(), ctx():
+        handles = module.handle_encoder(uniform)
+    style_fixed = module.style_encoder(uniform)[0].detach()
+
+    def decoder():
+        xyz = torch.cat([uniform[..., :3], near[..., :3]], dim=1)
+        with ctx():
+            pred = module.decode(handles, style_fixed.requires_grad_(), xyz)
+        pred.float().square().mean().backward()
+
+    def independence():
+        with ctx():
+            loss = module._independence(uniform, handles, style_fixed.requires_grad_())
+        loss.backward()
+
+    def cheap_terms():
+        from lightning_modules.losses import distance_loss, input_distance, output_distance, successive_pairs, vector_penalty
+        s = style_fixed.clone().requires_grad_()
+        d_in = input_distance(*successive_pairs(uniform[..., 3]))
+        d_out = output_distance(*successive_pairs(s), *successive_pairs(handles), module.handle_weights)
+        (distance_loss(d_in, d_out) + vector_penalty(s)).backward()
+
+    def step():
+        opt.zero_grad(set_to_none=True)
+        with ctx():
+            total, _, _ = module.compute_losses(batch)
+        total.backward()
+        opt.step()
+
+    step()  # gradients exist for the optimizer timing
+
+    def optimizer():
+        opt.step()
+
+    parts = {"encoders": encoders, "decoder (L_rec)": decoder, "L_ind": independence, "L_d and penalties": cheap_terms,
+             "optimizer": optimizer, "step": step}
+    return {name: median(time_all(fn, repeats=repeats, warmup=1)) for name, fn in parts.items()}
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--batch", type=int, default=16)
-    parser.add_argument("--uniform", type=int, default=4096)
-    parser.add_argument("--near", type=int, default=4096)
+    parser.add_argument("--uniform", type=int, default=2048, help="uniform samples per shape (cpu preset: 2048)")
+    parser.add_argument("--near", type=int, default=2048, help="near-surface samples per shape (cpu preset: 2048)")
     parser.add_argument("--steps", type=int, default=8, help="measured steps, cpu preset")
-    parser.add_argument("--paper-steps", type=int, default=2, help="measured steps, paper preset")
+    parser.add_argument("--paper-steps", type=int, default=1, help="measured steps, paper preset")
     parser.add_argument("--presets", default="cpu,paper")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--quick", action="store_true", help="batch 4, 1024 + 1024 points, 3 / 1 steps")
+    parser.add_argument("--profile", action="store_true", help="also time each part of a cpu-preset bf16 step")
     args = parser.parse_args()
     if args.quick:
         args.batch, args.uniform, args.near, args.steps, args.paper_steps = 4, 1024, 1024, 3, 1
+    tune_allocator()
     print_header("bench_training: autoencoder stage (compute_losses + backward + AdamW step)", args.threads)
     batch = make_batch(args.batch, args.uniform, args.near)
     points = args.batch * (args.uniform + args.near)
     print(f"batch: {args.batch} shapes x ({args.uniform} uniform + {args.near} near) = {points:,} SDF samples")
+    bf16_rate, _ = measured_matmul_gflops(torch.bfloat16)
+    fp32_rate, _ = measured_matmul_gflops(torch.float32)
+    print(f"measured 4096^3 matmul: bf16 {bf16_rate:.0f} GFLOP/s, fp32 {fp32_rate:.0f} GFLOP/s")
     table = ResultTable("autoencoder training throughput")
     for preset in args.presets.split(","):
         steps = args.steps if preset != "paper" else args.paper_steps
+        flop = counted_gflop(preset, args.batch, args.uniform, args.near)
         for bf16 in (False, True):
             mode = "bf16-autocast" if bf16 else "fp32"
-            r = bench(preset, batch, bf16, steps, warmup=1)
-            shapes_s, points_s = args.batch / r["wall"], points / r["wall"]
-            rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
-            print(f"  {preset:5s} {mode:13s}: {r['wall']:.3f} s/step (best {r['wall_best']:.3f}, CPU {r['cpu']:.3f} s/step "
-                  f"over {steps} steps), {shapes_s:.2f} shapes/s, {points_s:,.0f} points/s, loss {r['loss_first']:.3f} -> "
-                  f"{r['loss_last']:.3f}, L_ind points/pair {r['ind_points'] or args.uniform}, peak RSS {rss:.1f} GiB",
-                  flush=True)
-            table.add(f"{preset} {mode} step time", f"{r['wall']:.3f} s (CPU {r['cpu']:.3f} s)")
-            table.add(f"{preset} {mode} shapes/s", f"{shapes_s:.2f}")
-            table.add(f"{preset} {mode} points/s", f"{points_s:,.0f}")
+            rate = bf16_rate if bf16 else fp32_rate
+            runs = {name: bench(preset, batch, bf16, steps, warmup=1, fused=name == "fused") for name in ("plain", "fused")}
+            for name, r in runs.items():
+                rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
+                print(f"  {preset:5s} {mode:13s} {name:5s}: {r['wall']:.3f} s/step (best {r['wall_best']:.3f}, CPU {r['cpu']:.3f} "
+                      f"s/step over {steps} steps), {1 / r['wall']:.2f} steps/s, {points / r['wall']:,.0f} points/s, "
+                      f"{flop / r['wall']:.0f} counted GFLOP/s = {flop / r['wall'] / rate:.0%} of the {mode[:4]} matmul rate, "
+                      f"loss {r['loss_first']:.3f} -> {r['loss_last']:.3f}, L_ind points/pair {r['ind_points'] or args.uniform}, "
+                      f"peak RSS {rss:.1f} GiB", flush=True)
+            plain, fused = runs["plain"]["wall"], runs["fused"]["wall"]
+            table.add(f"{preset} {mode} steps/s plain -> fused", f"{1 / plain:.2f} -> {1 / fused:.2f} ({plain / fused:.2f}x)",
+                      "2x" if bf16 and preset == "cpu" else "", plain / fused >= 2 if bf16 and preset == "cpu" else None)
+            table.add(f"{preset} {mode} counted FLOP rate / matmul rate (fused)", f"{flop / fused / rate:.0%} ({flop:.1f} GFLOP/step)",
+                      ">= 50%" if bf16 and preset == "cpu" else "", flop / fused / rate >= 0.5 if bf16 and preset == "cpu" else None)
+    if args.profile:
+        parts = profile_parts("cpu", batch, bf16=True)
+        print("cpu preset bf16 step, parts timed alone (s):")
+        for name, seconds in parts.items():
+            table.add(f"cpu bf16 part: {name}", f"{seconds:.4f} s ({seconds / parts['step']:.0%} of the step)")
     table.print()
 
 

@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from typing import Optional
 
-__all__ = ["DataConfig", "SOURCES", "UP_AXES", "SIGN_TYPES"]
+__all__ = ["AugmentConfig", "DataConfig", "SOURCES", "UP_AXES", "SIGN_TYPES"]
 
 SOURCES = ("procedural", "mesh_folder")
 UP_AXES = ("auto", "z", "y", "x")
@@ -92,4 +92,42 @@ class DataConfig:
             )
         if self.source == "mesh_folder" and not self.root:
             raise ValueError("data.root must name a mesh folder when data.source='mesh_folder'")
+        return self
+
+
+@dataclass
+class AugmentConfig:
+    """Geometric augmentation of the handle encoder's training batches (`datamodules.augment`); 0 turns one off.
+
+    Fields:
+        translation: per-axis translation U[-t, t] of the cloud and its handles.
+        scale: per-axis scaling by U[1 - s, 1 + s] about the origin.
+        blend: handle warp moving each item's handles U[0, b] of the way toward the next item's.
+        sigma: width of the warps' blend weights (normalised units).
+        perturb: every handle moved on its own by U[-p, p]^3 (the cloud warped alike).
+        perturb_fraction: share of the items perturbed.
+        off_manifold_keep: share of a perturbation outside the collection's principal handle subspace the
+            target keeps (1: the encoder reads every perturbation faithfully; less: it learns to pull
+            implausible edits back toward the manifold, the re-projection that propagates edits).
+        subspace_variance: variance share of the collection's handle sets that subspace holds.
+        sdf_noise: noise U[-a, a] added to the input distances (targets unchanged: a denoising encoder).
+    """
+
+    translation: float = 0.0
+    scale: float = 0.0
+    blend: float = 0.0
+    sigma: float = 0.3
+    perturb: float = 0.0
+    perturb_fraction: float = 0.5
+    off_manifold_keep: float = 1.0
+    subspace_variance: float = 0.99
+    sdf_noise: float = 0.0
+
+    def validate(self) -> "AugmentConfig":
+        """Raise ValueError naming the bad values; returns self."""
+        if (min(self.translation, self.scale, self.blend, self.perturb, self.sdf_noise) < 0 or self.scale >= 1
+                or self.sigma <= 0 or not 0 <= self.perturb_fraction <= 1 or not 0 <= self.off_manifold_keep <= 1
+                or not 0 < self.subspace_variance <= 1):
+            raise ValueError(f"augment config: amounts >= 0, scale < 1, sigma > 0, fractions in [0, 1] and "
+                             f"subspace_variance in (0, 1] needed, got {asdict(self)}")
         return self

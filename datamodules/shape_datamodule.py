@@ -21,8 +21,9 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset
 
+from datamodules.augment import HandleAugmentation, principal_projection
 from datamodules.cache import PreparedCollection, open_collection
-from datamodules.config import DataConfig
+from datamodules.config import AugmentConfig, DataConfig
 
 __all__ = ["ShapeDataModule", "ShapeDataset", "split_indices", "load_collection_arrays"]
 
@@ -142,6 +143,8 @@ class UniformSubsetCollate:
     """Stacks items and adds ``uniform`` (B, Nu, 4): one subset of the shared positions for the whole batch.
 
     ``fixed`` (Nu,) indices give the same subset for every batch (val/test); None draws a fresh one.
+    ``augment`` (training batches with handles): replaces every item by an augmented shape sampled at the
+    same subset, and its handles by the augmented targets.
     """
 
     def __init__(
@@ -150,11 +153,13 @@ class UniformSubsetCollate:
         uniform_sdf: torch.Tensor,
         per_item: int,
         fixed: torch.Tensor | None = None,
+        augment: HandleAugmentation | None = None,
     ) -> None:
         self.positions = uniform_positions
         self.sdf = uniform_sdf
         self.per_item = int(per_item)
         self.fixed = fixed
+        self.augment = augment
 
     def __call__(self, items: list[dict[str, torch.Tensor]]) -> dict[str, torch.Tensor]:
         batch = {key: torch.stack([item[key] for item in items]) for key in items[0]}
@@ -162,6 +167,8 @@ class UniformSubsetCollate:
         xyz = self.positions[subset]  # (Nu, 3)
         sdf = self.sdf[batch["index"]][:, subset]  # (B, Nu)
         batch["uniform"] = torch.cat([xyz.expand(len(items), -1, -1), sdf[..., None]], dim=-1)
+        if self.augment is not None and "handles" in batch:
+            batch["uniform"], batch["handles"] = self.augment(batch["index"], subset, batch["handles"])
         return batch
 
 
@@ -178,6 +185,8 @@ class ShapeDataModule(L.LightningDataModule):
         eval_seed: seeds the fixed val/test/predict subsets.
         drop_last: drop the last incomplete training batch; None = when the split has at least one full batch
             (pairwise losses need batches of 2 or more).
+        augment: AugmentConfig fields (plain dict) of the handle encoder's geometric augmentation of training
+            batches (needs handles_path; `datamodules.augment`); None: none.
     """
 
     def __init__(
@@ -194,6 +203,7 @@ class ShapeDataModule(L.LightningDataModule):
         handles_path: str | None = None,
         eval_seed: int = 0,
         drop_last: bool | None = None,
+        augment: dict | None = None,
     ) -> None:
         super().__init__()
         self.save_hyperparameters()  # plain values only: logged with the run, stored in checkpoints
@@ -211,6 +221,8 @@ class ShapeDataModule(L.LightningDataModule):
         self.handles_path = handles_path
         self.eval_seed = int(eval_seed)
         self.drop_last = drop_last
+        self.augment_cfg = AugmentConfig(**augment).validate() if augment else None
+        self.augmentation: HandleAugmentation | None = None
         self.collection: PreparedCollection | None = None
         self.data: dict[str, torch.Tensor] = {}
         self.handles: torch.Tensor | None = None
@@ -229,6 +241,7 @@ class ShapeDataModule(L.LightningDataModule):
         batch_size: int,
         handles_path: str | None = None,
         num_workers: int = 0,
+        augment: dict | None = None,
     ) -> "ShapeDataModule":
         """A datamodule with the split and per-item sizes of a DataConfig."""
         return cls(
@@ -242,6 +255,7 @@ class ShapeDataModule(L.LightningDataModule):
             split_seed=cfg.split_seed,
             num_workers=num_workers,
             handles_path=handles_path,
+            augment=augment,
         )
 
     @property
@@ -289,6 +303,10 @@ class ShapeDataModule(L.LightningDataModule):
         self.test_ids = [collection.shape_ids[i] for i in test]
         generator = torch.Generator().manual_seed(self.eval_seed)
         self._fixed_uniform = torch.randperm(n_uniform, generator=generator)[: self.uniform_per_item]
+        if self.augment_cfg is not None and self.handles is not None:
+            projection = principal_projection(self.handles[train], self.augment_cfg.subspace_variance)
+            augmentation = HandleAugmentation(self.augment_cfg, self.data["uniform_positions"], self.data["uniform_sdf"], projection)
+            self.augmentation = augmentation if augmentation.active else None
         self.collection = collection
 
     @staticmethod
@@ -328,6 +346,7 @@ class ShapeDataModule(L.LightningDataModule):
             self.data["uniform_sdf"],
             self.uniform_per_item,
             fixed=None if train else self._fixed_uniform,
+            augment=self.augmentation if train else None,
         )
         drop_last = self.drop_last if self.drop_last is not None else len(indices) >= self.batch_size
         return DataLoader(

@@ -18,7 +18,7 @@ import sys
 from pathlib import Path
 
 
-def _tune_allocator() -> None:
+def tune_allocator() -> None:
     """Keep freed memory in glibc's heap instead of returning it to the OS.
 
     Training allocates and frees the same large activation tensors every step; with glibc's defaults each
@@ -37,7 +37,7 @@ def _tune_allocator() -> None:
 
 
 def _setup_environment() -> None:
-    _tune_allocator()
+    tune_allocator()
     # Offline by default: no account or network needed; `wandb sync` uploads later.
     os.environ.setdefault("WANDB_MODE", "offline")
     os.environ.setdefault("WANDB_SILENT", "true")

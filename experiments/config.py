@@ -14,8 +14,8 @@ from typing import Any, Optional
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import ConfigKeyError, OmegaConfBaseException, ValidationError
 
-from datamodules.config import DataConfig
-from lightning_modules.config import AugmentConfig, LossConfig, NetworkConfig, OptimConfig
+from datamodules.config import AugmentConfig, DataConfig
+from lightning_modules.config import LossConfig, NetworkConfig, OptimConfig
 
 
 @dataclass
@@ -41,9 +41,10 @@ class HandleEncoderStageConfig(StageConfig):
 class HandlesConfig:
     """How stage 3 places the canonical handles on every shape."""
 
+    mirror_tolerance: Optional[float] = None  # take handles in mirror pairs about x = 0 when the mean shape is symmetric to within this distance (None: plain farthest point sampling, the paper)
     placement: str = "decoded"  # "decoded": the canonicalizer's output points (paper); "surface": those clouds refined onto each shape's surface, the handles snapped to it
     refine_steps: int = 60  # "surface": Adam steps fitting each decoded cloud to its surface
-    refine_smoothness: float = 1.0  # "surface": weight of the displacement's graph Laplacian (keeps the correspondence)
+    refine_smoothness: float = 3.0  # "surface": weight of the displacement's graph Laplacian (keeps the correspondence)
     refine_surface_points: int = 1024  # "surface": surface points per shape the clouds are fitted to
 
 

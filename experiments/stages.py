@@ -23,8 +23,9 @@ def _data_config(ctx: RunContext):
     return OmegaConf.to_object(ctx.cfg.data)
 
 
-def make_datamodule(ctx: RunContext, stage: str, handles_path: Optional[Path] = None):
-    """The ShapeDataModule for one training stage (batch size from that stage's config).
+def make_datamodule(ctx: RunContext, stage: str, handles_path: Optional[Path] = None, augment: Optional[dict] = None):
+    """The ShapeDataModule for one training stage (batch size from that stage's config; `augment`: the
+    handle encoder's AugmentConfig fields).
 
     Cache files that fail their checksum are rebuilt first (same bytes, so earlier stages stay valid)."""
     from datamodules.shape_datamodule import ShapeDataModule
@@ -37,7 +38,7 @@ def make_datamodule(ctx: RunContext, stage: str, handles_path: Optional[Path] = 
         prepare_collection(_data_config(ctx), progress=False)
     return ShapeDataModule.from_config(_data_config(ctx), collection_root=str(ctx.collection.root),
                                        batch_size=int(ctx.cfg[stage].batch_size),
-                                       handles_path=str(handles_path) if handles_path else None)
+                                       handles_path=str(handles_path) if handles_path else None, augment=augment)
 
 
 def make_loggers(ctx: RunContext, stage: str) -> list:
@@ -239,7 +240,8 @@ def run_handles(ctx: RunContext) -> dict:
         module = CanonicalizerModule.load_from_checkpoint(ctx.stage_dir("canonicalizer") / "canonicalizer.ckpt",
                                                           map_location="cpu")
         decoded = decode_canonical_clouds(module, collection, int(ctx.cfg.data.surface_per_item))
-        indices, handles, mean_shape = canonical_handles(decoded, k)
+        tolerance = ctx.cfg.handles.mirror_tolerance
+        indices, handles, mean_shape = canonical_handles(decoded, k, mirror_tolerance=float(tolerance) if tolerance else None)
         if ctx.cfg.handles.placement == "surface":
             from geometry.registration import refine_correspondences, snap_to_surface
 
@@ -264,9 +266,9 @@ def run_handle_encoder(ctx: RunContext) -> dict:
     from lightning_modules.handle_encoder_module import HandleEncoderModule
 
     seed_stage(ctx)
-    module = HandleEncoderModule(network=section(ctx.cfg, "network"), optim=section(ctx.cfg, "handle_encoder.optim"),
-                                 augment=section(ctx.cfg, "handle_encoder.augment"))
-    dm = make_datamodule(ctx, "handle_encoder", handles_path=ctx.stage_dir("handles") / "handles.npz")
+    module = HandleEncoderModule(network=section(ctx.cfg, "network"), optim=section(ctx.cfg, "handle_encoder.optim"))
+    dm = make_datamodule(ctx, "handle_encoder", handles_path=ctx.stage_dir("handles") / "handles.npz",
+                         augment=section(ctx.cfg, "handle_encoder.augment"))
     return fit_stage(ctx, "handle_encoder", module, dm)
 
 

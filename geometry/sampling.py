@@ -68,6 +68,59 @@ def farthest_point_sampling(points: np.ndarray, k: int, start_index: int = 0) ->
     return chosen
 
 
+def mirror_partners(points: np.ndarray, tolerance: float) -> np.ndarray | None:
+    """For a cloud symmetric about the plane x = 0: each point's partner index (the point nearest to its
+    mirror image; itself for points within ``tolerance`` of the plane), or None when some mirror image
+    has no point within ``tolerance`` (the cloud is not symmetric). points (N, 3) -> (N,) int64 or None."""
+    from scipy.spatial import cKDTree
+
+    pts = _points(points, "points")
+    dist, partner = cKDTree(pts).query(pts * np.array([-1.0, 1.0, 1.0]))
+    if float(dist.max()) > tolerance:
+        return None
+    partner = np.asarray(partner, dtype=np.int64)
+    on_plane = np.abs(pts[:, 0]) <= tolerance
+    partner[on_plane] = np.nonzero(on_plane)[0]
+    return partner
+
+
+def symmetric_farthest_point_sampling(points: np.ndarray, k: int, partners: np.ndarray, start_index: int = 0) -> np.ndarray:
+    """Farthest-point sampling that takes points together with their mirror partners.
+
+    Like :func:`farthest_point_sampling`, but a chosen point whose partner (``partners``, from
+    :func:`mirror_partners`) is another point brings the partner in too, so the k indices form mirror
+    pairs and points on the mirror plane (their own partner). When one index is left and the farthest
+    point is half of a pair, the farthest point on the plane is taken instead (or the pair is cut).
+    Returns (k,) int64 indices.
+    """
+    pts = _points(points, "points")
+    n = pts.shape[0]
+    k = _count(k, "k")
+    partners = np.asarray(partners, dtype=np.int64)
+    if k > n or partners.shape != (n,):
+        raise ValueError(f"k={k} must not exceed N={n} and partners must have shape ({n},), got {partners.shape}")
+    chosen: list[int] = []
+    nearest = np.full(n, np.inf)
+
+    def take(i: int) -> None:
+        chosen.append(i)
+        np.minimum(nearest, np.sum((pts - pts[i]) ** 2, axis=1), out=nearest)
+        nearest[i] = -1.0
+
+    nxt = int(start_index)
+    while len(chosen) < k:
+        if len(chosen):
+            nxt = int(np.argmax(nearest))
+            if partners[nxt] != nxt and len(chosen) == k - 1:
+                on_plane = np.nonzero((partners == np.arange(n)) & (nearest >= 0))[0]
+                if len(on_plane):
+                    nxt = int(on_plane[np.argmax(nearest[on_plane])])
+        take(nxt)
+        if partners[nxt] != nxt and len(chosen) < k and nearest[partners[nxt]] >= 0:
+            take(int(partners[nxt]))
+    return np.asarray(chosen, dtype=np.int64)
+
+
 def sample_mesh_surface(
     mesh: trimesh.Trimesh, n: int, seed: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -89,6 +89,11 @@ class LossConfig:
             count its targets are encoded from; fewer is a cost knob that leaves a floor under L_ind,
             PointNet's max pool depends on the count).
         handle_weight_init: initial value of the learned per-handle weights w_k of D_output.
+        input_noise: training only: the encoders read the uniform samples with U[-a, a] noise on the
+            distances while every loss uses the clean ones (a denoising autoencoder; 0: the paper).
+        warmup_steps: training steps with L_ind and L_d off (not computed) before they ramp in, so the
+            decoder first learns to reconstruct (0: from the start, the paper).
+        ramp_steps: steps over which lambda_ind and lambda_d then rise linearly to their values.
     """
 
     lambda_rec: float = 100.0
@@ -103,23 +108,9 @@ class LossConfig:
     clamp: Optional[float] = None
     ind_points: Optional[int] = None
     handle_weight_init: float = 1.0
-
-
-@dataclass
-class AugmentConfig:
-    """Geometric augmentation of the handle encoder's batches (`lightning_modules.augment`); 0 turns one off.
-
-    Fields:
-        translation: per-axis translation U[-t, t] of the cloud and its handles.
-        scale: per-axis scaling by U[1 - s, 1 + s] about the origin.
-        blend: handle warp moving each item's handles U[0, b] of the way toward the next item's.
-        sigma: width of that warp's blend weights (normalised units).
-    """
-
-    translation: float = 0.0
-    scale: float = 0.0
-    blend: float = 0.0
-    sigma: float = 0.3
+    input_noise: float = 0.0
+    warmup_steps: int = 0
+    ramp_steps: int = 0
 
 
 @dataclass
@@ -177,19 +168,14 @@ def network_config(values: dict | NetworkConfig | None) -> NetworkConfig:
     return cfg
 
 
-def augment_config(values: dict | AugmentConfig | None) -> AugmentConfig:
-    """AugmentConfig from a plain dict (missing keys take the defaults)."""
-    cfg = values if isinstance(values, AugmentConfig) else _dataclass_from_dict(AugmentConfig, values, "augment config")
-    if min(cfg.translation, cfg.scale, cfg.blend) < 0 or cfg.scale >= 1 or cfg.sigma <= 0:
-        raise ValueError(f"augment config: translation, blend >= 0, 0 <= scale < 1, sigma > 0 needed, got {asdict(cfg)}")
-    return cfg
-
-
 def loss_config(values: dict | LossConfig | None) -> LossConfig:
     """LossConfig from a plain dict (missing keys take the defaults)."""
     cfg = values if isinstance(values, LossConfig) else _dataclass_from_dict(LossConfig, values, "loss config")
     if cfg.clamp is not None and cfg.clamp <= 0:
         raise ValueError(f"loss config: clamp must be > 0 or None, got {cfg.clamp}")
+    if cfg.input_noise < 0 or cfg.warmup_steps < 0 or cfg.ramp_steps < 0:
+        raise ValueError(f"loss config: input_noise, warmup_steps and ramp_steps must be >= 0, got "
+                         f"{cfg.input_noise}, {cfg.warmup_steps}, {cfg.ramp_steps}")
     if cfg.ind_points is not None and cfg.ind_points <= 0:
         raise ValueError(f"loss config: ind_points must be > 0 or None, got {cfg.ind_points}")
     return cfg

@@ -8,26 +8,25 @@ from torchmetrics import MeanMetric
 
 from lightning_modules.canonicalizer_module import SPLITS, configure_adamw
 from lightning_modules.components.encoders import HandleEncoderNet
-from lightning_modules.augment import augment_handle_batch
-from lightning_modules.config import augment_config, network_config, optim_config
+from lightning_modules.config import network_config, optim_config
 from lightning_modules.losses import handle_l2
 
 
 class HandleEncoderModule(L.LightningModule):
     """PointNet on 4D SDF samples -> k handles.
 
-    Args: `network` (NetworkConfig fields as a plain dict), `optim` (OptimConfig fields), `augment`
-    (AugmentConfig fields: training batches are translated, stretched and warped with their handles).
+    Args: `network` (NetworkConfig fields as a plain dict), `optim` (OptimConfig fields). Geometric
+    augmentation of the training batches happens in the datamodule (`datamodules.augment`).
     Batch keys: `uniform (B, N, 4)`, `handles (B, k, 3)`. The loss is the mean squared Euclidean distance
     per handle (`{split}/loss`); `{split}/handle_l2` is the mean Euclidean distance per handle (MeanMetric).
     The weights live in `self.net` (the stage-5 module loads the `net.*` entries of this checkpoint).
     """
 
-    def __init__(self, network: dict | None = None, optim: dict | None = None, augment: dict | None = None) -> None:
+    def __init__(self, network: dict | None = None, optim: dict | None = None) -> None:
         super().__init__()
-        net_cfg, opt_cfg, aug_cfg = network_config(network), optim_config(optim), augment_config(augment)
-        self.save_hyperparameters({"network": asdict(net_cfg), "optim": asdict(opt_cfg), "augment": asdict(aug_cfg)})
-        self.net_cfg, self.optim_cfg, self.augment_cfg = net_cfg, opt_cfg, aug_cfg
+        net_cfg, opt_cfg = network_config(network), optim_config(optim)
+        self.save_hyperparameters({"network": asdict(net_cfg), "optim": asdict(opt_cfg)})
+        self.net_cfg, self.optim_cfg = net_cfg, opt_cfg
         self.net = HandleEncoderNet.from_config(net_cfg)
         for split in SPLITS:
             setattr(self, f"{split}_handle_l2", MeanMetric())
@@ -42,9 +41,6 @@ class HandleEncoderModule(L.LightningModule):
         uniform, target = batch["uniform"], batch["handles"]
         if target.shape[1:] != (self.net_cfg.n_handles, 3):
             raise ValueError(f"HandleEncoderModule: batch['handles'] must be (B, {self.net_cfg.n_handles}, 3), got {tuple(target.shape)}")
-        if stage == "train":
-            a = self.augment_cfg
-            uniform, target = augment_handle_batch(uniform, target, a.translation, a.scale, a.blend, a.sigma)
         pred = self(uniform)
         loss, dist = handle_l2(pred, target)
         bs = uniform.shape[0]

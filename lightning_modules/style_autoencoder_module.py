@@ -168,8 +168,18 @@ class StyleAutoencoderModule(L.LightningModule):
         s_re = self.style_encoder(clouds[p:])[0]
         return independence_loss(h_re, h_i.detach(), s_re, s_i)
 
+    def pairwise_weight(self) -> float:
+        """The warm-up factor of lambda_ind and lambda_d at this training step (1 outside training)."""
+        cfg = self.loss_cfg
+        if not self.training or self._trainer is None or (cfg.warmup_steps == 0 and cfg.ramp_steps == 0):
+            return 1.0
+        after = self.trainer.global_step - cfg.warmup_steps
+        if after < 0:
+            return 0.0
+        return 1.0 if cfg.ramp_steps == 0 else min(1.0, (after + 1) / cfg.ramp_steps)
+
     def compute_losses(self, batch: dict) -> tuple[torch.Tensor, dict[str, torch.Tensor], torch.Tensor]:
-        """All active loss terms of one batch.
+        """All active loss terms of one batch (L_ind and L_d scaled by `pairwise_weight`, skipped at 0).
 
         Returns (total loss, {term name: unweighted scalar}, plain |error| `(B, N)` for the sdf metric).
         """
@@ -179,9 +189,13 @@ class StyleAutoencoderModule(L.LightningModule):
         if uniform.dim() != 3 or uniform.shape[-1] != 4:
             raise ValueError(f"StyleAutoencoderModule: batch['uniform'] must be (B, N, 4), got {tuple(uniform.shape)}")
         b, nu = uniform.shape[:2]
+        encoded = uniform
+        if cfg.input_noise > 0 and self.training:  # a denoising autoencoder: noisy input, clean targets
+            noise = (torch.rand_like(uniform[..., 3:]) * 2 - 1) * cfg.input_noise
+            encoded = torch.cat([uniform[..., :3], uniform[..., 3:] + noise], dim=-1)
         with torch.no_grad():  # frozen; the main encoding needs no gradient through f_H
-            handles = self.handle_encoder(uniform)
-        style, residual = self.style_encoder(uniform)
+            handles = self.handle_encoder(encoded)
+        style, residual = self.style_encoder(encoded)
         xyz = uniform[..., :3] if near is None else torch.cat([uniform[..., :3], near[..., :3]], dim=1)
         pred = self.decode(handles, style, xyz)
         pred_u, pred_n = pred[:, :nu], (pred[:, nu:] if near is not None else None)
@@ -190,7 +204,8 @@ class StyleAutoencoderModule(L.LightningModule):
 
         terms: dict[str, torch.Tensor] = {"rec": reconstruction_loss(pred_u, d_u, pred_n, d_n, cfg.clamp)}
         total = cfg.lambda_rec * terms["rec"]
-        if cfg.use_d and b >= 2:
+        ramp = self.pairwise_weight()
+        if cfg.use_d and b >= 2 and ramp > 0:
             if not torch.equal(uniform[:1, :, :3].expand(b, -1, -1), uniform[..., :3]):
                 raise ValueError("StyleAutoencoderModule: D_input needs batch['uniform'] at the SAME positions for "
                                  "every item of the batch (a shared subset of the collection's uniform positions)")
@@ -200,13 +215,13 @@ class StyleAutoencoderModule(L.LightningModule):
             terms["d"] = distance_loss(d_in, d_out)
             terms["d_input_mean"] = d_in.mean().detach()
             terms["d_output_mean"] = d_out.mean().detach()
-            total = total + cfg.lambda_d * terms["d"]
+            total = total + ramp * cfg.lambda_d * terms["d"]
         elif cfg.use_d:
             # A batch of one has no pair; keep w_k in the graph so DDP sees every parameter used.
             total = total + 0.0 * self.handle_weight_raw.sum()
-        if cfg.use_ind and b >= 2:
+        if cfg.use_ind and b >= 2 and ramp > 0:
             terms["ind"] = self._independence(uniform, handles, style)
-            total = total + cfg.lambda_ind * terms["ind"]
+            total = total + ramp * cfg.lambda_ind * terms["ind"]
         terms["spen"] = vector_penalty(style)
         if cfg.use_spen:
             total = total + cfg.lambda_spen * terms["spen"]

@@ -48,6 +48,9 @@ class SDFDecoder(nn.Module):
     #: small enough for the allocator to reuse heap memory: larger arrays are fresh mmaps whose page
     #: faults, not the GEMMs, then dominate (65,536 points at width 512 ran 1.7x slower than 4,096).
     inference_chunk_points: int = 4096
+    #: Autograd path: `_forward_fused` (True) or the reference `_forward_plain` (bench/bench_training.py
+    #: measures both; a test checks they agree in values and gradients).
+    fused_training: bool = True
 
     def __init__(self, latent_dim: int, width: int, depth: int, skip_layers: list[int] | tuple[int, ...] = (4,),
                  negative_slope: float = 0.01, n_warp_handles: int = 0, warp_sigma: float = 0.3) -> None:
@@ -114,6 +117,10 @@ class SDFDecoder(nn.Module):
         if not torch.is_grad_enabled() and xyz.shape[0] > 0:
             return self._forward_inference(cache, xyz)
         xyz = self.warp(xyz, cache.handles)
+        return self._forward_fused(cache, xyz) if self.fused_training else self._forward_plain(cache, xyz)
+
+    def _forward_plain(self, cache: DecoderCache, xyz: torch.Tensor) -> torch.Tensor:
+        """The reference autograd path: one `F.linear` per input block, separate adds, fresh activations."""
         L = self.latent_dim
         h = xyz
         for i, layer in enumerate(self.layers):
@@ -127,6 +134,27 @@ class SDFDecoder(nn.Module):
                 pre = layer(h)
             h = F.leaky_relu(pre, self.negative_slope)
         return self.output(h).squeeze(-1)
+
+    def _forward_fused(self, cache: DecoderCache, xyz: torch.Tensor) -> torch.Tensor:
+        """The training path: the same function as `_forward_plain` with fewer passes over `(B, N, width)`
+        arrays. Layer 0 and the xyz columns of every skip layer are one batched GEMM whose `baddbmm` input
+        rows are the per-shape caches; a skip layer accumulates its hidden-column GEMM onto its block, and
+        activations run in place (neither GEMM keeps its output for the backward pass)."""
+        b, W, L = xyz.shape[0], self.width, self.latent_dim
+        xyz_weight = torch.cat([self.layers[0].weight[:, L:]] + [self.layers[s].weight[:, W + L:] for s in self.skip_layers]).t()
+        rows = torch.cat([cache.first] + [cache.skips[s] for s in self.skip_layers], dim=1).unsqueeze(1)
+        terms = torch.baddbmm(rows, xyz, xyz_weight.to(rows.dtype).expand(b, -1, -1))  # (B, N, W (1 + skips))
+        h = F.leaky_relu(terms[..., :W], self.negative_slope)
+        block = 1
+        for i in range(1, self.depth):
+            layer = self.layers[i]
+            if i in cache.skips:
+                pre = torch.baddbmm(terms[..., block * W:(block + 1) * W], h, layer.weight[:, :W].t().expand(b, -1, -1))
+                block += 1
+            else:
+                pre = F.linear(h, layer.weight, layer.bias)
+            h = F.leaky_relu(pre, self.negative_slope, inplace=True)
+        return F.linear(h, self.output.weight, self.output.bias).squeeze(-1)
 
     def _forward_inference(self, cache: DecoderCache, xyz: torch.Tensor) -> torch.Tensor:
         """cache (B shapes), xyz `(B, N, 3)` -> `(B, N)`, gradients off: shape by shape, in chunks of

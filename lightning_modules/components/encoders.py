@@ -51,8 +51,7 @@ class HandleEncoderNet(nn.Module):
             return self.head(self.embedding(samples)).view(samples.shape[0], self.n_handles, 3)
         centre = self.surface_centroid(samples)  # (B, 3)
         local = torch.cat([samples[..., :3] - centre.unsqueeze(1), samples[..., 3:]], dim=-1)
-        offsets = self.head(self.embedding(local)).view(samples.shape[0], self.n_handles, 3)
-        return centre.unsqueeze(1) + offsets
+        return centre.unsqueeze(1) + self.head(self.embedding(local)).view(samples.shape[0], self.n_handles, 3)
 
 
 class StyleResidualEncoderNet(nn.Module):

@@ -120,3 +120,20 @@ def test_near_surface_positions_follow_surface() -> None:
     assert 0.35 < (p[:, 0] > 0).mean() < 0.65
     with pytest.raises(ValueError, match="sigmas"):
         near_surface_positions(surface, 10, seed=0, sigmas=())
+
+
+def test_symmetric_farthest_point_sampling_takes_mirror_pairs() -> None:
+    from geometry.sampling import mirror_partners, symmetric_farthest_point_sampling
+
+    rng = np.random.default_rng(0)
+    half = rng.uniform([0.1, -1, -1], [1, 1, 1], (60, 3))
+    plane = np.c_[np.zeros(10), rng.uniform(-1, 1, (10, 2))]
+    cloud = np.concatenate([half, half * [-1, 1, 1], plane])
+    partners = mirror_partners(cloud, tolerance=1e-6)
+    assert partners is not None and np.array_equal(partners[partners], np.arange(len(cloud)))
+    for k in (4, 7):
+        chosen = symmetric_farthest_point_sampling(cloud, k, partners)
+        assert len(set(chosen.tolist())) == k
+        pairs = [i for i in chosen if partners[i] != i]
+        assert all(partners[i] in chosen for i in pairs[: len(pairs) - len(pairs) % 2])
+    assert mirror_partners(cloud + np.array([0.3, 0.0, 0.0]), tolerance=0.01) is None

@@ -96,6 +96,63 @@ def test_decoder_inference_path_matches_the_autograd_path(skips):
     assert torch.allclose(out.float(), batched, atol=0.05 * batched.abs().max().item())
 
 
+@pytest.mark.parametrize("skips", [[3], [2, 4]])
+def test_decoder_fused_training_path_matches_the_plain_path_in_values_and_gradients(skips):
+    torch.manual_seed(0)
+    dec = SDFDecoder(latent_dim=11, width=24, depth=6, skip_layers=skips)
+    lat, xyz = torch.randn(3, 11, requires_grad=True), torch.randn(3, 50, 3, requires_grad=True)
+    results = []
+    for fused in (True, False):
+        dec.fused_training = fused
+        lat.grad = xyz.grad = None
+        dec.zero_grad()
+        out = dec(lat, xyz)
+        out.square().sum().backward()
+        results.append((out.detach(), lat.grad.clone(), xyz.grad.clone(), [p.grad.clone() for p in dec.parameters()]))
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            results[-1] += (dec(lat, xyz).float().detach(),)
+    (f_out, f_lat, f_xyz, f_par, f_bf16), (p_out, p_lat, p_xyz, p_par, p_bf16) = results
+    assert torch.allclose(f_out, p_out, atol=1e-6) and torch.allclose(f_lat, p_lat, atol=1e-6)
+    assert torch.allclose(f_xyz, p_xyz, atol=1e-6)
+    assert all(torch.allclose(a, b, atol=1e-5) for a, b in zip(f_par, p_par))
+    assert torch.allclose(f_bf16, p_bf16, atol=0.02 * p_out.abs().max().item())
+
+
+def test_decoder_handle_warp_paths_agree_and_reduce_to_the_plain_decoder_at_the_reference():
+    torch.manual_seed(0)
+    k = 3
+    warped = SDFDecoder(latent_dim=3 * k + 2, width=24, depth=4, skip_layers=[2], n_warp_handles=k, warp_sigma=0.3)
+    plain = SDFDecoder(latent_dim=3 * k + 2, width=24, depth=4, skip_layers=[2])
+    plain.load_state_dict({n: v for n, v in warped.state_dict().items() if n in plain.state_dict()})
+    ref = torch.randn(k, 3) * 0.5
+    warped.reference_handles.copy_(ref)
+    lat, xyz = torch.randn(2, 3 * k + 2), torch.randn(2, 40, 3)
+    with torch.enable_grad():
+        batched = warped(lat, xyz)
+    with torch.no_grad():
+        fused = warped(lat, xyz)
+    assert torch.allclose(fused, batched, atol=1e-5)
+    assert torch.allclose(warped.forward_concat(lat, xyz), batched, atol=1e-5)
+    at_ref = lat.clone()
+    at_ref[:, : 3 * k] = ref.flatten()
+    assert torch.allclose(warped(at_ref, xyz), plain(at_ref, xyz), atol=1e-5)
+    # The handles reach the output through the warp too: a gradient on every handle coordinate.
+    lat_g = lat.clone().requires_grad_()
+    warped(lat_g, xyz).sum().backward()
+    assert (lat_g.grad[:, : 3 * k].abs() > 0).all()
+
+
+def test_handle_encoder_surface_centroid_frame_is_translation_equivariant():
+    torch.manual_seed(0)
+    enc = HandleEncoderNet(4, [8, 16], [16], frame="surface_centroid", frame_temperature=0.05)
+    samples = torch.randn(2, 64, 4)
+    t = torch.tensor([0.2, -0.1, 0.3])
+    moved = torch.cat([samples[..., :3] + t, samples[..., 3:]], dim=-1)
+    assert torch.allclose(enc(moved), enc(samples) + t, atol=1e-5)
+    with pytest.raises(ValueError, match="frame"):
+        HandleEncoderNet(4, [8], [8], frame="relative")
+
+
 def test_decoder_skip_layer_sees_the_input_again():
     dec = SDFDecoder(latent_dim=5, width=16, depth=8, skip_layers=[4])
     assert dec.layers[4].in_features == 16 + 5 + 3 and dec.layers[0].in_features == 5 + 3
