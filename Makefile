@@ -14,8 +14,8 @@ export WANDB_MODE ?= offline
 export WANDB_SILENT ?= true
 
 .DEFAULT_GOAL := help
-.PHONY: help venv test test-slow test-browser test-all train-airplanes train-chairs train-tables train-cars \
-        prepare-airplanes bench bench-prepare editor clean
+.PHONY: help venv test test-slow test-browser test-gpu test-all train-airplanes train-chairs train-tables train-cars \
+        prepare-airplanes bench bench-prepare editor config-docs clean
 
 help: ## List the targets
 	@awk 'BEGIN {FS = ":.*## "} /^[a-zA-Z0-9_-]+:.*## / {printf "  \033[36m%-18s\033[0m %s\n", $$1, $$2}' $(MAKEFILE_LIST)
@@ -24,7 +24,7 @@ $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet $(TORCH)
-	$(PY) -m pip install --quiet -e ".[test]"
+	$(PY) -m pip install --quiet -e ".[test,editor]"
 	@touch $(STAMP)
 
 venv: $(STAMP) ## Create .venv and install the project (torch pinned by TORCH)
@@ -37,6 +37,12 @@ test-slow: $(STAMP) ## Run the slow tests only
 
 test-browser: $(STAMP) ## Run the browser end-to-end tests only (needs Debian's chromium)
 	$(PY) -m pytest -q -m browser
+
+test-gpu: $(STAMP) ## Run the CUDA tests only (the tiny pipeline on the GPU, bf16; they skip without CUDA)
+	$(PY) -m pytest -q -rs -m gpu
+
+config-docs: $(STAMP) ## Regenerate docs/config.md, the reference of every config key
+	$(PY) -m experiments.config_reference
 
 editor: $(STAMP) ## Start the browser editor on a run (RUN=runs/airplanes)
 	$(PY) -m experiments.cli editor $(or $(RUN),runs/airplanes) $(ARGS)
@@ -64,7 +70,7 @@ bench-prepare: $(STAMP) ## Benchmark SDF sample preparation (shapes/s)
 
 BENCH_SITE := .bench-site
 $(BENCH_SITE)/.installed:
-	$(PY) -m pip install --quiet rtree
+	$(PY) -m pip install --quiet -e ".[bench]"
 	-$(PY) -m pip install --quiet --no-deps --target $(BENCH_SITE) mesh-to-sdf pyrender PyOpenGL freetype-py "pyglet<2"
 	@mkdir -p $(BENCH_SITE) && touch $@
 

@@ -1,4 +1,8 @@
-"""Export marching-cubes meshes of fixed validation shapes (PLY + rendered PNG with handles), log to wandb."""
+"""Export marching-cubes meshes of fixed validation shapes (PLY + rendered PNG with handles), log to wandb.
+
+The PLY files keep every face; the copy logged to wandb (a GLB per shape) is decimated to `max_faces`
+(MeshLab quadric edge collapse, `geometry.meshlab`), so a paper-resolution mesh (~10^6 faces at 200^3)
+does not become a many-megabyte object in every logged epoch of the dashboard."""
 
 from __future__ import annotations
 
@@ -9,19 +13,28 @@ import numpy as np
 
 from callbacks.base import PeriodicEditorCallback
 from geometry.io import atomic_export_mesh
+from geometry.meshlab import decimate_mesh
 from geometry.render import render_mesh, save_png
 
 
 class MeshExport(PeriodicEditorCallback):
-    """Every N epochs and at the end: `<out_dir>/epoch_XXXX/<shape>.ply` and `.png` for `n_shapes` validation shapes."""
+    """Every N epochs and at the end: `<out_dir>/epoch_XXXX/<shape>.ply` and `.png` for `n_shapes` validation
+    shapes; the wandb copies have at most `max_faces` faces (0: every face)."""
 
     name = "mesh_export"
 
     def __init__(self, out_dir: str, collection_root: str, every_n_epochs: int = 50, resolution: int = 96,
-                 level: float = 0.0, n_shapes: int = 3) -> None:
+                 level: float = 0.0, n_shapes: int = 3, max_faces: int = 20000) -> None:
         super().__init__(collection_root, every_n_epochs, n_shapes, out_dir=out_dir)
         self.resolution = int(resolution)
         self.level = float(level)
+        if int(max_faces) < 0:
+            raise ValueError(f"max_faces must be >= 0 (0: every face), got {max_faces}")
+        self.max_faces = int(max_faces)
+
+    def wandb_mesh(self, mesh):
+        """The copy of an exported mesh that goes to wandb: at most `max_faces` faces."""
+        return decimate_mesh(mesh, self.max_faces) if self.max_faces else mesh
 
     def measure(self, trainer, pl_module, editor, shape_ids: list[str], final: bool) -> dict[str, Any]:
         folder = Path(self.out_dir) / ("final" if final else f"epoch_{trainer.current_epoch:04d}")
@@ -55,7 +68,7 @@ class MeshExport(PeriodicEditorCallback):
         payload = {}
         for name, (mesh, image) in logged.items():
             glb = Path(self.out_dir) / "_wandb" / f"{name}.glb"
-            atomic_export_mesh(mesh, glb)
+            atomic_export_mesh(self.wandb_mesh(mesh), glb)
             payload[f"mesh/{name}"] = wandb.Object3D(str(glb))
             payload[f"render/{name}"] = wandb.Image(np.asarray(image))
         logger.experiment.log({**payload, "trainer/global_step": trainer.global_step})

@@ -7,8 +7,10 @@ Layout::
                                 uniform_sha256
         uniform_positions.npy   (n_uniform, 3) float32, shared by every shape
         shapes/<shape_id>.npz   uniform_sdf, near_points, near_sdf, surface_points, surface_normals, surface_labels
-        failures.json           [{"file", "shape_id", "reason"}] of the last prepare
-        .lock                   fcntl.flock target serialising manifest updates
+        failures.json           [{"file", "shape_id", "reason"}] of the last prepare, plus one entry
+                                {"file": <folder>, "ignored": {suffix: [paths]}, "count", "reason"}
+                                when a mesh folder holds files no reader takes
+        .lock                   inter-process lock file (filelock) serialising manifest updates
 
 npz bytes are deterministic (fixed zip timestamps), so two processes preparing the same shape write
 identical files and the checksums recorded by either one stay valid.
@@ -17,7 +19,6 @@ identical files and the checksums recorded by either one stay valid.
 from __future__ import annotations
 
 import contextlib
-import fcntl
 import hashlib
 import io
 import json
@@ -31,6 +32,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from filelock import FileLock
 
 from geometry.io import atomic_write_bytes, atomic_write_json, sha256_file
 
@@ -109,15 +111,15 @@ def decode_npz(data: bytes, name: str = "<bytes>") -> dict[str, np.ndarray]:
 
 @contextlib.contextmanager
 def cache_lock(root: str | Path) -> Iterator[None]:
-    """Exclusive inter-process lock on ``<root>/.lock`` (fcntl.flock; released on exit or process death)."""
+    """Exclusive inter-process lock on ``<root>/.lock``, released on exit or process death.
+
+    filelock takes the operating system's lock (flock on Linux and macOS, msvcrt on Windows), so the cache
+    is shared safely by concurrent prepares on any platform; it waits as long as another process holds it.
+    """
     path = Path(root) / LOCK_NAME
     path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "a+") as handle:
-        fcntl.flock(handle.fileno(), fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(handle.fileno(), fcntl.LOCK_UN)
+    with FileLock(str(path)):
+        yield
 
 
 def read_manifest(root: str | Path) -> dict[str, Any] | None:
@@ -172,6 +174,8 @@ class PreparedCollection:
         label_names: part label names, None when the source has no labels.
         failures: (file or id, reason) of shapes that could not be prepared.
         n_prepared_now: shapes computed by the call that returned this object (0 = all were cached).
+        ignored: one line naming the files of a mesh folder that no reader takes (e.g.
+            ``ignored 3 files: 2 .mtl, 1 .xyz``), "" when there are none.
     """
 
     root: Path
@@ -180,6 +184,7 @@ class PreparedCollection:
     failures: list[tuple[str, str]] = field(default_factory=list)
     n_prepared_now: int = 0
     manifest: dict[str, Any] = field(default_factory=dict, repr=False)
+    ignored: str = ""
     _uniform: np.ndarray | None = field(default=None, repr=False)
 
     def __len__(self) -> int:
@@ -257,15 +262,18 @@ class PreparedCollection:
             return False
 
 
-def _read_failures(root: Path) -> list[tuple[str, str]]:
+def _read_failures(root: Path) -> tuple[list[tuple[str, str]], str]:
+    """(file or id, reason) of the failed shapes in failures.json, and the line about ignored files."""
     path = root / FAILURES_NAME
     if not path.is_file():
-        return []
+        return [], ""
     try:
         data = json.loads(path.read_text())
-        return [(str(f.get("file") or f.get("shape_id")), str(f["reason"])) for f in data]
+        failed = [(str(f.get("file") or f.get("shape_id")), str(f["reason"])) for f in data if "ignored" not in f]
+        ignored = next((str(f["reason"]) for f in data if "ignored" in f), "")
+        return failed, ignored
     except (OSError, ValueError, KeyError, TypeError, AttributeError):
-        return []
+        return [], ""
 
 
 def open_collection(root: str | Path) -> PreparedCollection:
@@ -283,13 +291,15 @@ def open_collection(root: str | Path) -> PreparedCollection:
     missing = [s for s in ids if s not in manifest["shapes"]]
     if missing:
         raise ValueError(f"{folder / MANIFEST_NAME}: shape_ids without entries: {missing[:5]}")
+    failures, ignored = _read_failures(folder)
     return PreparedCollection(
         root=folder,
         shape_ids=ids,
         label_names=manifest.get("label_names"),
-        failures=_read_failures(folder),
+        failures=failures,
         n_prepared_now=0,
         manifest=manifest,
+        ignored=ignored,
     )
 
 

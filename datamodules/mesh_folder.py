@@ -5,7 +5,9 @@ Layouts:
   ShapeNetCore.v2 folder holding several synsets);
 - ``shapenet_v1``: ``<synset>/<model_id>/model.obj`` (likewise);
 - ``generic``: every ``.obj/.off/.ply/.stl/.glb`` below root, recursively (files in other mesh
-  formats such as ``.fbx`` are listed too, so that they are reported as unsupported).
+  formats such as ``.fbx`` are listed too, so that they are reported as unsupported). Every other file
+  (materials, textures, point clouds, notes) is ignored, and ``ignored_files`` names them so that prepare
+  says so in one line (``ignored 3 files: 2 .mtl, 1 .xyz``).
 Shape ids are the model folder names for ShapeNet and the relative path without suffix otherwise;
 clashes are resolved by prefixing the synset (ShapeNet) or keeping the suffix (generic).
 """
@@ -33,6 +35,9 @@ __all__ = [
     "MeshEntry",
     "detect_layout",
     "list_mesh_files",
+    "ignored_files",
+    "describe_ignored",
+    "ignored_by_suffix",
     "is_supported",
     "default_ground_z",
     "convert_up_axis",
@@ -132,6 +137,45 @@ def list_mesh_files(root: str | Path) -> list[MeshEntry]:
         MeshEntry(shape_id=sid if counts[sid] == 1 else fallback, path=str(path), synset=synset, layout=layout)
         for sid, fallback, path, synset in entries
     ]
+
+
+def ignored_files(root: str | Path) -> list[str]:
+    """Files of a generic mesh folder that are neither read nor reported as an unsupported mesh format:
+    their paths relative to root, sorted. ShapeNet layouts name their model files, so the files beside
+    them (materials, textures, voxels) are part of the layout, not ignored input: empty there.
+
+    Raises:
+        FileNotFoundError: root missing or not a folder.
+    """
+    folder = _existing_folder(root)
+    if detect_layout(folder) != "generic":
+        return []
+    listed = MESH_EXTENSIONS + UNSUPPORTED_MESH_EXTENSIONS
+    return sorted(p.relative_to(folder).as_posix() for p in folder.rglob("*")
+                  if p.suffix.lower() not in listed and p.is_file())
+
+
+def _suffix_label(path: str) -> str:
+    return Path(path).suffix.lower() or "(no suffix)"
+
+
+def describe_ignored(paths: list[str]) -> str:
+    """One line: ``ignored 3 files: 2 .mtl, 1 .xyz`` (suffixes by count, then name); "" for none."""
+    if not paths:
+        return ""
+    counts = Counter(_suffix_label(p) for p in paths)
+    parts = ", ".join(f"{n} {suffix}" for suffix, n in sorted(counts.items(), key=lambda kv: (-kv[1], kv[0])))
+    return f"ignored {len(paths)} file{'s' if len(paths) != 1 else ''}: {parts}"
+
+
+def ignored_by_suffix(paths: list[str], max_names: int = 100) -> dict[str, list[str]]:
+    """{suffix: the first max_names paths with it} (for failures.json; the count is in describe_ignored)."""
+    out: dict[str, list[str]] = {}
+    for path in paths:
+        names = out.setdefault(_suffix_label(path), [])
+        if len(names) < max_names:
+            names.append(path)
+    return out
 
 
 def default_ground_z(entries: list[MeshEntry]) -> float:

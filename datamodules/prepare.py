@@ -40,6 +40,7 @@ from datamodules.cache import (
     write_shape,
 )
 from datamodules.config import DataConfig
+from datamodules.mesh_folder import describe_ignored, ignored_by_suffix
 from datamodules.sources import (
     CollectionSource,
     GeometrySettings,
@@ -218,7 +219,7 @@ def _run_pool(
 def _known_failures(root: Path) -> dict[str, dict[str, Any]]:
     try:
         data = json.loads((root / FAILURES_NAME).read_text())
-        return {str(f["shape_id"]): f for f in data if isinstance(f, dict) and "shape_id" in f}
+        return {str(f["shape_id"]): f for f in data if isinstance(f, dict) and f.get("shape_id") is not None}
     except (OSError, ValueError, TypeError, KeyError):
         return {}
 
@@ -273,10 +274,16 @@ def prepare_collection(
     console = None
     bar = None
     task_id = None
+    ignored = describe_ignored(source.ignored)
+    if ignored:
+        log.info("%s in %s", ignored, source.root)
     if progress:
         from rich.console import Console
 
         console = Console(stderr=True)
+        if ignored:
+            console.print(f"{ignored} (not a mesh format that is read; listed in {root / FAILURES_NAME})",
+                          style="yellow", markup=False, highlight=False, soft_wrap=True)
         for described, reason in failures.values():
             line = f"skipped {described}: {reason} (failed before, file unchanged)"
             console.print(line, style="yellow", markup=False, highlight=False, soft_wrap=True)
@@ -350,7 +357,9 @@ def prepare_collection(
                 }
                 for i in source.items
                 if i.shape_id in failures
-            ],
+            ]
+            + ([{"file": source.root, "ignored": ignored_by_suffix(source.ignored), "count": len(source.ignored),
+                 "reason": ignored}] if ignored else []),
         )
     manifest = update_manifest(root, base, None, shape_ids=shape_ids, extra={UNIFORM_SHA_KEY: base[UNIFORM_SHA_KEY]})
     if not shape_ids:
@@ -371,6 +380,7 @@ def prepare_collection(
         failures=failed,
         n_prepared_now=len(new_entries),
         manifest=manifest,
+        ignored=ignored,
     )
     if strict and failed:
         raise PrepareError(

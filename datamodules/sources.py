@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from datamodules.config import DataConfig
-from datamodules.mesh_folder import default_ground_z, is_supported, list_mesh_files, load_normalized_mesh
+from datamodules.mesh_folder import default_ground_z, ignored_files, is_supported, list_mesh_files, load_normalized_mesh
 from geometry.mesh_sdf import MeshSignedDistance
 from geometry.sampling import near_surface_positions, sample_mesh_surface
 
@@ -83,13 +83,16 @@ class ShapeGeometry:
 
 @dataclass
 class CollectionSource:
-    """A resolved collection: name, items in order, settings, label names, and what the cache hashes."""
+    """A resolved collection: name, items in order, settings, label names, and what the cache hashes;
+    for a mesh folder also its root and the files it holds that no reader takes (`ignored`, not hashed)."""
 
     name: str
     items: list[SourceItem]
     settings: GeometrySettings
     label_names: list[str] | None
     identity: dict[str, Any]
+    root: str | None = None
+    ignored: list[str] = field(default_factory=list)
 
 
 def shape_seed(seed: int, shape_id: str) -> int:
@@ -165,7 +168,8 @@ def resolve_source(cfg: DataConfig) -> CollectionSource:
         **asdict(settings),
         **counts,
     }
-    return CollectionSource(root.resolve().name or "meshes", items, settings, None, identity)
+    return CollectionSource(root.resolve().name or "meshes", items, settings, None, identity, resolved_root,
+                            ignored_files(root))
 
 
 def _procedural_geometry(item: SourceItem, settings: GeometrySettings) -> ShapeGeometry:

@@ -104,6 +104,42 @@ class OutwardEdit:
 
 ShapeLike = Union[str, int, Path, np.ndarray, torch.Tensor, Latent]
 
+#: Lightning accelerator names that mean "the current CUDA device".
+_CUDA_NAMES = ("gpu", "cuda")
+
+
+def resolve_device(device: str | torch.device | None = "auto") -> torch.device:
+    """The torch device for a device or Lightning accelerator name.
+
+    "auto" or None: CUDA when available, else the CPU; "cpu"; "gpu" / "cuda": the current CUDA device;
+    "cuda:N"; "mps"; or a torch.device. Raises ValueError naming the value when it is unknown or names a
+    device this machine does not have (so a run configured for a GPU fails before any work on a CPU box).
+    """
+    if isinstance(device, torch.device):
+        name = str(device)
+    else:
+        name = "auto" if device is None else str(device).strip().lower()
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name in _CUDA_NAMES:
+        name = "cuda"
+    try:
+        resolved = torch.device(name)
+    except (RuntimeError, ValueError):
+        raise ValueError(f"unknown device {device!r}: use auto, cpu, gpu, cuda, cuda:N or mps") from None
+    if resolved.type == "cuda":
+        if not torch.cuda.is_available():
+            raise ValueError(f"device {device!r} asks for CUDA, but torch sees no CUDA device here "
+                             f"(torch {torch.__version__}); use cpu or auto")
+        if resolved.index is not None and resolved.index >= torch.cuda.device_count():
+            raise ValueError(f"device {device!r}: only {torch.cuda.device_count()} CUDA device(s) are visible")
+    elif resolved.type == "mps":
+        if not torch.backends.mps.is_available():
+            raise ValueError(f"device {device!r} asks for Apple's MPS, which is not available here; use cpu or auto")
+    elif resolved.type != "cpu":
+        raise ValueError(f"device {device!r} is not supported by the editing API: use auto, cpu, gpu, cuda, cuda:N or mps")
+    return resolved
+
 
 def _inference(method: Callable) -> Callable:
     """Run a ShapeEditor method under no_grad with the module in eval mode, restoring its mode after."""
@@ -131,8 +167,8 @@ class ShapeEditor:
     collection: the PreparedCollection the run was trained on (needed for shape ids/indices, default
         segmentation points and the variations pool); None for pure latent/SDF use.
     n_encode_points: size of the FIXED (seeded) subset of ``uniform_positions`` the encoder sees.
-    device: where to run; None keeps the module where it is (callbacks pass a module that is training,
-        which must not be moved).
+    device: where to run (see :func:`resolve_device`); None keeps the module where it is (callbacks pass a
+        module that is training, which must not be moved).
     encode_seed: seed of the fixed subset.
     """
 
@@ -152,7 +188,7 @@ class ShapeEditor:
             raise ValueError(f"n_encode_points must be >= 1, got {n_encode_points}")
         self.module = module
         if device is not None:
-            self.module.to(device)
+            self.module.to(resolve_device(device))
         self.collection = collection
         self.uniform_positions = positions
         n = min(int(n_encode_points), len(positions))
@@ -165,8 +201,9 @@ class ShapeEditor:
 
     # ------------------------------------------------------------------ construction
     @classmethod
-    def from_run(cls, run_dir: str | Path, device: str | torch.device = "cpu", **kwargs: Any) -> "ShapeEditor":
-        """Load ``run_dir/autoencoder/autoencoder.ckpt`` and the collection named in
+    def from_run(cls, run_dir: str | Path, device: str | torch.device | None = "auto", **kwargs: Any) -> "ShapeEditor":
+        """Load ``run_dir/autoencoder/autoencoder.ckpt`` onto ``device`` (:func:`resolve_device`; "auto":
+        CUDA when available, else the CPU) and the collection named in
         ``run_dir/prepare/collection.json`` ({"root": path}). A stage the run reused from another run
         (its config's ``shared_run``: ablations, sweep trials) is read from that run's folder. Unless
         given, ``n_encode_points`` is the run's ``data.uniform_per_item``: the encoders see as many samples
@@ -177,6 +214,7 @@ class ShapeEditor:
         from datamodules.prepare import open_collection
         from lightning_modules.style_autoencoder_module import StyleAutoencoderModule
 
+        target = resolve_device(device)  # a bad device name fails before any file is read
         run_dir = Path(run_dir)
         if not run_dir.is_dir():
             raise FileNotFoundError(f"run folder {run_dir} does not exist (expected a folder made by `shape-edit train`)")
@@ -205,10 +243,10 @@ class ShapeEditor:
             count = OmegaConf.select(OmegaConf.load(config), "data.uniform_per_item", default=None)
             if count:
                 kwargs["n_encode_points"] = int(count)
-        module = StyleAutoencoderModule.load_from_checkpoint(str(ckpt), map_location=torch.device(device))
-        module.to(device)
+        module = StyleAutoencoderModule.load_from_checkpoint(str(ckpt), map_location=target)
+        module.to(target)
         module.eval()
-        return cls(module, collection.uniform_positions, collection=collection, device=device, **kwargs)
+        return cls(module, collection.uniform_positions, collection=collection, device=target, **kwargs)
 
     # ------------------------------------------------------------------ internals
     @property

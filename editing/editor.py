@@ -27,8 +27,12 @@ from typing import Any, Callable
 
 import numpy as np
 
+import trimesh
+from scipy.spatial import cKDTree
+
 from editing.api import BOX_BOUND
 from editing.editor_session import PART_COLOURS, SETTING_BOUNDS, UPLOAD_SUFFIXES, EditorSession, EditorSettings
+from geometry.meshlab import decimate_mesh
 
 #: Colours (RGB) of the plain mesh, of handle dots and of staged (not yet applied) handles.
 MESH_COLOUR = (170, 190, 215)
@@ -42,6 +46,23 @@ def _box_tuple(xyz: Any) -> tuple[float, float, float]:
     """A position as a 3-tuple clipped into the target box (encoded handles may lie just outside it)."""
     x, y, z = np.clip(np.asarray(xyz, dtype=np.float64), -BOX_BOUND, BOX_BOUND).tolist()
     return (x, y, z)
+
+
+#: Faces drawn in the page at most (exports keep every face).
+DEFAULT_MAX_FACES = 50_000
+
+
+def display_mesh(mesh: trimesh.Trimesh, colours: np.ndarray | None, max_faces: int) -> tuple[trimesh.Trimesh, np.ndarray | None]:
+    """The mesh the page draws: `mesh` decimated to at most `max_faces` faces (MeshLab quadric edge
+    collapse, boundaries kept; 0: every face) and its (V', 3) uint8 part colours, each new vertex taking
+    the colour of the nearest original vertex (so part colours stay discrete, never blended)."""
+    if max_faces <= 0 or len(mesh.faces) <= max_faces:
+        return mesh, colours
+    small = decimate_mesh(trimesh.Trimesh(mesh.vertices, mesh.faces, process=False), int(max_faces))
+    if colours is None or len(small.vertices) == 0:
+        return small, None
+    _, nearest = cKDTree(np.asarray(mesh.vertices)).query(np.asarray(small.vertices))
+    return small, np.asarray(colours)[nearest]
 
 
 def is_loopback(host: str) -> bool:
@@ -60,6 +81,7 @@ class EditorApp:
     session: the state/logic object (shared by all connected pages: one user, one shape).
     host / port: where to serve (loopback by default; anything else prints a warning).
     initial_shape: collection id loaded at start (default the first one; None loads nothing).
+    max_faces: faces drawn at most (larger meshes are decimated for the page only; 0: every face).
     """
 
     def __init__(
@@ -69,10 +91,12 @@ class EditorApp:
         port: int = 8080,
         initial_shape: str | None | bool = True,
         verbose: bool = True,
+        max_faces: int = DEFAULT_MAX_FACES,
     ) -> None:
         import viser
 
         self.session = session
+        self.max_faces = int(max_faces)
         self.host = host
         if not is_loopback(host):
             print(
@@ -95,6 +119,7 @@ class EditorApp:
         self._dots: list[Any] = []
         self._shown_version = -1
         self._mesh_handle: Any = None
+        self.shown_faces = 0  # faces of the mesh drawn in the page (after decimation)
         self._propagation: Any = None
         self._target_markers: list[Any] = []
         self.errors: list[str] = []
@@ -511,6 +536,8 @@ class EditorApp:
                 self._mesh_handle.remove()
                 self._mesh_handle = None
             return
+        mesh, colours = display_mesh(mesh, colours, self.max_faces)
+        self.shown_faces = int(len(mesh.faces))
         if colours is None:
             self._mesh_handle = scene.add_mesh_simple(
                 "/shape", np.asarray(mesh.vertices, np.float32), np.asarray(mesh.faces, np.uint32), color=MESH_COLOUR,
@@ -614,15 +641,18 @@ def run_editor(
     settings: EditorSettings | None = None,
     threads: int = 0,
     block: bool = True,
+    device: str | None = "auto",
+    max_faces: int = DEFAULT_MAX_FACES,
 ) -> EditorApp:
-    """Load a run and serve the editor; with block, serve until Ctrl+C. threads > 0 sets torch's CPU
-    thread count (after the run loaded, so a failed start changes nothing)."""
-    session = EditorSession.from_run(run_dir, settings=settings, max_upload_mb=max_upload_mb)
+    """Load a run onto `device` ("auto": CUDA when available) and serve the editor; with block, serve until
+    Ctrl+C. threads > 0 sets torch's CPU thread count (after the run loaded, so a failed start changes
+    nothing); max_faces bounds the faces drawn in the page (0: every face)."""
+    session = EditorSession.from_run(run_dir, settings=settings, max_upload_mb=max_upload_mb, device=device)
     if threads > 0:
         import torch
 
         torch.set_num_threads(int(threads))
-    app = EditorApp(session, host=host, port=port)
+    app = EditorApp(session, host=host, port=port, max_faces=max_faces)
     if block:
         try:
             while True:

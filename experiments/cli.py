@@ -1,7 +1,8 @@
 """`shape-edit`: prepare data, train the staged pipeline, evaluate and edit shapes.
 
     shape-edit prepare experiments/airplanes.yaml [key=value ...]
-    shape-edit train   experiments/airplanes.yaml [key=value ...]
+    shape-edit config  experiments/airplanes.yaml [key=value ...]   (print the resolved config)
+    shape-edit train   experiments/airplanes.yaml [key=value ...] [--dry-run]
     shape-edit evaluate runs/airplanes
     shape-edit handles|edit|transfer|variations|segment RUN ...
     shape-edit editor RUN            (the browser editor on 127.0.0.1)
@@ -54,6 +55,8 @@ def _cmd_prepare(args: argparse.Namespace) -> int:
     collection = prepare_collection(OmegaConf.to_object(cfg.data), progress=True)
     print(f"prepared collection: {collection.root}")
     print(f"  shapes ready: {len(collection.shape_ids)} (prepared now: {collection.n_prepared_now})")
+    if collection.ignored:
+        print(f"  {collection.ignored} (listed in {Path(collection.root) / 'failures.json'})")
     if collection.failures:
         print(f"  failed: {len(collection.failures)} (listed in {Path(collection.root) / 'failures.json'})")
         for item, reason in collection.failures:
@@ -63,9 +66,16 @@ def _cmd_prepare(args: argparse.Namespace) -> int:
     return 0 if collection.shape_ids else 1
 
 
+def _cmd_config(args: argparse.Namespace) -> int:
+    from experiments.config import load_config, to_yaml
+
+    print(to_yaml(load_config(args.config, args.overrides)), end="")
+    return 0
+
+
 def _cmd_train(args: argparse.Namespace) -> int:
     from experiments.config import load_config
-    from experiments.runner import STAGES, run_experiment
+    from experiments.runner import STAGES, format_plan, plan_stages, run_experiment
 
     cfg = load_config(args.config, args.overrides)
     stages = None
@@ -74,6 +84,9 @@ def _cmd_train(args: argparse.Namespace) -> int:
         bad = [s for s in stages if s not in STAGES]
         if bad:
             raise ValueError(f"unknown stage(s) {bad}; stages are {', '.join(STAGES)}")
+    if args.dry_run:
+        print(format_plan(cfg, plan_stages(cfg, stages)))
+        return 0
     run_experiment(cfg, stages=stages)
     return 0
 
@@ -101,10 +114,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--strict", action="store_true", help="fail (exit 1) if any shape fails")
     p.set_defaults(func=_cmd_prepare)
 
+    p = sub.add_parser("config", help="print the resolved config (defaults <- preset <- YAML <- overrides)")
+    p.add_argument("config", help="experiment YAML")
+    p.add_argument("overrides", nargs="*", help="key=value overrides")
+    p.set_defaults(func=_cmd_config)
+
     p = sub.add_parser("train", help="run (or resume) every stage of an experiment")
     p.add_argument("config", help="experiment YAML")
     p.add_argument("overrides", nargs="*", help="key=value overrides")
     p.add_argument("--stages", default=None, help="comma-separated subset of stages to run")
+    p.add_argument("--dry-run", action="store_true", dest="dry_run",
+                   help="print which stages would run, resume or be skipped and why; run and write nothing")
     p.set_defaults(func=_cmd_train)
 
     p = sub.add_parser("evaluate", help="evaluate a trained run (writes evaluate/metrics.json)")

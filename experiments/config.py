@@ -73,6 +73,7 @@ class LoggerConfig:
     entity: Optional[str] = None  # wandb entity (team or user), online only
     tags: list[str] = field(default_factory=list)  # extra tags for every stage's run
     group: Optional[str] = None  # wandb group of every stage's run (None: the run name; sweeps set the sweep name)
+    log_model: Optional[bool] = None  # log each training stage's final checkpoint (+ config.yaml) as a wandb model artifact (None: only when mode is online, since offline runs copy every checkpoint into wandb's staging folder)
 
 
 @dataclass
@@ -83,6 +84,7 @@ class CallbacksConfig:
     mesh_resolution: int = 96  # marching-cubes grid points per axis for exported meshes
     mesh_level: float = 0.0  # marching-cubes level (paper: 0 to 0.05)
     n_mesh_shapes: int = 3  # validation shapes exported
+    mesh_max_faces: int = 20000  # faces of the mesh copies logged to wandb (MeshLab quadric edge collapse; PLY files keep every face; 0: no decimation)
     projection_every_n_epochs: int = 50  # edit-projection check frequency
     n_projection_shapes: int = 4  # validation shapes in the edit-projection check
     segmentation_every_n_epochs: int = 0  # segmentation metrics frequency (0: only at the end)
@@ -257,6 +259,10 @@ def validate(cfg: DictConfig) -> None:
         value = OmegaConf.select(cfg, key)
         if value is not None and value <= 0:
             raise ConfigError(f"bad value for '{key}': {value}; must be > 0")
+    for key in ("callbacks.mesh_max_faces",):
+        value = OmegaConf.select(cfg, key)
+        if value is not None and value < 0:
+            raise ConfigError(f"bad value for '{key}': {value}; must be >= 0 (0: off)")
 
 
 def to_yaml(cfg: DictConfig) -> str:

@@ -292,7 +292,8 @@ def _guarded(command: Callable[[argparse.Namespace], int]) -> Callable[[argparse
 
 def _common(p: argparse.ArgumentParser, mesh_defaults: bool = True) -> None:
     p.add_argument("run", help="run folder (made by `shape-edit train`)")
-    p.add_argument("--device", default="cpu", help="torch device (default cpu)")
+    p.add_argument("--device", default="auto",
+                   help="torch device: auto (default: CUDA when available, else cpu), cpu, cuda, cuda:N or mps")
     if mesh_defaults:
         p.add_argument("--resolution", type=_positive_int("--resolution"), default=128, help="marching-cubes grid points per axis")
         p.add_argument("--level", type=_finite_float("--level"), default=0.0, help="iso level (paper: 0 to 0.05)")

@@ -3,7 +3,12 @@ and a demo edit and style transfer written as meshes.
 
 Reconstruction Chamfer follows the paper's Appendix C definition (mean Euclidean nearest distance, both
 directions summed, each cloud normalised to the unit sphere, x100) on `evaluation.surface_points` points per
-shape (30,000 as DeepSDF evaluates). Two references are computed on the same points:
+shape (30,000 as DeepSDF evaluates). Beside it, the symmetric Hausdorff distance (MeshLab's sampling filter,
+`geometry.meshlab`: the largest distance either way between the reconstructed mesh and the ground-truth
+points, both in the ground truth's unit-sphere frame, x100) shows a missing or spurious part that the
+Chamfer mean averages away. An empty reconstruction scores NaN Chamfer and inf Hausdorff, is flagged
+`empty` in its row and counted in `recon_empty_meshes`; the means are over the other shapes. Two
+references are computed on the same points:
 - the sampling floor: two independent samplings of the same ground-truth surface;
 - the retrieval baseline: the held-out shape against its nearest training shape (candidates pre-selected by
   the L1 distance of their SDF values at the collection's shared positions, then the best by Chamfer).
@@ -27,6 +32,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from geometry.chamfer import chamfer_distance, normalize_to_unit_sphere
 from geometry.io import atomic_export_mesh, atomic_write_json
+from geometry.meshlab import hausdorff_distance, one_sided_hausdorff
 from geometry.sampling import sample_mesh_surface
 
 RETRIEVAL_CANDIDATES = 4
@@ -38,6 +44,32 @@ def _cloud(points: np.ndarray) -> np.ndarray:
 
 def _chamfer_x100(a: np.ndarray, b: np.ndarray) -> float:
     return 100.0 * chamfer_distance(_cloud(a), _cloud(b))
+
+
+def unit_sphere_frame(points: np.ndarray) -> tuple[np.ndarray, float]:
+    """(centre (3,), radius) of `normalize_to_unit_sphere` for (N, 3) points: the bounding-box centre and
+    the largest distance from it."""
+    pts = np.asarray(points, dtype=np.float64)
+    centre = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
+    return centre, float(np.linalg.norm(pts - centre, axis=1).max())
+
+
+def hausdorff_x100(mesh, truth: np.ndarray, n_samples: int, seed: int = 3):
+    """Symmetric Hausdorff distance x100 of a reconstructed mesh to ground-truth points (N, 3), both moved
+    into the truth's unit-sphere frame; returns (value, empty). An empty mesh gives (inf, True)."""
+    centre, radius = unit_sphere_frame(truth)
+    moved = mesh.copy()
+    moved.apply_translation(-centre)
+    moved.apply_scale(1.0 / radius)
+    result = hausdorff_distance(moved, (np.asarray(truth, dtype=np.float64) - centre) / radius, n_samples, seed=seed)
+    return 100.0 * result.distance, result.empty
+
+
+def _hausdorff_floor_x100(a: np.ndarray, b: np.ndarray) -> float:
+    """Hausdorff x100 between two samplings of the same surface (truth's frame): the floor of point samples."""
+    centre, radius = unit_sphere_frame(b)
+    pa, pb = (np.asarray(a, np.float64) - centre) / radius, (np.asarray(b, np.float64) - centre) / radius
+    return 100.0 * max(one_sided_hausdorff(pa, pb)[0], one_sided_hausdorff(pb, pa)[0])
 
 
 def _splits(cfg: DictConfig, collection) -> tuple[list[str], list[str], list[str]]:
@@ -103,7 +135,8 @@ def part_iou(decoded_sdf, true_sdf, surface_points: np.ndarray, surface_labels: 
 
 def reconstruction_metrics(editor, collection, cfg: DictConfig, test_ids: list[str], train_ids: list[str],
                            mesh_dir: Path | None = None) -> dict:
-    """Held-out reconstruction Chamfer beside the sampling floor and the retrieval baseline (all x100).
+    """Held-out reconstruction Chamfer and Hausdorff beside the sampling floor and the retrieval baseline
+    (all x100).
 
     With mesh_dir, the first `evaluation.saved_reconstructions` reconstructions are written there as
     `recon_<id>.ply` (for the report's render grid).
@@ -124,7 +157,9 @@ def reconstruction_metrics(editor, collection, cfg: DictConfig, test_ids: list[s
         if mesh_dir is not None and position < n_saved:
             mesh_dir.mkdir(parents=True, exist_ok=True)
             atomic_export_mesh(mesh, mesh_dir / f"recon_{shape_id}.ply")
-        if len(mesh.faces) == 0:
+        # The Hausdorff filter never sees an empty mesh (pymeshlab would end the process): it reports inf.
+        hausdorff, empty = hausdorff_x100(mesh, truth, n_points)
+        if empty:
             recon = float("nan")
         else:
             points, _, _ = sample_mesh_surface(mesh, n_points, seed=3)
@@ -132,7 +167,9 @@ def reconstruction_metrics(editor, collection, cfg: DictConfig, test_ids: list[s
         sdf = collection.load(shape_id)["uniform_sdf"]
         candidates = np.argsort(np.abs(train_sdf - sdf[None]).mean(axis=1))[:RETRIEVAL_CANDIDATES]
         retrieval = min(_chamfer_x100(sampler(train_ids[c], n_points, 1), truth) for c in candidates)
-        row = {"shape": shape_id, "recon": recon, "floor": _chamfer_x100(truth_again, truth), "retrieval": retrieval}
+        row = {"shape": shape_id, "recon": recon, "hausdorff": hausdorff, "empty": empty,
+               "floor": _chamfer_x100(truth_again, truth), "floor_hausdorff": _hausdorff_floor_x100(truth_again, truth),
+               "retrieval": retrieval}
         if label_names:
             data = collection.load(shape_id)
             decoded = editor.sdf_function(latent)
@@ -141,8 +178,9 @@ def reconstruction_metrics(editor, collection, cfg: DictConfig, test_ids: list[s
                                               data["surface_labels"], label, seed=position)
         rows.append(row)
     recon = np.array([r["recon"] for r in rows])
+    hausdorff = np.array([r["hausdorff"] for r in rows])
     retrieval = np.array([r["retrieval"] for r in rows])
-    ok = np.isfinite(recon)
+    ok = ~np.array([r["empty"] for r in rows], dtype=bool)
     diff = recon[ok] - retrieval[ok]
     part_ious = {}
     for name in label_names:
@@ -152,7 +190,10 @@ def reconstruction_metrics(editor, collection, cfg: DictConfig, test_ids: list[s
         **part_ious,
         "recon_chamfer_x100": float(np.mean(recon[ok])) if ok.any() else float("nan"),
         "recon_chamfer_x100_median": float(np.median(recon[ok])) if ok.any() else float("nan"),
+        "recon_hausdorff_x100": float(np.mean(hausdorff[ok])) if ok.any() else float("inf"),
+        "recon_hausdorff_x100_median": float(np.median(hausdorff[ok])) if ok.any() else float("inf"),
         "floor_chamfer_x100": float(np.mean([r["floor"] for r in rows])),
+        "floor_hausdorff_x100": float(np.mean([r["floor_hausdorff"] for r in rows])),
         "retrieval_chamfer_x100": float(np.mean(retrieval)),
         "recon_minus_retrieval_x100": float(np.mean(diff)) if diff.size else float("nan"),
         "recon_better_than_retrieval_fraction": float(np.mean(diff < 0)) if diff.size else 0.0,
@@ -351,12 +392,15 @@ PARAM_KEYS = {"noise_params": "noise_reprojection", "uniqueness_params": "unique
 def evaluate_run(run_dir: Path, cfg: DictConfig) -> dict[str, Any]:
     """Every evaluation of a trained run; writes `<run>/evaluate/metrics.json` (+ details.json) and
     `<run>/metrics.json`; returns the flat metrics (no per-shape rows)."""
-    from editing.api import ShapeEditor
+    from editing.api import ShapeEditor, resolve_device
 
     run_dir = Path(run_dir)
     out_dir = run_dir / "evaluate"
+    # The trainer's accelerator decides where the evaluation's decoder and encoders run ("auto": CUDA when
+    # available), so `trainer.accelerator=gpu` moves every protocol, not only the fits.
+    device = resolve_device(OmegaConf.select(cfg, "trainer.accelerator", default="auto"))
     out_dir.mkdir(parents=True, exist_ok=True)
-    editor = ShapeEditor.from_run(run_dir)
+    editor = ShapeEditor.from_run(run_dir, device=device)
     collection = editor.collection
     train_ids, val_ids, test_ids = _splits(cfg, collection)
     held_out = test_ids or val_ids
@@ -390,6 +434,7 @@ def evaluate_run(run_dir: Path, cfg: DictConfig) -> dict[str, Any]:
             print(f"evaluate: ground-truth meshes not written: {exc}")
         timings["ground_truth_meshes"] = time.perf_counter() - t
     metrics["evaluation_seconds"] = time.perf_counter() - t0
+    metrics["evaluation_device"] = str(editor.device)
     metrics["evaluation_timings"] = timings
     metrics["evaluation_config"] = OmegaConf.to_container(cfg.evaluation, resolve=True)
     metrics["protocols"] = {name: metrics.pop(key) for key, name in PARAM_KEYS.items() if key in metrics}
@@ -412,12 +457,27 @@ def _table(wandb, rows: list[dict]):
     return wandb.Table(columns=columns, data=[[r.get(c) for c in columns] for r in rows])
 
 
+def _collection_name(cfg: DictConfig) -> str:
+    return cfg.data.family if cfg.data.source == "procedural" else Path(str(cfg.data.root)).name
+
+
+def metrics_table_row(cfg: DictConfig, metrics: dict) -> dict:
+    """The run's row of the `eval/metrics` wandb table: who it is (run, group, ablation, preset, collection),
+    then every scalar metric by name. A dashboard concatenates these one-row tables of the runs it shows,
+    so runs and ablations compare in one table."""
+    row: dict[str, Any] = {"run": str(cfg.name), "group": wandb_group(cfg), "ablation": str(cfg.ablation),
+                           "preset": str(cfg.preset), "collection": _collection_name(cfg)}
+    row.update({k: float(v) for k, v in sorted(metrics.items())
+                if isinstance(v, (int, float)) and not isinstance(v, bool)})
+    return row
+
+
 def _log_to_wandb(run_dir: Path, cfg: DictConfig, metrics: dict) -> None:
     if cfg.logger.mode == "disabled":
         return
     import wandb
 
-    collection = cfg.data.family if cfg.data.source == "procedural" else Path(str(cfg.data.root)).name
+    collection = _collection_name(cfg)
     run = wandb.init(project=cfg.logger.project, entity=cfg.logger.entity, group=wandb_group(cfg), job_type="evaluate",
                      name=f"{cfg.name}-evaluate", dir=str(run_dir), mode=cfg.logger.mode, reinit="finish_previous",
                      tags=[f"collection:{collection}", f"preset:{cfg.preset}", f"ablation:{cfg.ablation}", "stage:evaluate",
@@ -428,6 +488,7 @@ def _log_to_wandb(run_dir: Path, cfg: DictConfig, metrics: dict) -> None:
     for k, v in flat.items():
         run.summary[k] = v
     run.summary["eval/protocols"] = metrics.get("protocols", {})
+    run.log({"eval/metrics": _table(wandb, [metrics_table_row(cfg, metrics)])})
     tables = {"eval/reconstruction": metrics.get("per_shape"), "eval/segmentation": metrics.get("segmentation_per_shape"),
               "eval/uniqueness": metrics.get("uniqueness_rows"), "eval/cov_rescale_pairs": metrics.get("cov_rescale_pairs_x100")}
     if "cov_percent" in metrics:
@@ -453,9 +514,12 @@ def format_summary(metrics: dict, run_dir: Path) -> str:
 
     lines = [
         f"run folder: {run_dir}",
-        f"held-out reconstruction Chamfer x100 ({metrics.get('recon_surface_points', '?')} pts, {metrics.get('recon_shapes', '?')} shapes): "
-        f"{f('recon_chamfer_x100')}  | sampling floor {f('floor_chamfer_x100')}  | retrieval baseline {f('retrieval_chamfer_x100')}"
-        f"  | mean paired difference {f('recon_minus_retrieval_x100')}",
+        f"held-out reconstruction x100 ({metrics.get('recon_surface_points', '?')} pts, {metrics.get('recon_shapes', '?')} shapes): "
+        f"Chamfer {f('recon_chamfer_x100')}, Hausdorff {f('recon_hausdorff_x100')}  | sampling floor: Chamfer "
+        f"{f('floor_chamfer_x100')}, Hausdorff {f('floor_hausdorff_x100')}  | retrieval baseline Chamfer "
+        f"{f('retrieval_chamfer_x100')}  | mean paired difference {f('recon_minus_retrieval_x100')}"
+        + (f"  | {metrics['recon_empty_meshes']} empty reconstruction(s): Hausdorff inf, left out of the means"
+           if metrics.get("recon_empty_meshes") else ""),
         f"noise left: mean {f('noise_left_mean', '{:.1%}')}, median {f('noise_left_median', '{:.1%}')} "
         f"({metrics.get('noise_trials', '?')} trials)",
         f"random handle shifts: edit kept median {f('edit_kept_median')} (mean {f('edit_kept_mean')}), base re-encoding "

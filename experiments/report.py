@@ -33,6 +33,8 @@ REPORT_METRICS: list[tuple[str, str, str]] = [
     ("recon_chamfer_x100", "reconstruction Chamfer x100 (held out)", "f"),
     ("floor_chamfer_x100", "  sampling floor (same points)", "f"),
     ("retrieval_chamfer_x100", "  retrieval baseline (nearest training shape)", "f"),
+    ("recon_hausdorff_x100", "reconstruction Hausdorff x100 (held out, MeshLab)", "f"),
+    ("floor_hausdorff_x100", "  sampling floor (same points)", "f"),
     ("noise_left_mean", "noise left after one re-projection, mean", "%"),
     ("noise_left_median", "noise left, median", "%"),
     ("edit_kept_median", "edit kept (random shifts, baseline-corrected), median", "f"),

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import datetime
 import os
+import re
 from pathlib import Path
 from typing import Any, Optional
 
@@ -11,6 +12,7 @@ import numpy as np
 import torch
 from omegaconf import OmegaConf
 
+from editing.api import resolve_device
 from experiments.config import section
 from experiments.runner import RunContext, is_rank_zero
 from geometry.io import atomic_save_npz, atomic_write_json
@@ -70,6 +72,43 @@ def make_loggers(ctx: RunContext, stage: str) -> list:
         config={**OmegaConf.to_container(cfg, resolve=True), "stage": stage, "collection": collection},
     ))
     return loggers
+
+
+def log_model_enabled(cfg) -> bool:
+    """Whether stage checkpoints go to wandb as artifacts: `logger.log_model`, by default only online."""
+    if cfg.logger.mode == "disabled":
+        return False
+    value = OmegaConf.select(cfg, "logger.log_model", default=None)
+    return cfg.logger.mode == "online" if value is None else bool(value)
+
+
+def artifact_name(cfg, stage: str) -> str:
+    """The wandb artifact name of a stage's checkpoint: `<run name>-<stage>` in the characters wandb allows."""
+    return re.sub(r"[^A-Za-z0-9_.-]", "-", f"{cfg.name}-{stage}")
+
+
+def log_stage_artifact(ctx: RunContext, stage: str, loggers: list, checkpoint: Path, metrics: dict) -> Optional[str]:
+    """Log a finished stage's checkpoint and the run's config.yaml as a wandb "model" artifact of the stage's
+    run (aliases "latest" and "key-<config hash>"), so the run can be resumed or evaluated elsewhere
+    (`wandb artifact get <entity>/<project>/<name>:latest`). Returns "<name>:key-<hash>", or None when
+    `logger.log_model` is off or no wandb logger runs."""
+    from lightning.pytorch.loggers import WandbLogger
+
+    wandb_loggers = [lg for lg in loggers if isinstance(lg, WandbLogger)]
+    if not wandb_loggers or not log_model_enabled(ctx.cfg) or not checkpoint.is_file():
+        return None
+    import wandb
+
+    name, key = artifact_name(ctx.cfg, stage), ctx.keys[stage]
+    artifact = wandb.Artifact(name, type="model", description=f"{stage} checkpoint of run {ctx.cfg.name}",
+                              metadata={"stage": stage, "run": str(ctx.cfg.name), "config_key": key,
+                                        "metrics": {k: v for k, v in metrics.items() if isinstance(v, (int, float))}})
+    artifact.add_file(str(checkpoint), name=checkpoint.name)
+    config = ctx.run_dir / "config.yaml"
+    if config.is_file():
+        artifact.add_file(str(config), name="config.yaml")
+    wandb_loggers[0].experiment.log_artifact(artifact, aliases=["latest", f"key-{key}"])
+    return f"{name}:key-{key}"
 
 
 def finish_loggers(loggers: list) -> None:
@@ -145,11 +184,14 @@ def fit_stage(ctx: RunContext, stage: str, module, datamodule, extra_callbacks: 
         final = ctx.stage_dir(stage) / f"{stage}.ckpt"
         tmp = final.with_suffix(".ckpt.tmp")
         trainer.save_checkpoint(str(tmp))
-        if trainer.is_global_zero:
-            os.replace(tmp, final)
         metrics["epochs"] = trainer.current_epoch
         metrics["steps"] = trainer.global_step
         metrics["resumed_from_step"] = resumed_from_step
+        if trainer.is_global_zero:
+            os.replace(tmp, final)
+            logged = log_stage_artifact(ctx, stage, loggers, final, metrics)
+            if logged:
+                print(f"{stage}: checkpoint logged to wandb as artifact {logged}")
     finally:
         finish_loggers(loggers)
     if trainer.interrupted:
@@ -180,6 +222,8 @@ def run_prepare(ctx: RunContext) -> dict:
                        "failures": [list(f) for f in collection.failures]})
     for item, reason in collection.failures:
         print(f"skipped {item}: {reason}")
+    if collection.ignored:
+        print(f"prepare: {collection.ignored} (listed in {Path(collection.root) / 'failures.json'})")
     if not collection.shape_ids:
         raise ValueError(f"no shape could be prepared from {ctx.cfg.data.source} data; see {collection.root}/failures.json")
     return {"n_shapes": len(collection.shape_ids), "n_failed": len(collection.failures),
@@ -214,15 +258,22 @@ def _load_user_handles(path: Path, n_shapes: int, k: int) -> np.ndarray:
     return handles.astype(np.float32)
 
 
+def stage_device(ctx: RunContext) -> torch.device:
+    """Where a stage's own tensor work runs outside a Trainer (the handles' decoding and refinement, the
+    evaluation): the device of `trainer.accelerator` ("auto": CUDA when available)."""
+    return resolve_device(ctx.cfg.trainer.accelerator)
+
+
 @torch.no_grad()
 def decode_canonical_clouds(module, collection, n_points: int, batch_size: int = 64) -> np.ndarray:
-    """Canonicalizer outputs for every shape of the collection: (n_shapes, P, 3)."""
+    """Canonicalizer outputs for every shape of the collection, on the module's device: (n_shapes, P, 3)."""
     module.eval()
+    device = next(module.parameters()).device
     outputs = []
     ids = list(collection.shape_ids)
     for start in range(0, len(ids), batch_size):
         clouds = [collection.load(i)["surface_points"][:n_points] for i in ids[start:start + batch_size]]
-        x = torch.from_numpy(np.stack(clouds)).float()
+        x = torch.from_numpy(np.stack(clouds)).float().to(device)
         outputs.append(module(x).float().cpu().numpy())
     return np.concatenate(outputs)
 
@@ -237,8 +288,9 @@ def run_handles(ctx: RunContext) -> dict:
     else:
         from lightning_modules.canonicalizer_module import CanonicalizerModule, canonical_handles
 
+        device = stage_device(ctx)
         module = CanonicalizerModule.load_from_checkpoint(ctx.stage_dir("canonicalizer") / "canonicalizer.ckpt",
-                                                          map_location="cpu")
+                                                          map_location=device)
         decoded = decode_canonical_clouds(module, collection, int(ctx.cfg.data.surface_per_item))
         tolerance = ctx.cfg.handles.mirror_tolerance
         indices, handles, mean_shape = canonical_handles(decoded, k, mirror_tolerance=float(tolerance) if tolerance else None)
@@ -248,7 +300,8 @@ def run_handles(ctx: RunContext) -> dict:
             hc = ctx.cfg.handles
             surfaces = np.stack([collection.load(i)["surface_points"] for i in collection.shape_ids])
             refined = refine_correspondences(decoded, surfaces[:, : int(hc.refine_surface_points)],
-                                             steps=int(hc.refine_steps), smoothness=float(hc.refine_smoothness))
+                                             steps=int(hc.refine_steps), smoothness=float(hc.refine_smoothness),
+                                             device=device)
             handles = snap_to_surface(refined[:, indices], surfaces)
     atomic_save_npz(out, handles=handles.astype(np.float32), indices=np.asarray(indices), mean_shape=mean_shape.astype(np.float32),
                     shape_ids=np.asarray(collection.shape_ids))
@@ -282,7 +335,8 @@ def autoencoder_callbacks(ctx: RunContext) -> list:
     out = ctx.stage_dir("autoencoder")
     cbs = [
         MeshExport(out_dir=str(out / "meshes"), collection_root=str(collection.root), every_n_epochs=int(c.mesh_every_n_epochs),
-                   resolution=int(c.mesh_resolution), level=float(c.mesh_level), n_shapes=int(c.n_mesh_shapes)),
+                   resolution=int(c.mesh_resolution), level=float(c.mesh_level), n_shapes=int(c.n_mesh_shapes),
+                   max_faces=int(c.mesh_max_faces)),
         EditProjectionCheck(collection_root=str(collection.root), every_n_epochs=int(c.projection_every_n_epochs),
                             n_shapes=int(c.n_projection_shapes)),
     ]

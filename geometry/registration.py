@@ -29,8 +29,9 @@ def knn_graph(points: np.ndarray | torch.Tensor, k: int) -> torch.Tensor:
 
 
 def refine_correspondences(clouds: np.ndarray, surfaces: np.ndarray, steps: int = 60, smoothness: float = 1.0,
-                           neighbours: int = 8, lr: float = 0.02, batch: int = 64) -> np.ndarray:
-    """Deform corresponding clouds onto their surfaces.
+                           neighbours: int = 8, lr: float = 0.02, batch: int = 64,
+                           device: torch.device | str = "cpu") -> np.ndarray:
+    """Deform corresponding clouds onto their surfaces (the optimisation runs on `device`).
 
     clouds `(n, P, 3)` (point j corresponds across the n shapes), surfaces `(n, M, 3)` points on each shape
     -> `(n, P, 3)` float32. Minimises, per shape, chamfer_squared(C, S) + smoothness * mean_j ||L(C - C0)_j||^2,
@@ -43,11 +44,12 @@ def refine_correspondences(clouds: np.ndarray, surfaces: np.ndarray, steps: int 
         raise ValueError(f"refine_correspondences: expected clouds (n, P, 3) and surfaces (n, M, 3), got {c0.shape}, {s.shape}")
     if steps < 0 or smoothness < 0:
         raise ValueError(f"refine_correspondences: steps and smoothness must be >= 0, got {steps}, {smoothness}")
-    graph = knn_graph(c0.mean(axis=0), min(int(neighbours), c0.shape[1] - 1))
+    device = torch.device(device)
+    graph = knn_graph(c0.mean(axis=0), min(int(neighbours), c0.shape[1] - 1)).to(device)
     out = np.empty_like(c0)
     for start in range(0, len(c0), int(batch)):
-        start_cloud = torch.from_numpy(c0[start:start + batch])
-        surface = torch.from_numpy(s[start:start + batch])
+        start_cloud = torch.from_numpy(c0[start:start + batch]).to(device)
+        surface = torch.from_numpy(s[start:start + batch]).to(device)
         cloud = start_cloud.clone().requires_grad_(True)
         opt = torch.optim.Adam([cloud], lr=float(lr))
         for _ in range(int(steps)):
@@ -57,7 +59,7 @@ def refine_correspondences(clouds: np.ndarray, surfaces: np.ndarray, steps: int 
             opt.zero_grad()
             loss.backward()
             opt.step()
-        out[start:start + batch] = cloud.detach().numpy()
+        out[start:start + batch] = cloud.detach().cpu().numpy()
     return out
 
 

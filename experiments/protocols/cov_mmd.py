@@ -93,21 +93,23 @@ def _matrix_torch(a: np.ndarray, b: np.ndarray, device: torch.device) -> np.ndar
 
 
 def chamfer_matrix_batched(clouds_a: Sequence[np.ndarray], clouds_b: Sequence[np.ndarray],
-                           backend: str = "auto") -> np.ndarray:
+                           backend: str = "auto", device: torch.device | str | None = None) -> np.ndarray:
     """All pairwise Chamfer distances (mean Euclidean nearest distance, both directions summed).
 
     clouds_a: Na clouds (N, 3); clouds_b: Nb clouds (M, 3) (equal sizes within each list).
-    backend: "kdtree" (CPU), "torch" (batched cdist on CUDA if available, else CPU) or "auto" (torch on
-    CUDA, KD-trees otherwise). Returns (Na, Nb) float64.
+    device: where the torch backend runs (None: CUDA if available, else the CPU).
+    backend: "kdtree" (CPU), "torch" (batched cdist on `device`) or "auto" (torch when `device` is a CUDA
+    device, KD-trees otherwise). Returns (Na, Nb) float64.
     """
     a, b = _stack(clouds_a, "clouds_a"), _stack(clouds_b, "clouds_b")
     if backend not in ("auto", "kdtree", "torch"):
         raise ValueError(f"backend must be 'auto', 'kdtree' or 'torch', got {backend!r}")
+    target = torch.device(device) if device is not None else torch.device("cuda" if torch.cuda.is_available() else "cpu")
     if backend == "auto":
-        backend = "torch" if torch.cuda.is_available() else "kdtree"
+        backend = "torch" if target.type == "cuda" else "kdtree"
     if backend == "kdtree":
         return _matrix_kdtree(a, b)
-    return _matrix_torch(a, b, torch.device("cuda" if torch.cuda.is_available() else "cpu"))
+    return _matrix_torch(a, b, target)
 
 
 def coverage_mmd(dist: np.ndarray) -> tuple[float, float]:
@@ -169,11 +171,12 @@ def sampling_floor(sampler: Callable[[str, int, int], np.ndarray], ids: Sequence
     return float(np.mean(values)) if values else float("nan")
 
 
-def _scores(prefix: str, clouds: list[np.ndarray], b_clouds: list[np.ndarray], coef: float, backend: str) -> tuple[dict, np.ndarray]:
+def _scores(prefix: str, clouds: list[np.ndarray], b_clouds: list[np.ndarray], coef: float, backend: str,
+            device: torch.device | None = None) -> tuple[dict, np.ndarray]:
     if not clouds:
         return {f"{prefix}cov_percent": float("nan"), f"{prefix}mmd_x100": float("nan"),
                 f"{prefix}mmd_x100_rescaled": float("nan")}, np.zeros((0, len(b_clouds)))
-    dist = chamfer_matrix_batched(clouds, b_clouds, backend=backend)
+    dist = chamfer_matrix_batched(clouds, b_clouds, backend=backend, device=device)
     cov, mmd = coverage_mmd(dist)
     return {f"{prefix}cov_percent": 100 * cov, f"{prefix}mmd_x100": 100 * mmd,
             f"{prefix}mmd_x100_rescaled": 100 * mmd * coef if np.isfinite(coef) else float("nan")}, dist
@@ -186,7 +189,8 @@ def cov_mmd_protocol(editor, ids: Sequence[str], sampler: Callable[[str, int, in
     """The whole COV/MMD protocol on a trained editor; returns flat metrics plus `cov_params`.
 
     ids: the collection's shape ids; sampler(shape_id, n, seed) -> (n, 3) ground-truth surface points.
-    Variations (and reconstructions) whose mesh is empty at `mesh_level` are left out and counted.
+    Variations (and reconstructions) whose mesh is empty at `mesh_level` are left out and counted. The
+    Chamfer matrices run where the editor's module runs (batched cdist on a CUDA device, KD-trees on the CPU).
     Keys: cov_percent, mmd_x100, mmd_x100_rescaled (variations), noedit_* (A reconstructed), gtA_* (A's
     true shapes), cov_floor_x100, cov_rescale_coefficient, cov_empty_meshes, cov_reported, cov_seconds.
     """
@@ -212,11 +216,12 @@ def cov_mmd_protocol(editor, ids: Sequence[str], sampler: Callable[[str, int, in
     rescale = rescale_coefficient(sampler, b_ids, n_points, int(rescale_points), int(rescale_pairs))
     coef = rescale["coefficient"]
     out: dict = {}
-    variation_scores, _ = _scores("", variation_clouds, b_clouds, coef, backend)
+    device = getattr(editor, "device", None)
+    variation_scores, _ = _scores("", variation_clouds, b_clouds, coef, backend, device)
     out.update(variation_scores)
-    out.update(_scores("noedit_", recon_clouds, b_clouds, coef, backend)[0])
+    out.update(_scores("noedit_", recon_clouds, b_clouds, coef, backend, device)[0])
     gt_clouds = [prepare_cloud(sampler(s, n_points, 3)) for s in a_ids]
-    out.update(_scores("gtA_", gt_clouds, b_clouds, coef, backend)[0])
+    out.update(_scores("gtA_", gt_clouds, b_clouds, coef, backend, device)[0])
     out.update({
         "cov_floor_x100": sampling_floor(sampler, b_ids, n_points),
         "cov_rescale_coefficient": coef,
@@ -232,6 +237,7 @@ def cov_mmd_protocol(editor, ids: Sequence[str], sampler: Callable[[str, int, in
     out["cov_params"] = {"a": len(a_ids), "b": len(b_ids), "variations": int(n_variations), "rounds": int(rounds),
                          "points": int(n_points), "mesh_resolution": int(mesh_resolution), "mesh_level": float(mesh_level),
                          "rescale_points": int(rescale_points), "rescale_pairs": int(rescale_pairs), "seed": int(seed),
+                         "device": str(device) if device is not None else "cpu",
                          "normalisation": "unit sphere (bbox centre, max norm 1), then min z = 0",
                          "chamfer": "mean Euclidean nearest distance, both directions summed, x100"}
     return out

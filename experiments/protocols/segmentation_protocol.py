@@ -119,6 +119,7 @@ def segmentation_protocol(editor, collection, ids: Sequence[str], *, n_shapes: i
         "segmentation_params": {"class": cls, "parts": parts, "label_names": names, "remap": mapping.tolist(),
                                 "engine_to": engine_to if "engine" in names else None, "shapes": len(rows),
                                 "shifts": int(n_shifts), "points": int(n_points), "knn_fraction": 0.05,
-                                "seed": int(seed), "iou": "BAE-Net: a part absent from prediction and truth scores 1"},
+                                "seed": int(seed), "device": str(getattr(editor, "device", "cpu")),
+                                "iou": "BAE-Net: a part absent from prediction and truth scores 1"},
     }
     return out

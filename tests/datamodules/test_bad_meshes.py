@@ -130,7 +130,7 @@ def corpus(tmp_path) -> tuple[Path, set[str], dict[str, str]]:
         (folder / "no_permission.obj").write_bytes(_good_files()["sphere.obj"])
         (folder / "no_permission.obj").chmod(0)
         bad["no_permission.obj"] = "unreadable"
-    (folder / "notes.txt").write_text("not a mesh format: ignored, not reported")
+    (folder / "notes.txt").write_text("not a mesh format: ignored, and the prepare output says so")
     return folder, set(good), bad
 
 
@@ -169,8 +169,10 @@ def test_prepare_mixed_folder_reports_every_bad_mesh(corpus, tmp_path, capsys, w
     prepared = {Path(manifest["shapes"][s]["source"]).name for s in manifest["shape_ids"]}
     assert prepared == good  # every good mesh, nothing else
     failures = json.loads((root / "failures.json").read_text())
-    reasons = {Path(f["file"]).name: f["reason"] for f in failures}
+    reasons = {Path(f["file"]).name: f["reason"] for f in failures if "ignored" not in f}
     assert set(reasons) == set(bad)
+    assert [f["reason"] for f in failures if "ignored" in f] == ["ignored 1 file: 1 .txt"]
+    assert "ignored 1 file: 1 .txt" in out
     for name, reason in reasons.items():
         assert reason and "\n" not in reason and len(reason) < 400, (name, reason)
         assert bad[name] in reason, (name, reason)
@@ -230,8 +232,42 @@ def test_libigl_never_sees_inputs_that_crash_it():
 
 
 def test_no_pymeshlab_in_the_data_path():
-    """pymeshlab's Hausdorff filter segfaults on empty meshes; the data pipeline does not use it at all."""
+    """pymeshlab crashes the process on empty meshes: the data pipeline does not use it at all, and in
+    geometry only geometry/meshlab.py (which checks every mesh before a filter sees it) imports it."""
     root = Path(__file__).resolve().parents[2]
-    for package in ("datamodules", "geometry"):
-        for source in (root / package).rglob("*.py"):
-            assert "pymeshlab" not in source.read_text(), source
+    for source in (root / "datamodules").rglob("*.py"):
+        assert "pymeshlab" not in source.read_text(), source
+    for source in (root / "geometry").rglob("*.py"):
+        assert source.name == "meshlab.py" or "pymeshlab" not in source.read_text(), source
+
+
+def test_files_no_reader_takes_are_counted_and_named(make_mesh_folder, tmp_path, capsys):
+    """Materials and point clouds dropped into a mesh folder: one line in the output, named in failures.json."""
+    folder = make_mesh_folder(3)
+    (folder / "shape_00.mtl").write_text("newmtl a\n")
+    (folder / "sub").mkdir()
+    (folder / "sub" / "shape_01.mtl").write_text("newmtl b\n")
+    (folder / "scan.xyz").write_text("0 0 0\n1 0 0\n")
+    rc, out, err = _cli(["prepare", _config(tmp_path, folder, workers=0)], capsys)
+    assert rc == 0 and "shapes ready: 3" in out
+    line = "ignored 3 files: 2 .mtl, 1 .xyz"
+    assert out.count(line) == 1 and line in err
+    (root,) = list((tmp_path / "cache").iterdir())
+    listed = json.loads((root / "failures.json").read_text())
+    (entry,) = [f for f in listed if "ignored" in f]
+    assert entry["reason"] == line and entry["count"] == 3
+    assert entry["ignored"] == {".mtl": ["shape_00.mtl", "sub/shape_01.mtl"], ".xyz": ["scan.xyz"]}
+    from datamodules.prepare import open_collection
+
+    reopened = open_collection(root)
+    assert reopened.failures == [] and reopened.ignored == line  # not a failed shape
+    rc, out, _ = _cli(["prepare", _config(tmp_path, folder, workers=0)], capsys)  # a re-run says it again
+    assert rc == 0 and "prepared now: 0" in out and line in out
+
+
+def test_describe_ignored():
+    from datamodules.mesh_folder import describe_ignored
+
+    assert describe_ignored([]) == ""
+    assert describe_ignored(["a/README"]) == "ignored 1 file: 1 (no suffix)"
+    assert describe_ignored(["x.PNG", "y.png", "z.jpg"]) == "ignored 3 files: 2 .png, 1 .jpg"

@@ -165,3 +165,45 @@ def test_shape_file_names_are_safe_and_unique():
     names = {shape_file_name(s) for s in ("a/b", "a_b", "a b", "..x", "plain")}
     assert len(names) == 5 and "plain.npz" in names
     assert all("/" not in n and not n.startswith(".") for n in names)
+
+
+def _hold_lock(root: str, held, release) -> None:
+    from datamodules.cache import cache_lock
+
+    with cache_lock(root):
+        held.set()
+        release.wait(30)
+
+
+def test_cache_lock_excludes_another_process(tmp_path):
+    """The lock (filelock, no fcntl: portable) makes a second process wait until the first releases it."""
+    import threading
+    import time
+
+    from datamodules.cache import cache_lock
+
+    ctx = multiprocessing.get_context("spawn")
+    held, release = ctx.Event(), ctx.Event()
+    holder = ctx.Process(target=_hold_lock, args=(str(tmp_path), held, release))
+    holder.start()
+    try:
+        assert held.wait(60)
+        acquired = threading.Event()
+
+        def take() -> None:
+            with cache_lock(tmp_path):
+                acquired.set()
+
+        waiter = threading.Thread(target=take)
+        waiter.start()
+        time.sleep(0.5)
+        assert not acquired.is_set()  # still held by the other process
+        release.set()
+        waiter.join(30)
+        assert acquired.is_set()
+    finally:
+        release.set()
+        holder.join(30)
+    from pathlib import Path
+
+    assert "fcntl" not in (Path(__file__).resolve().parents[2] / "datamodules" / "cache.py").read_text()

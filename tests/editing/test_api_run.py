@@ -142,3 +142,30 @@ def test_latent_measurements_and_mode_restored(tiny_editor) -> None:
         module.eval()
     assert np.isfinite(left) and left >= 0.0
     assert np.isfinite(lost) and lost >= 0.0
+
+
+def test_resolve_device_names_and_errors() -> None:
+    from editing.api import resolve_device
+
+    cuda = torch.cuda.is_available()
+    assert resolve_device("auto").type == ("cuda" if cuda else "cpu") and resolve_device(None) == resolve_device("auto")
+    assert resolve_device("cpu") == torch.device("cpu") == resolve_device(torch.device("cpu")) == resolve_device(" CPU ")
+    with pytest.raises(ValueError, match="unknown device 'abacus'"):
+        resolve_device("abacus")
+    with pytest.raises(ValueError, match="not supported"):
+        resolve_device("meta")
+    if cuda:
+        assert resolve_device("gpu") == resolve_device("cuda") == torch.device("cuda")
+        with pytest.raises(ValueError, match="CUDA device"):
+            resolve_device(f"cuda:{torch.cuda.device_count()}")
+    else:
+        for name in ("gpu", "cuda", "cuda:0"):
+            with pytest.raises(ValueError, match="no CUDA device"):
+                resolve_device(name)
+
+
+def test_from_run_defaults_to_the_best_device(tiny_run) -> None:
+    editor = ShapeEditor.from_run(tiny_run)
+    assert editor.device.type == ("cuda" if torch.cuda.is_available() else "cpu")
+    with pytest.raises(ValueError, match="unknown device"):
+        ShapeEditor.from_run(tiny_run, device="abacus")

@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import types
 import urllib.request
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -365,3 +366,42 @@ def test_editor_command_parser(capsys):
         args.func(parser.parse_args(["editor", "runs/x", "--max-upload-mb", "0"]))
     with pytest.raises(ValueError, match="threads"):
         args.func(parser.parse_args(["editor", "runs/x", "--threads", "-1"]))
+    args = parser.parse_args(["editor", "runs/x"])
+    assert (args.device, args.max_faces) == ("auto", 50000)
+    with pytest.raises(ValueError, match="max-faces"):
+        args.func(parser.parse_args(["editor", "runs/x", "--max-faces", "-1"]))
+    with pytest.raises(ValueError, match="unknown device"):
+        args.func(parser.parse_args(["editor", str(Path(__file__).parent), "--device", "abacus"]))
+
+
+def test_display_mesh_is_decimated_to_the_budget_with_discrete_colours():
+    import trimesh
+
+    from editing.editor import display_mesh
+    from geometry.meshlab import hausdorff_distance
+
+    sphere = trimesh.creation.icosphere(subdivisions=5)  # 20480 faces
+    colours = np.where(sphere.vertices[:, :1] > 0, [[228, 26, 28]], [[55, 126, 184]]).astype(np.uint8)
+    shown, shown_colours = display_mesh(sphere, colours, 2000)
+    assert len(shown.faces) <= 2000 and shown_colours.shape == (len(shown.vertices), 3)
+    assert hausdorff_distance(shown, sphere, n_samples=10000).distance < 0.05
+    # Part colours stay the parts' colours (nearest original vertex), and follow the side of x = 0.
+    assert {tuple(c) for c in shown_colours} == {(228, 26, 28), (55, 126, 184)}
+    far = np.abs(shown.vertices[:, 0]) > 0.1
+    assert np.all((shown_colours[far, 0] == 228) == (shown.vertices[far, 0] > 0))
+    assert display_mesh(sphere, None, 0)[0] is sphere and display_mesh(sphere, colours, 30000)[1] is colours
+
+
+def test_app_draws_at_most_max_faces(loaded):
+    pytest.importorskip("viser")
+    from editing.editor import EditorApp
+
+    faces = len(loaded.state.mesh.faces)
+    budget = max(4, faces // 3)
+    app = EditorApp(loaded, port=0, initial_shape=None, verbose=False, max_faces=budget)
+    try:
+        app._refresh(force=True)
+        assert 0 < app.shown_faces <= budget < faces
+        assert len(loaded.state.mesh.faces) == faces  # the session (and exports) keep every face
+    finally:
+        app.stop()

@@ -56,3 +56,19 @@ def test_bad_choice_and_bad_override_form():
         load_config(EXPERIMENTS[0], ["autoencoder.batch_size"])
     with pytest.raises(ConfigError, match="unknown preset|preset"):
         load_config(EXPERIMENTS[0], ["preset=huge"])
+
+
+def test_config_command_prints_the_resolved_config(capsys):
+    from omegaconf import OmegaConf
+
+    from experiments.cli import main
+
+    airplanes = Path(__file__).resolve().parents[2] / "experiments" / "airplanes.yaml"
+    assert main(["config", str(airplanes), "preset=tiny", "autoencoder.max_epochs=7", "callbacks.mesh_max_faces=123"]) == 0
+    printed = OmegaConf.create(capsys.readouterr().out)
+    expected = load_config(airplanes, ["preset=tiny", "autoencoder.max_epochs=7", "callbacks.mesh_max_faces=123"])
+    assert printed == expected
+    assert printed.autoencoder.max_epochs == 7 and printed.data.n_shapes == 12 and printed.logger.log_model is None
+    assert main(["config", str(airplanes), "autoencoder.max_epoch=7"]) == 2
+    assert "unknown config key 'autoencoder.max_epoch'" in capsys.readouterr().err
+    assert main(["config", str(airplanes), "callbacks.mesh_max_faces=-1"]) == 2

@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 import time
 from pathlib import Path
 
@@ -24,7 +25,9 @@ def tiny_overrides(tmp: Path, name: str = "tiny", **extra) -> list[str]:
 def tiny_run(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("runner")
     os.environ["WANDB_MODE"] = "offline"
-    cfg = load_config(AIRPLANES, tiny_overrides(tmp, **{"logger.mode": "offline"}))
+    # Offline artifacts are staged under wandb's data folder until `wandb sync`: keep them in the test's folder.
+    os.environ["WANDB_DATA_DIR"] = str(tmp / "wandb_data")
+    cfg = load_config(AIRPLANES, tiny_overrides(tmp, **{"logger.mode": "offline", "logger.log_model": True}))
     t0 = time.perf_counter()
     results = run_experiment(cfg)
     return tmp, cfg, results, time.perf_counter() - t0
@@ -76,6 +79,136 @@ def test_rerun_skips_every_stage(tiny_run):
     assert all(r.skipped for r in results)
 
 
+def test_log_model_stages_every_checkpoint_as_an_artifact(tiny_run):
+    tmp, cfg, _, _ = tiny_run
+    run = Path(cfg.runs_dir) / cfg.name
+    staged = [p.read_bytes() for p in (tmp / "wandb_data").rglob("*") if p.is_file()]
+    for stage in ("canonicalizer", "handle_encoder", "autoencoder"):
+        assert (run / stage / f"{stage}.ckpt").read_bytes() in staged, stage  # the artifact's copy, for `wandb sync`
+        key = json.loads((run / stage / "stage.json").read_text())["key"]
+        (offline,) = list((run / "wandb").glob(f"offline-run-*-{cfg.name}-{stage}-{key}"))
+        record = next(offline.glob("*.wandb")).read_bytes()
+        assert f"{cfg.name}-{stage}".encode() in record and f"key-{key}".encode() in record
+
+
+def test_evaluation_metrics_go_to_a_wandb_table(tiny_run):
+    _, cfg, _, _ = tiny_run
+    run = Path(cfg.runs_dir) / cfg.name
+    metrics = json.loads((run / "metrics.json").read_text())
+    # One table per evaluation of the run (a changed evaluation section evaluated it again): the latest one.
+    tables = list((run / "wandb").glob("offline-run-*/files/media/table/eval/metrics_*.table.json"))
+    table_file = max(tables, key=lambda p: p.stat().st_mtime_ns)
+    table = json.loads(table_file.read_text())
+    (row,) = table["data"]
+    values = dict(zip(table["columns"], row))
+    assert values["run"] == cfg.name and values["ablation"] == "full" and values["preset"] == "tiny"
+    for key in ("recon_chamfer_x100", "recon_hausdorff_x100", "noise_left_mean"):
+        assert values[key] == pytest.approx(metrics[key], nan_ok=True), key  # an untrained tiny run may be empty
+
+
+def _dry_run(overrides, capsys, stages=None) -> dict[str, tuple[str, str]]:
+    from experiments.cli import main
+
+    argv = ["train", str(AIRPLANES), *overrides, "--dry-run"] + (["--stages", stages] if stages else [])
+    assert main(argv) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].startswith("dry run of ")
+    rows = {}
+    for line in lines[1:]:
+        match = re.fullmatch(r"\s+(\S+)\s+(skip|reuse|resume|run|not selected)\s+(.*)", line)
+        assert match, line
+        rows[match[1]] = (match[2], match[3])
+    return rows
+
+
+def _tree(folder: Path) -> dict[str, float]:
+    return {str(p): p.stat().st_mtime_ns for p in folder.rglob("*")}
+
+
+def test_dry_run_of_a_finished_run_skips_everything_and_writes_nothing(tiny_run, capsys):
+    tmp, cfg, _, _ = tiny_run
+    run = Path(cfg.runs_dir) / cfg.name
+    before = _tree(run)
+    rows = _dry_run(tiny_overrides(tmp, **{"logger.mode": "offline"}), capsys)
+    assert list(rows) == list(STAGES)
+    assert all(action == "skip" and reason == "finished with this config" for action, reason in rows.values())
+    assert _tree(run) == before
+
+
+def test_dry_run_names_a_changed_early_section(tiny_run, capsys):
+    tmp, cfg, _, _ = tiny_run
+    rows = _dry_run(tiny_overrides(tmp, **{"canonicalizer.optim.lr": 0.002}), capsys)
+    assert rows["prepare"] == ("skip", "finished with this config")
+    assert rows["canonicalizer"] == ("run", "changed section: canonicalizer.optim.lr: 0.001 -> 0.002")
+    for stage in STAGES[2:]:
+        assert rows[stage] == ("run", "follows the change in canonicalizer"), stage
+    rows = _dry_run(tiny_overrides(tmp, **{"data.n_shapes": 13, "network.n_handles": 6}), capsys)
+    assert rows["prepare"] == ("run", "changed section: data.n_shapes: 12 -> 13")
+    assert rows["canonicalizer"] == ("run", "follows the change in prepare")
+    assert rows["handles"][0] == "run" and "network.n_handles" in rows["handles"][1]
+    rows = _dry_run(tiny_overrides(tmp, **{"evaluation.n_noise_trials": 5}), capsys, stages="handles,evaluate")
+    assert rows["handles"] == ("skip", "finished with this config")
+    assert rows["evaluate"][0] == "run" and "evaluation.n_noise_trials" in rows["evaluate"][1]
+    assert rows["autoencoder"] == ("not selected", "not in --stages")
+
+
+def test_dry_run_missing_artifact_and_interrupted_stage(tiny_run, tmp_path, capsys):
+    import shutil
+
+    tmp, cfg, _, _ = tiny_run
+    copy = tmp_path / "runs" / cfg.name
+    shutil.copytree(Path(cfg.runs_dir) / cfg.name, copy, ignore=shutil.ignore_patterns("wandb"))
+    overrides = tiny_overrides(tmp, runs_dir=str(tmp_path / "runs"))
+    (copy / "handles" / "handles.npz").unlink()
+    rows = _dry_run(overrides, capsys)
+    assert [rows[s][0] for s in STAGES] == ["skip", "skip", "run", "run", "run", "run"]
+    assert rows["handles"][1] == "missing artifact handles/handles.npz"
+    assert rows["handle_encoder"][1] == "follows handles, which runs again"
+    # An interrupted autoencoder (state "running", its last checkpoint there) resumes.
+    shutil.copy(Path(cfg.runs_dir) / cfg.name / "handles" / "handles.npz", copy / "handles" / "handles.npz")
+    state = json.loads((copy / "autoencoder" / "stage.json").read_text())
+    (copy / "autoencoder" / "stage.json").write_text(json.dumps({**state, "status": "running"}))
+    rows = _dry_run(overrides, capsys)
+    assert rows["handle_encoder"] == ("skip", "finished with this config")
+    assert rows["autoencoder"][0] == "resume" and "resumes from checkpoints/last.ckpt (step" in rows["autoencoder"][1]
+    assert rows["evaluate"] == ("run", "follows autoencoder, which runs again")
+
+
+def test_runner_reruns_a_missing_artifact_and_clears_the_stages_after_it(tmp_path, monkeypatch):
+    """With stand-in stage functions: the plan the dry run prints is what the runner does."""
+    import experiments.runner as runner
+
+    calls: list[str] = []
+
+    def stand_in(stage):
+        def run(ctx):
+            calls.append(stage)
+            folder = ctx.stage_dir(stage)
+            (folder / runner.STAGE_ARTIFACTS[stage]).write_text("{}" if stage == "prepare" else "x")
+            (folder / "made_by_this_run.txt").write_text(str(len(calls)))
+            return {}
+        return run
+
+    monkeypatch.setattr(runner, "_stage_functions", lambda: {s: stand_in(s) for s in STAGES})
+    cfg = load_config(AIRPLANES, tiny_overrides(tmp_path))
+    run_experiment(cfg)
+    assert calls == list(STAGES)
+    calls.clear()
+    (tmp_path / "runs" / "tiny" / "handles" / "handles.npz").unlink()
+    plans = runner.plan_stages(cfg)
+    assert [p.action for p in plans] == ["skip", "skip", "run", "run", "run", "run"]
+    results = run_experiment(cfg)
+    assert calls == ["handles", "handle_encoder", "autoencoder", "evaluate"]
+    assert [r.skipped for r in results] == [True, True, False, False, False, False]
+    # The later stages started from empty folders: each holds only what its new run wrote.
+    for i, stage in enumerate(calls):
+        assert (tmp_path / "runs" / "tiny" / stage / "made_by_this_run.txt").read_text() == str(i + 1)
+    calls.clear()
+    run_experiment(cfg)
+    assert calls == []
+
+
+# Last: it evaluates the shared run again with another config, which the dry-run tests above do not expect.
 def test_changed_late_config_reruns_only_that_stage_and_later(tiny_run, tmp_path):
     tmp, cfg, _, _ = tiny_run
     changed = load_config(AIRPLANES, tiny_overrides(tmp, **{"logger.mode": "offline", "evaluation.n_noise_trials": 3}))
