@@ -88,6 +88,9 @@ class LossConfig:
         ind_points: uniform samples per pair used for the L_ind decode/re-encode (None: all of them, the
             count its targets are encoded from; fewer is a cost knob that leaves a floor under L_ind,
             PointNet's max pool depends on the count).
+        ind_matched_targets: with ind_points below the sample count, L_ind's targets are encoded from the
+            true SDF at the same subset as the re-encodings (so the count's bias cancels instead of leaving
+            that floor); False: targets from all the samples (the paper's L_ind, which uses all of them).
         handle_weight_init: initial value of the learned per-handle weights w_k of D_output.
         input_noise: training only: the encoders read the uniform samples with U[-a, a] noise on the
             distances while every loss uses the clean ones (a denoising autoencoder; 0: the paper).
@@ -107,6 +110,7 @@ class LossConfig:
     use_d: bool = True
     clamp: Optional[float] = None
     ind_points: Optional[int] = None
+    ind_matched_targets: bool = False
     handle_weight_init: float = 1.0
     input_noise: float = 0.0
     warmup_steps: int = 0

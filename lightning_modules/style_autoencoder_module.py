@@ -149,14 +149,21 @@ class StyleAutoencoderModule(L.LightningModule):
         re-encode with f_H (frozen, gradients pass through) and f_S."""
         n = uniform.shape[1]
         m = self.loss_cfg.ind_points
+        h_i, h_j = successive_pairs(handles)
+        s_i, s_j = successive_pairs(style)
+        target_h, target_s = h_i, s_i
         if m is not None and m < n:
             sel = torch.randperm(n, device=uniform.device)[:m] if self.training else torch.arange(m, device=uniform.device)
             pts = uniform[:-1, sel]
+            if self.loss_cfg.ind_matched_targets:
+                # Targets read from the true SDF at the same m points: PointNet's count-dependent pooling
+                # then affects both sides of L_ind alike.
+                with torch.no_grad():
+                    target_h = self.handle_encoder(pts)
+                target_s = self.style_encoder(pts)[0]
         else:
             pts = uniform[:-1]
         xyz = pts[..., :3]
-        h_i, h_j = successive_pairs(handles)
-        s_i, s_j = successive_pairs(style)
         # The style target s_i keeps its gradient (the formula as written); detaching it let the style
         # encoder run away (|s| ~ 1e3 within 200 steps) in our overfit runs.
         # One decoder call for both swaps: rows [0, P) are (h_i, s_{i+1}), rows [P, 2P) are (h_{i+1}, s_i).
@@ -166,7 +173,7 @@ class StyleAutoencoderModule(L.LightningModule):
         p = h_i.shape[0]
         h_re = self.handle_encoder(clouds[:p])
         s_re = self.style_encoder(clouds[p:])[0]
-        return independence_loss(h_re, h_i.detach(), s_re, s_i)
+        return independence_loss(h_re, target_h.detach(), s_re, target_s)
 
     def pairwise_weight(self) -> float:
         """The warm-up factor of lambda_ind and lambda_d at this training step (1 outside training)."""

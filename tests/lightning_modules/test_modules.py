@@ -290,3 +290,25 @@ def test_uniform_positions_must_be_shared(shapes4):
     batch["uniform"][1, 0, 0] += 0.01
     with pytest.raises(ValueError, match="SAME positions"):
         ae_module(None).compute_losses(batch)
+
+
+def test_ind_matched_targets_cancel_the_count_bias(shapes4, handle_ckpt):
+    """A decoder that returns each shape's true SDF, on a batch of one shape twice: the swapped decodes
+    ARE the true shape, so L_ind is what the point count alone leaves; with matched targets it is 0."""
+    batch = collate([shapes4[0], shapes4[0]])
+    uniform = batch["uniform"]
+    values = {}
+    for matched in (False, True):
+        module = ae_module(handle_ckpt, ind_points=64, ind_matched_targets=matched)
+        module.eval()  # the first ind_points samples, the same subset in both runs
+
+        def true_sdf(latent, xyz, _u=uniform):
+            return _u[:1, : xyz.shape[1], 3].expand(xyz.shape[0], -1)
+
+        module.decoder.forward = true_sdf
+        with torch.no_grad():
+            handles = module.handle_encoder(uniform)
+            style, _ = module.style_encoder(uniform)
+            values[matched] = module._independence(uniform, handles, style).item()
+    assert values[True] == pytest.approx(0.0, abs=1e-5)
+    assert values[False] > 1e-3
