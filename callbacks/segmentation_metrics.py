@@ -7,6 +7,7 @@ from typing import Any
 import numpy as np
 
 from callbacks.base import PeriodicEditorCallback
+from editing.measures import score_segmentation
 
 
 def segment_and_score(editor, shape_id: str, truth: np.ndarray, n_shifts: int, seed: int = 0) -> dict | None:
@@ -15,8 +16,6 @@ def segment_and_score(editor, shape_id: str, truth: np.ndarray, n_shifts: int, s
     Labels present are renumbered 0..n-1 for the Hungarian mapping; `per_label_iou` maps each original label
     back to its IoU.
     """
-    from editing.api import score_segmentation
-
     truth = np.asarray(truth, dtype=np.int64)
     present = np.unique(truth[truth >= 0])
     if len(present) < 2:
@@ -31,7 +30,8 @@ def segment_and_score(editor, shape_id: str, truth: np.ndarray, n_shifts: int, s
 
 
 class SegmentationMetrics(PeriodicEditorCallback):
-    """Point accuracy and mean IoU after Hungarian mapping on labelled validation shapes, plus IoU per class.
+    """Point accuracy and mean IoU after Hungarian mapping on labelled validation shapes, each shape segmented
+    into the parts it shows (`val/seg_present_accuracy`, `val/seg_present_miou`), plus IoU per class.
 
     `every_n_epochs=0` runs it only at the end of training (it is the most expensive callback).
     """
@@ -58,6 +58,8 @@ class SegmentationMetrics(PeriodicEditorCallback):
                     per_class[names[label]].append(iou)
         if not accs:
             return {}
-        out = {"val/seg_accuracy": float(np.mean(accs)), "val/seg_miou": float(np.mean(ious))}
+        # "present": scored on the parts each shape shows, unlike the evaluation's segmentation_miou, which uses
+        # the paper's fixed part count per class (experiments/protocols/segmentation_protocol.py).
+        out = {"val/seg_present_accuracy": float(np.mean(accs)), "val/seg_present_miou": float(np.mean(ious))}
         out.update({f"val/seg_iou_{n}": float(np.mean(v)) for n, v in per_class.items() if v})
         return out

@@ -15,7 +15,6 @@ file against its manifest checksum.
 
 from __future__ import annotations
 
-from pathlib import Path
 import lightning as L
 import numpy as np
 import torch
@@ -24,6 +23,7 @@ from torch.utils.data import DataLoader, Dataset
 from datamodules.augment import HandleAugmentation, principal_projection
 from datamodules.cache import PreparedCollection, open_collection
 from datamodules.config import AugmentConfig, DataConfig
+from datamodules.handles_file import load_handles
 
 __all__ = ["ShapeDataModule", "ShapeDataset", "split_indices", "load_collection_arrays"]
 
@@ -293,7 +293,7 @@ class ShapeDataModule(L.LightningDataModule):
             np.ascontiguousarray(collection.uniform_positions, dtype=np.float32)
         )
         if self.handles_path is not None:
-            self.handles = self._load_handles(self.handles_path, collection.shape_ids)
+            self.handles = torch.from_numpy(load_handles(self.handles_path, collection.shape_ids))
         train, val, test = split_indices(
             len(collection.shape_ids), self.val_fraction, self.test_fraction, self.split_seed
         )
@@ -308,28 +308,6 @@ class ShapeDataModule(L.LightningDataModule):
             augmentation = HandleAugmentation(self.augment_cfg, self.data["uniform_positions"], self.data["uniform_sdf"], projection)
             self.augmentation = augmentation if augmentation.active else None
         self.collection = collection
-
-    @staticmethod
-    def _load_handles(path: str, shape_ids: list[str]) -> torch.Tensor:
-        file = Path(path)
-        if not file.is_file():
-            raise FileNotFoundError(f"handles file {str(file)!r} does not exist")
-        with np.load(file, allow_pickle=False) as npz:
-            if "handles" not in npz.files:
-                raise ValueError(f"{file}: no 'handles' array (has {npz.files})")
-            handles = np.asarray(npz["handles"], dtype=np.float32)
-            ids = [str(s) for s in npz["shape_ids"]] if "shape_ids" in npz.files else None
-        if handles.ndim != 3 or handles.shape[2] != 3:
-            raise ValueError(f"{file}: handles must have shape (n_shapes, k, 3), got {handles.shape}")
-        if ids is not None:
-            position = {s: i for i, s in enumerate(ids)}
-            missing = [s for s in shape_ids if s not in position]
-            if missing:
-                raise ValueError(f"{file}: no handles for shapes {missing[:5]}")
-            handles = handles[[position[s] for s in shape_ids]]
-        elif handles.shape[0] != len(shape_ids):
-            raise ValueError(f"{file}: {handles.shape[0]} handle sets for {len(shape_ids)} shapes")
-        return torch.from_numpy(np.ascontiguousarray(handles))
 
     def _loader(self, indices: list[int], train: bool) -> DataLoader:
         self.setup()

@@ -26,12 +26,14 @@ from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
+import torch
 
 import trimesh
 from scipy.spatial import cKDTree
 
 from editing.api import BOX_BOUND
 from editing.editor_session import PART_COLOURS, SETTING_BOUNDS, UPLOAD_SUFFIXES, EditorSession, EditorSettings
+from editing.projection import validate_moves
 from geometry.meshlab import decimate_mesh
 
 #: Colours (RGB) of the plain mesh, of handle dots and of staged (not yet applied) handles.
@@ -428,9 +430,7 @@ class EditorApp:
         return int(f)
 
     def _stage(self, idx: Any, target: Any) -> None:
-        from editing.editor_session import validate_moves
-
-        clean = validate_moves({idx: target}, self.session.n_handles)
+        clean = validate_moves({idx: target}, self.session.n_handles, page_numbers=True)
         with self._staged_lock:
             self._staged.update(clean)
 
@@ -544,8 +544,6 @@ class EditorApp:
                 flat_shading=False, side="double",
             )
         else:
-            import trimesh
-
             coloured = trimesh.Trimesh(mesh.vertices, mesh.faces, process=False)
             coloured.visual.vertex_colors = np.concatenate([colours, np.full((len(colours), 1), 255, np.uint8)], axis=1)
             self._mesh_handle = scene.add_mesh_trimesh("/shape", coloured)
@@ -649,8 +647,6 @@ def run_editor(
     nothing); max_faces bounds the faces drawn in the page (0: every face)."""
     session = EditorSession.from_run(run_dir, settings=settings, max_upload_mb=max_upload_mb, device=device)
     if threads > 0:
-        import torch
-
         torch.set_num_threads(int(threads))
     app = EditorApp(session, host=host, port=port, max_faces=max_faces)
     if block:

@@ -22,7 +22,8 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from editing.api import BOX_BOUND, EditResult, Latent, ShapeEditor
+from editing.api import EditResult, Latent, ShapeEditor
+from editing.projection import validate_moves
 
 #: Mesh formats an upload may have (by suffix; the content is also parsed). glTF/GLB are refused on
 #: purpose: they can reference external files.
@@ -114,37 +115,6 @@ def check_setting(name: str, value: Any) -> float | int:
     if not lo <= v <= hi:
         raise ValueError(f"{name} must be in [{lo}, {hi}], got {v}")
     return v
-
-
-def validate_moves(moves: Mapping[Any, Any], n_handles: int) -> dict[int, tuple[float, float, float]]:
-    """Check page-supplied moves {handle_index: (x, y, z)} -> {int: (x, y, z)}.
-
-    Indices must be integers in 0..n_handles-1 (integral floats accepted: page numbers are floats),
-    targets three finite numbers inside [-BOX_BOUND, BOX_BOUND]^3.
-    """
-    if not isinstance(moves, Mapping) or len(moves) == 0:
-        raise ValueError("no handle moves given: drag a handle or set a target first")
-    out: dict[int, tuple[float, float, float]] = {}
-    for key, target in moves.items():
-        if isinstance(key, str) and key.strip().lstrip("-").isdigit():
-            key = int(key)
-        try:
-            idx_f = _finite_number("handle index", key)
-        except ValueError:
-            raise ValueError(f"handle index {key!r} must be an integer in 0..{n_handles - 1}") from None
-        if idx_f != int(idx_f) or not 0 <= idx_f < n_handles:
-            raise ValueError(f"handle index {key!r} is out of range: this model has {n_handles} handles (0..{n_handles - 1})")
-        idx = int(idx_f)
-        try:
-            t = [float(_finite_number(f"target of handle {idx}", c)) for c in target]
-        except TypeError:
-            raise ValueError(f"target of handle {idx} must be 3 numbers (x, y, z), got {target!r}") from None
-        if len(t) != 3:
-            raise ValueError(f"target of handle {idx} must be 3 numbers (x, y, z), got {len(t)}")
-        if any(abs(c) > BOX_BOUND for c in t):
-            raise ValueError(f"target of handle {idx} is {t}: outside the allowed box [-{BOX_BOUND}, {BOX_BOUND}]^3")
-        out[idx] = (t[0], t[1], t[2])
-    return out
 
 
 def safe_name(name: str, default: str = "upload") -> str:
@@ -454,20 +424,16 @@ class EditorSession:
         (ShapeEditor.edit with the session's step / max_rounds / min_progress), then rebuild the preview
         mesh. The other handles take their re-encoded (propagated) positions. ValueError for bad input.
 
-        on_round(round, handles (k, 3)): called after every projection round, for live feedback. The
-        rounds then run as successive one-round ShapeEditor.edit calls on the previous round's latent,
-        which is the same computation (style held at the original one, the same stopping rules, read
-        from each call's ``stopped_because``) with a chance to show progress in between.
+        on_round(round, handles (k, 3)): called after every projection round, for live feedback
+        (ShapeEditor.edit's ``on_round``).
         """
         with self.lock:
             current = self._require()
-            clean = validate_moves(moves, self.n_handles)
+            clean = validate_moves(moves, self.n_handles, page_numbers=True)
             s = self.settings
             t = time.perf_counter()
-            if on_round is None:
-                result = self.editor.edit(current.latent, clean, step=s.step, max_rounds=s.max_rounds, min_progress=s.min_progress)
-            else:
-                result = self._edit_by_rounds(current.latent, clean, on_round)
+            result = self.editor.edit(current.latent, clean, step=s.step, max_rounds=s.max_rounds,
+                                      min_progress=s.min_progress, on_round=on_round)
             t_edit = time.perf_counter() - t
             mesh = self._mesh_of(result.latent)
             self.timings = Timings(edit=t_edit, mesh=self.timings.mesh)
@@ -475,28 +441,6 @@ class EditorSession:
             desc = "move " + ", ".join(f"h{i}" for i in sorted(clean)) + f" ({result.rounds} round{'' if result.rounds == 1 else 's'}, {result.stopped_because})"
             self._commit(EditorState(result.latent, mesh, desc))
             return result
-
-    def _edit_by_rounds(
-        self, latent: Latent, moves: dict[int, tuple[float, float, float]], on_round: Callable[[int, np.ndarray], None]
-    ) -> EditResult:
-        s = self.settings
-        trajectory: list[dict] = []
-        rounds, stopped = 0, "max_rounds"
-        for _ in range(s.max_rounds):
-            step_result = self.editor.edit(latent, moves, step=s.step, max_rounds=1, min_progress=s.min_progress)
-            if not trajectory:
-                trajectory.append(step_result.trajectory[0])
-            if step_result.rounds == 0:
-                stopped = step_result.stopped_because
-                break
-            rounds += 1
-            trajectory.append({**step_result.trajectory[-1], "round": rounds})
-            latent = step_result.latent
-            on_round(rounds, latent.handles.numpy().copy())
-            if step_result.stopped_because != "max_rounds":
-                stopped = step_result.stopped_because
-                break
-        return EditResult(latent, trajectory, rounds, stopped)
 
     def transfer_from(self, other_id: str) -> EditorState:
         """Keep the current handles, take the style of collection shape `other_id` (ShapeEditor.transfer_style)."""

@@ -1,7 +1,7 @@
 """The paper's four ablations beside the full model (Section 4.2, Fig. "Ablation"), as five runs sharing
 stages 1-4.
 
-    shape-edit ablations experiments/airplanes.yaml [key=value ...] [--only no_residual,no_lipschitz]
+    shape-edit ablations experiments/airplanes.yaml [key=value ...] [--only no_residual,no_d]
 
 Run 1 is the full model under the experiment's own name (so a finished `make train-airplanes` run is
 reused as is); runs 2-5 are named `<name>-<ablation>`, set `ablation=<ablation>`, the ablation's loss
@@ -22,13 +22,14 @@ from omegaconf import DictConfig
 
 from geometry.io import atomic_write_bytes, atomic_write_json
 
-#: Ablation name -> the overrides that make it (paper order: no residual, no L_ind, no L_spen, no L_d).
+#: Ablation name -> the overrides that make it (paper order: no residual, no L_ind, no L_spen, no L_d). Each
+#: name is `no_<x>` for the loss switch `losses.use_<x>` and the logged term `loss_<x>`.
 ABLATIONS: dict[str, dict[str, object]] = {
     "full": {},
     "no_residual": {"losses.use_residual": False},
-    "no_independence": {"losses.use_ind": False},
-    "no_style_penalty": {"losses.use_spen": False},
-    "no_lipschitz": {"losses.use_d": False},
+    "no_ind": {"losses.use_ind": False},
+    "no_spen": {"losses.use_spen": False},
+    "no_d": {"losses.use_d": False},
 }
 
 

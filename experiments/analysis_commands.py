@@ -1,6 +1,6 @@
 """`shape-edit sweep | ablations | report`: the analysis subcommands (registered by experiments/cli.py).
 
-    shape-edit ablations experiments/airplanes.yaml [key=value ...] [--only no_residual,no_lipschitz]
+    shape-edit ablations experiments/airplanes.yaml [key=value ...] [--only no_residual,no_d]
     shape-edit sweep experiments/sweeps/airplanes_lambdas.yaml [key=value ...] [--seed 0] [--max-trials N] [--base RUN]
     shape-edit sweep --trial SPEC [EXPERIMENT.yaml] key=value ...     (what `wandb agent` runs per trial)
     shape-edit report RUN [RUN ...] --out report.md [--wandb offline|online|disabled]
@@ -47,7 +47,7 @@ def register(subparsers) -> None:
     p.add_argument("config", help="experiment YAML")
     p.add_argument("overrides", nargs="*", help="key=value overrides for all five runs")
     p.add_argument("--only", default=None, help="comma-separated ablations besides the full run "
-                                                "(no_residual,no_independence,no_style_penalty,no_lipschitz)")
+                                                "(no_residual,no_ind,no_spen,no_d)")
     p.set_defaults(func=_cmd_ablations)
 
     p = subparsers.add_parser("sweep", help="run a W&B sweep spec locally and offline (stages 1-4 shared)")

@@ -257,8 +257,8 @@ def cmd_segment(args: argparse.Namespace) -> int:
     cloud = trimesh.PointCloud(points, colors=colours[labels % len(colours)])
     record: dict[str, Any] = {"shape": args.shape, "parts": args.parts, "labels": labels.tolist()}
     truth = None
-    if isinstance(shape, int) or editor._is_collection_id(shape):
-        data = editor.collection.load(editor._collection_index(shape))
+    if isinstance(shape, int) or editor.inputs.is_collection_id(shape):
+        data = editor.collection.load(editor.inputs.collection_id(shape))
         if "surface_labels" in data and np.any(np.asarray(data["surface_labels"]) >= 0):
             truth = np.asarray(data["surface_labels"]).astype(np.int64)
     if truth is not None and len(truth) == len(labels) and truth.max() < args.parts:

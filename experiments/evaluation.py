@@ -24,8 +24,9 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
@@ -219,11 +220,11 @@ def handle_metrics(editor, cfg: DictConfig, run_dir: Path, collection, ids: list
     """Do the handles follow the geometry (experiments/protocols/handle_geometry.py): the canonical handles
     of every shape and the encoded handles of the held-out shapes against the shapes' half extents, and
     the handle encoder's response to translated and stretched exact SDFs."""
-    from editing.api import stage_file
+    from editing.run_folder import stage_file
     from experiments.protocols.handle_geometry import extent_metrics, handle_encoder_response
 
     ev = cfg.evaluation
-    handles_file = stage_file(run_dir, "handles/handles.npz")
+    handles_file = stage_file(run_dir, "handles", "handles.npz")
     out: dict = {}
     if handles_file.is_file():
         with np.load(handles_file) as z:
@@ -380,13 +381,66 @@ def demo_transfer(editor, cfg: DictConfig, a: str, b: str, out_dir: Path) -> dic
     return {"transfer_a": a, "transfer_b": b, **{k: str(v) for k, v in paths.items()}}
 
 
+@dataclass
+class EvaluationContext:
+    """What every evaluation protocol reads: the editor on the trained run, its collection and config, the
+    run and output folders, the seeded splits (held: the first `evaluation.n_shapes` held-out shapes) and the
+    seed."""
+
+    editor: Any
+    collection: Any
+    cfg: DictConfig
+    run_dir: Path
+    out_dir: Path
+    train_ids: list[str]
+    held_out: list[str]
+    held: list[str]
+    seed: int
+
+
+@dataclass(frozen=True)
+class Protocol:
+    """One entry of the evaluation registry.
+
+    name: its key in `evaluation_timings`; run: EvaluationContext -> flat metrics; params: metrics keys of its
+    parameter blocks -> their names under `protocols` in metrics.json; details: its per-shape / per-row
+    lists (kept in evaluate/metrics.json and evaluate/details.json, not in the flat summary); when: whether
+    it runs for a context (default: always).
+    """
+
+    name: str
+    run: Callable[[EvaluationContext], dict]
+    params: dict[str, str] = field(default_factory=dict)
+    details: tuple[str, ...] = ()
+    when: Callable[[EvaluationContext], bool] = lambda ctx: True
+
+
+#: The evaluation protocols in the order they run: a new protocol is a module in experiments/protocols/
+#: with a function of an EvaluationContext (its sizes as `evaluation.*` fields) and one entry here.
+PROTOCOLS: tuple[Protocol, ...] = (
+    Protocol("reconstruction", lambda c: reconstruction_metrics(c.editor, c.collection, c.cfg, c.held, c.train_ids,
+                                                                mesh_dir=c.out_dir / "meshes"), details=("per_shape",)),
+    Protocol("latent", lambda c: latent_metrics(c.editor, c.cfg, c.held, seed=c.seed),
+             params={"noise_params": "noise_reprojection", "editability_params": "editability"},
+             details=("noise_left_values", "editability_rows")),
+    Protocol("handles", lambda c: handle_metrics(c.editor, c.cfg, c.run_dir, c.collection, c.held),
+             params={"encoder_response_params": "handle_encoder_response"}),
+    Protocol("uniqueness", lambda c: uniqueness_metrics(c.editor, c.collection, c.cfg, seed=c.seed),
+             params={"uniqueness_params": "uniqueness_editability"}, details=("uniqueness_rows",)),
+    Protocol("cov_mmd", lambda c: cov_mmd_metrics(c.editor, c.collection, c.cfg, seed=c.seed),
+             params={"cov_params": "cov_mmd"}, details=("cov_rescale_pairs_x100",)),
+    Protocol("segmentation", lambda c: segmentation_metrics(c.editor, c.collection, c.cfg, c.held_out, seed=c.seed),
+             params={"segmentation_params": "segmentation"}, details=("segmentation_per_shape",)),
+    Protocol("ablation_measures", lambda c: ablation_metrics(c.editor, c.cfg, c.held_out, seed=c.seed),
+             params={"ablation_params": "ablation_measures"}, details=("abl_handle_sensitivity_per_handle",)),
+    Protocol("demo_edit", lambda c: demo_edit(c.editor, c.cfg, c.held[0], c.out_dir)),
+    Protocol("demo_transfer", lambda c: demo_transfer(c.editor, c.cfg, c.held[0], c.held[1], c.out_dir),
+             when=lambda c: len(c.held) > 1),
+)
 #: Per-shape / per-row lists: kept in evaluate/metrics.json and evaluate/details.json, not in the flat summary.
-DETAIL_KEYS = ("per_shape", "segmentation_per_shape", "uniqueness_rows", "noise_left_values", "cov_rescale_pairs_x100",
-               "abl_handle_sensitivity_per_handle", "editability_rows")
+DETAIL_KEYS = tuple(key for protocol in PROTOCOLS for key in protocol.details)
 #: Each protocol's parameter block (moved under `protocols` in metrics.json).
-PARAM_KEYS = {"noise_params": "noise_reprojection", "uniqueness_params": "uniqueness_editability",
-              "editability_params": "editability", "encoder_response_params": "handle_encoder_response",
-              "cov_params": "cov_mmd", "segmentation_params": "segmentation", "ablation_params": "ablation_measures"}
+PARAM_KEYS = {key: name for protocol in PROTOCOLS for key, name in protocol.params.items()}
 
 
 def evaluate_run(run_dir: Path, cfg: DictConfig) -> dict[str, Any]:
@@ -405,26 +459,17 @@ def evaluate_run(run_dir: Path, cfg: DictConfig) -> dict[str, Any]:
     train_ids, val_ids, test_ids = _splits(cfg, collection)
     held_out = test_ids or val_ids
     held = held_out[: int(cfg.evaluation.n_shapes)]
-    seed = int(cfg.seed)
+    ctx = EvaluationContext(editor=editor, collection=collection, cfg=cfg, run_dir=run_dir, out_dir=out_dir,
+                            train_ids=train_ids, held_out=held_out, held=held, seed=int(cfg.seed))
     t0 = time.perf_counter()
     metrics: dict[str, Any] = {}
     timings: dict[str, float] = {}
-
-    def timed(name: str, fn, *args, **kwargs) -> None:
+    for protocol in PROTOCOLS:
+        if not protocol.when(ctx):
+            continue
         t = time.perf_counter()
-        metrics.update(fn(*args, **kwargs))
-        timings[name] = time.perf_counter() - t
-
-    timed("reconstruction", reconstruction_metrics, editor, collection, cfg, held, train_ids, mesh_dir=out_dir / "meshes")
-    timed("latent", latent_metrics, editor, cfg, held, seed=seed)
-    timed("handles", handle_metrics, editor, cfg, run_dir, collection, held)
-    timed("uniqueness", uniqueness_metrics, editor, collection, cfg, seed=seed)
-    timed("cov_mmd", cov_mmd_metrics, editor, collection, cfg, seed=seed)
-    timed("segmentation", segmentation_metrics, editor, collection, cfg, held_out, seed=seed)
-    timed("ablation_measures", ablation_metrics, editor, cfg, held_out, seed=seed)
-    timed("demo_edit", demo_edit, editor, cfg, held[0], out_dir)
-    if len(held) > 1:
-        timed("demo_transfer", demo_transfer, editor, cfg, held[0], held[1], out_dir)
+        metrics.update(protocol.run(ctx))
+        timings[protocol.name] = time.perf_counter() - t
     n_saved = min(int(cfg.evaluation.saved_reconstructions), len(held))
     if n_saved:
         t = time.perf_counter()

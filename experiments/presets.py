@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import copy
 
-from lightning_modules.config import NetworkConfig, get_preset
+from lightning_modules.config import get_preset
 
 _STAGES = {
     "paper": {
@@ -77,21 +77,3 @@ def preset_overrides(name: str) -> dict:
             merged[key] = value
     return merged
 
-
-# Which NetworkConfig fields each stage's result depends on (see runner.STAGE_SECTIONS).
-_NETWORK_PARTS = {
-    "canonicalizer": ("canonicalizer_points", "canonicalizer_embed_widths", "canonicalizer_encoder_widths",
-                      "canonicalizer_decoder_widths", "negative_slope"),
-    "n_handles": ("n_handles",),
-    "encoder": ("embed_widths", "handle_head_widths", "handle_encoder_frame", "handle_frame_temperature"),
-}
-
-
-def network_section_keys(part: str) -> tuple[str, ...]:
-    """NetworkConfig field names that belong to `part` ("canonicalizer", "n_handles", "encoder", "decoder")."""
-    if part in _NETWORK_PARTS:
-        return _NETWORK_PARTS[part]
-    if part == "decoder":
-        taken = {f for fields in _NETWORK_PARTS.values() for f in fields}
-        return tuple(f for f in NetworkConfig.__dataclass_fields__ if f not in taken)
-    raise ValueError(f"unknown network part '{part}'")

@@ -17,60 +17,31 @@ import hashlib
 import json
 import shutil
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Optional
+from typing import Any, Optional
 
 import numpy as np
 import torch
-from lightning.fabric.plugins.environments import (
-    LightningEnvironment,
-    LSFEnvironment,
-    SLURMEnvironment,
-    TorchElasticEnvironment,
-)
-from lightning.fabric.utilities.rank_zero import rank_zero_only
 from omegaconf import DictConfig, OmegaConf
+from rich.console import Console
+from rich.table import Table
 
-from geometry.io import atomic_write_bytes, atomic_write_json
+from editing.run_folder import is_done, read_state, shared_stage_dir, write_run_record
+from experiments.config import to_yaml
+from experiments.evaluation import format_summary
+from experiments.run_context import RunContext, StageResult, is_rank_zero
+from experiments.stages import STAGE_REGISTRY, Stage
+from geometry.io import atomic_write_json
+from lightning_modules.config import network_section_keys
 
-STAGES = ("prepare", "canonicalizer", "handles", "handle_encoder", "autoencoder", "evaluate")
-TRAINING_STAGES = ("canonicalizer", "handle_encoder", "autoencoder")
-
-# The config sections each stage depends on, in addition to everything its predecessors depend on.
-# Trainer flags (devices, strategy, ...), logging and callback settings change how a stage runs, not what
-# it produces, so they do not invalidate finished stages.
-STAGE_SECTIONS: dict[str, tuple[str, ...]] = {
-    "prepare": ("data",),
-    "canonicalizer": ("seed", "network.canonicalizer", "canonicalizer"),
-    "handles": ("handles_file", "network.n_handles", "handles"),
-    "handle_encoder": ("network.encoder", "handle_encoder"),
-    "autoencoder": ("network.decoder", "losses", "autoencoder"),
-    "evaluate": ("evaluation",),
-}
-
-
-def is_rank_zero() -> bool:
-    """True in a plain run and on global rank 0 of a DDP, SLURM or torchrun job, read as Lightning reads it
-    (also before any Trainer exists).
-
-    A strategy that set this process up has set `rank_zero_only.rank` (at import it is read from RANK,
-    LOCAL_RANK or SLURM_PROCID); otherwise the cluster environment Lightning would detect decides: torchrun
-    (RANK), SLURM under `srun` (SLURM_PROCID), LSF (JSM_NAMESPACE_RANK), else Lightning's own launcher, whose
-    rank zero is local rank 0 (LOCAL_RANK) of node 0 (NODE_RANK or GROUP_RANK).
-    """
-    if getattr(rank_zero_only, "rank", 0):
-        return False
-    for environment in (TorchElasticEnvironment, SLURMEnvironment, LSFEnvironment):
-        if environment.detect():
-            return environment().global_rank() == 0
-    local = LightningEnvironment()
-    return local.local_rank() == 0 and local.node_rank() == 0
+#: The stages by name, in order (the registry is experiments.stages.STAGE_REGISTRY).
+STAGE_SPECS: dict[str, Stage] = {stage.name: stage for stage in STAGE_REGISTRY}
+STAGES = tuple(STAGE_SPECS)
+TRAINING_STAGES = tuple(stage.name for stage in STAGE_REGISTRY if stage.trains)
 
 
 def _select_for_hash(cfg: DictConfig, key: str) -> Any:
-    from experiments.presets import network_section_keys
-
     if key.startswith("network."):
         part = key.split(".", 1)[1]
         fields = network_section_keys(part)
@@ -83,7 +54,7 @@ def _select_for_hash(cfg: DictConfig, key: str) -> Any:
 
 def stage_sections(cfg: DictConfig, stage: str) -> dict[str, Any]:
     """The resolved values of a stage's own config sections (what its key hashes beside the earlier keys)."""
-    return {k: _select_for_hash(cfg, k) for k in STAGE_SECTIONS[stage]}
+    return {k: _select_for_hash(cfg, k) for k in STAGE_SPECS[stage].sections}
 
 
 def stage_keys(cfg: DictConfig) -> dict[str, str]:
@@ -94,51 +65,6 @@ def stage_keys(cfg: DictConfig) -> dict[str, str]:
         digest = hashlib.sha256(json.dumps(payload, sort_keys=True, default=str).encode()).hexdigest()[:16]
         keys[stage] = previous = digest
     return keys
-
-
-@dataclass
-class StageResult:
-    """What one stage reports at the end: its time, whether it was skipped and its main metric."""
-
-    name: str
-    seconds: float
-    skipped: bool
-    metrics: dict[str, Any] = field(default_factory=dict)
-    main_metric: Optional[str] = None
-
-
-@dataclass
-class RunContext:
-    """Everything a stage needs: the config, the run folder, the artifacts of earlier stages."""
-
-    cfg: DictConfig
-    run_dir: Path
-    keys: dict[str, str]
-    collection_root: Optional[Path] = None
-    # Stages reused from `cfg.shared_run` (same config hash) live in that run's folder.
-    shared_dirs: dict[str, Path] = field(default_factory=dict)
-
-    def stage_dir(self, stage: str) -> Path:
-        return self.shared_dirs.get(stage, self.run_dir / stage)
-
-    @property
-    def collection(self):
-        from datamodules.prepare import open_collection
-
-        if self.collection_root is None:
-            info = json.loads((self.stage_dir("prepare") / "collection.json").read_text())
-            self.collection_root = Path(info["root"])
-        return open_collection(self.collection_root)
-
-
-def _read_state(stage_dir: Path) -> Optional[dict]:
-    path = stage_dir / "stage.json"
-    if not path.is_file():
-        return None
-    try:
-        return json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError):
-        return None  # a torn state file means the stage did not finish
 
 
 def _finished_after(state: dict, since: Optional[float]) -> bool:
@@ -155,8 +81,8 @@ def _wait_for_stage(stage_dir: Path, key: str, timeout_s: float = 3600.0, since:
     before this time is a stale one that rank zero is about to replace)."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
-        state = _read_state(stage_dir)
-        if state and state.get("status") == "done" and state.get("key") == key and _finished_after(state, since):
+        state = read_state(stage_dir)
+        if is_done(state, key) and _finished_after(state, since):
             return state
         time.sleep(0.5)
     raise TimeoutError(f"a non-zero rank gave up waiting for rank zero to finish stage {stage_dir.name} ({timeout_s:.0f} s)")
@@ -164,25 +90,7 @@ def _wait_for_stage(stage_dir: Path, key: str, timeout_s: float = 3600.0, since:
 
 def _shared_stage(cfg: DictConfig, stage: str, key: str) -> Optional[Path]:
     """The finished stage folder of `cfg.shared_run` with the same config hash and its artifact, if any."""
-    if not cfg.shared_run:
-        return None
-    folder = Path(cfg.shared_run) / stage
-    state = _read_state(folder)
-    artifact = stage_artifact(cfg, stage)
-    if state and state.get("status") == "done" and state.get("key") == key and (artifact is None or (folder / artifact).is_file()):
-        return folder
-    return None
-
-
-#: The file each stage leaves for the next ones; a finished stage without it runs again.
-STAGE_ARTIFACTS = {
-    "prepare": "collection.json",
-    "canonicalizer": "canonicalizer.ckpt",
-    "handles": "handles.npz",
-    "handle_encoder": "handle_encoder.ckpt",
-    "autoencoder": "autoencoder.ckpt",
-    "evaluate": "metrics.json",
-}
+    return shared_stage_dir(cfg.shared_run, stage, key, stage_artifact(cfg, stage))
 
 
 def stage_artifact(cfg: DictConfig, stage: str) -> Optional[str]:
@@ -190,7 +98,7 @@ def stage_artifact(cfg: DictConfig, stage: str) -> Optional[str]:
     when `handles_file` gives the handles)."""
     if stage == "canonicalizer" and cfg.handles_file:
         return None
-    return STAGE_ARTIFACTS[stage]
+    return STAGE_SPECS[stage].artifact
 
 
 @dataclass
@@ -275,7 +183,7 @@ def plan_stages(cfg: DictConfig, stages: Optional[list[str]] = None) -> list[Sta
     runs_again: Optional[str] = None  # the first selected stage that runs (the later ones must follow it)
     for stage in STAGES:
         folder = run_dir / stage
-        state = _read_state(folder)
+        state = read_state(folder)
         artifact = stage_artifact(cfg, stage)
         if state and state.get("key") != keys[stage]:
             previous = _previous_sections(state, run_dir, stage)
@@ -287,7 +195,7 @@ def plan_stages(cfg: DictConfig, stages: Optional[list[str]] = None) -> list[Sta
         if stage not in selected:
             plans.append(StagePlan(stage, "not selected", "not in --stages"))
             continue
-        done = bool(state and state.get("status") == "done" and state.get("key") == keys[stage])
+        done = is_done(state, keys[stage])
         missing = done and artifact is not None and not (folder / artifact).is_file()
         plan: StagePlan
         if done and not missing and not runs_again:
@@ -334,33 +242,8 @@ def format_plan(cfg: DictConfig, plans: list[StagePlan]) -> str:
     return "\n".join(lines)
 
 
-def _stage_functions() -> dict[str, Callable[[RunContext], dict]]:
-    from experiments import stages
-
-    return {
-        "prepare": stages.run_prepare,
-        "canonicalizer": stages.run_canonicalizer,
-        "handles": stages.run_handles,
-        "handle_encoder": stages.run_handle_encoder,
-        "autoencoder": stages.run_autoencoder,
-        "evaluate": stages.run_evaluate,
-    }
-
-
-MAIN_METRICS = {
-    "prepare": "n_shapes",
-    "canonicalizer": "val/chamfer",
-    "handles": "min_handle_spacing",
-    "handle_encoder": "val/handle_l2",
-    "autoencoder": "val/loss_rec",
-    "evaluate": "recon_chamfer_x100",
-}
-
-
 def run_experiment(cfg: DictConfig, stages: Optional[list[str]] = None, console=None) -> list[StageResult]:
     """Run (or resume) every stage of an experiment; returns one result per stage."""
-    from rich.console import Console
-
     console = console or Console()
     run_dir = Path(cfg.runs_dir) / cfg.name
     keys = stage_keys(cfg)
@@ -375,36 +258,32 @@ def run_experiment(cfg: DictConfig, stages: Optional[list[str]] = None, console=
             if plan.fresh and (run_dir / plan.stage).exists():
                 console.print(f"[yellow]{plan.stage}: runs again from the start ({plan.reason})[/yellow]")
                 shutil.rmtree(run_dir / plan.stage)
-        run_dir.mkdir(parents=True, exist_ok=True)
-        from experiments.config import to_yaml
-
-        atomic_write_bytes(run_dir / "config.yaml", to_yaml(cfg).encode())
-    functions = _stage_functions()
+        write_run_record(run_dir, to_yaml(cfg), keys)
     selected = list(stages) if stages else list(STAGES)
     results: list[StageResult] = []
     for stage in STAGES:
         if stage not in selected:
             continue
         stage_dir = ctx.stage_dir(stage)
-        state = _read_state(stage_dir)
+        state = read_state(stage_dir)
         # A rank that started beside rank zero (srun, torchrun) may still see the stale state of a stage
         # rank zero reruns from the start: it must not take it for finished.
         fresh = plans[stage].fresh and not rank_zero
         if fresh:
             state = None
         shared = _shared_stage(cfg, stage, keys[stage])
-        if shared is not None and not (state and state.get("status") == "done" and state.get("key") == keys[stage]):
+        if shared is not None and not is_done(state, keys[stage]):
             ctx.shared_dirs[stage] = shared
-            state = _read_state(shared)
+            state = read_state(shared)
             console.print(f"{stage}: reusing {shared}")
-        if state and state.get("status") == "done" and state.get("key") == keys[stage]:
-            results.append(StageResult(stage, state.get("seconds", 0.0), True, state.get("metrics", {}), MAIN_METRICS[stage]))
+        if is_done(state, keys[stage]):
+            results.append(StageResult(stage, state.get("seconds", 0.0), True, state.get("metrics", {}), STAGE_SPECS[stage].main_metric))
             continue
         if not rank_zero and stage not in TRAINING_STAGES:
             if stage == "evaluate":
                 break
             state = _wait_for_stage(stage_dir, keys[stage], since=started if fresh else None)
-            results.append(StageResult(stage, state.get("seconds", 0.0), True, state.get("metrics", {}), MAIN_METRICS[stage]))
+            results.append(StageResult(stage, state.get("seconds", 0.0), True, state.get("metrics", {}), STAGE_SPECS[stage].main_metric))
             continue
         if rank_zero:
             if state and state.get("key") != keys[stage] and stage_dir.exists():
@@ -416,14 +295,14 @@ def run_experiment(cfg: DictConfig, stages: Optional[list[str]] = None, console=
                                                          "sections": stage_sections(cfg, stage)})
         console.rule(f"[bold]{stage}")
         t0 = time.perf_counter()
-        metrics = functions[stage](ctx) or {}
+        metrics = STAGE_SPECS[stage].run(ctx) or {}
         seconds = time.perf_counter() - t0
         if rank_zero:
             atomic_write_json(stage_dir / "stage.json", {"key": keys[stage], "status": "done", "seconds": seconds,
                                                          "finished": datetime.datetime.now().isoformat(),
                                                          "sections": stage_sections(cfg, stage),
                                                          "metrics": _jsonable(metrics)})
-        results.append(StageResult(stage, seconds, False, metrics, MAIN_METRICS[stage]))
+        results.append(StageResult(stage, seconds, False, metrics, STAGE_SPECS[stage].main_metric))
     if rank_zero:
         _print_summary(console, results, run_dir)
     return results
@@ -455,8 +334,6 @@ def _fmt(value: Any) -> str:
 
 
 def _print_summary(console, results: list[StageResult], run_dir: Path) -> None:
-    from rich.table import Table
-
     table = Table(title=f"run {run_dir}")
     table.add_column("stage")
     table.add_column("time", justify="right")
@@ -468,6 +345,4 @@ def _print_summary(console, results: list[StageResult], run_dir: Path) -> None:
     console.print(table)
     evaluation = next((r for r in results if r.name == "evaluate"), None)
     if evaluation is not None and evaluation.metrics:
-        from experiments.evaluation import format_summary
-
         console.print(format_summary(evaluation.metrics, run_dir))

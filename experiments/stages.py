@@ -1,20 +1,26 @@
-"""The six stage functions the runner calls; each returns its metrics (a flat dict)."""
+"""The stage functions the runner calls (each takes a RunContext and returns its metrics, a flat dict) and
+the stage registry, STAGE_REGISTRY: one entry per stage naming its function, the config sections its result
+depends on and the artifact it leaves. A new stage is a function here (or in its own module) and one entry.
+"""
 
 from __future__ import annotations
 
 import datetime
 import os
 import re
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any, Callable, Optional
 
 import numpy as np
 import torch
 from omegaconf import OmegaConf
 
+from datamodules.handles_file import load_handles
 from editing.api import resolve_device
 from experiments.config import section
-from experiments.runner import RunContext, is_rank_zero
+from experiments.handles import canonical_handles
+from experiments.run_context import RunContext, is_rank_zero
 from geometry.io import atomic_save_npz, atomic_write_json
 
 LAST_CKPT = "last.ckpt"
@@ -240,24 +246,6 @@ def run_canonicalizer(ctx: RunContext) -> dict:
     return fit_stage(ctx, "canonicalizer", module, make_datamodule(ctx, "canonicalizer"))
 
 
-def _load_user_handles(path: Path, n_shapes: int, k: int) -> np.ndarray:
-    if not path.is_file():
-        raise FileNotFoundError(f"handles_file not found: {path}")
-    if path.suffix == ".npz":
-        with np.load(path) as z:
-            if "handles" not in z:
-                raise ValueError(f"{path}: expected an array 'handles' of shape (n_shapes, k, 3); found {list(z.keys())}")
-            handles = z["handles"]
-    else:
-        handles = np.load(path)
-    if handles.shape != (n_shapes, k, 3):
-        raise ValueError(f"{path}: handles have shape {handles.shape}, expected ({n_shapes}, {k}, 3) "
-                         f"(one row of k={k} points per shape of the collection)")
-    if not np.isfinite(handles).all():
-        raise ValueError(f"{path}: handles contain NaN or infinite values")
-    return handles.astype(np.float32)
-
-
 def stage_device(ctx: RunContext) -> torch.device:
     """Where a stage's own tensor work runs outside a Trainer (the handles' decoding and refinement, the
     evaluation): the device of `trainer.accelerator` ("auto": CUDA when available)."""
@@ -283,10 +271,10 @@ def run_handles(ctx: RunContext) -> dict:
     k = int(ctx.cfg.network.n_handles)
     out = ctx.stage_dir("handles") / "handles.npz"
     if ctx.cfg.handles_file:
-        handles = _load_user_handles(Path(ctx.cfg.handles_file), len(collection.shape_ids), k)
+        handles = load_handles(Path(ctx.cfg.handles_file), list(collection.shape_ids), k)
         indices, mean_shape = np.arange(k), handles.mean(axis=0)
     else:
-        from lightning_modules.canonicalizer_module import CanonicalizerModule, canonical_handles
+        from lightning_modules.canonicalizer_module import CanonicalizerModule
 
         device = stage_device(ctx)
         module = CanonicalizerModule.load_from_checkpoint(ctx.stage_dir("canonicalizer") / "canonicalizer.ckpt",
@@ -366,3 +354,39 @@ def run_evaluate(ctx: RunContext) -> dict[str, Any]:
     from experiments.evaluation import evaluate_run
 
     return evaluate_run(ctx.run_dir, ctx.cfg)
+
+
+
+# ------------------------------------------------------------------------------------------------ registry
+@dataclass(frozen=True)
+class Stage:
+    """One stage of the pipeline.
+
+    name: its folder in the run folder; run: the function the runner calls; sections: the config keys its
+    result depends on beside those of the stages before it ("network.<part>": the NetworkConfig fields of
+    that part, see lightning_modules.config.NETWORK_PARTS); artifact: the file it leaves in its folder for
+    the next stages (a finished stage without it runs again); main_metric: the metric the run summary
+    shows; trains: a Lightning fit that every DDP rank joins and that resumes from its last checkpoint.
+    """
+
+    name: str
+    run: Callable[[RunContext], dict]
+    sections: tuple[str, ...]
+    artifact: str
+    main_metric: str
+    trains: bool = False
+
+
+# Trainer flags (devices, strategy, ...), logging and callback settings change how a stage runs, not what it
+# produces, so they key no stage.
+STAGE_REGISTRY: tuple[Stage, ...] = (
+    Stage("prepare", run_prepare, ("data",), "collection.json", "n_shapes"),
+    Stage("canonicalizer", run_canonicalizer, ("seed", "network.canonicalizer", "canonicalizer"), "canonicalizer.ckpt",
+          "val/chamfer", trains=True),
+    Stage("handles", run_handles, ("handles_file", "network.n_handles", "handles"), "handles.npz", "min_handle_spacing"),
+    Stage("handle_encoder", run_handle_encoder, ("network.encoder", "handle_encoder"), "handle_encoder.ckpt",
+          "val/handle_l2", trains=True),
+    Stage("autoencoder", run_autoencoder, ("network.decoder", "losses", "autoencoder"), "autoencoder.ckpt",
+          "val/loss_rec", trains=True),
+    Stage("evaluate", run_evaluate, ("evaluation",), "metrics.json", "recon_chamfer_x100"),
+)

@@ -1,7 +1,8 @@
 """Chamfer distances between point clouds.
 
 ``chamfer_distance`` / ``chamfer_matrix`` are the evaluation metric on numpy clouds (Euclidean, not
-squared, summed over both directions, as used for COV/MMD); ``chamfer_squared`` is the differentiable
+squared, summed over both directions, as used for COV/MMD; the matrix on KD-trees or, on a GPU, batched
+torch.cdist); ``chamfer_squared`` is the differentiable
 squared variant for training and ``chamfer_euclidean`` the metric on torch batches.
 """
 
@@ -13,6 +14,8 @@ import numpy as np
 import torch
 from scipy.spatial import cKDTree
 
+from geometry.sampling import as_points as _cloud
+
 __all__ = [
     "chamfer_distance",
     "chamfer_matrix",
@@ -22,17 +25,6 @@ __all__ = [
     "normalize_to_unit_sphere",
     "level_to_ground",
 ]
-
-
-def _cloud(points: np.ndarray, name: str) -> np.ndarray:
-    array = np.asarray(points, dtype=np.float64)
-    if array.ndim != 2 or array.shape[1] != 3:
-        raise ValueError(f"{name} must have shape (N, 3), got {array.shape}")
-    if array.shape[0] == 0:
-        raise ValueError(f"{name} is empty (shape (0, 3))")
-    if not np.all(np.isfinite(array)):
-        raise ValueError(f"{name} contains NaN or inf coordinates")
-    return array
 
 
 def _one_way(tree: cKDTree, query: np.ndarray) -> float:
@@ -53,29 +45,78 @@ def chamfer_distance(a: np.ndarray, b: np.ndarray) -> float:
     return _one_way(cKDTree(pb), pa) + _one_way(cKDTree(pa), pb)
 
 
-def chamfer_matrix(clouds_a: Sequence[np.ndarray], clouds_b: Sequence[np.ndarray]) -> np.ndarray:
-    """All pairwise Chamfer distances, ``out[i, j] = chamfer_distance(clouds_a[i], clouds_b[j])``.
+#: Distances one torch block of the GPU backend holds (pairs x N x M).
+_TORCH_PAIR_POINTS = 1 << 27
 
-    Each cloud's KD-tree is built once. Clouds may have different sizes.
+
+def _matrix_kdtree(pa: list[np.ndarray], pb: list[np.ndarray]) -> np.ndarray:
+    """One KD-tree per cloud, each queried once with ALL clouds of the other side stacked, so the Python
+    loop runs len(pa) + len(pb) times, not len(pa) * len(pb). Clouds may have different sizes."""
+    out = np.zeros((len(pa), len(pb)), dtype=np.float64)
+    flat_a, flat_b = np.concatenate(pa), np.concatenate(pb)
+    starts_a = np.cumsum([0] + [len(c) for c in pa[:-1]])
+    starts_b = np.cumsum([0] + [len(c) for c in pb[:-1]])
+    sizes_a = np.array([len(c) for c in pa], dtype=np.float64)
+    sizes_b = np.array([len(c) for c in pb], dtype=np.float64)
+    for j, cloud in enumerate(pb):  # every a -> b_j at once
+        d, _ = cKDTree(cloud).query(flat_a, k=1, workers=-1)
+        out[:, j] += np.add.reduceat(d, starts_a) / sizes_a
+    for i, cloud in enumerate(pa):  # every b -> a_i at once
+        d, _ = cKDTree(cloud).query(flat_b, k=1, workers=-1)
+        out[i, :] += np.add.reduceat(d, starts_b) / sizes_b
+    return out
+
+
+def _matrix_torch(pa: list[np.ndarray], pb: list[np.ndarray], device: torch.device) -> np.ndarray:
+    """Batched torch.cdist over blocks of (a_i, b_j) pairs (for GPUs); equal sizes within each list."""
+    for name, clouds in (("clouds_a", pa), ("clouds_b", pb)):
+        if len({len(c) for c in clouds}) != 1:
+            raise ValueError(f"{name}: the torch backend needs clouds of one size, got {sorted({len(c) for c in clouds})}")
+    ta = torch.as_tensor(np.stack(pa), dtype=torch.float32, device=device)
+    tb = torch.as_tensor(np.stack(pb), dtype=torch.float32, device=device)
+    na, n = ta.shape[:2]
+    nb, m = tb.shape[:2]
+    out = torch.zeros(na, nb, dtype=torch.float64, device=device)
+    per_block = max(1, _TORCH_PAIR_POINTS // (n * m))
+    rows = max(1, per_block // nb) if per_block >= nb else 1
+    cols = nb if per_block >= nb else per_block
+    for i0 in range(0, na, rows):
+        for j0 in range(0, nb, cols):
+            xa = ta[i0:i0 + rows]
+            xb = tb[j0:j0 + cols]
+            d = torch.cdist(xa[:, None].expand(-1, xb.shape[0], -1, -1).reshape(-1, n, 3),
+                            xb[None].expand(xa.shape[0], -1, -1, -1).reshape(-1, m, 3))  # (pairs, n, m)
+            value = d.min(dim=2).values.mean(dim=1) + d.min(dim=1).values.mean(dim=1)
+            out[i0:i0 + xa.shape[0], j0:j0 + xb.shape[0]] = value.reshape(xa.shape[0], xb.shape[0]).double()
+    return out.cpu().numpy()
+
+
+def chamfer_matrix(clouds_a: Sequence[np.ndarray], clouds_b: Sequence[np.ndarray], backend: str = "auto",
+                   device: torch.device | str | None = None) -> np.ndarray:
+    """All pairwise Chamfer distances, ``out[i, j] = chamfer_distance(clouds_a[i], clouds_b[j])``.
 
     Args:
         clouds_a: list of (N_i, 3) arrays.
         clouds_b: list of (M_j, 3) arrays.
+        backend: "kdtree" (CPU, any sizes), "torch" (batched cdist on `device`, equal sizes within each
+            list) or "auto" (torch when `device` is a CUDA device, KD-trees otherwise).
+        device: where the torch backend runs (None: CUDA if available, else the CPU).
 
     Returns:
         (len(clouds_a), len(clouds_b)) float64 matrix.
     """
     if len(clouds_a) == 0 or len(clouds_b) == 0:
         raise ValueError(f"chamfer_matrix needs non-empty lists, got {len(clouds_a)} and {len(clouds_b)} clouds")
+    if backend not in ("auto", "kdtree", "torch"):
+        raise ValueError(f"backend must be 'auto', 'kdtree' or 'torch', got {backend!r}")
     pa = [_cloud(c, f"clouds_a[{i}]") for i, c in enumerate(clouds_a)]
     pb = [_cloud(c, f"clouds_b[{j}]") for j, c in enumerate(clouds_b)]
-    trees_a = [cKDTree(c) for c in pa]
-    trees_b = [cKDTree(c) for c in pb]
-    out = np.empty((len(pa), len(pb)), dtype=np.float64)
-    for i, (cloud_a, tree_a) in enumerate(zip(pa, trees_a)):
-        for j, (cloud_b, tree_b) in enumerate(zip(pb, trees_b)):
-            out[i, j] = _one_way(tree_b, cloud_a) + _one_way(tree_a, cloud_b)
-    return out
+    target = torch.device(device) if device is not None else torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if backend == "auto":
+        backend = "torch" if target.type == "cuda" else "kdtree"
+    if backend == "kdtree":
+        return _matrix_kdtree(pa, pb)
+    return _matrix_torch(pa, pb, target)
 
 
 def _check_batches(x: torch.Tensor, y: torch.Tensor) -> None:
@@ -150,8 +191,13 @@ def normalize_to_unit_sphere(points: np.ndarray) -> np.ndarray:
     radius = float(np.linalg.norm(centred, axis=1).max())
     if radius <= 0.0:
         raise ValueError("points are all identical; cannot scale to the unit sphere")
-    out_dtype = np.asarray(points).dtype if np.issubdtype(np.asarray(points).dtype, np.floating) else np.float64
-    return (centred / radius).astype(out_dtype)
+    return _like(points, centred / radius)
+
+
+def _like(points: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """`out` in the float dtype of the input `points` (float64 for integer input)."""
+    dtype = np.asarray(points).dtype
+    return out.astype(dtype if np.issubdtype(dtype, np.floating) else np.float64)
 
 
 def level_to_ground(points: np.ndarray) -> np.ndarray:
@@ -164,7 +210,4 @@ def level_to_ground(points: np.ndarray) -> np.ndarray:
         (N, 3) float array (float32 input stays float32).
     """
     array = _cloud(points, "points")
-    out = array.copy()
-    out[:, 2] -= array[:, 2].min()
-    out_dtype = np.asarray(points).dtype if np.issubdtype(np.asarray(points).dtype, np.floating) else np.float64
-    return out.astype(out_dtype)
+    return _like(points, array - np.array([0.0, 0.0, array[:, 2].min()]))

@@ -15,7 +15,8 @@ __all__ = [
 ]
 
 
-def _points(points: np.ndarray, name: str) -> np.ndarray:
+def as_points(points: np.ndarray, name: str) -> np.ndarray:
+    """(N, 3) finite, non-empty points as float64; ValueError naming `name` otherwise."""
     array = np.asarray(points)
     if array.ndim != 2 or array.shape[1] != 3:
         raise ValueError(f"{name} must have shape (N, 3), got {array.shape}")
@@ -47,7 +48,7 @@ def farthest_point_sampling(points: np.ndarray, k: int, start_index: int = 0) ->
     Returns:
         (k,) int64 indices into ``points``.
     """
-    pts = _points(points, "points")
+    pts = as_points(points, "points")
     n = pts.shape[0]
     k = _count(k, "k")
     if k > n:
@@ -74,7 +75,7 @@ def mirror_partners(points: np.ndarray, tolerance: float) -> np.ndarray | None:
     has no point within ``tolerance`` (the cloud is not symmetric). points (N, 3) -> (N,) int64 or None."""
     from scipy.spatial import cKDTree
 
-    pts = _points(points, "points")
+    pts = as_points(points, "points")
     dist, partner = cKDTree(pts).query(pts * np.array([-1.0, 1.0, 1.0]))
     if float(dist.max()) > tolerance:
         return None
@@ -93,7 +94,7 @@ def symmetric_farthest_point_sampling(points: np.ndarray, k: int, partners: np.n
     point is half of a pair, the farthest point on the plane is taken instead (or the pair is cut).
     Returns (k,) int64 indices.
     """
-    pts = _points(points, "points")
+    pts = as_points(points, "points")
     n = pts.shape[0]
     k = _count(k, "k")
     partners = np.asarray(partners, dtype=np.int64)
@@ -178,7 +179,7 @@ def near_surface_positions(
     Returns:
         (n, 3) float32 positions, grouped by sigma in the order given.
     """
-    surface = _points(surface_points, "surface_points")
+    surface = as_points(surface_points, "surface_points")
     n = _count(n)
     sigma_arr = np.asarray(list(sigmas), dtype=np.float64)
     if sigma_arr.ndim != 1 or sigma_arr.size == 0 or np.any(~np.isfinite(sigma_arr)) or np.any(sigma_arr < 0):

@@ -20,6 +20,19 @@ from dataclasses import asdict, dataclass, field, fields
 from typing import Any, Optional
 
 
+#: The parts of NetworkConfig whose fields key one stage each (the runner's config hash, see
+#: experiments/stages.py): "canonicalizer" (stage 2), "n_handles" (stage 3), "encoder" (the handle
+#: encoder, stage 4) and "decoder" (the style/residual autoencoder, stage 5).
+NETWORK_PARTS = ("canonicalizer", "n_handles", "encoder", "decoder")
+
+
+def _part(part: str) -> dict:
+    """Field metadata naming the network part (NETWORK_PARTS) whose stage a field's value keys."""
+    if part not in NETWORK_PARTS:
+        raise ValueError(f"unknown network part {part!r}; parts: {NETWORK_PARTS}")
+    return {"part": part}
+
+
 @dataclass
 class NetworkConfig:
     """Widths, depths and sizes of every network (all integers, so presets and YAML set them).
@@ -49,27 +62,37 @@ class NetworkConfig:
         canonicalizer_embed_widths: PointNet widths of the canonicalizer (3D input).
         canonicalizer_encoder_widths: linear layers from the embedding to the code (last = code size).
         canonicalizer_decoder_widths: hidden linear layers from the code to the 3P output layer.
+
+    Each field's metadata names the part (NETWORK_PARTS) whose stage its value keys: a new field reruns
+    that stage, and the stages after it, when its value changes.
     """
 
-    n_handles: int = 8
-    embed_widths: list[int] = field(default_factory=lambda: [64, 128, 1024])
-    handle_head_widths: list[int] = field(default_factory=lambda: [512, 256])
-    handle_encoder_frame: str = "absolute"
-    handle_frame_temperature: float = 0.05
-    style_head_widths: list[int] = field(default_factory=lambda: [512, 256])
-    shared_style_trunk: bool = True
-    style_dim: int = 200
-    residual_dim: int = 200
-    decoder_width: int = 512
-    decoder_depth: int = 8
-    decoder_skip_layers: list[int] = field(default_factory=lambda: [4])
-    decoder_handle_warp: bool = False
-    decoder_warp_sigma: float = 0.3
-    negative_slope: float = 0.01
-    canonicalizer_points: int = 2048
-    canonicalizer_embed_widths: list[int] = field(default_factory=lambda: [64, 128, 1024])
-    canonicalizer_encoder_widths: list[int] = field(default_factory=lambda: [512, 256, 256])
-    canonicalizer_decoder_widths: list[int] = field(default_factory=lambda: [256, 512])
+    n_handles: int = field(default=8, metadata=_part("n_handles"))
+    embed_widths: list[int] = field(default_factory=lambda: [64, 128, 1024], metadata=_part("encoder"))
+    handle_head_widths: list[int] = field(default_factory=lambda: [512, 256], metadata=_part("encoder"))
+    handle_encoder_frame: str = field(default="absolute", metadata=_part("encoder"))
+    handle_frame_temperature: float = field(default=0.05, metadata=_part("encoder"))
+    style_head_widths: list[int] = field(default_factory=lambda: [512, 256], metadata=_part("decoder"))
+    shared_style_trunk: bool = field(default=True, metadata=_part("decoder"))
+    style_dim: int = field(default=200, metadata=_part("decoder"))
+    residual_dim: int = field(default=200, metadata=_part("decoder"))
+    decoder_width: int = field(default=512, metadata=_part("decoder"))
+    decoder_depth: int = field(default=8, metadata=_part("decoder"))
+    decoder_skip_layers: list[int] = field(default_factory=lambda: [4], metadata=_part("decoder"))
+    decoder_handle_warp: bool = field(default=False, metadata=_part("decoder"))
+    decoder_warp_sigma: float = field(default=0.3, metadata=_part("decoder"))
+    negative_slope: float = field(default=0.01, metadata=_part("canonicalizer"))
+    canonicalizer_points: int = field(default=2048, metadata=_part("canonicalizer"))
+    canonicalizer_embed_widths: list[int] = field(default_factory=lambda: [64, 128, 1024], metadata=_part("canonicalizer"))
+    canonicalizer_encoder_widths: list[int] = field(default_factory=lambda: [512, 256, 256], metadata=_part("canonicalizer"))
+    canonicalizer_decoder_widths: list[int] = field(default_factory=lambda: [256, 512], metadata=_part("canonicalizer"))
+
+
+def network_section_keys(part: str) -> tuple[str, ...]:
+    """NetworkConfig field names that belong to `part` (one of NETWORK_PARTS), as declared on the fields."""
+    if part not in NETWORK_PARTS:
+        raise ValueError(f"unknown network part '{part}'; parts: {', '.join(NETWORK_PARTS)}")
+    return tuple(f.name for f in fields(NetworkConfig) if f.metadata["part"] == part)
 
 
 @dataclass

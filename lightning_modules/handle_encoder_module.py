@@ -6,13 +6,13 @@ import lightning as L
 import torch
 from torchmetrics import MeanMetric
 
-from lightning_modules.canonicalizer_module import SPLITS, configure_adamw
 from lightning_modules.components.encoders import HandleEncoderNet
 from lightning_modules.config import network_config, optim_config
 from lightning_modules.losses import handle_l2
+from lightning_modules.training import SPLITS, SplitSteps, configure_adamw
 
 
-class HandleEncoderModule(L.LightningModule):
+class HandleEncoderModule(SplitSteps, L.LightningModule):
     """PointNet on 4D SDF samples -> k handles.
 
     Args: `network` (NetworkConfig fields as a plain dict), `optim` (OptimConfig fields). Geometric
@@ -35,7 +35,7 @@ class HandleEncoderModule(L.LightningModule):
         """uniform `(B, N, 4)` -> handles `(B, k, 3)`."""
         return self.net(uniform)
 
-    def _common_step(self, batch: dict, stage: str) -> torch.Tensor:
+    def _common_step(self, batch: dict, split: str) -> torch.Tensor:
         if "handles" not in batch:
             raise ValueError("HandleEncoderModule: the batch has no 'handles' (give the datamodule a handles_path)")
         uniform, target = batch["uniform"], batch["handles"]
@@ -44,20 +44,11 @@ class HandleEncoderModule(L.LightningModule):
         pred = self(uniform)
         loss, dist = handle_l2(pred, target)
         bs = uniform.shape[0]
-        self.log(f"{stage}/loss", loss, batch_size=bs, prog_bar=stage == "train", sync_dist=stage != "train")
-        metric = getattr(self, f"{stage}_handle_l2")
+        self.log(f"{split}/loss", loss, batch_size=bs, prog_bar=split == "train", sync_dist=split != "train")
+        metric = getattr(self, f"{split}_handle_l2")
         metric.update(dist.detach(), weight=bs)
-        self.log(f"{stage}/handle_l2", metric, batch_size=bs, on_step=False, on_epoch=True)
+        self.log(f"{split}/handle_l2", metric, batch_size=bs, on_step=False, on_epoch=True)
         return loss
-
-    def training_step(self, batch: dict, batch_idx: int) -> torch.Tensor:
-        return self._common_step(batch, "train")
-
-    def validation_step(self, batch: dict, batch_idx: int) -> torch.Tensor:
-        return self._common_step(batch, "val")
-
-    def test_step(self, batch: dict, batch_idx: int) -> torch.Tensor:
-        return self._common_step(batch, "test")
 
     def configure_optimizers(self):
         return configure_adamw([{"params": list(self.net.parameters())}], self.optim_cfg)

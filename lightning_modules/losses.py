@@ -9,8 +9,6 @@ All reductions are done in float32 so the losses are the same under bf16 autocas
 import torch
 import torch.nn.functional as F
 
-from geometry.chamfer import chamfer_euclidean, chamfer_squared  # noqa: F401  (the training and metric Chamfer)
-
 
 def successive_pairs(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """x `(B, ...)` -> (`x[:-1]`, `x[1:]`), both `(B-1, ...)`: the pairs (i, i+1) of L_d and L_ind."""

@@ -8,7 +8,6 @@ import torch
 from torch import nn
 from torchmetrics import MeanMetric
 
-from lightning_modules.canonicalizer_module import SPLITS, configure_adamw
 from lightning_modules.components.decoder import DecoderCache, SDFDecoder
 from lightning_modules.components.encoders import HandleEncoderNet, StyleResidualEncoderNet
 from lightning_modules.config import loss_config, network_config, optim_config
@@ -23,6 +22,7 @@ from lightning_modules.losses import (
     distance_loss,
     vector_penalty,
 )
+from lightning_modules.training import SPLITS, SplitSteps, configure_adamw
 
 
 def load_handle_encoder_weights(path: str | Path, net: HandleEncoderNet) -> None:
@@ -48,7 +48,7 @@ def load_handle_encoder_weights(path: str | Path, net: HandleEncoderNet) -> None
         raise ValueError(f"{path}: handle encoder weights do not fit this network config: {exc}") from exc
 
 
-class StyleAutoencoderModule(L.LightningModule):
+class StyleAutoencoderModule(SplitSteps, L.LightningModule):
     """The main network: frozen f_H, trained f_S / f_R (one shared embedding) and decoder g, learned
     positive per-handle weights w_k of D_output.
 
@@ -238,29 +238,20 @@ class StyleAutoencoderModule(L.LightningModule):
         abs_err = ((pred_n if near is not None else pred_u).float() - (d_n if near is not None else d_u).float()).abs()
         return total, terms, abs_err.detach()
 
-    def _common_step(self, batch: dict, stage: str) -> torch.Tensor:
+    def _common_step(self, batch: dict, split: str) -> torch.Tensor:
         total, terms, abs_err = self.compute_losses(batch)
         bs = batch["uniform"].shape[0]
-        sync = stage != "train"
-        self.log(f"{stage}/loss", total, batch_size=bs, prog_bar=stage == "train", sync_dist=sync)
+        sync = split != "train"
+        self.log(f"{split}/loss", total, batch_size=bs, prog_bar=split == "train", sync_dist=sync)
         for name, value in terms.items():
-            key = f"{stage}/loss_{name}" if name in ("rec", "d", "ind", "spen", "rpen") else f"{stage}/{name}"
+            key = f"{split}/loss_{name}" if name in ("rec", "d", "ind", "spen", "rpen") else f"{split}/{name}"
             self.log(key, value, batch_size=bs, sync_dist=sync)
-        metric = getattr(self, f"{stage}_sdf_mae")
+        metric = getattr(self, f"{split}_sdf_mae")
         metric.update(abs_err.mean(dim=1))
-        self.log(f"{stage}/sdf_mae", metric, batch_size=bs, on_step=False, on_epoch=True)
-        if stage == "train" and self._trainer is not None and self.trainer.optimizers:
+        self.log(f"{split}/sdf_mae", metric, batch_size=bs, on_step=False, on_epoch=True)
+        if split == "train" and self._trainer is not None and self.trainer.optimizers:
             self.log("train/lr", self.trainer.optimizers[0].param_groups[0]["lr"], batch_size=bs)
         return total
-
-    def training_step(self, batch: dict, batch_idx: int) -> torch.Tensor:
-        return self._common_step(batch, "train")
-
-    def validation_step(self, batch: dict, batch_idx: int) -> torch.Tensor:
-        return self._common_step(batch, "val")
-
-    def test_step(self, batch: dict, batch_idx: int) -> torch.Tensor:
-        return self._common_step(batch, "test")
 
     def configure_optimizers(self):
         # The frozen handle encoder is left out; the positive handle weights are not decayed toward

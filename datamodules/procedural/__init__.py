@@ -19,10 +19,10 @@ from datamodules.procedural.base import Family, Part, ProceduralShape
 __all__ = ["FAMILIES", "Family", "Part", "ProceduralShape", "family_ground_z", "family_label_names", "make_shape"]
 
 FAMILIES: dict[str, Family] = {
-    "airplanes": Family("airplanes", airplanes.LABEL_NAMES, airplanes.GROUND_Z, airplanes.build_airplane),
-    "chairs": Family("chairs", chairs.LABEL_NAMES, chairs.GROUND_Z, chairs.build_chair),
-    "tables": Family("tables", tables.LABEL_NAMES, tables.GROUND_Z, tables.build_table),
-    "cars": Family("cars", cars.LABEL_NAMES, cars.GROUND_Z, cars.build_car),
+    "airplanes": Family("airplanes", airplanes.LABEL_NAMES, airplanes.GROUND_Z, airplanes.build_airplane, airplanes.SEGMENTATION_PARTS),
+    "chairs": Family("chairs", chairs.LABEL_NAMES, chairs.GROUND_Z, chairs.build_chair, chairs.SEGMENTATION_PARTS),
+    "tables": Family("tables", tables.LABEL_NAMES, tables.GROUND_Z, tables.build_table, tables.SEGMENTATION_PARTS),
+    "cars": Family("cars", cars.LABEL_NAMES, cars.GROUND_Z, cars.build_car, cars.SEGMENTATION_PARTS),
 }
 
 

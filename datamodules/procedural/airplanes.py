@@ -22,6 +22,8 @@ from geometry.primitives import Box, Capsule, Cylinder, Prism, RoundCone, rotati
 
 LABEL_NAMES = ["body", "wing", "tail", "engine"]
 GROUND_Z = -0.5
+#: The paper's parts of the class (BAE-Net's table): the engines merge into the wing (or the body).
+SEGMENTATION_PARTS: tuple[str, ...] = ("body", "wing", "tail")
 
 
 def _u(rng: np.random.Generator, lo: float, hi: float) -> float:

@@ -227,12 +227,16 @@ class ProceduralShape:
 
 @dataclass(frozen=True)
 class Family:
-    """A procedural family: its part labels, its ground plane and a builder ``rng -> (parts, params)``."""
+    """A procedural family: its part labels, its ground plane, a builder ``rng -> (parts, params)`` and the
+    parts the segmentation protocol scores (``segmentation_parts``: the paper's part names of this class in
+    its order, e.g. airplanes' body, wing, tail with the engines merged into one of them; empty: the
+    family's own labels, as many parts as it has)."""
 
     name: str
     label_names: list[str]
     ground_z: float
     build: Callable[[np.random.Generator], tuple[list[Part], dict[str, Any]]] = field(repr=False)
+    segmentation_parts: tuple[str, ...] = ()
 
     def make(self, rng: np.random.Generator, extra_params: dict[str, Any] | None = None) -> ProceduralShape:
         parts, params = self.build(rng)

@@ -21,6 +21,8 @@ from geometry.primitives import Box, Cylinder, Prism
 
 LABEL_NAMES = ["body", "wheel"]
 GROUND_Z = -1.0
+#: Not a class of the paper's segmentation table: scored on its own labels.
+SEGMENTATION_PARTS: tuple[str, ...] = ()
 
 
 def _u(rng: np.random.Generator, lo: float, hi: float) -> float:

@@ -21,6 +21,8 @@ from geometry.primitives import Box, Capsule, Cylinder, RoundCone, Sphere, rotat
 
 LABEL_NAMES = ["back", "seat", "leg", "arm"]
 GROUND_Z = -1.0
+#: The paper's parts of the class (BAE-Net's table).
+SEGMENTATION_PARTS: tuple[str, ...] = ("back", "seat", "leg", "arm")
 
 
 def _u(rng: np.random.Generator, lo: float, hi: float) -> float:

@@ -21,6 +21,8 @@ from geometry.primitives import Box, Cylinder, RoundCone
 
 LABEL_NAMES = ["top", "leg"]
 GROUND_Z = -1.0
+#: The paper's parts of the class (BAE-Net's table).
+SEGMENTATION_PARTS: tuple[str, ...] = ("top", "leg")
 
 
 def _u(rng: np.random.Generator, lo: float, hi: float) -> float:

@@ -27,89 +27,14 @@ from typing import Callable, Optional, Sequence
 
 import numpy as np
 import torch
-from scipy.spatial import cKDTree
 
-from geometry.chamfer import level_to_ground, normalize_to_unit_sphere
+from geometry.chamfer import chamfer_distance, chamfer_matrix, level_to_ground, normalize_to_unit_sphere
 from geometry.sampling import sample_mesh_surface
-
-# Pairs of clouds per torch block: bounds the (pairs, N, M) distance block (GPU memory).
-_TORCH_PAIR_POINTS = 1 << 27
 
 
 def prepare_cloud(points: np.ndarray) -> np.ndarray:
     """The paper's cloud normalisation: unit sphere, then levelled to the ground. (N, 3) -> (N, 3) float64."""
     return level_to_ground(normalize_to_unit_sphere(np.asarray(points, dtype=np.float64)))
-
-
-def _stack(clouds: Sequence[np.ndarray], name: str) -> np.ndarray:
-    if len(clouds) == 0:
-        raise ValueError(f"{name} is empty: need at least one (N, 3) cloud")
-    sizes = {np.asarray(c).shape for c in clouds}
-    if len(sizes) != 1:
-        raise ValueError(f"{name}: every cloud must have the same shape (N, 3), got {sorted(sizes)}")
-    arr = np.stack([np.asarray(c, dtype=np.float64) for c in clouds])
-    if arr.ndim != 3 or arr.shape[2] != 3 or arr.shape[1] == 0:
-        raise ValueError(f"{name}: clouds must have shape (N, 3) with N > 0, got {arr.shape[1:]}")
-    if not np.isfinite(arr).all():
-        raise ValueError(f"{name} contains NaN or infinite coordinates")
-    return arr
-
-
-def _matrix_kdtree(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(Na, N, 3), (Nb, M, 3) -> (Na, Nb): one KD-tree per cloud, each queried once with ALL clouds of
-    the other side stacked, so the Python loop runs Na + Nb times, not Na * Nb."""
-    na, n = a.shape[:2]
-    nb, m = b.shape[:2]
-    out = np.zeros((na, nb), dtype=np.float64)
-    flat_a, flat_b = a.reshape(-1, 3), b.reshape(-1, 3)
-    for j in range(nb):  # a -> b_j for every a at once
-        d, _ = cKDTree(b[j]).query(flat_a, k=1, workers=-1)
-        out[:, j] += d.reshape(na, n).mean(axis=1)
-    for i in range(na):  # b -> a_i for every b at once
-        d, _ = cKDTree(a[i]).query(flat_b, k=1, workers=-1)
-        out[i, :] += d.reshape(nb, m).mean(axis=1)
-    return out
-
-
-def _matrix_torch(a: np.ndarray, b: np.ndarray, device: torch.device) -> np.ndarray:
-    """Batched torch.cdist over blocks of (a_i, b_j) pairs (for GPUs)."""
-    ta = torch.as_tensor(a, dtype=torch.float32, device=device)
-    tb = torch.as_tensor(b, dtype=torch.float32, device=device)
-    na, n = ta.shape[:2]
-    nb, m = tb.shape[:2]
-    out = torch.zeros(na, nb, dtype=torch.float64, device=device)
-    per_block = max(1, _TORCH_PAIR_POINTS // (n * m))
-    rows = max(1, per_block // nb) if per_block >= nb else 1
-    cols = nb if per_block >= nb else per_block
-    for i0 in range(0, na, rows):
-        for j0 in range(0, nb, cols):
-            xa = ta[i0:i0 + rows]
-            xb = tb[j0:j0 + cols]
-            d = torch.cdist(xa[:, None].expand(-1, xb.shape[0], -1, -1).reshape(-1, n, 3),
-                            xb[None].expand(xa.shape[0], -1, -1, -1).reshape(-1, m, 3))  # (pairs, n, m)
-            value = d.min(dim=2).values.mean(dim=1) + d.min(dim=1).values.mean(dim=1)
-            out[i0:i0 + xa.shape[0], j0:j0 + xb.shape[0]] = value.reshape(xa.shape[0], xb.shape[0]).double()
-    return out.cpu().numpy()
-
-
-def chamfer_matrix_batched(clouds_a: Sequence[np.ndarray], clouds_b: Sequence[np.ndarray],
-                           backend: str = "auto", device: torch.device | str | None = None) -> np.ndarray:
-    """All pairwise Chamfer distances (mean Euclidean nearest distance, both directions summed).
-
-    clouds_a: Na clouds (N, 3); clouds_b: Nb clouds (M, 3) (equal sizes within each list).
-    device: where the torch backend runs (None: CUDA if available, else the CPU).
-    backend: "kdtree" (CPU), "torch" (batched cdist on `device`) or "auto" (torch when `device` is a CUDA
-    device, KD-trees otherwise). Returns (Na, Nb) float64.
-    """
-    a, b = _stack(clouds_a, "clouds_a"), _stack(clouds_b, "clouds_b")
-    if backend not in ("auto", "kdtree", "torch"):
-        raise ValueError(f"backend must be 'auto', 'kdtree' or 'torch', got {backend!r}")
-    target = torch.device(device) if device is not None else torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    if backend == "auto":
-        backend = "torch" if target.type == "cuda" else "kdtree"
-    if backend == "kdtree":
-        return _matrix_kdtree(a, b)
-    return _matrix_torch(a, b, target)
 
 
 def coverage_mmd(dist: np.ndarray) -> tuple[float, float]:
@@ -153,8 +78,8 @@ def rescale_coefficient(sampler: Callable[[str, int, int], np.ndarray], ids: Seq
         return {"coefficient": float("nan"), "pairs": []}
     rows = []
     for x, y in pairs:
-        small = _matrix_kdtree(prepare_cloud(sampler(x, n_points, 11))[None], prepare_cloud(sampler(y, n_points, 12))[None])[0, 0]
-        large = _matrix_kdtree(prepare_cloud(sampler(x, n_large, 13))[None], prepare_cloud(sampler(y, n_large, 14))[None])[0, 0]
+        small = chamfer_distance(prepare_cloud(sampler(x, n_points, 11)), prepare_cloud(sampler(y, n_points, 12)))
+        large = chamfer_distance(prepare_cloud(sampler(x, n_large, 13)), prepare_cloud(sampler(y, n_large, 14)))
         rows.append({"a": x, "b": y, "cd_small_x100": 100 * small, "cd_large_x100": 100 * large})
     coef = float(np.mean([r["cd_large_x100"] for r in rows]) / np.mean([r["cd_small_x100"] for r in rows]))
     return {"coefficient": coef, "pairs": rows}
@@ -167,7 +92,7 @@ def sampling_floor(sampler: Callable[[str, int, int], np.ndarray], ids: Sequence
     for shape_id in list(ids)[:n_shapes]:
         a = prepare_cloud(sampler(shape_id, n_points, 21))
         b = prepare_cloud(sampler(shape_id, n_points, 22))
-        values.append(100 * _matrix_kdtree(a[None], b[None])[0, 0])
+        values.append(100 * chamfer_distance(a, b))
     return float(np.mean(values)) if values else float("nan")
 
 
@@ -176,7 +101,7 @@ def _scores(prefix: str, clouds: list[np.ndarray], b_clouds: list[np.ndarray], c
     if not clouds:
         return {f"{prefix}cov_percent": float("nan"), f"{prefix}mmd_x100": float("nan"),
                 f"{prefix}mmd_x100_rescaled": float("nan")}, np.zeros((0, len(b_clouds)))
-    dist = chamfer_matrix_batched(clouds, b_clouds, backend=backend, device=device)
+    dist = chamfer_matrix(clouds, b_clouds, backend=backend, device=device)
     cov, mmd = coverage_mmd(dist)
     return {f"{prefix}cov_percent": 100 * cov, f"{prefix}mmd_x100": 100 * mmd,
             f"{prefix}mmd_x100_rescaled": 100 * mmd * coef if np.isfinite(coef) else float("nan")}, dist

@@ -16,11 +16,13 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-#: The paper's part names per class (Table 2 / BAE-Net); procedural label names map onto them.
+from datamodules.procedural import FAMILIES
+from editing.measures import score_segmentation
+
+#: The paper's part names per class (Table 2 / BAE-Net), as the procedural families declare them
+#: (`Family.segmentation_parts`; class = family name without the plural s); label names map onto them.
 PAPER_PARTS: dict[str, list[str]] = {
-    "airplane": ["body", "wing", "tail"],
-    "chair": ["back", "seat", "leg", "arm"],
-    "table": ["top", "leg"],
+    name.rstrip("s"): list(family.segmentation_parts) for name, family in FAMILIES.items() if family.segmentation_parts
 }
 
 
@@ -70,13 +72,6 @@ def apply_remap(labels: np.ndarray, mapping: np.ndarray) -> np.ndarray:
     return np.where(labels >= 0, mapping[np.clip(labels, 0, None)], -1)
 
 
-def score_fixed_parts(pred: np.ndarray, truth: np.ndarray, n_parts: int) -> dict:
-    """Hungarian-mapped point accuracy and BAE-Net mean IoU with a fixed part count (editing.api's scorer)."""
-    from editing.api import score_segmentation
-
-    return score_segmentation(pred, truth, n_parts)
-
-
 def segmentation_protocol(editor, collection, ids: Sequence[str], *, n_shapes: int, n_shifts: int, n_points: int,
                           engine_to: str = "wing", seed: int = 0) -> dict:
     """Segment up to n_shapes labelled shapes into the paper's part count and score them."""
@@ -98,7 +93,7 @@ def segmentation_protocol(editor, collection, ids: Sequence[str], *, n_shapes: i
         points = np.asarray(data["surface_points"], dtype=np.float32)[pick]
         truth = truth_all[pick]
         pred = editor.segment(shape_id, n_parts, points=points, n_shifts=int(n_shifts), seed=seed)
-        score = score_fixed_parts(pred, truth, n_parts)
+        score = score_segmentation(pred, truth, n_parts)
         rows.append({"shape": shape_id, "accuracy": score["accuracy"], "mean_iou": score["mean_iou"],
                      **{f"iou_{p}": score["per_part_iou"][j] for j, p in enumerate(parts)}})
         for j, p in enumerate(parts):

@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 import torch
 
-import editing.api as api
-from editing.api import Latent, ShapeEditor, score_segmentation
+import editing.codec as codec
+from editing.api import Latent, ShapeEditor
+from editing.measures import score_segmentation
 from tests.editing.stub_module import LinearStubModule, SphereUnionModule, mirror_projection
 
 K, S = 4, 3
@@ -163,7 +164,7 @@ def test_encode_decode_reencode_round_trip_and_chunking(monkeypatch: pytest.Monk
     assert torch.allclose(latent_vector(editor.reencode(lat)), latent_vector(lat), atol=1e-4)
     points = np.random.default_rng(4).uniform(-1, 1, (1000, 3)).astype(np.float32)
     direct = module.decode(lat.handles[None], lat.style[None], torch.from_numpy(points)[None])[0].numpy()
-    monkeypatch.setattr(api, "MAX_POINTS_PER_PASS", 128)
+    monkeypatch.setattr(codec, "MAX_POINTS_PER_PASS", 128)
     assert editor.decode_sdf(lat, points) == pytest.approx(direct, abs=1e-5)
     hs = torch.stack([make_latent(i).handles for i in range(5)])
     ss = torch.stack([make_latent(i).style for i in range(5)])

@@ -9,7 +9,9 @@ import pytest
 import torch
 import trimesh
 
-from editing.api import EditResult, Latent, ShapeEditor, score_segmentation
+from editing.api import EditResult, Latent, ShapeEditor
+from editing.measures import score_segmentation
+from editing.run_folder import SharedStageMismatch, shared_stage_dir, stage_file, write_run_record
 
 
 def test_from_run_loads_module_and_collection(tiny_editor) -> None:
@@ -169,3 +171,35 @@ def test_from_run_defaults_to_the_best_device(tiny_run) -> None:
     assert editor.device.type == ("cuda" if torch.cuda.is_available() else "cpu")
     with pytest.raises(ValueError, match="unknown device"):
         ShapeEditor.from_run(tiny_run, device="abacus")
+
+
+def _shared_layout(tiny_run, tmp_path, recorded_key: str):
+    """A shared run whose prepare stage finished with hash "k-shared", and a run that trains its own
+    autoencoder, reuses prepare from it and records `recorded_key` as its own prepare hash."""
+    shared = tmp_path / "shared"
+    (shared / "prepare").mkdir(parents=True)
+    (shared / "prepare" / "collection.json").write_bytes((tiny_run / "prepare" / "collection.json").read_bytes())
+    (shared / "prepare" / "stage.json").write_text(json.dumps({"key": "k-shared", "status": "done"}))
+    run = tmp_path / "ablation"
+    (run / "autoencoder").mkdir(parents=True)
+    (run / "autoencoder" / "autoencoder.ckpt").write_bytes((tiny_run / "autoencoder" / "autoencoder.ckpt").read_bytes())
+    write_run_record(run, f"shared_run: {shared}\n", {"prepare": recorded_key, "autoencoder": "k-own"})
+    return shared, run
+
+
+def test_from_run_refuses_a_shared_stage_made_with_another_config(tiny_run, tmp_path) -> None:
+    # The runner does not reuse a shared stage whose config hash differs from the run's; the editor must not
+    # read it either (e.g. the shared run was trained again with another config after this run reused it).
+    shared, run = _shared_layout(tiny_run, tmp_path, recorded_key="k-mine")
+    assert shared_stage_dir(shared, "prepare", "k-mine", "collection.json") is None  # the runner's lookup
+    with pytest.raises(SharedStageMismatch, match=r"k-mine.*k-shared"):
+        ShapeEditor.from_run(run)
+    with pytest.raises(ValueError, match="made with another config"):
+        stage_file(run, "prepare", "collection.json")
+
+
+def test_from_run_reads_a_shared_stage_with_the_same_config_hash(tiny_run, tmp_path) -> None:
+    shared, run = _shared_layout(tiny_run, tmp_path, recorded_key="k-shared")
+    assert shared_stage_dir(shared, "prepare", "k-shared", "collection.json") == shared / "prepare"
+    assert stage_file(run, "prepare", "collection.json") == shared / "prepare" / "collection.json"
+    assert len(ShapeEditor.from_run(run).collection.shape_ids) == 6

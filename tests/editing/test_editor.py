@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 import torch
 
+from editing.projection import validate_moves
 from editing.editor_session import (
     MAX_UPLOAD_VERTICES,
     EditorSession,
@@ -19,7 +20,6 @@ from editing.editor_session import (
     check_setting,
     parse_upload,
     safe_name,
-    validate_moves,
 )
 
 # An untrained-ish tiny model rarely crosses level 0; mesh at the median decoded value instead.
@@ -170,7 +170,7 @@ def test_bad_moves_are_refused_and_state_kept(shared, moves, match):
 
 
 def test_validate_moves_accepts_page_numbers():
-    assert validate_moves({2.0: [0.1, -0.2, 1.1], "3": (0, 0, 0)}, 8) == {2: (0.1, -0.2, 1.1), 3: (0.0, 0.0, 0.0)}
+    assert validate_moves({2.0: [0.1, -0.2, 1.1], "3": (0, 0, 0)}, 8, page_numbers=True) == {2: (0.1, -0.2, 1.1), 3: (0.0, 0.0, 0.0)}
 
 
 @pytest.mark.parametrize(

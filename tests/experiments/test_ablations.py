@@ -21,11 +21,11 @@ def tiny(tmp_path_factory):
 
 def test_five_configs_are_built_correctly(tmp_path):
     configs = ablation_configs(AIRPLANES, [f"runs_dir={tmp_path}", "logger.mode=disabled"])
-    assert [n for n, _ in configs] == ["full", "no_residual", "no_independence", "no_style_penalty", "no_lipschitz"]
+    assert [n for n, _ in configs] == ["full", "no_residual", "no_ind", "no_spen", "no_d"]
     full = configs[0][1]
     assert full.name == "airplanes" and full.ablation == "full" and full.shared_run is None
-    switches = {"no_residual": "use_residual", "no_independence": "use_ind", "no_style_penalty": "use_spen",
-                "no_lipschitz": "use_d"}
+    switches = {"no_residual": "use_residual", "no_ind": "use_ind", "no_spen": "use_spen",
+                "no_d": "use_d"}
     full_keys = stage_keys(full)
     for name, cfg in configs[1:]:
         assert cfg.name == f"airplanes-{name}" and cfg.ablation == name
@@ -42,28 +42,28 @@ def test_five_configs_are_built_correctly(tmp_path):
 
 
 def test_only_and_unknown_ablations(tmp_path):
-    names = [n for n, _ in ablation_configs(AIRPLANES, [f"runs_dir={tmp_path}"], only=["no_lipschitz"])]
-    assert names == ["full", "no_lipschitz"]
+    names = [n for n, _ in ablation_configs(AIRPLANES, [f"runs_dir={tmp_path}"], only=["no_d"])]
+    assert names == ["full", "no_d"]
     with pytest.raises(ValueError, match="unknown ablation"):
         ablation_configs(AIRPLANES, [], only=["no_everything"])
-    assert set(ABLATIONS) == {"full", "no_residual", "no_independence", "no_style_penalty", "no_lipschitz"}
+    assert set(ABLATIONS) == {"full", "no_residual", "no_ind", "no_spen", "no_d"}
 
 
 def test_one_ablation_runs_on_tiny_sharing_stages(tiny):
     root, full_run = tiny
     before = {s: json.loads((full_run / s / "stage.json").read_text())["finished"] for s in SHARED}
     overrides = tiny_overrides(root)
-    table = run_ablations(AIRPLANES, overrides, only=["no_lipschitz"])
-    ablated = full_run.parent / "analysis-no_lipschitz"
+    table = run_ablations(AIRPLANES, overrides, only=["no_d"])
+    ablated = full_run.parent / "analysis-no_d"
     for stage in SHARED:
         assert not (ablated / stage).exists(), f"{stage} was retrained"
         assert json.loads((full_run / stage / "stage.json").read_text())["finished"] == before[stage]
     assert (ablated / "autoencoder" / "autoencoder.ckpt").is_file() and (ablated / "metrics.json").is_file()
-    assert [r["ablation"] for r in table["rows"]] == ["full", "no_lipschitz"]
+    assert [r["ablation"] for r in table["rows"]] == ["full", "no_d"]
     md = Path(table["path"])
-    assert md.is_file() and "no_lipschitz" in md.read_text() and md.with_suffix(".json").is_file()
+    assert md.is_file() and "no_d" in md.read_text() and md.with_suffix(".json").is_file()
     metrics = json.loads((ablated / "metrics.json").read_text())
-    assert metrics["ablation"] == "no_lipschitz" and "abl_handle_sensitivity" in metrics
+    assert metrics["ablation"] == "no_d" and "abl_handle_sensitivity" in metrics
 
 
 def test_ablation_table_names_the_missing_run(tmp_path):

@@ -12,9 +12,9 @@ import trimesh
 from experiments.protocols import cov_mmd
 from experiments.protocols.ablation_measures import ablation_measures
 from experiments.protocols.latent_properties import handle_uniqueness, noise_reprojection, uniqueness_editability
-from experiments.protocols.segmentation_protocol import (apply_remap, class_of, label_remap, score_fixed_parts,
-                                                         segmentation_protocol)
-from geometry.chamfer import chamfer_matrix
+from editing.measures import score_segmentation
+from experiments.protocols.segmentation_protocol import apply_remap, class_of, label_remap, segmentation_protocol
+from geometry.chamfer import chamfer_distance, chamfer_matrix
 from tests.experiments._analysis_run import tiny_analysis_run
 
 
@@ -35,7 +35,7 @@ def _pair_cloud(x: float) -> np.ndarray:
 def test_cov_mmd_hand_checked_3_plus_3():
     generated = [_pair_cloud(x) for x in (0.0, 1.0, 5.0)]
     reference = [_pair_cloud(x) for x in (0.5, 4.0, 10.0)]
-    dist = cov_mmd.chamfer_matrix_batched(generated, reference, backend="kdtree")
+    dist = chamfer_matrix(generated, reference, backend="kdtree")
     # By hand: D[g, r] = 2 |g - r|.
     expected = np.array([[1.0, 8.0, 20.0], [1.0, 6.0, 18.0], [9.0, 2.0, 10.0]])
     np.testing.assert_allclose(dist, expected, atol=1e-12)
@@ -49,14 +49,14 @@ def test_cov_mmd_hand_checked_3_plus_3():
 def test_chamfer_matrix_both_backends_match_geometry(rng):
     a = [rng.normal(size=(50, 3)) for _ in range(3)]
     b = [rng.normal(size=(40, 3)) + 0.3 for _ in range(4)]
-    reference = chamfer_matrix(a, b)
-    np.testing.assert_allclose(cov_mmd.chamfer_matrix_batched(a, b, backend="kdtree"), reference, rtol=1e-10)
-    np.testing.assert_allclose(cov_mmd.chamfer_matrix_batched(a, b, backend="torch"), reference, rtol=1e-4)
+    reference = np.array([[chamfer_distance(x, y) for y in b] for x in a])
+    np.testing.assert_allclose(chamfer_matrix(a, b, backend="kdtree"), reference, rtol=1e-10)
+    np.testing.assert_allclose(chamfer_matrix(a, b, backend="torch"), reference, rtol=1e-4)
     # One-sided asymmetry: {0, e_x} against {0}: 0.5 one way, 0 the other.
-    d = cov_mmd.chamfer_matrix_batched([np.array([[0, 0, 0], [1.0, 0, 0]])], [np.zeros((1, 3))])
+    d = chamfer_matrix([np.array([[0, 0, 0], [1.0, 0, 0]])], [np.zeros((1, 3))])
     assert d[0, 0] == pytest.approx(0.5)
     with pytest.raises(ValueError, match="backend"):
-        cov_mmd.chamfer_matrix_batched(a, b, backend="gpu")
+        chamfer_matrix(a, b, backend="gpu")
 
 
 def test_prepare_cloud_unit_sphere_and_ground(rng):
@@ -182,11 +182,11 @@ def test_part_counts_match_the_paper():
 def test_permuted_labelling_maps_back_to_100_percent(rng):
     truth = rng.integers(0, 4, size=300)
     perm = np.array([2, 0, 3, 1])
-    score = score_fixed_parts(perm[truth], truth, 4)
+    score = score_segmentation(perm[truth], truth, 4)
     assert score["accuracy"] == 1.0 and score["mean_iou"] == 1.0
     # A part missing from both prediction and truth scores IoU 1 (BAE-Net): 3 present labels of 4.
     truth3 = np.where(truth == 3, 0, truth)
-    score = score_fixed_parts(perm[truth3], truth3, 4)
+    score = score_segmentation(perm[truth3], truth3, 4)
     assert score["accuracy"] == 1.0 and score["per_part_iou"][3] == 1.0
 
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 import pytest
 from lightning.fabric.utilities.rank_zero import rank_zero_only
 
-from experiments.runner import is_rank_zero
+from experiments.run_context import is_rank_zero
 
 RANK_VARIABLES = ("RANK", "LOCAL_RANK", "NODE_RANK", "GROUP_RANK", "WORLD_SIZE", "LOCAL_WORLD_SIZE",
                   "TORCHELASTIC_RUN_ID", "SLURM_NTASKS", "SLURM_NTASKS_PER_NODE", "SLURM_PROCID", "SLURM_LOCALID",

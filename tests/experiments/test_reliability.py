@@ -30,7 +30,8 @@ from datamodules.sources import SAMPLE_KEYS
 from experiments import stages
 from experiments.cli import main as cli_main
 from experiments.config import load_config
-from experiments.runner import RunContext, run_experiment, stage_keys
+from experiments.run_context import RunContext
+from experiments.runner import run_experiment, stage_keys
 
 ROOT = Path(__file__).resolve().parents[2]
 AIRPLANES = ROOT / "experiments" / "airplanes.yaml"

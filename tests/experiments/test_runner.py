@@ -1,5 +1,6 @@
 """The staged runner end to end on the tiny preset: artifacts, skipping, config changes, resume, wandb, DDP."""
 
+import dataclasses
 import json
 import os
 import re
@@ -63,7 +64,7 @@ def test_callbacks_write_files_and_metrics(tiny_run):
     assert any("val/noise_left" in l and "val/edit_lost" in l and "val/edit_kept" in l and "val/surface_follows" in l
                for l in lines)
     seg = [json.loads(l) for l in (stage / "segmentation.jsonl").read_text().splitlines()]
-    assert any("val/seg_accuracy" in l for l in seg)
+    assert any("val/seg_present_accuracy" in l and "val/seg_present_miou" in l for l in seg)
 
 
 def test_wandb_offline_runs_exist(tiny_run):
@@ -184,12 +185,12 @@ def test_runner_reruns_a_missing_artifact_and_clears_the_stages_after_it(tmp_pat
         def run(ctx):
             calls.append(stage)
             folder = ctx.stage_dir(stage)
-            (folder / runner.STAGE_ARTIFACTS[stage]).write_text("{}" if stage == "prepare" else "x")
+            (folder / runner.STAGE_SPECS[stage].artifact).write_text("{}" if stage == "prepare" else "x")
             (folder / "made_by_this_run.txt").write_text(str(len(calls)))
             return {}
         return run
 
-    monkeypatch.setattr(runner, "_stage_functions", lambda: {s: stand_in(s) for s in STAGES})
+    monkeypatch.setattr(runner, "STAGE_SPECS", {s: dataclasses.replace(spec, run=stand_in(s)) for s, spec in runner.STAGE_SPECS.items()})
     cfg = load_config(AIRPLANES, tiny_overrides(tmp_path))
     run_experiment(cfg)
     assert calls == list(STAGES)
@@ -214,3 +215,39 @@ def test_changed_late_config_reruns_only_that_stage_and_later(tiny_run, tmp_path
     changed = load_config(AIRPLANES, tiny_overrides(tmp, **{"logger.mode": "offline", "evaluation.n_noise_trials": 3}))
     results = {r.name: r.skipped for r in run_experiment(changed)}
     assert all(results[s] for s in STAGES[:-1]) and not results["evaluate"]
+
+
+def test_stage_keys_of_fixed_configs_are_unchanged():
+    """The config hashes that name finished stages: a change here makes every existing run folder train again.
+    (Pinned values; the tiny and paper presets of airplanes.yaml, and chairs with two switched options.)"""
+    from experiments.runner import stage_keys
+
+    pinned = {
+        ("airplanes.yaml", "preset=tiny"): {
+            "prepare": "c4ec4fb23ed7775c", "canonicalizer": "a3c31b474bdceea7", "handles": "5dfa6e294b1bee99",
+            "handle_encoder": "354a7ee5afe8bd49", "autoencoder": "6c275655bff80ebb", "evaluate": "eb55634df1dceffc"},
+        ("airplanes.yaml", "preset=paper"): {
+            "prepare": "ea238959957152fb", "canonicalizer": "2cd5f447867d5022", "handles": "2d97274ff343edbd",
+            "handle_encoder": "39288c7dcf324d06", "autoencoder": "a4c1d65880ebc1d7", "evaluate": "63a6315563eafa27"},
+        ("chairs.yaml", "preset=paper network.handle_encoder_frame=surface_centroid losses.use_d=false"): {
+            "prepare": "0978fab4ab9736a6", "canonicalizer": "bc458f3bacb47ccd", "handles": "76d1ea51a8c0ed55",
+            "handle_encoder": "f6daf393d6f74191", "autoencoder": "d9daa3fe6bda3846", "evaluate": "69a98f31eaa01d11"},
+    }
+    for (yaml, overrides), keys in pinned.items():
+        got = stage_keys(load_config(ROOT / "experiments" / yaml, overrides.split()))
+        assert {k: got[k] for k in keys} == keys, (yaml, overrides)
+
+
+def test_a_new_network_field_keys_the_stage_of_its_part():
+    """NetworkConfig declares which stage each field keys (field metadata): an encoder field changes the handle
+    encoder's key and the keys after it, not the earlier ones."""
+    from experiments.runner import stage_keys
+    from lightning_modules.config import NetworkConfig, network_section_keys
+
+    assert set(network_section_keys("encoder")) == {"embed_widths", "handle_head_widths", "handle_encoder_frame",
+                                                    "handle_frame_temperature"}
+    all_fields = [f for part in ("canonicalizer", "n_handles", "encoder", "decoder") for f in network_section_keys(part)]
+    assert sorted(all_fields) == sorted(NetworkConfig.__dataclass_fields__)
+    base = stage_keys(load_config(AIRPLANES, ["preset=tiny"]))
+    changed = stage_keys(load_config(AIRPLANES, ["preset=tiny", "network.handle_frame_temperature=0.07"]))
+    assert [s for s in STAGES if base[s] == changed[s]] == ["prepare", "canonicalizer", "handles"]

@@ -5,7 +5,7 @@ import math
 import pytest
 import torch
 
-from geometry.chamfer import nearest_indices
+from geometry.chamfer import chamfer_euclidean, chamfer_squared, nearest_indices
 from lightning_modules import losses as L
 
 
@@ -129,9 +129,9 @@ def test_penalties_by_hand():
 def test_chamfer_by_hand():
     x, y = t([[[0, 0, 0], [1, 0, 0]]]), t([[[0, 0, 0.5]]])
     # x->y: 0.25, 1.25 (squared); y->x: 0.25
-    assert L.chamfer_squared(x, y).item() == pytest.approx((0.25 + 1.25) / 2 + 0.25)
-    assert L.chamfer_euclidean(x, y).item() == pytest.approx((0.5 + math.sqrt(1.25)) / 2 + 0.5, abs=1e-6)
-    assert L.chamfer_squared(x, x).item() == pytest.approx(0.0, abs=1e-7)
+    assert chamfer_squared(x, y).item() == pytest.approx((0.25 + 1.25) / 2 + 0.25)
+    assert chamfer_euclidean(x, y).item() == pytest.approx((0.5 + math.sqrt(1.25)) / 2 + 0.5, abs=1e-6)
+    assert chamfer_squared(x, x).item() == pytest.approx(0.0, abs=1e-7)
 
 
 def test_handle_l2_by_hand():
@@ -149,13 +149,13 @@ def test_input_distance_rejects_mismatched_shapes():
 def test_chamfer_gradient_matches_dense_min():
     torch.manual_seed(0)
     x, y = torch.randn(2, 30, 3, requires_grad=True), torch.randn(2, 20, 3)
-    L.chamfer_squared(x, y).sum().backward()
+    chamfer_squared(x, y).sum().backward()
     g_fast = x.grad.clone()
     x.grad = None
     d = ((x[:, :, None] - y[:, None]) ** 2).sum(-1)
     dense = d.amin(2).mean(1) + d.amin(1).mean(1)
     dense.sum().backward()
-    assert torch.allclose(L.chamfer_squared(x, y), dense.detach(), atol=1e-5)
+    assert torch.allclose(chamfer_squared(x, y), dense.detach(), atol=1e-5)
     assert torch.allclose(g_fast, x.grad, atol=1e-5)
     # chunking over the batch gives the same matches
     a = nearest_indices(x, y, max_elements=1)

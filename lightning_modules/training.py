@@ -1,0 +1,38 @@
+"""What the three LightningModules share: the data splits they step on, the optimiser with its learning-rate
+drop, and the step methods that route each split to one `_common_step(batch, split)`."""
+
+import torch
+
+from lightning_modules.config import OptimConfig
+
+#: The data splits a module steps on; each has its own metric objects, named `<split>_<metric>`.
+SPLITS = ("train", "val", "test")
+
+
+def configure_adamw(param_groups: list[dict], optim: OptimConfig) -> dict | torch.optim.Optimizer:
+    """AdamW (AMSGrad per config) over `param_groups` (dicts with `params` and optionally their own
+    `weight_decay`), with the MultiStepLR-like drop lr -> lr_after at `lr_drop_epoch` (epochs or steps).
+    Returns what `LightningModule.configure_optimizers` returns."""
+    groups = [g for g in param_groups if len(list(g["params"])) > 0]
+    opt = torch.optim.AdamW(groups, lr=optim.lr, weight_decay=optim.weight_decay, amsgrad=optim.amsgrad)
+    if optim.lr_drop_epoch is None:
+        return opt
+    sched = torch.optim.lr_scheduler.MultiStepLR(opt, milestones=[int(optim.lr_drop_epoch)], gamma=optim.lr_after / optim.lr)
+    return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": optim.lr_drop_unit, "frequency": 1}}
+
+
+class SplitSteps:
+    """Lightning's training/validation/test steps as one `_common_step(batch, split)` per split (a mixin
+    placed before `L.LightningModule` in a module's bases)."""
+
+    def _common_step(self, batch: dict, split: str) -> torch.Tensor:
+        raise NotImplementedError
+
+    def training_step(self, batch: dict, batch_idx: int) -> torch.Tensor:
+        return self._common_step(batch, "train")
+
+    def validation_step(self, batch: dict, batch_idx: int) -> torch.Tensor:
+        return self._common_step(batch, "val")
+
+    def test_step(self, batch: dict, batch_idx: int) -> torch.Tensor:
+        return self._common_step(batch, "test")
