@@ -8,6 +8,9 @@ from typing import Any, Optional
 
 from lightning.pytorch.callbacks import Callback
 
+from datamodules.prepare import open_collection
+from editing.api import ShapeEditor
+
 
 class PeriodicEditorCallback(Callback):
     """Runs `measure(trainer, pl_module, editor, shape_ids)` every N epochs (after validation) and at the end.
@@ -35,8 +38,6 @@ class PeriodicEditorCallback(Callback):
     @property
     def collection(self):
         if self._collection is None:
-            from datamodules.prepare import open_collection
-
             self._collection = open_collection(self.collection_root)
         return self._collection
 
@@ -54,7 +55,6 @@ class PeriodicEditorCallback(Callback):
         ids = self._shape_ids(trainer)
         if not ids:
             return
-        from editing.api import ShapeEditor
 
         # The encoders see as many samples as in training (PointNet's max pool depends on the count).
         count = int(getattr(trainer.datamodule, "uniform_per_item", 4096) or 4096)

@@ -21,7 +21,6 @@ other) part of the way back, which a gradual edit then propagates round by round
 
 from __future__ import annotations
 
-import numpy as np
 import torch
 
 from datamodules.config import AugmentConfig

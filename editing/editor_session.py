@@ -16,7 +16,7 @@ import re
 import tempfile
 import threading
 import time
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
@@ -24,6 +24,7 @@ import numpy as np
 
 from editing.api import EditResult, Latent, ShapeEditor
 from editing.projection import validate_moves
+from geometry.io import atomic_export_mesh, atomic_save_npz
 
 #: Mesh formats an upload may have (by suffix; the content is also parsed). glTF/GLB are refused on
 #: purpose: they can reference external files.
@@ -536,8 +537,6 @@ class EditorSession:
     def export_mesh(self, fmt: str = "ply") -> Path:
         """Write the current mesh at the final resolution to downloads/<shape>-v<version>-r<res>.<fmt>
         (fmt 'ply' or 'obj', atomic) -> the path."""
-        from geometry.io import atomic_export_mesh
-
         fmt = str(fmt).lower().lstrip(".")
         if fmt not in ("ply", "obj"):
             raise ValueError(f"mesh export format must be 'ply' or 'obj', got {fmt!r}")
@@ -552,8 +551,6 @@ class EditorSession:
 
         Keys: handles (k, 3), style (S,), original_handles (k, 3), original_style (S,), shape (str),
         step / max_rounds / min_progress / level (the settings used)."""
-        from geometry.io import atomic_save_npz
-
         with self.lock:
             current = self._require()
             path = self.downloads_dir / f"{self._export_stem()}-latent.npz"

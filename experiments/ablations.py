@@ -20,6 +20,9 @@ from typing import Optional, Sequence
 
 from omegaconf import DictConfig
 
+from experiments.config import load_config
+from experiments.protocols.ablation_measures import ABLATION_COLUMNS
+from experiments.runner import run_experiment
 from geometry.io import atomic_write_bytes, atomic_write_json
 
 #: Ablation name -> the overrides that make it (paper order: no residual, no L_ind, no L_spen, no L_d). Each
@@ -44,8 +47,6 @@ def ablation_configs(yaml_path: str | Path, overrides: Sequence[str] = (),
     only: a subset of ABLATIONS' names (the full run is always built: the others share its stages).
     Raises ValueError naming an unknown ablation.
     """
-    from experiments.config import load_config
-
     unknown = [n for n in (only or []) if n not in ABLATIONS]
     if unknown:
         raise ValueError(f"unknown ablation(s) {unknown}; available: {', '.join(ABLATIONS)}")
@@ -74,8 +75,6 @@ def run_ablations(yaml_path: str | Path, overrides: Sequence[str] = (), only: Op
                   console=None) -> dict:
     """Run (or resume) the five runs, then write and return the ablation table."""
     from rich.console import Console
-
-    from experiments.runner import run_experiment
 
     console = console or Console()
     configs = ablation_configs(yaml_path, overrides, only)
@@ -109,8 +108,6 @@ def _cell(value: object) -> str:
 
 def write_ablation_table(runs: Sequence[tuple[str, Path]], out_dir: Path) -> dict:
     """Markdown + JSON table of the ablation measures of finished runs: rows = runs, columns = measures."""
-    from experiments.protocols.ablation_measures import ABLATION_COLUMNS
-
     rows = []
     for name, run_dir in runs:
         metrics = _load_metrics(run_dir)

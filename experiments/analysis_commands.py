@@ -10,18 +10,18 @@ from __future__ import annotations
 
 import argparse
 
+from experiments.ablations import run_ablations
+from experiments.report import build_report
+from experiments.sweep import run_sweep, run_trial
+
 
 def _cmd_ablations(args: argparse.Namespace) -> int:
-    from experiments.ablations import run_ablations
-
     only = [s.strip() for s in args.only.split(",") if s.strip()] if args.only else None
     run_ablations(args.config, args.overrides, only=only)
     return 0
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
-    from experiments.sweep import run_sweep, run_trial
-
     if args.trial:
         run_trial(args.spec, args.overrides)
         return 0
@@ -32,8 +32,6 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def _cmd_report(args: argparse.Namespace) -> int:
-    from experiments.report import build_report
-
     result = build_report(args.runs, args.out, wandb_mode=args.wandb)
     print(f"report: {result['markdown']} ({len(result['pngs'])} images in {result['files']})")
     if result["wandb_dir"]:

@@ -18,6 +18,13 @@ import os
 import sys
 from pathlib import Path
 
+from callbacks.nan_guard import NonFiniteLossError
+from datamodules.prepare import PrepareError, prepare_collection
+from experiments import analysis_commands, edit_commands, editor_command
+from experiments.config import ConfigError, load_config, to_yaml
+from experiments.evaluation import evaluate_run, format_summary
+from experiments.runner import STAGES, format_plan, plan_stages, run_experiment
+
 
 def tune_allocator() -> None:
     """Keep freed memory in glibc's heap instead of returning it to the OS.
@@ -46,9 +53,6 @@ def _setup_environment() -> None:
 
 
 def _cmd_prepare(args: argparse.Namespace) -> int:
-    from datamodules.prepare import prepare_collection
-    from experiments.config import load_config
-
     cfg = load_config(args.config, args.overrides)
     from omegaconf import OmegaConf
 
@@ -67,16 +71,11 @@ def _cmd_prepare(args: argparse.Namespace) -> int:
 
 
 def _cmd_config(args: argparse.Namespace) -> int:
-    from experiments.config import load_config, to_yaml
-
     print(to_yaml(load_config(args.config, args.overrides)), end="")
     return 0
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
-    from experiments.config import load_config
-    from experiments.runner import STAGES, format_plan, plan_stages, run_experiment
-
     cfg = load_config(args.config, args.overrides)
     stages = None
     if args.stages:
@@ -92,9 +91,6 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
-    from experiments.config import load_config
-    from experiments.evaluation import evaluate_run, format_summary
-
     run = Path(args.run)
     if not (run / "config.yaml").is_file():
         raise FileNotFoundError(f"{run}: not a run folder (no config.yaml)")
@@ -132,8 +128,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("overrides", nargs="*", help="key=value overrides of the evaluation section")
     p.set_defaults(func=_cmd_evaluate)
 
-    from experiments import analysis_commands, edit_commands, editor_command
-
     edit_commands.register(sub)
     editor_command.register(sub)
     analysis_commands.register(sub)
@@ -144,7 +138,6 @@ def main(argv: list[str] | None = None) -> int:
     _setup_environment()
     parser = build_parser()
     args = parser.parse_args(argv)
-    from experiments.config import ConfigError
 
     try:
         return int(args.func(args) or 0)
@@ -152,9 +145,6 @@ def main(argv: list[str] | None = None) -> int:
         print(f"shape-edit {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except RuntimeError as exc:
-        from callbacks.nan_guard import NonFiniteLossError
-        from datamodules.prepare import PrepareError
-
         if not isinstance(exc, (PrepareError, NonFiniteLossError)):
             raise
         print(f"shape-edit {args.command}: failed: {exc}", file=sys.stderr)

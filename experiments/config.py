@@ -15,6 +15,7 @@ from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import ConfigKeyError, OmegaConfBaseException, ValidationError
 
 from datamodules.config import AugmentConfig, DataConfig
+from experiments.presets import preset_overrides
 from lightning_modules.config import LossConfig, NetworkConfig, OptimConfig
 
 
@@ -206,8 +207,6 @@ def load_config(yaml_path: str | Path | None = None, overrides: list[str] | None
     The preset named in the YAML or the overrides (`preset=...`) supplies sizes and stage lengths; the YAML
     and the overrides win over it.
     """
-    from experiments.presets import preset_overrides
-
     schema = OmegaConf.structured(ExperimentConfig)
     file_cfg = OmegaConf.create()
     if yaml_path is not None:

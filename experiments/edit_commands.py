@@ -21,6 +21,9 @@ from typing import Any, Callable
 
 import numpy as np
 
+from editing.api import ShapeEditor, score_segmentation
+from geometry.io import atomic_export_mesh, atomic_write_json
+
 MESH_OUT_SUFFIXES = (".ply", ".obj", ".off", ".stl")
 #: Distinct colours for segmentation parts (RGBA, uint8), cycled beyond 10 parts.
 PART_COLOURS = np.array(
@@ -113,8 +116,6 @@ def _finite_float(name: str, positive: bool = False) -> Callable[[str], float]:
 
 
 def _load_editor(args: argparse.Namespace) -> Any:
-    from editing.api import ShapeEditor
-
     return ShapeEditor.from_run(args.run, device=args.device)
 
 
@@ -137,8 +138,6 @@ def _handles_text(handles: Any) -> str:
 def cmd_handles(args: argparse.Namespace) -> int:
     import trimesh
 
-    from geometry.io import atomic_export_mesh
-
     out = Path(args.out) if args.out else None
     if out is not None and out.suffix.lower() != ".ply":
         raise ValueError(f"--out {args.out!r}: handles are written as a PLY point set; use a .ply file")
@@ -154,8 +153,6 @@ def cmd_handles(args: argparse.Namespace) -> int:
 
 
 def cmd_edit(args: argparse.Namespace) -> int:
-    from geometry.io import atomic_export_mesh, atomic_write_json
-
     out = _mesh_out(args.out)
     moves = parse_moves(args.move)
     editor = _load_editor(args)
@@ -190,8 +187,6 @@ def cmd_edit(args: argparse.Namespace) -> int:
 
 
 def cmd_transfer(args: argparse.Namespace) -> int:
-    from geometry.io import atomic_export_mesh
-
     out = _mesh_out(args.out)
     editor = _load_editor(args)
     mixed, swapped = editor.transfer_style(
@@ -207,8 +202,6 @@ def cmd_transfer(args: argparse.Namespace) -> int:
 
 
 def cmd_variations(args: argparse.Namespace) -> int:
-    from geometry.io import atomic_export_mesh, atomic_write_json
-
     out_dir = Path(args.out)
     if out_dir.exists() and not out_dir.is_dir():
         raise ValueError(f"--out {args.out!r} exists and is not a folder; variations are written into a folder")
@@ -238,9 +231,6 @@ def cmd_variations(args: argparse.Namespace) -> int:
 def cmd_segment(args: argparse.Namespace) -> int:
     import trimesh
     from scipy.spatial import cKDTree
-
-    from editing.api import score_segmentation
-    from geometry.io import atomic_export_mesh, atomic_write_json
 
     out = _mesh_out(args.out)
     editor = _load_editor(args)

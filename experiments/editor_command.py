@@ -13,12 +13,12 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from editing.editor import run_editor
+from editing.editor_session import EditorSettings
+
 
 def _cmd_editor(args: argparse.Namespace) -> int:
     import importlib.util
-
-    from editing.editor import run_editor
-    from editing.editor_session import EditorSettings
 
     if importlib.util.find_spec("viser") is None:
         raise ValueError("the browser editor needs viser, the `editor` extra: pip install -e '.[editor]' (make venv installs it)")

@@ -31,9 +31,20 @@ from typing import Any, Callable
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
+from datamodules.shape_datamodule import split_indices
+from datamodules.sources import load_geometry, resolve_source
+from editing.api import ShapeEditor, resolve_device
+from editing.run_folder import stage_file
+from experiments.protocols.ablation_measures import ablation_measures
+from experiments.protocols.cov_mmd import cov_mmd_protocol
+from experiments.protocols.handle_geometry import extent_metrics, handle_encoder_response
+from experiments.protocols.latent_properties import editability, noise_reprojection, uniqueness_editability
+from experiments.protocols.segmentation_protocol import segmentation_protocol
 from geometry.chamfer import chamfer_distance, normalize_to_unit_sphere
 from geometry.io import atomic_export_mesh, atomic_write_json
+from geometry.marching_cubes import extract_mesh
 from geometry.meshlab import hausdorff_distance, one_sided_hausdorff
+from geometry.render import render_mesh, save_png
 from geometry.sampling import sample_mesh_surface
 
 RETRIEVAL_CANDIDATES = 4
@@ -75,8 +86,6 @@ def _hausdorff_floor_x100(a: np.ndarray, b: np.ndarray) -> float:
 
 def _splits(cfg: DictConfig, collection) -> tuple[list[str], list[str], list[str]]:
     """The DataModule's seeded (train, val, test) split of the collection, as shape ids."""
-    from datamodules.shape_datamodule import split_indices
-
     ids = list(collection.shape_ids)
     parts = split_indices(len(ids), float(cfg.data.val_fraction), float(cfg.data.test_fraction), int(cfg.data.split_seed))
     return tuple([ids[i] for i in part] for part in parts)  # type: ignore[return-value]
@@ -84,8 +93,6 @@ def _splits(cfg: DictConfig, collection) -> tuple[list[str], list[str], list[str
 
 def geometry_loader(cfg: DictConfig):
     """`geometry(shape_id) -> ShapeGeometry` (exact signed distance and surface sampler), cached per shape."""
-    from datamodules.sources import load_geometry, resolve_source
-
     source = resolve_source(OmegaConf.to_object(cfg.data))
     items = {item.shape_id: item for item in source.items}
     geometries: dict = {}
@@ -207,8 +214,6 @@ def reconstruction_metrics(editor, collection, cfg: DictConfig, test_ids: list[s
 
 def latent_metrics(editor, cfg: DictConfig, ids: list[str], seed: int = 0) -> dict:
     """Noise re-projection (protocol 1a) and editability (1c) on held-out shapes."""
-    from experiments.protocols.latent_properties import editability, noise_reprojection
-
     ev = cfg.evaluation
     out = noise_reprojection(editor, ids, int(ev.n_noise_trials), noise=float(ev.get("noise_amplitude", 0.03)), seed=seed)
     out.update(editability(editor, ids, int(ev.n_edit_trials), shift=float(ev.uniqueness_shift),
@@ -220,9 +225,6 @@ def handle_metrics(editor, cfg: DictConfig, run_dir: Path, collection, ids: list
     """Do the handles follow the geometry (experiments/protocols/handle_geometry.py): the canonical handles
     of every shape and the encoded handles of the held-out shapes against the shapes' half extents, and
     the handle encoder's response to translated and stretched exact SDFs."""
-    from editing.run_folder import stage_file
-    from experiments.protocols.handle_geometry import extent_metrics, handle_encoder_response
-
     ev = cfg.evaluation
     handles_file = stage_file(run_dir, "handles", "handles.npz")
     out: dict = {}
@@ -244,8 +246,6 @@ def handle_metrics(editor, cfg: DictConfig, run_dir: Path, collection, ids: list
 
 def uniqueness_metrics(editor, collection, cfg: DictConfig, seed: int = 0) -> dict:
     """Protocol 1b on the whole collection (or `uniqueness_pool` shapes of it)."""
-    from experiments.protocols.latent_properties import uniqueness_editability
-
     ev = cfg.evaluation
     if int(ev.uniqueness_group) <= 0 or len(collection.shape_ids) < 2:
         return {}
@@ -256,8 +256,6 @@ def uniqueness_metrics(editor, collection, cfg: DictConfig, seed: int = 0) -> di
 
 def cov_mmd_metrics(editor, collection, cfg: DictConfig, seed: int = 0) -> dict:
     """Protocol 2 (COV/MMD of variations, with the no-edit and ground-truth baselines on the same split)."""
-    from experiments.protocols.cov_mmd import cov_mmd_protocol
-
     ev = cfg.evaluation
     ids = list(collection.shape_ids)
     n_a = min(int(ev.cov_a), len(ids) - 1)
@@ -272,8 +270,6 @@ def cov_mmd_metrics(editor, collection, cfg: DictConfig, seed: int = 0) -> dict:
 def segmentation_metrics(editor, collection, cfg: DictConfig, ids: list[str], seed: int = 0) -> dict:
     """Protocol 3: handle-perturbation segmentation (Appendix B) into the paper's part count per class
     (airplane 3 with engines merged, chair 4, table 2), Hungarian-mapped accuracy and BAE-Net mean IoU."""
-    from experiments.protocols.segmentation_protocol import segmentation_protocol
-
     if not collection.label_names:
         return {}
     ev = cfg.evaluation
@@ -284,8 +280,6 @@ def segmentation_metrics(editor, collection, cfg: DictConfig, ids: list[str], se
 
 def ablation_metrics(editor, cfg: DictConfig, ids: list[str], seed: int = 0) -> dict:
     """The ablation measures (experiments/protocols/ablation_measures.py) on held-out shapes."""
-    from experiments.protocols.ablation_measures import ablation_measures
-
     ev = cfg.evaluation
     if int(ev.ablation_shapes) <= 0:
         return {}
@@ -295,9 +289,6 @@ def ablation_metrics(editor, cfg: DictConfig, ids: list[str], seed: int = 0) -> 
 
 def save_ground_truth_meshes(cfg: DictConfig, ids: list[str], out_dir: Path, resolution: int = 96) -> None:
     """`gt_<id>.ply` of the source surfaces (marching cubes of the exact SDF) beside the reconstructions."""
-    from datamodules.sources import load_geometry, resolve_source
-    from geometry.marching_cubes import extract_mesh
-
     source = resolve_source(OmegaConf.to_object(cfg.data))
     items = {item.shape_id: item for item in source.items}
     for shape_id in ids:
@@ -333,8 +324,6 @@ def near_surface_motion(before, after, handle_start: np.ndarray, handle_moved: f
 def demo_edit(editor, cfg: DictConfig, shape_id: str, out_dir: Path) -> dict:
     """The full edit (`ShapeEditor.outward_edit`: the outermost handle, a wing tip on airplanes, 0.2 outward)
     on one shape, written as meshes and a before/after render; how far its mirror and the surface next to it moved."""
-    from geometry.render import render_mesh, save_png
-
     ev = cfg.evaluation
     latent = editor.encode(shape_id)
     handles = latent.handles.detach().cpu().numpy().astype(np.float64)
@@ -446,8 +435,6 @@ PARAM_KEYS = {key: name for protocol in PROTOCOLS for key, name in protocol.para
 def evaluate_run(run_dir: Path, cfg: DictConfig) -> dict[str, Any]:
     """Every evaluation of a trained run; writes `<run>/evaluate/metrics.json` (+ details.json) and
     `<run>/metrics.json`; returns the flat metrics (no per-shape rows)."""
-    from editing.api import ShapeEditor, resolve_device
-
     run_dir = Path(run_dir)
     out_dir = run_dir / "evaluate"
     # The trainer's accelerator decides where the evaluation's decoder and encoders run ("auto": CUDA when

@@ -31,8 +31,16 @@ _STAGES = {
     "cpu": {
         # 4096 decoder points per shape and step: on 2 cores steps per minute decide quality.
         "data": {"n_shapes": 448, "uniform_per_item": 2048, "near_per_item": 2048, "surface_per_item": 512},
-        "canonicalizer": {"max_epochs": 400, "max_minutes": 4.0, "batch_size": 32, "check_val_every_n_epoch": 20},
-        "handle_encoder": {"max_epochs": 200, "max_minutes": 2.0, "batch_size": 32, "check_val_every_n_epoch": 20},
+        # Surface-placed handles only need the canonicalizer's correspondence, not its detail: 3 minutes.
+        "canonicalizer": {"max_epochs": 400, "max_minutes": 3.0, "batch_size": 32, "check_val_every_n_epoch": 20},
+        # Handles on each shape's surface, in mirror pairs: what lets them follow the geometry and an edit
+        # reach the mirrored side (the README's editability table).
+        "handles": {"placement": "surface", "mirror_tolerance": 0.1},
+        # An encoder that reads where the geometry is (translations, stretches, blends and single-handle
+        # perturbations of the true SDF, resampled at the batch's positions), not just the mean shape.
+        "handle_encoder": {"max_epochs": 200, "max_minutes": 5.0, "batch_size": 32, "check_val_every_n_epoch": 20,
+                           "augment": {"translation": 0.1, "scale": 0.15, "blend": 0.5, "perturb": 0.1,
+                                       "perturb_fraction": 0.5, "off_manifold_keep": 0.4, "sdf_noise": 0.02}},
         "autoencoder": {"max_epochs": 1000, "max_steps": 3000, "max_minutes": 13.0, "batch_size": 16,
                         "check_val_every_n_epoch": 25},
         "callbacks": {"mesh_every_n_epochs": 50, "mesh_resolution": 80, "projection_every_n_epochs": 25,

@@ -25,6 +25,7 @@ from typing import Any, Optional, Sequence
 import numpy as np
 
 from geometry.io import atomic_write_bytes
+from geometry.render import render_mesh, save_png
 
 TRAINING_STAGES = ("canonicalizer", "handle_encoder", "autoencoder")
 
@@ -303,8 +304,6 @@ def _load_mesh(path: Path):
 
 
 def _render(mesh, handles=None, size: int = 192) -> np.ndarray:
-    from geometry.render import render_mesh
-
     return render_mesh(mesh, handles=handles, size=size, extent=1.25)
 
 
@@ -318,8 +317,6 @@ def _label(image: np.ndarray, text: str) -> np.ndarray:
 
 def render_reconstructions(run: RunInfo, out_dir: Path) -> Optional[Path]:
     """Ground truth (top) over reconstruction (bottom) of the saved held-out shapes."""
-    from geometry.render import save_png
-
     mesh_dir = run.path / "evaluate" / "meshes"
     recons = sorted(mesh_dir.glob("recon_*.ply"))
     if not recons:
@@ -338,8 +335,6 @@ def render_reconstructions(run: RunInfo, out_dir: Path) -> Optional[Path]:
 
 def render_edit(run: RunInfo, out_dir: Path) -> Optional[Path]:
     """The demo edit before / after with the handles (before: encoded, after: re-encoded)."""
-    from geometry.render import save_png
-
     ev = run.path / "evaluate"
     before, after = _load_mesh(ev / "edit_before.ply"), _load_mesh(ev / "edit_after.ply")
     if before is None or after is None:
@@ -358,8 +353,6 @@ def render_edit(run: RunInfo, out_dir: Path) -> Optional[Path]:
 
 def render_transfer(run: RunInfo, out_dir: Path) -> Optional[Path]:
     """A, B (reconstructions), handles of A + style of B, handles of B + style of A."""
-    from geometry.render import save_png
-
     ev = run.path / "evaluate"
     a, b = run.metrics.get("transfer_a"), run.metrics.get("transfer_b")
     ab, ba = ev / "transfer_handles_a_style_b.ply", ev / "transfer_handles_b_style_a.ply"

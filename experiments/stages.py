@@ -16,12 +16,25 @@ import numpy as np
 import torch
 from omegaconf import OmegaConf
 
+from callbacks.edit_projection import EditProjectionCheck
+from callbacks.epoch_seed import EpochSeed
+from callbacks.mesh_export import MeshExport
+from callbacks.nan_guard import NanGuard
+from callbacks.segmentation_metrics import SegmentationMetrics
 from datamodules.handles_file import load_handles
+from datamodules.prepare import prepare_collection
+from datamodules.shape_datamodule import ShapeDataModule
 from editing.api import resolve_device
 from experiments.config import section
+from experiments.evaluation import evaluate_run
 from experiments.handles import canonical_handles
+from experiments.protocols.handle_geometry import extent_metrics
 from experiments.run_context import RunContext, is_rank_zero
 from geometry.io import atomic_save_npz, atomic_write_json
+from geometry.registration import refine_correspondences, snap_to_surface
+from lightning_modules.canonicalizer_module import CanonicalizerModule
+from lightning_modules.handle_encoder_module import HandleEncoderModule
+from lightning_modules.style_autoencoder_module import StyleAutoencoderModule
 
 LAST_CKPT = "last.ckpt"
 
@@ -36,12 +49,8 @@ def make_datamodule(ctx: RunContext, stage: str, handles_path: Optional[Path] = 
     handle encoder's AugmentConfig fields).
 
     Cache files that fail their checksum are rebuilt first (same bytes, so earlier stages stay valid)."""
-    from datamodules.shape_datamodule import ShapeDataModule
-
     corrupt = ctx.collection.find_corrupt()
     if corrupt:
-        from datamodules.prepare import prepare_collection
-
         print(f"{stage}: {len(corrupt)} corrupt or missing cache files ({', '.join(corrupt[:3])}); rebuilding them")
         prepare_collection(_data_config(ctx), progress=False)
     return ShapeDataModule.from_config(_data_config(ctx), collection_root=str(ctx.collection.root),
@@ -133,9 +142,6 @@ def make_trainer(ctx: RunContext, stage: str, loggers: list, extra_callbacks: li
     import lightning as L
     from lightning.pytorch.callbacks import LearningRateMonitor, ModelCheckpoint, RichProgressBar
 
-    from callbacks.epoch_seed import EpochSeed
-    from callbacks.nan_guard import NanGuard
-
     cfg, tcfg, scfg = ctx.cfg, ctx.cfg.trainer, ctx.cfg[stage]
     if tcfg.num_threads and tcfg.accelerator == "cpu":
         torch.set_num_threads(int(tcfg.num_threads))
@@ -218,8 +224,6 @@ def seed_stage(ctx: RunContext) -> None:
 
 # ------------------------------------------------------------------------------------------------ stages
 def run_prepare(ctx: RunContext) -> dict:
-    from datamodules.prepare import prepare_collection
-
     collection = prepare_collection(_data_config(ctx), progress=bool(ctx.cfg.trainer.enable_progress_bar))
     ctx.collection_root = Path(collection.root)
     atomic_write_json(ctx.stage_dir("prepare") / "collection.json",
@@ -239,7 +243,6 @@ def run_prepare(ctx: RunContext) -> dict:
 def run_canonicalizer(ctx: RunContext) -> dict:
     if ctx.cfg.handles_file:
         return {"skipped": "user-given handles"}
-    from lightning_modules.canonicalizer_module import CanonicalizerModule
 
     seed_stage(ctx)
     module = CanonicalizerModule(network=section(ctx.cfg, "network"), optim=section(ctx.cfg, "canonicalizer.optim"))
@@ -274,8 +277,6 @@ def run_handles(ctx: RunContext) -> dict:
         handles = load_handles(Path(ctx.cfg.handles_file), list(collection.shape_ids), k)
         indices, mean_shape = np.arange(k), handles.mean(axis=0)
     else:
-        from lightning_modules.canonicalizer_module import CanonicalizerModule
-
         device = stage_device(ctx)
         module = CanonicalizerModule.load_from_checkpoint(ctx.stage_dir("canonicalizer") / "canonicalizer.ckpt",
                                                           map_location=device)
@@ -283,8 +284,6 @@ def run_handles(ctx: RunContext) -> dict:
         tolerance = ctx.cfg.handles.mirror_tolerance
         indices, handles, mean_shape = canonical_handles(decoded, k, mirror_tolerance=float(tolerance) if tolerance else None)
         if ctx.cfg.handles.placement == "surface":
-            from geometry.registration import refine_correspondences, snap_to_surface
-
             hc = ctx.cfg.handles
             surfaces = np.stack([collection.load(i)["surface_points"] for i in collection.shape_ids])
             refined = refine_correspondences(decoded, surfaces[:, : int(hc.refine_surface_points)],
@@ -297,15 +296,11 @@ def run_handles(ctx: RunContext) -> dict:
     spacing = spacing[~np.eye(k, dtype=bool)].min() if k > 1 else 0.0
     metrics = {"n_shapes": int(handles.shape[0]), "k": k, "min_handle_spacing": float(spacing)}
     if len(handles) >= 3:
-        from experiments.protocols.handle_geometry import extent_metrics
-
         metrics.update(extent_metrics("canonical_extent", handles, [collection.load(i)["surface_points"] for i in collection.shape_ids]))
     return metrics
 
 
 def run_handle_encoder(ctx: RunContext) -> dict:
-    from lightning_modules.handle_encoder_module import HandleEncoderModule
-
     seed_stage(ctx)
     module = HandleEncoderModule(network=section(ctx.cfg, "network"), optim=section(ctx.cfg, "handle_encoder.optim"))
     dm = make_datamodule(ctx, "handle_encoder", handles_path=ctx.stage_dir("handles") / "handles.npz",
@@ -314,10 +309,6 @@ def run_handle_encoder(ctx: RunContext) -> dict:
 
 
 def autoencoder_callbacks(ctx: RunContext) -> list:
-    from callbacks.edit_projection import EditProjectionCheck
-    from callbacks.mesh_export import MeshExport
-    from callbacks.segmentation_metrics import SegmentationMetrics
-
     c = ctx.cfg.callbacks
     collection = ctx.collection
     out = ctx.stage_dir("autoencoder")
@@ -335,8 +326,6 @@ def autoencoder_callbacks(ctx: RunContext) -> list:
 
 
 def run_autoencoder(ctx: RunContext) -> dict:
-    from lightning_modules.style_autoencoder_module import StyleAutoencoderModule
-
     seed_stage(ctx)
     module = StyleAutoencoderModule(
         network=section(ctx.cfg, "network"),
@@ -351,8 +340,6 @@ def run_autoencoder(ctx: RunContext) -> dict:
 
 
 def run_evaluate(ctx: RunContext) -> dict[str, Any]:
-    from experiments.evaluation import evaluate_run
-
     return evaluate_run(ctx.run_dir, ctx.cfg)
 
 

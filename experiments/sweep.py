@@ -43,6 +43,8 @@ import numpy as np
 import yaml
 from omegaconf import DictConfig
 
+from experiments.config import load_config
+from experiments.runner import run_experiment
 from geometry.io import atomic_write_bytes, atomic_write_json
 
 BASE_STAGES = ["prepare", "canonicalizer", "handles", "handle_encoder"]
@@ -222,8 +224,6 @@ def _dotlist(params: dict[str, Any]) -> list[str]:
 
 def base_config(spec: SweepSpec, overrides: Sequence[str] = (), base_run: Optional[str] = None) -> DictConfig:
     """Config of the base run whose stages 1-4 every trial shares."""
-    from experiments.config import load_config
-
     items = _dotlist(spec.fixed) + list(overrides)
     if base_run is None:
         items.append(f"name={spec.name}-base")
@@ -236,8 +236,6 @@ def base_config(spec: SweepSpec, overrides: Sequence[str] = (), base_run: Option
 
 def trial_config(spec: SweepSpec, params: dict[str, Any], overrides: Sequence[str], base_dir: Path) -> DictConfig:
     """One trial: fixed + swept parameters + user overrides, shared stages from base_dir, grouped by sweep."""
-    from experiments.config import load_config
-
     items = _dotlist(spec.fixed) + _dotlist(params) + list(overrides)
     items += [f"name={trial_name(spec, params)}", f"shared_run={Path(base_dir).resolve()}", f"logger.group={spec.name}"]
     cfg = load_config(spec.experiment, items)
@@ -256,8 +254,6 @@ def run_sweep(spec_path: str | Path, overrides: Sequence[str] = (), seed: int = 
               base_run: Optional[str] = None, console=None) -> dict:
     """Run every trial of a sweep locally; returns {"rows", "markdown", "path", "base"}."""
     from rich.console import Console
-
-    from experiments.runner import run_experiment
 
     console = console or Console()
     spec = load_sweep_spec(spec_path)
@@ -355,8 +351,6 @@ def run_trial(spec_path: str | Path, args: Sequence[str], console=None) -> dict:
     overrides. The base run is trained first when missing. Under an agent the sweep metric is logged to
     the agent's wandb run."""
     from rich.console import Console
-
-    from experiments.runner import run_experiment
 
     console = console or Console()
     spec = load_sweep_spec(spec_path)

@@ -9,15 +9,21 @@ and, per training stage, `canonicalizer.optim`, `handle_encoder.optim`, `autoenc
   embedding AND one 512-256 trunk followed by two linear output layers ("one joint [encoder] for style and residual", Appendix A). Separate 512-256
   heads for style and residual would give 6,003,761 (+33.4%), so the shared trunk is the reading we take.
   The canonicalizer (4.74M alone) is a separate pre-training network and not part of the 4.5M.
-- `cpu`: the same method scaled down for a 2-core CPU (the whole airplane pipeline in about 20 minutes):
+- `cpu`: the same method scaled down for a 2-core CPU (the whole airplane pipeline in about 25 minutes):
   PointNet 32-64-256, heads 256-128, style 64, residual 32, decoder 160 x 6 with the skip at layer 3,
-  512 canonicalizer points, one-sided clamp 0.1, L_ind on 512 of the uniform samples.
+  512 canonicalizer points, one-sided clamp 0.1 on the near-surface samples, L_ind on 512 of the uniform
+  samples with targets encoded at the same 512, L_ind and L_d ramped in after 400 reconstruction-only
+  steps; beyond the paper: handle encoder in the near-surface centroid frame, decoder handle warp.
 - `tiny`: for tests (seconds).
 """
 
 import copy
 from dataclasses import asdict, dataclass, field, fields
 from typing import Any, Optional
+
+from lightning_modules.components.canonicalizer_net import CanonicalizerNet
+from lightning_modules.components.decoder import SDFDecoder
+from lightning_modules.components.encoders import HandleEncoderNet, StyleResidualEncoderNet
 
 
 #: The parts of NetworkConfig whose fields key one stage each (the runner's config hash, see
@@ -248,12 +254,15 @@ PRESETS: dict[str, dict] = {
             canonicalizer_embed_widths=[32, 64, 256],
             canonicalizer_encoder_widths=[256, 128, 128],
             canonicalizer_decoder_widths=[128, 256],
+            handle_encoder_frame="surface_centroid",
+            handle_frame_temperature=0.05,
+            decoder_handle_warp=True,
         )),
         # Clamp: the CPU budget buys few steps; spending them near the surface is what shows in meshes.
         # handle_weight_init 0.1: on procedural airplanes D_input is ~0.09 (0.04-0.15) per pair, while
         # sum_k ||h_a^k - h_b^k|| of canonical handles is of order 0.1-1, so w_k = 1 would make L_d fight
         # L_rec for longer than a CPU run lasts (w_k moves ~lr per step through the softplus).
-        "losses": as_plain_dict(LossConfig(clamp=0.1, ind_points=512, handle_weight_init=0.1)),
+        "losses": as_plain_dict(LossConfig(clamp=0.1, ind_points=512, ind_matched_targets=True, handle_weight_init=0.1, warmup_steps=400, ramp_steps=200)),
         # Stage lengths on a CPU are counted in steps, so the drop is too (the runner sets max_steps).
         "canonicalizer": {"optim": {**_PAPER_OPTIM, "weight_decay": 0.0, "lr_drop_epoch": None}},
         "handle_encoder": {"optim": {**_PAPER_OPTIM, "lr_drop_epoch": None}},
@@ -298,10 +307,6 @@ def count_parameters(preset_name: str) -> dict[str, int]:
     handle weights: the paper's "our network", 4.5M) and `main_total_separate_heads` (the same with separate
     style and residual MLP heads instead of the shared trunk, for comparison).
     """
-    from lightning_modules.components.canonicalizer_net import CanonicalizerNet
-    from lightning_modules.components.decoder import SDFDecoder
-    from lightning_modules.components.encoders import HandleEncoderNet, StyleResidualEncoderNet
-
     cfg = network_config(get_preset(preset_name)["network"])
 
     def n(module) -> int:

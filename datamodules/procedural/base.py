@@ -19,6 +19,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from geometry.marching_cubes import extract_mesh
 from geometry.normalize import fit_normalization
 from geometry.primitives import Primitive
 
@@ -217,8 +218,6 @@ class ProceduralShape:
 
     def mesh(self, resolution: int = 128):
         """Marching-cubes mesh (``trimesh.Trimesh``) of the normalised SDF over [-1.1, 1.1]^3."""
-        from geometry.marching_cubes import extract_mesh
-
         return extract_mesh(self.sdf, resolution=resolution)
 
     def __repr__(self) -> str:

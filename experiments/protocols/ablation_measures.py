@@ -27,6 +27,8 @@ from typing import Sequence
 import numpy as np
 import torch
 
+from editing.api import Latent
+
 EDIT_DISTANCE = 0.1
 
 
@@ -37,8 +39,6 @@ def _unit(rng: np.random.Generator, n: int, dim: int) -> np.ndarray:
 
 def latent_sensitivity(editor, ids: Sequence[str], step: float = 0.02, directions: int = 2, seed: int = 0) -> dict:
     """Finite-difference output change per unit latent step, per handle and for the style."""
-    from editing.api import Latent
-
     if step <= 0 or directions < 1:
         raise ValueError(f"step must be > 0 and directions >= 1, got {step}, {directions}")
     rng = np.random.default_rng(seed)
@@ -99,8 +99,6 @@ def edit_effect(editor, ids: Sequence[str], seed: int = 0) -> dict:
 
 def swap_consistency(editor, ids: Sequence[str]) -> dict:
     """Re-encode style-swapped pairs: are the handles and the style kept?"""
-    from editing.api import Latent
-
     ids = list(ids)
     handle_err, style_err, handle_abs, style_abs = [], [], [], []
     for a, b in zip(ids[:-1:2], ids[1::2]):

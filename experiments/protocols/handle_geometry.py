@@ -20,6 +20,9 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+from geometry.marching_cubes import extract_mesh
+from geometry.mesh_sdf import mesh_signed_distance
+
 AXES = "xyz"
 
 
@@ -64,9 +67,6 @@ def handle_encoder_response(editor, signed_distance_of: Callable[[str], Callable
 
     signed_distance_of(shape_id) -> an exact SDF callable `(N, 3) -> (N,)` of the ground-truth shape.
     """
-    from geometry.marching_cubes import extract_mesh
-    from geometry.mesh_sdf import mesh_signed_distance
-
     if translation <= 0 or stretch <= 0:
         raise ValueError(f"translation and stretch must be > 0, got {translation}, {stretch}")
     pos = np.asarray(editor.encode_positions, dtype=np.float64)
