@@ -76,6 +76,7 @@ def counted_gflop(preset: str, batch: int, n_uniform: int, n_near: int) -> float
 
 
 def bench(preset: str, batch: dict, bf16: bool, steps: int, warmup: int, fused: bool = True) -> dict:
+    default_path = SDFDecoder.fused_training
     SDFDecoder.fused_training = fused
     torch.manual_seed(0)
     cfg = PRESETS[preset]
@@ -94,7 +95,7 @@ def bench(preset: str, batch: dict, bf16: bool, steps: int, warmup: int, fused: 
             walls.append(time.perf_counter() - w0)
             cpus.append(time.process_time() - c0)
         losses.append(float(total.detach()))
-    SDFDecoder.fused_training = True
+    SDFDecoder.fused_training = default_path
     return {"wall": median(walls), "wall_best": min(walls), "cpu": median(cpus), "loss_first": losses[0],
             "loss_last": losses[-1], "ind_points": cfg["losses"].get("ind_points")}
 

@@ -49,8 +49,9 @@ class SDFDecoder(nn.Module):
     #: faults, not the GEMMs, then dominate (65,536 points at width 512 ran 1.7x slower than 4,096).
     inference_chunk_points: int = 4096
     #: Autograd path: `_forward_fused` (True) or the reference `_forward_plain` (bench/bench_training.py
-    #: measures both; a test checks they agree in values and gradients).
-    fused_training: bool = True
+    #: measures both; a test checks they agree in values and gradients). Off: with the cpu preset's
+    #: warp and matched L_ind the fused path measured 0.90x the plain one in bf16 and 0.81x in fp32.
+    fused_training: bool = False
 
     def __init__(self, latent_dim: int, width: int, depth: int, skip_layers: list[int] | tuple[int, ...] = (4,),
                  negative_slope: float = 0.01, n_warp_handles: int = 0, warp_sigma: float = 0.3) -> None:
