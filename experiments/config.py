@@ -272,3 +272,13 @@ def to_yaml(cfg: DictConfig) -> str:
 def section(cfg: DictConfig, key: str) -> dict:
     """A config subtree as a plain dict (for LightningModule hyperparameters)."""
     return OmegaConf.to_container(OmegaConf.select(cfg, key), resolve=True)  # type: ignore[return-value]
+
+
+def flatten(tree: Any, prefix: str = "") -> dict[str, Any]:
+    """Nested dicts as one dict of dotted keys: {"a": {"b": 1}} -> {"a.b": 1} (under ``prefix``, if any)."""
+    if isinstance(tree, dict):
+        out: dict[str, Any] = {}
+        for key, value in tree.items():
+            out.update(flatten(value, f"{prefix}.{key}" if prefix else str(key)))
+        return out
+    return {prefix: tree}

@@ -25,7 +25,7 @@ import typing
 from pathlib import Path
 from typing import Any
 
-from experiments.config import ExperimentConfig
+from experiments.config import ExperimentConfig, flatten
 from experiments.presets import PRESET_NAMES, preset_overrides
 from geometry.io import atomic_write_text
 
@@ -113,15 +113,6 @@ def field_docs(cls: type) -> dict[str, str]:
     return out
 
 
-def _flatten(tree: Any, prefix: str = "") -> dict[str, Any]:
-    if isinstance(tree, dict):
-        out: dict[str, Any] = {}
-        for key, value in tree.items():
-            out.update(_flatten(value, f"{prefix}.{key}" if prefix else str(key)))
-        return out
-    return {prefix: tree}
-
-
 def _type_name(annotation: Any) -> str:
     """An annotation as written: "Optional[float]", "list[int]" (string annotations are kept as they are)."""
     if isinstance(annotation, str):
@@ -146,7 +137,7 @@ def _summary(cls: type) -> str:
 
 def sections(cls: type = ExperimentConfig) -> list[SectionDoc]:
     """The reference's sections: the top-level keys, then each nested dataclass (depth first)."""
-    presets = {name: _flatten(preset_overrides(name)) for name in PRESET_NAMES}
+    presets = {name: flatten(preset_overrides(name)) for name in PRESET_NAMES}
     out: list[SectionDoc] = []
 
     def walk(klass: type, prefix: str) -> None:

@@ -28,7 +28,7 @@ from rich.console import Console
 from rich.table import Table
 
 from editing.run_folder import is_done, read_state, shared_stage_dir, write_run_record
-from experiments.config import to_yaml
+from experiments.config import flatten, to_yaml
 from experiments.evaluation import format_summary
 from experiments.run_context import RunContext, StageResult, is_rank_zero
 from experiments.stages import STAGE_REGISTRY, Stage
@@ -117,15 +117,6 @@ class StagePlan:
     fresh: bool = False
 
 
-def _flatten(value: Any, prefix: str) -> dict[str, Any]:
-    if isinstance(value, dict):
-        out: dict[str, Any] = {}
-        for k, v in value.items():
-            out.update(_flatten(v, f"{prefix}.{k}" if prefix else str(k)))
-        return out
-    return {prefix: value}
-
-
 def _section_prefix(section: str) -> str:
     # A "network.<part>" section holds NetworkConfig fields by name: they are network.<field> keys.
     return "network" if section.startswith("network.") else section
@@ -136,8 +127,8 @@ def _changed_keys(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
     before: dict[str, Any] = {}
     after: dict[str, Any] = {}
     for section in set(old) | set(new):
-        before.update(_flatten(old.get(section), _section_prefix(section)))
-        after.update(_flatten(new.get(section), _section_prefix(section)))
+        before.update(flatten(old.get(section), _section_prefix(section)))
+        after.update(flatten(new.get(section), _section_prefix(section)))
     changes = []
     for key in sorted(set(before) | set(after)):
         a, b = before.get(key, "<unset>"), after.get(key, "<unset>")
