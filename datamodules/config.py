@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from typing import Optional
 
 __all__ = ["AugmentConfig", "DataConfig", "SOURCES", "UP_AXES", "SIGN_TYPES"]
@@ -125,9 +125,12 @@ class AugmentConfig:
 
     def validate(self) -> "AugmentConfig":
         """Raise ValueError naming the bad values; returns self."""
-        if (min(self.translation, self.scale, self.blend, self.perturb, self.sdf_noise) < 0 or self.scale >= 1
-                or self.sigma <= 0 or not 0 <= self.perturb_fraction <= 1 or not 0 <= self.off_manifold_keep <= 1
-                or not 0 < self.subspace_variance <= 1):
-            raise ValueError(f"augment config: amounts >= 0, scale < 1, sigma > 0, fractions in [0, 1] and "
-                             f"subspace_variance in (0, 1] needed, got {asdict(self)}")
+        rules = {"translation": ">= 0", "blend": ">= 0", "perturb": ">= 0", "sdf_noise": ">= 0",
+                 "scale": "in [0, 1)", "sigma": "> 0", "perturb_fraction": "in [0, 1]",
+                 "off_manifold_keep": "in [0, 1]", "subspace_variance": "in (0, 1]"}
+        ok = {">= 0": lambda v: v >= 0, "in [0, 1)": lambda v: 0 <= v < 1, "> 0": lambda v: v > 0,
+              "in [0, 1]": lambda v: 0 <= v <= 1, "in (0, 1]": lambda v: 0 < v <= 1}
+        bad = [f"{name}={getattr(self, name)} (must be {rule})" for name, rule in rules.items() if not ok[rule](getattr(self, name))]
+        if bad:
+            raise ValueError(f"augment config: {', '.join(bad)}")
         return self

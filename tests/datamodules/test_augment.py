@@ -106,5 +106,8 @@ def test_noise_only_and_no_augmentation() -> None:
     noisy, _ = _augmentation(sdf_noise=0.03)(torch.arange(3), subset, CENTRES[:, None])
     diff = (noisy[..., 3] - uniform[..., 3]).abs()
     assert diff.max() <= 0.03 + 1e-6 and diff.max() > 0.01
-    with pytest.raises(ValueError, match="augment config"):
+    with pytest.raises(ValueError, match=r"augment config: scale=1.5 \(must be in \[0, 1\)\)"):
         AugmentConfig(scale=1.5).validate()
+    with pytest.raises(ValueError, match=r"sigma=0.0 .*perturb_fraction=2.0"):
+        AugmentConfig(sigma=0.0, perturb_fraction=2.0).validate()
+    AugmentConfig(scale=0.0, off_manifold_keep=1.0).validate()
