@@ -58,7 +58,9 @@ class HandleAugmentation:
     distances there; handles `(S, k, 3)` every shape's canonical handles; projection `(3k, 3k)` from
     `principal_projection` of the training shapes' handles (None: the identity).
     Call with the batch's `index (B,)`, subset `(Nu,)` of the positions and `handles (B, k, 3)`
-    -> (uniform `(B, Nu, 4)`, target handles `(B, k, 3)`), randomness from torch's global generator.
+    -> (uniform `(B, Nu, 4)`, target handles `(B, k, 3)`, source `(B,)`: the batch item each new one is
+    made from), randomness from torch's global generator. With `cfg.paired`, item 2i + 1 becomes item
+    2i's shape with the same transforms but no perturbation (source[2i + 1] = 2i; see `pair_index`).
     """
 
     def __init__(self, cfg: AugmentConfig, positions: torch.Tensor, uniform_sdf: torch.Tensor,
@@ -77,27 +79,40 @@ class HandleAugmentation:
     def __call__(self, index: torch.Tensor, subset: torch.Tensor, handles: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         c = self.cfg
         b, k = handles.shape[:2]
+        pairs = self.pair_index(b) if c.paired else None
+        source = torch.arange(b)
+        if pairs is not None:  # odd items repeat the even ones; every random draw below is copied alike
+            source[pairs[:, 1]] = pairs[:, 0]
+            index, handles = index[source], handles[source]
         p = self.positions[subset].expand(b, -1, -1)  # where the new shapes are sampled
         # Forward maps, applied to the handles now and inverted on the positions below (last one first).
         steps: list[tuple[str, tuple]] = []
         target = handles.float()
+        def draw(*shape: int) -> torch.Tensor:
+            values = torch.rand(b, *shape)
+            if pairs is not None:
+                values[pairs[:, 1]] = values[pairs[:, 0]]
+            return values
+
         if c.blend > 0 and b > 1:
-            offsets = torch.rand(b, 1, 1) * c.blend * (target.roll(-1, dims=0) - target)
+            offsets = draw(1, 1) * c.blend * (target.roll(-2 if pairs is not None else -1, dims=0) - target)
             steps.append(("warp", (target, offsets)))
             target = target + offsets
         if c.perturb > 0:
-            chosen = (torch.rand(b, 1, 1) < c.perturb_fraction).float()
-            offsets = chosen * (torch.rand(b, k, 3) * 2 - 1) * c.perturb
+            chosen = (draw(1, 1) < c.perturb_fraction).float()
+            if pairs is not None:
+                chosen[pairs[:, 1]] = 0.0
+            offsets = chosen * (draw(k, 3) * 2 - 1) * c.perturb
             steps.append(("warp", (target, offsets)))
             flat = offsets.reshape(b, -1)
             inside = flat if self.projection is None else flat @ self.projection.T
             target = target + (inside + c.off_manifold_keep * (flat - inside)).reshape(b, k, 3)
         if c.scale > 0:
-            factors = 1.0 + (torch.rand(b, 1, 3) * 2 - 1) * c.scale
+            factors = 1.0 + (draw(1, 3) * 2 - 1) * c.scale
             steps.append(("scale", (factors,)))
             target = target * factors
         if c.translation > 0:
-            shift = (torch.rand(b, 1, 3) * 2 - 1) * c.translation
+            shift = (draw(1, 3) * 2 - 1) * c.translation
             steps.append(("shift", (shift,)))
             target = target + shift
         q = p
@@ -118,4 +133,10 @@ class HandleAugmentation:
             dist = self.uniform_sdf[index][:, subset].float()
         if c.sdf_noise > 0:
             dist = dist + (torch.rand_like(dist) * 2 - 1) * c.sdf_noise
-        return torch.cat([p, dist.unsqueeze(-1)], dim=-1), target.to(handles.dtype)
+        return torch.cat([p, dist.unsqueeze(-1)], dim=-1), target.to(handles.dtype), source
+
+    @staticmethod
+    def pair_index(batch_size: int) -> torch.Tensor:
+        """`(P, 2)` item indices (2i, 2i + 1) of the perturbed/unperturbed pairs of a paired batch."""
+        even = torch.arange(0, batch_size - 1, 2)
+        return torch.stack([even, even + 1], dim=1)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Optional
 
 __all__ = ["AugmentConfig", "DataConfig", "SOURCES", "UP_AXES", "SIGN_TYPES"]
@@ -111,6 +111,10 @@ class AugmentConfig:
             implausible edits back toward the manifold, the re-projection that propagates edits).
         subspace_variance: variance share of the collection's handle sets that subspace holds.
         sdf_noise: noise U[-a, a] added to the input distances (targets unchanged: a denoising encoder).
+        paired: the odd items of a batch become copies of the even ones before them, with the same
+            transforms except the perturbation (`pair_index` in the batch): the handle encoder's loss
+            then also compares the two readings' difference with the perturbation, a signal free of the
+            targets' own noise (half as many distinct shapes per batch).
     """
 
     translation: float = 0.0
@@ -122,6 +126,7 @@ class AugmentConfig:
     off_manifold_keep: float = 1.0
     subspace_variance: float = 0.99
     sdf_noise: float = 0.0
+    paired: bool = field(default=False, metadata={"keyed_when_set": True})
 
     def validate(self) -> "AugmentConfig":
         """Raise ValueError naming the bad values; returns self."""

@@ -144,7 +144,8 @@ class UniformSubsetCollate:
 
     ``fixed`` (Nu,) indices give the same subset for every batch (val/test); None draws a fresh one.
     ``augment`` (training batches with handles): replaces every item by an augmented shape sampled at the
-    same subset, and its handles by the augmented targets.
+    same subset, and its handles by the augmented targets; a paired augmentation also adds
+    ``pair_index`` (P, 2) (perturbed item, the same shape unperturbed) and copies the other keys alike.
     """
 
     def __init__(
@@ -168,7 +169,10 @@ class UniformSubsetCollate:
         sdf = self.sdf[batch["index"]][:, subset]  # (B, Nu)
         batch["uniform"] = torch.cat([xyz.expand(len(items), -1, -1), sdf[..., None]], dim=-1)
         if self.augment is not None and "handles" in batch:
-            batch["uniform"], batch["handles"] = self.augment(batch["index"], subset, batch["handles"])
+            batch["uniform"], batch["handles"], source = self.augment(batch["index"], subset, batch["handles"])
+            if self.augment.cfg.paired:
+                batch = {key: value if key in ("uniform", "handles") else value[source] for key, value in batch.items()}
+                batch["pair_index"] = self.augment.pair_index(len(items))
         return batch
 
 

@@ -1,7 +1,7 @@
 """Chunked encode and decode of a StyleAutoencoderModule at inference: the latent type, the device choice
 and the memory bounds every editing operation goes through.
 
-The module is duck-typed: ``encode(cloud (B, N, 4)) -> {"handles": (B, k, 3), "style": (B, S), ...}``,
+The module is duck-typed: ``encode(cloud (B, N, 4), fit=False) -> {"handles": (B, k, 3), "style": (B, S), ...}``,
 ``decoder_cache(handles (B, k, 3), style (B, S))`` and ``decode_cached(cache, xyz (B, N, 3)) -> (B, N)``.
 """
 
@@ -113,8 +113,12 @@ def inference(method: Callable) -> Callable:
     return wrapper
 
 
-def encode_sdf(module: torch.nn.Module, positions: torch.Tensor, sdf: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+def encode_sdf(module: torch.nn.Module, positions: torch.Tensor, sdf: torch.Tensor,
+               fit: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
     """sdf (B, n) at positions (n, 3) -> handles (B, k, 3), style (B, S) on the module's device.
+
+    fit: a re-projection's encoding (the module fits the handles to the samples when configured to;
+    ``StyleAutoencoderModule.encode``).
 
     Latents go through the encoder in chunks of at most MAX_ENCODE_POINTS_PER_PASS points (PointNet keeps a
     (B, n, width) activation per layer).
@@ -128,7 +132,7 @@ def encode_sdf(module: torch.nn.Module, positions: torch.Tensor, sdf: torch.Tens
         for b0 in range(0, sdf.shape[0], chunk):
             part = sdf[b0 : b0 + chunk]
             cloud = torch.cat([pos.unsqueeze(0).expand(part.shape[0], -1, -1), part.unsqueeze(-1)], dim=-1)
-            out = module.encode(cloud)
+            out = module.encode(cloud, fit=fit)
             handles.append(out["handles"].float())
             styles.append(out["style"].float())
         return torch.cat(handles), torch.cat(styles)

@@ -36,11 +36,13 @@ _STAGES = {
         # Handles on each shape's surface, in mirror pairs: what lets them follow the geometry and an edit
         # reach the mirrored side (the README's editability table).
         "handles": {"placement": "surface", "mirror_tolerance": 0.1},
-        # An encoder that reads where the geometry is (translations, stretches, blends and single-handle
-        # perturbations of the true SDF, resampled at the batch's positions), not just the mean shape.
+        # An encoder that reads where the geometry is (translations, stretches, blends and per-handle
+        # perturbations of the true SDF, resampled at the batch's positions), not just the mean shape;
+        # perturbed items come with their unperturbed twin, so the perturbation is read as a difference.
         "handle_encoder": {"max_epochs": 200, "max_minutes": 5.0, "batch_size": 32, "check_val_every_n_epoch": 20,
-                           "augment": {"translation": 0.1, "scale": 0.15, "blend": 0.5, "perturb": 0.1,
-                                       "perturb_fraction": 0.5, "off_manifold_keep": 0.4, "sdf_noise": 0.02}},
+                           "augment": {"translation": 0.1, "scale": 0.15, "blend": 0.5, "perturb": 0.1, "sigma": 0.15,
+                                       "perturb_fraction": 1.0, "off_manifold_keep": 1.0, "sdf_noise": 0.02,
+                                       "paired": True}},
         "autoencoder": {"max_epochs": 1000, "max_steps": 3000, "max_minutes": 13.0, "batch_size": 16,
                         "check_val_every_n_epoch": 25},
         "callbacks": {"mesh_every_n_epochs": 50, "mesh_resolution": 80, "projection_every_n_epochs": 25,

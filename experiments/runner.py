@@ -17,7 +17,7 @@ import hashlib
 import json
 import shutil
 import time
-from dataclasses import dataclass
+from dataclasses import MISSING, dataclass, fields
 from pathlib import Path
 from typing import Any, Optional
 
@@ -27,13 +27,14 @@ from omegaconf import DictConfig, OmegaConf
 from rich.console import Console
 from rich.table import Table
 
+from datamodules.config import AugmentConfig
 from editing.run_folder import is_done, read_state, shared_stage_dir, write_run_record
 from experiments.config import flatten, to_yaml
 from experiments.evaluation import format_summary
 from experiments.run_context import RunContext, StageResult, is_rank_zero
 from experiments.stages import STAGE_REGISTRY, Stage
 from geometry.io import atomic_write_json
-from lightning_modules.config import network_section_keys
+from lightning_modules.config import NetworkConfig, network_section_keys
 
 #: The stages by name, in order (the registry is experiments.stages.STAGE_REGISTRY).
 STAGE_SPECS: dict[str, Stage] = {stage.name: stage for stage in STAGE_REGISTRY}
@@ -41,14 +42,31 @@ STAGES = tuple(STAGE_SPECS)
 TRAINING_STAGES = tuple(stage.name for stage in STAGE_REGISTRY if stage.trains)
 
 
+def _late_defaults(cls: type) -> dict[str, Any]:
+    """{field: default} of a config dataclass's fields marked `keyed_when_set` (added after run folders
+    existed): at their default they stay out of the stage key, so those folders keep their keys."""
+    out = {}
+    for f in fields(cls):
+        if f.metadata.get("keyed_when_set"):
+            out[f.name] = f.default if f.default is not MISSING else f.default_factory()  # type: ignore[misc]
+    return out
+
+
+def _drop_late_defaults(values: dict, cls: type) -> dict:
+    late = _late_defaults(cls)
+    return {k: v for k, v in values.items() if not (k in late and v == late[k])}
+
+
 def _select_for_hash(cfg: DictConfig, key: str) -> Any:
     if key.startswith("network."):
         part = key.split(".", 1)[1]
-        fields = network_section_keys(part)
-        return {f: OmegaConf.to_container(cfg.network, resolve=True).get(f) for f in fields}
+        network = OmegaConf.to_container(cfg.network, resolve=True)
+        return _drop_late_defaults({f: network.get(f) for f in network_section_keys(part)}, NetworkConfig)
     value = OmegaConf.select(cfg, key)
     if isinstance(value, DictConfig):
-        return OmegaConf.to_container(value, resolve=True)
+        value = OmegaConf.to_container(value, resolve=True)
+        if key == "handle_encoder" and isinstance(value.get("augment"), dict):
+            value["augment"] = _drop_late_defaults(value["augment"], AugmentConfig)
     return value
 
 

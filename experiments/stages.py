@@ -303,6 +303,8 @@ def run_handles(ctx: RunContext) -> dict:
 def run_handle_encoder(ctx: RunContext) -> dict:
     seed_stage(ctx)
     module = HandleEncoderModule(network=section(ctx.cfg, "network"), optim=section(ctx.cfg, "handle_encoder.optim"))
+    with np.load(ctx.stage_dir("handles") / "handles.npz") as z:
+        module.net.set_mirror_pairs(torch.from_numpy(z["handles"].mean(axis=0)))
     dm = make_datamodule(ctx, "handle_encoder", handles_path=ctx.stage_dir("handles") / "handles.npz",
                          augment=section(ctx.cfg, "handle_encoder.augment"))
     return fit_stage(ctx, "handle_encoder", module, dm)

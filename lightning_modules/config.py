@@ -13,7 +13,9 @@ and, per training stage, `canonicalizer.optim`, `handle_encoder.optim`, `autoenc
   PointNet 32-64-256, heads 256-128, style 64, residual 32, decoder 160 x 6 with the skip at layer 3,
   512 canonicalizer points, one-sided clamp 0.1 on the near-surface samples, L_ind on 512 of the uniform
   samples with targets encoded at the same 512, L_ind and L_d ramped in after 400 reconstruction-only
-  steps; beyond the paper: handle encoder in the near-surface centroid frame, decoder handle warp.
+  steps; beyond the paper: handle encoder in the near-surface centroid frame with two rounds of local
+  per-handle refinement and a mirror filter (0.1 of the asymmetric part kept), handles acting on the
+  decoder only through its warp (width 0.15), re-projections fitted through the decoder (20 steps).
 - `tiny`: for tests (seconds).
 """
 
@@ -32,11 +34,14 @@ from lightning_modules.components.encoders import HandleEncoderNet, StyleResidua
 NETWORK_PARTS = ("canonicalizer", "n_handles", "encoder", "decoder")
 
 
-def _part(part: str) -> dict:
-    """Field metadata naming the network part (NETWORK_PARTS) whose stage a field's value keys."""
+def _part(part: str, keyed_when_set: bool = False) -> dict:
+    """Field metadata naming the network part (NETWORK_PARTS) whose stage a field's value keys.
+
+    keyed_when_set: a field added after run folders existed; at its default it is left out of the stage
+    key, so those runs keep their keys (experiments/runner.py)."""
     if part not in NETWORK_PARTS:
         raise ValueError(f"unknown network part {part!r}; parts: {NETWORK_PARTS}")
-    return {"part": part}
+    return {"part": part, "keyed_when_set": keyed_when_set}
 
 
 @dataclass
@@ -51,6 +56,16 @@ class NetworkConfig:
         handle_encoder_frame: "absolute" (the paper: the MLP outputs coordinates) or "surface_centroid"
             (samples relative to their near-surface centroid, handles = centroid + MLP output).
         handle_frame_temperature: softmax temperature (distance units) of that centroid's weights.
+        handle_refine_rounds: rounds of per-handle corrections read from each handle's neighbourhood
+            (`LocalHandleRefiner`, beyond the paper; 0: none, the paper).
+        handle_refine_widths: that refiner's per-point widths (its head has one hidden layer of the last).
+        handle_refine_radius: the neighbourhood's length scale (normalised units): coordinates are
+            divided by it and the pooling weights are a Gaussian of that width.
+        handle_refine_neighbours: samples per handle the refiner reads (the nearest ones).
+        handle_mirror_keep: None (the paper): the handle encoder outputs what it reads. A float a in
+            [0, 1] (beyond the paper, for mirror-symmetric collections): its output keeps the reading's
+            mirror-symmetric part and a of the rest (`HandleEncoderNet.mirror_filter`; pairs from the
+            mean canonical handles), trained on unfiltered targets.
         style_head_widths: hidden widths of the style/residual encoder MLP.
         shared_style_trunk: True: style and residual share the hidden MLP and get two linear output
             layers; False: two separate MLPs on the shared embedding.
@@ -63,6 +78,13 @@ class NetworkConfig:
         decoder_handle_warp: warp query points into the reference handles' frame before the decoder MLP
             (`SDFDecoder`, beyond the paper: a moved handle moves the surface near it by construction).
         decoder_warp_sigma: initial width of that warp's blend weights (learned).
+        decoder_handle_input: with the warp, False keeps the handles out of the MLP's input (they act only
+            through the warp; beyond the paper). True: the MLP reads them too (the paper's decoder input).
+        encode_fit_steps: steps of fitting the re-encoded handles of an edit's projection to the samples
+            through the decoder (`StyleAutoencoderModule.fit_handles`, beyond the paper; 0: the
+            feed-forward encoder, the paper's projection).
+        encode_fit_lr: that fit's Adam learning rate (normalised units per step at the start).
+        encode_fit_points: samples nearest the surface the fit compares (fewer: faster).
         negative_slope: LeakyReLU slope.
         canonicalizer_points: number of points P the canonicalizer outputs.
         canonicalizer_embed_widths: PointNet widths of the canonicalizer (3D input).
@@ -78,6 +100,11 @@ class NetworkConfig:
     handle_head_widths: list[int] = field(default_factory=lambda: [512, 256], metadata=_part("encoder"))
     handle_encoder_frame: str = field(default="absolute", metadata=_part("encoder"))
     handle_frame_temperature: float = field(default=0.05, metadata=_part("encoder"))
+    handle_refine_rounds: int = field(default=0, metadata=_part("encoder", keyed_when_set=True))
+    handle_refine_widths: list[int] = field(default_factory=lambda: [32, 64], metadata=_part("encoder", keyed_when_set=True))
+    handle_refine_radius: float = field(default=0.4, metadata=_part("encoder", keyed_when_set=True))
+    handle_refine_neighbours: int = field(default=128, metadata=_part("encoder", keyed_when_set=True))
+    handle_mirror_keep: Optional[float] = field(default=None, metadata=_part("encoder", keyed_when_set=True))
     style_head_widths: list[int] = field(default_factory=lambda: [512, 256], metadata=_part("decoder"))
     shared_style_trunk: bool = field(default=True, metadata=_part("decoder"))
     style_dim: int = field(default=200, metadata=_part("decoder"))
@@ -87,6 +114,10 @@ class NetworkConfig:
     decoder_skip_layers: list[int] = field(default_factory=lambda: [4], metadata=_part("decoder"))
     decoder_handle_warp: bool = field(default=False, metadata=_part("decoder"))
     decoder_warp_sigma: float = field(default=0.3, metadata=_part("decoder"))
+    decoder_handle_input: bool = field(default=True, metadata=_part("decoder", keyed_when_set=True))
+    encode_fit_steps: int = field(default=0, metadata=_part("decoder", keyed_when_set=True))
+    encode_fit_lr: float = field(default=0.01, metadata=_part("decoder", keyed_when_set=True))
+    encode_fit_points: int = field(default=512, metadata=_part("decoder", keyed_when_set=True))
     negative_slope: float = field(default=0.01, metadata=_part("canonicalizer"))
     canonicalizer_points: int = field(default=2048, metadata=_part("canonicalizer"))
     canonicalizer_embed_widths: list[int] = field(default_factory=lambda: [64, 128, 1024], metadata=_part("canonicalizer"))
@@ -198,6 +229,14 @@ def network_config(values: dict | NetworkConfig | None) -> NetworkConfig:
             raise ValueError(f"network config: {name} must not be empty")
     if cfg.canonicalizer_points <= 0:
         raise ValueError(f"network config: canonicalizer_points must be > 0, got {cfg.canonicalizer_points}")
+    if cfg.encode_fit_steps < 0 or cfg.encode_fit_lr <= 0 or cfg.encode_fit_points < 1:
+        raise ValueError(f"network config: encode_fit_steps must be >= 0, encode_fit_lr > 0 and encode_fit_points "
+                         f">= 1, got {cfg.encode_fit_steps}, {cfg.encode_fit_lr}, {cfg.encode_fit_points}")
+    if cfg.handle_refine_rounds < 0 or cfg.handle_refine_neighbours < 1 or cfg.handle_refine_radius <= 0 \
+            or not cfg.handle_refine_widths:
+        raise ValueError(f"network config: handle_refine_rounds must be >= 0, handle_refine_neighbours >= 1, "
+                         f"handle_refine_radius > 0 and handle_refine_widths non-empty, got {cfg.handle_refine_rounds}, "
+                         f"{cfg.handle_refine_neighbours}, {cfg.handle_refine_radius}, {cfg.handle_refine_widths}")
     return cfg
 
 
@@ -256,7 +295,13 @@ PRESETS: dict[str, dict] = {
             canonicalizer_decoder_widths=[128, 256],
             handle_encoder_frame="surface_centroid",
             handle_frame_temperature=0.05,
+            handle_refine_rounds=2,
+            handle_refine_widths=[64, 128],
+            handle_mirror_keep=0.1,
             decoder_handle_warp=True,
+            decoder_warp_sigma=0.15,
+            decoder_handle_input=False,
+            encode_fit_steps=20,
         )),
         # Clamp: the CPU budget buys few steps; spending them near the surface is what shows in meshes.
         # handle_weight_init 0.1: on procedural airplanes D_input is ~0.09 (0.04-0.15) per pair, while

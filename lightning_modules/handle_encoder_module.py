@@ -19,6 +19,8 @@ class HandleEncoderModule(SplitSteps, L.LightningModule):
     augmentation of the training batches happens in the datamodule (`datamodules.augment`).
     Batch keys: `uniform (B, N, 4)`, `handles (B, k, 3)`. The loss is the mean squared Euclidean distance
     per handle (`{split}/loss`); `{split}/handle_l2` is the mean Euclidean distance per handle (MeanMetric).
+    A batch with `pair_index (P, 2)` (a paired augmentation) adds the same loss on the pairs' differences
+    (`{split}/loss_pair`). The loss compares the encoder's unfiltered reading (`HandleEncoderNet.read`) with the targets.
     The weights live in `self.net` (the stage-5 module loads the `net.*` entries of this checkpoint).
     """
 
@@ -41,8 +43,13 @@ class HandleEncoderModule(SplitSteps, L.LightningModule):
         uniform, target = batch["uniform"], batch["handles"]
         if target.shape[1:] != (self.net_cfg.n_handles, 3):
             raise ValueError(f"HandleEncoderModule: batch['handles'] must be (B, {self.net_cfg.n_handles}, 3), got {tuple(target.shape)}")
-        pred = self(uniform)
+        pred = self.net.read(uniform)  # the targets are unfiltered handles (see HandleEncoderNet.mirror_filter)
         loss, dist = handle_l2(pred, target)
+        if "pair_index" in batch:  # the perturbation read as the difference of the pair's readings
+            a, b = batch["pair_index"][:, 0], batch["pair_index"][:, 1]
+            loss_pair, _ = handle_l2(pred[a] - pred[b], target[a] - target[b])
+            self.log(f"{split}/loss_pair", loss_pair, batch_size=len(a), sync_dist=split != "train")
+            loss = loss + loss_pair
         bs = uniform.shape[0]
         self.log(f"{split}/loss", loss, batch_size=bs, prog_bar=split == "train", sync_dist=split != "train")
         metric = getattr(self, f"{split}_handle_l2")

@@ -21,6 +21,7 @@ from lightning_modules.losses import (
     successive_pairs,
     distance_loss,
     vector_penalty,
+    weighted_l1,
 )
 from lightning_modules.training import SPLITS, SplitSteps, configure_adamw
 
@@ -112,13 +113,44 @@ class StyleAutoencoderModule(SplitSteps, L.LightningModule):
         """The learned positive D_output weights w_k `(k,)`."""
         return handle_weights_from_raw(self.handle_weight_raw)
 
-    def encode(self, uniform: torch.Tensor) -> dict[str, torch.Tensor]:
-        """uniform `(B, N, 4)` -> dict(handles `(B, k, 3)`, style `(B, S)`, residual `(B, R)`)."""
+    def encode(self, uniform: torch.Tensor, fit: bool = False) -> dict[str, torch.Tensor]:
+        """uniform `(B, N, 4)` -> dict(handles `(B, k, 3)`, style `(B, S)`, residual `(B, R)`).
+
+        fit: in eval mode with `network.encode_fit_steps > 0`, the handles are then fitted to the samples
+        (`fit_handles`); the editor's re-projection asks for it, a first encoding does not."""
         if uniform.dim() != 3 or uniform.shape[-1] != 4:
             raise ValueError(f"StyleAutoencoderModule.encode: expected uniform (B, N, 4), got {tuple(uniform.shape)}")
         handles = self.handle_encoder(uniform)
         style, residual = self.style_encoder(uniform)
+        if fit and self.net_cfg.encode_fit_steps > 0 and not self.training:
+            handles = self.fit_handles(uniform, handles, style)
         return {"handles": handles, "style": style, "residual": residual}
+
+    def fit_handles(self, uniform: torch.Tensor, handles: torch.Tensor, style: torch.Tensor) -> torch.Tensor:
+        """Analysis by synthesis (beyond the paper): starting from the encoder's handles `(B, k, 3)`, Adam
+        moves them for `network.encode_fit_steps` steps (learning rate `encode_fit_lr`, decaying linearly
+        to 0) to minimise the weighted L1 of L_rec between the decoded (handles, style) and the
+        `encode_fit_points` samples of `uniform (B, N, 4)` nearest the surface; the style stays the
+        encoder's. A re-encoding then reports the handle motions the decoded shape shows, not only what
+        the feed-forward encoder reads; the handle encoder's mirror filter (if any) applies to the result.
+        Gradients go to the handles only (no parameter's `.grad` changes), so callbacks may call it while
+        training."""
+        cfg = self.net_cfg
+        steps, lr = int(cfg.encode_fit_steps), float(cfg.encode_fit_lr)
+        samples = uniform.detach().float()
+        if cfg.encode_fit_points < samples.shape[1]:
+            near = samples[..., 3].abs().topk(int(cfg.encode_fit_points), dim=1, largest=False).indices
+            samples = torch.gather(samples, 1, near.unsqueeze(-1).expand(-1, -1, 4))
+        xyz, target, s = samples[..., :3], samples[..., 3], style.detach().float()
+        with torch.enable_grad():
+            h = handles.detach().float().clone().requires_grad_()
+            opt = torch.optim.Adam([h], lr=lr)
+            for i in range(steps):
+                opt.param_groups[0]["lr"] = lr * (1.0 - i / steps)
+                loss = weighted_l1(self.decode(h, s, xyz), target).sum()
+                (h.grad,) = torch.autograd.grad(loss, [h])
+                opt.step()
+        return self.handle_encoder.mirror_filter(h.detach()).to(handles.dtype)
 
     def latent(self, handles: torch.Tensor, style: torch.Tensor) -> torch.Tensor:
         """handles `(B, k, 3)`, style `(B, S)` -> decoder latent `(B, 3k + S)` (handles flattened first)."""

@@ -41,6 +41,11 @@ class SDFDecoder(nn.Module):
     blend of `geometry.warp` (width sigma, learned, initialised to ``warp_sigma``). Moving one handle then
     moves the surface around it with it by construction, and the MLP models shapes in a common frame.
 
+    With the warp, ``handle_input=False`` (beyond the paper too) zeroes the handles' entries of the latent
+    the MLP reads: handles then act only through the warp, so a decoded shape is the style's shape in
+    the reference frame, moved with its handles, and an edit cannot be undone by the MLP reading the moved
+    handles as another shape.
+
     Shapes: latent `(B, L)`, xyz `(B, N, 3)` -> sdf `(B, N)`.
     """
 
@@ -54,12 +59,17 @@ class SDFDecoder(nn.Module):
     fused_training: bool = False
 
     def __init__(self, latent_dim: int, width: int, depth: int, skip_layers: list[int] | tuple[int, ...] = (4,),
-                 negative_slope: float = 0.01, n_warp_handles: int = 0, warp_sigma: float = 0.3) -> None:
+                 negative_slope: float = 0.01, n_warp_handles: int = 0, warp_sigma: float = 0.3,
+                 handle_input: bool = True) -> None:
         super().__init__()
         if n_warp_handles < 0 or 3 * n_warp_handles > latent_dim or warp_sigma <= 0:
             raise ValueError(f"SDFDecoder: need 0 <= 3 * n_warp_handles <= latent_dim and warp_sigma > 0, got "
                              f"{n_warp_handles}, {latent_dim}, {warp_sigma}")
+        if not handle_input and not n_warp_handles:
+            raise ValueError("SDFDecoder: handle_input=False needs the handle warp (n_warp_handles > 0), else the "
+                             "handles would have no effect at all")
         self.n_warp_handles = int(n_warp_handles)
+        self.handle_input = bool(handle_input)
         if self.n_warp_handles:
             self.register_buffer("reference_handles", torch.zeros(self.n_warp_handles, 3))
             self.log_warp_sigma = nn.Parameter(torch.tensor(math.log(float(warp_sigma))))
@@ -82,7 +92,8 @@ class SDFDecoder(nn.Module):
     def from_config(cls, cfg) -> "SDFDecoder":
         """Build from a NetworkConfig: latent = 3 * n_handles + style_dim."""
         return cls(3 * cfg.n_handles + cfg.style_dim, cfg.decoder_width, cfg.decoder_depth, cfg.decoder_skip_layers,
-                   cfg.negative_slope, cfg.n_handles if cfg.decoder_handle_warp else 0, cfg.decoder_warp_sigma)
+                   cfg.negative_slope, cfg.n_handles if cfg.decoder_handle_warp else 0, cfg.decoder_warp_sigma,
+                   cfg.decoder_handle_input)
 
     def warp(self, xyz: torch.Tensor, handles: torch.Tensor | None) -> torch.Tensor:
         """Query points `(B, N, 3)` in the reference handles' frame (identity without the handle warp)."""
@@ -100,11 +111,14 @@ class SDFDecoder(nn.Module):
         if latent.dim() != 2 or latent.shape[1] != self.latent_dim:
             raise ValueError(f"SDFDecoder: expected latent (B, {self.latent_dim}), got {tuple(latent.shape)}")
 
+        handles = latent[:, : 3 * self.n_warp_handles].reshape(-1, self.n_warp_handles, 3) if self.n_warp_handles else None
+        read = latent if self.handle_input else torch.cat([torch.zeros_like(latent[:, : 3 * self.n_warp_handles]),
+                                                            latent[:, 3 * self.n_warp_handles:]], dim=1)
+
         def part(i: int) -> torch.Tensor:
             layer = self.layers[i]
-            return F.linear(latent, layer.weight[:, self._latent_columns(i)], layer.bias)
+            return F.linear(read, layer.weight[:, self._latent_columns(i)], layer.bias)
 
-        handles = latent[:, : 3 * self.n_warp_handles].reshape(-1, self.n_warp_handles, 3) if self.n_warp_handles else None
         return DecoderCache(first=part(0), skips={s: part(s) for s in self.skip_layers}, handles=handles)
 
     def forward_cached(self, cache: DecoderCache, xyz: torch.Tensor) -> torch.Tensor:
@@ -205,6 +219,8 @@ class SDFDecoder(nn.Module):
         equal to `forward` up to float rounding. latent `(B, L)`, xyz `(B, N, 3)` -> `(B, N)`."""
         if self.n_warp_handles:
             xyz = self.warp(xyz, latent[:, : 3 * self.n_warp_handles].reshape(-1, self.n_warp_handles, 3))
+            if not self.handle_input:
+                latent = torch.cat([torch.zeros_like(latent[:, : 3 * self.n_warp_handles]), latent[:, 3 * self.n_warp_handles:]], dim=1)
         inp = torch.cat([latent.unsqueeze(1).expand(-1, xyz.shape[1], -1), xyz], dim=-1)
         h = inp
         for i, layer in enumerate(self.layers):

@@ -1,6 +1,7 @@
 """Encoders of the main network: handles f_H, style f_S and residual f_R from 4D SDF samples."""
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from lightning_modules.components.mlp import MLP
@@ -8,6 +9,62 @@ from lightning_modules.components.pointnet import PointNetEmbedding
 
 
 FRAMES = ("absolute", "surface_centroid")
+
+
+class LocalHandleRefiner(nn.Module):
+    """Per-handle corrections read from each handle's own neighbourhood (an option beyond the paper).
+
+    A global PointNet pools the whole cloud into one vector, which reports moves of the whole shape
+    (translations, stretches) but hardly the move of one part. Here every handle h_k looks at its
+    `neighbours` nearest samples, expressed relative to it and scaled by `radius`:
+    (x_i - h_k, d_i) / radius. A per-point MLP (with a learned per-handle bias in its first layer, so
+    each handle knows which part it tracks) embeds them, a Gaussian-weighted mean (width `radius`)
+    pools them, and a linear-output MLP returns the correction delta_k (times `radius`). The output layer
+    starts at zero, so an untrained refiner leaves the handles as they are. `rounds` refinements run in
+    sequence, each from the previous handles, with the same weights.
+
+    samples `(B, N, 4)`, handles `(B, k, 3)` -> handles `(B, k, 3)`.
+    """
+
+    def __init__(self, n_handles: int, point_widths: list[int], head_widths: list[int], radius: float,
+                 neighbours: int, rounds: int = 1, negative_slope: float = 0.01) -> None:
+        super().__init__()
+        if not point_widths or radius <= 0 or neighbours < 1 or rounds < 1:
+            raise ValueError(f"LocalHandleRefiner: need point widths, radius > 0, neighbours >= 1 and rounds >= 1, got "
+                             f"{point_widths}, {radius}, {neighbours}, {rounds}")
+        self.radius, self.neighbours, self.rounds = float(radius), int(neighbours), int(rounds)
+        self.first = nn.Linear(4, int(point_widths[0]))
+        self.handle_bias = nn.Parameter(torch.zeros(n_handles, int(point_widths[0])))
+        self.point_mlp = MLP(int(point_widths[0]), list(point_widths[1:-1]), int(point_widths[-1]), negative_slope) \
+            if len(point_widths) > 1 else None
+        self.head = MLP(int(point_widths[-1]), list(head_widths), 3, negative_slope)
+        last = self.head.net[-1]
+        nn.init.zeros_(last.weight)
+        nn.init.zeros_(last.bias)
+        self.negative_slope = float(negative_slope)
+
+    def refine_once(self, samples: torch.Tensor, handles: torch.Tensor) -> torch.Tensor:
+        """One round: samples `(B, N, 4)`, handles `(B, k, 3)` -> handles + corrections `(B, k, 3)`."""
+        b, n = samples.shape[:2]
+        m = min(self.neighbours, n)
+        xyz = samples[..., :3]
+        with torch.no_grad():  # which samples are near is a selection; the values below carry the gradient
+            sq = (handles.detach().unsqueeze(2) - xyz.detach().unsqueeze(1)).pow(2).sum(-1)  # (B, k, N)
+            index = sq.topk(m, dim=-1, largest=False).indices  # (B, k, m)
+        k = handles.shape[1]
+        near = torch.gather(samples.unsqueeze(1).expand(b, k, n, 4), 2, index.unsqueeze(-1).expand(b, k, m, 4))
+        rel = torch.cat([near[..., :3] - handles.unsqueeze(2), near[..., 3:]], dim=-1) / self.radius  # (B, k, m, 4)
+        feats = F.leaky_relu(self.first(rel) + self.handle_bias[None, :, None], self.negative_slope)
+        if self.point_mlp is not None:
+            feats = F.leaky_relu(self.point_mlp(feats), self.negative_slope)
+        weights = torch.softmax(-0.5 * rel[..., :3].pow(2).sum(-1), dim=-1)  # (B, k, m), Gaussian of width radius
+        pooled = (weights.unsqueeze(-1) * feats).sum(dim=2)  # (B, k, W)
+        return handles + self.radius * self.head(pooled)
+
+    def forward(self, samples: torch.Tensor, handles: torch.Tensor) -> torch.Tensor:
+        for _ in range(self.rounds):
+            handles = self.refine_once(samples, handles)
+        return handles
 
 
 class HandleEncoderNet(nn.Module):
@@ -18,12 +75,17 @@ class HandleEncoderNet(nn.Module):
     softmax(-|d| / frame_temperature) (the samples nearest the surface count), and the MLP's output is
     added to c: a translated shape moves c, hence every handle, by the translation without the network
     having to learn it. c is a smooth function of the distances, so gradients pass through it.
+    With `refine_rounds > 0` a `LocalHandleRefiner` then corrects every handle from its neighbourhood.
+    With `mirror_keep` set, the reading then goes through `mirror_filter` (see there): `forward` returns
+    the filtered handles, `read` the unfiltered ones (what the training loss compares with its targets).
 
     Input `(B, N, 4)`, output `(B, k, 3)`.
     """
 
     def __init__(self, n_handles: int, embed_widths: list[int], head_widths: list[int], negative_slope: float = 0.01,
-                 frame: str = "absolute", frame_temperature: float = 0.05) -> None:
+                 frame: str = "absolute", frame_temperature: float = 0.05, refine_rounds: int = 0,
+                 refine_widths: tuple[int, ...] = (32, 64), refine_radius: float = 0.4, refine_neighbours: int = 128,
+                 mirror_keep: float | None = None) -> None:
         super().__init__()
         if n_handles <= 0:
             raise ValueError(f"HandleEncoderNet: n_handles must be > 0, got {n_handles}")
@@ -33,25 +95,77 @@ class HandleEncoderNet(nn.Module):
         self.frame, self.frame_temperature = frame, float(frame_temperature)
         self.embedding = PointNetEmbedding(4, embed_widths, negative_slope)
         self.head = MLP(self.embedding.out_dim, list(head_widths), 3 * self.n_handles, negative_slope)
+        self.refiner = LocalHandleRefiner(self.n_handles, list(refine_widths), [int(refine_widths[-1])], refine_radius,
+                                          refine_neighbours, refine_rounds, negative_slope) if refine_rounds > 0 else None
+        if mirror_keep is not None and not 0.0 <= mirror_keep <= 1.0:
+            raise ValueError(f"HandleEncoderNet: mirror_keep must lie in [0, 1] or be None, got {mirror_keep}")
+        self.mirror_keep = None if mirror_keep is None else float(mirror_keep)
+        if self.mirror_keep is not None:
+            # Every handle's mirror partner (itself on the mirror plane); set from reference handles by
+            # `set_mirror_pairs` before training, saved with the weights.
+            self.register_buffer("mirror_partner", torch.arange(self.n_handles))
 
     @classmethod
     def from_config(cls, cfg) -> "HandleEncoderNet":
         """Build from a NetworkConfig."""
         return cls(cfg.n_handles, cfg.embed_widths, cfg.handle_head_widths, cfg.negative_slope,
-                   cfg.handle_encoder_frame, cfg.handle_frame_temperature)
+                   cfg.handle_encoder_frame, cfg.handle_frame_temperature, cfg.handle_refine_rounds,
+                   cfg.handle_refine_widths, cfg.handle_refine_radius, cfg.handle_refine_neighbours,
+                   cfg.handle_mirror_keep)
 
     def surface_centroid(self, samples: torch.Tensor) -> torch.Tensor:
         """samples `(B, N, 4)` -> c `(B, 3)`, the positions' mean weighted by softmax(-|d| / temperature)."""
         weights = torch.softmax(-samples[..., 3].float().abs() / self.frame_temperature, dim=1)
         return (weights.unsqueeze(-1) * samples[..., :3].float()).sum(dim=1).to(samples.dtype)
 
+    def set_mirror_pairs(self, reference: torch.Tensor) -> None:
+        """Pair the handles from reference handles `(k, 3)` (e.g. the collection's mean canonical ones):
+        j's partner is the handle nearest to j mirrored about the plane x = mean x; pairs that are not
+        mutual fall back to each handle being its own partner. A no-op without `mirror_keep`."""
+        if self.mirror_keep is None:
+            return
+        ref = torch.as_tensor(reference, dtype=torch.float64).reshape(self.n_handles, 3)
+        mirrored = ref.clone()
+        mirrored[:, 0] = 2 * ref[:, 0].mean() - ref[:, 0]
+        partner = torch.cdist(mirrored, ref).argmin(dim=1)
+        own = torch.arange(self.n_handles)
+        self.mirror_partner.copy_(torch.where(partner[partner] == own, partner, own))
+
+    def mirror_filter(self, handles: torch.Tensor) -> torch.Tensor:
+        """handles `(B, k, 3)` -> their mirror-symmetric part plus `mirror_keep` of the rest (an option beyond
+        the paper; the identity when mirror_keep is None).
+
+        About the plane x = c, with M the reflection x -> -x and m(j) the partner of handle j: c is the
+        median over the handles of their midpoint with their partner, (x_j + x_m(j)) / 2, so translations
+        pass unchanged and a one-sided edit (which moves one midpoint) does not move the plane, as the mean
+        of the handles' x would. With d_j = h_j - c e_x,
+        sym_j = (d_j + M d_m(j)) / 2, out_j = c e_x + sym_j + mirror_keep (d_j - sym_j). Collections
+        that are mirror symmetric then re-encode a one-sided edit as part symmetric (the mirrored handle
+        follows) and part kept, which a gradual edit propagates round by round; a symmetric shape reads
+        as before."""
+        if self.mirror_keep is None:
+            return handles
+        x = handles[..., 0]
+        centre = torch.zeros_like(handles[:, :1])
+        centre[..., 0] = (0.5 * (x + x[:, self.mirror_partner])).median(dim=1, keepdim=True).values
+        d = handles - centre
+        mirror = torch.tensor([-1.0, 1.0, 1.0], dtype=handles.dtype, device=handles.device)
+        sym = 0.5 * (d + d[:, self.mirror_partner] * mirror)
+        return centre + sym + self.mirror_keep * (d - sym)
+
     def forward(self, samples: torch.Tensor) -> torch.Tensor:
-        """samples `(B, N, 4)` -> handles `(B, k, 3)`."""
+        """samples `(B, N, 4)` -> handles `(B, k, 3)` (through `mirror_filter`)."""
+        return self.mirror_filter(self.read(samples))
+
+    def read(self, samples: torch.Tensor) -> torch.Tensor:
+        """samples `(B, N, 4)` -> the handles as read, before `mirror_filter`, `(B, k, 3)`."""
         if self.frame == "absolute":
-            return self.head(self.embedding(samples)).view(samples.shape[0], self.n_handles, 3)
-        centre = self.surface_centroid(samples)  # (B, 3)
-        local = torch.cat([samples[..., :3] - centre.unsqueeze(1), samples[..., 3:]], dim=-1)
-        return centre.unsqueeze(1) + self.head(self.embedding(local)).view(samples.shape[0], self.n_handles, 3)
+            handles = self.head(self.embedding(samples)).view(samples.shape[0], self.n_handles, 3)
+        else:
+            centre = self.surface_centroid(samples)  # (B, 3)
+            local = torch.cat([samples[..., :3] - centre.unsqueeze(1), samples[..., 3:]], dim=-1)
+            handles = centre.unsqueeze(1) + self.head(self.embedding(local)).view(samples.shape[0], self.n_handles, 3)
+        return handles if self.refiner is None else self.refiner(samples, handles)
 
 
 class StyleResidualEncoderNet(nn.Module):

@@ -54,7 +54,7 @@ def test_translation_moves_the_shape_at_fixed_positions_and_the_handles_alike() 
     subset = torch.arange(0, 20000, 7)
     handles = CENTRES[:, None] + torch.tensor([[0.5, 0.0, 0.0], [0.0, 0.5, 0.0]])  # points on each sphere
     torch.manual_seed(0)
-    uniform, target = aug(torch.arange(3), subset, handles)
+    uniform, target, _ = aug(torch.arange(3), subset, handles)
     assert torch.equal(uniform[..., :3], POSITIONS[subset].expand(3, -1, -1))  # the layout is untouched
     shift = (target - handles)[:, :1]  # (3, 1, 3): the same for both handles of an item
     assert torch.allclose(target - handles, shift.expand(-1, 2, -1), atol=1e-6) and shift.abs().max() <= 0.1
@@ -67,7 +67,7 @@ def test_stretch_keeps_the_transformed_zero_set() -> None:
     subset = torch.arange(0, 20000, 5)
     handles = torch.tensor([[[0.4, 0.3, 0.2]], [[-0.5, 0.2, 0.1]], [[0.3, -0.3, 0.4]]])
     torch.manual_seed(1)
-    uniform, target = aug(torch.arange(3), subset, handles)
+    uniform, target, _ = aug(torch.arange(3), subset, handles)
     factors = target[:, 0] / handles[:, 0]  # per-axis factors about the origin
     assert (factors - 1).abs().max() <= 0.15 + 1e-5
     p = POSITIONS[subset]
@@ -87,9 +87,9 @@ def test_perturbation_target_keeps_the_subspace_part_and_a_share_of_the_rest() -
     damped = HandleAugmentation(AugmentConfig(off_manifold_keep=0.25, **cfg), POSITIONS, _sphere_sdf(POSITIONS, CENTRES), proj)
     faithful = HandleAugmentation(AugmentConfig(**cfg), POSITIONS, _sphere_sdf(POSITIONS, CENTRES))
     torch.manual_seed(2)
-    cloud_d, target = damped(torch.arange(3), torch.arange(500), handles)
+    cloud_d, target, _ = damped(torch.arange(3), torch.arange(500), handles)
     torch.manual_seed(2)
-    cloud_f, full = faithful(torch.arange(3), torch.arange(500), handles)
+    cloud_f, full, _ = faithful(torch.arange(3), torch.arange(500), handles)
     assert torch.equal(cloud_d, cloud_f)  # the same perturbed shapes, only the targets differ
     offsets = (full - handles).reshape(3, -1)
     inside = offsets @ proj.T
@@ -101,9 +101,10 @@ def test_noise_only_and_no_augmentation() -> None:
     subset = torch.arange(100)
     plain = _augmentation()
     assert not plain.active
-    uniform, target = plain(torch.arange(3), subset, CENTRES[:, None])
+    uniform, target, source = plain(torch.arange(3), subset, CENTRES[:, None])
     assert torch.allclose(uniform[..., 3], _sphere_sdf(POSITIONS[subset], CENTRES)) and torch.equal(target, CENTRES[:, None])
-    noisy, _ = _augmentation(sdf_noise=0.03)(torch.arange(3), subset, CENTRES[:, None])
+    assert torch.equal(source, torch.arange(3))
+    noisy, _, _ = _augmentation(sdf_noise=0.03)(torch.arange(3), subset, CENTRES[:, None])
     diff = (noisy[..., 3] - uniform[..., 3]).abs()
     assert diff.max() <= 0.03 + 1e-6 and diff.max() > 0.01
     with pytest.raises(ValueError, match=r"augment config: scale=1.5 \(must be in \[0, 1\)\)"):
@@ -111,3 +112,26 @@ def test_noise_only_and_no_augmentation() -> None:
     with pytest.raises(ValueError, match=r"sigma=0.0 .*perturb_fraction=2.0"):
         AugmentConfig(sigma=0.0, perturb_fraction=2.0).validate()
     AugmentConfig(scale=0.0, off_manifold_keep=1.0).validate()
+
+
+def test_paired_batches_repeat_each_shape_unperturbed_with_the_same_other_transforms() -> None:
+    aug = _augmentation(translation=0.1, scale=0.1, perturb=0.1, perturb_fraction=1.0, sigma=0.2, paired=True)
+    handles = CENTRES[:, None] + torch.tensor([[0.5, 0.0, 0.0], [0.0, 0.5, 0.0]])
+    index = torch.tensor([0, 1, 2, 0])
+    batch = torch.stack([handles[0], handles[1], handles[2], handles[0]])
+    torch.manual_seed(4)
+    uniform, target, source = aug(index, torch.arange(0, 20000, 9), batch)
+    assert source.tolist() == [0, 0, 2, 2]
+    assert HandleAugmentation.pair_index(4).tolist() == [[0, 1], [2, 3]]
+    for a, b in ((0, 1), (2, 3)):
+        assert not torch.allclose(target[a], target[b], atol=1e-4)  # only the perturbation differs...
+        assert (target[a] - target[b]).abs().max() <= 0.1 * 1.1 + 1e-5
+        # ...the twin's target is one per-axis stretch and shift of its handles: the same map for both
+        stretch = (target[b, 0] - target[b, 1]) / (batch[source[b], 0] - batch[source[b], 1])
+        assert torch.allclose(stretch[:2], stretch[:2].clamp(0.9, 1.1))
+    # Without a perturbation the twins are identical: every other random draw is shared.
+    same = _augmentation(translation=0.1, scale=0.1, blend=0.5, perturb=0.1, perturb_fraction=0.0, paired=True)
+    torch.manual_seed(5)
+    uniform, target, _ = same(index, torch.arange(0, 20000, 9), batch)
+    assert torch.equal(uniform[0], uniform[1]) and torch.equal(target[0], target[1])
+    assert torch.equal(uniform[2], uniform[3]) and not torch.equal(uniform[0], uniform[2])

@@ -245,9 +245,26 @@ def test_a_new_network_field_keys_the_stage_of_its_part():
     from lightning_modules.config import NetworkConfig, network_section_keys
 
     assert set(network_section_keys("encoder")) == {"embed_widths", "handle_head_widths", "handle_encoder_frame",
-                                                    "handle_frame_temperature"}
+                                                    "handle_frame_temperature", "handle_refine_rounds",
+                                                    "handle_refine_widths", "handle_refine_radius",
+                                                    "handle_refine_neighbours", "handle_mirror_keep"}
     all_fields = [f for part in ("canonicalizer", "n_handles", "encoder", "decoder") for f in network_section_keys(part)]
     assert sorted(all_fields) == sorted(NetworkConfig.__dataclass_fields__)
     base = stage_keys(load_config(AIRPLANES, ["preset=tiny"]))
     changed = stage_keys(load_config(AIRPLANES, ["preset=tiny", "network.handle_frame_temperature=0.07"]))
     assert [s for s in STAGES if base[s] == changed[s]] == ["prepare", "canonicalizer", "handles"]
+
+
+def test_late_fields_key_their_stage_only_when_set():
+    """Fields added after run folders existed stay out of the key at their default (the pinned keys above
+    hold) and key their stage once set."""
+    from experiments.runner import stage_keys
+
+    base = stage_keys(load_config(AIRPLANES, ["preset=tiny"]))
+    for override, first in (("network.handle_refine_rounds=1", "handle_encoder"),
+                            ("handle_encoder.augment.paired=true", "handle_encoder"),
+                            ("network.encode_fit_steps=5", "autoencoder")):
+        changed = stage_keys(load_config(AIRPLANES, ["preset=tiny", override]))
+        assert [s for s in STAGES if base[s] != changed[s]][0] == first, override
+    same = stage_keys(load_config(AIRPLANES, ["preset=tiny", "network.handle_refine_rounds=0", "network.encode_fit_steps=0"]))
+    assert same == base

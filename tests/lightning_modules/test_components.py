@@ -142,6 +142,27 @@ def test_decoder_handle_warp_paths_agree_and_reduce_to_the_plain_decoder_at_the_
     assert (lat_g.grad[:, : 3 * k].abs() > 0).all()
 
 
+def test_decoder_without_handle_input_is_the_reference_shape_moved_by_the_warp():
+    torch.manual_seed(0)
+    k = 3
+    dec = SDFDecoder(latent_dim=3 * k + 2, width=24, depth=4, skip_layers=[2], n_warp_handles=k, handle_input=False)
+    ref = torch.randn(k, 3) * 0.5
+    dec.reference_handles.copy_(ref)
+    style, xyz = torch.randn(1, 2), torch.randn(1, 40, 3)
+    at_ref = torch.cat([ref.flatten()[None], style], dim=1)
+    moved = at_ref.clone()
+    moved[:, :3] += torch.tensor([0.3, 0.0, -0.2])
+    with torch.enable_grad():
+        batched = dec(moved, xyz)
+    warped_xyz = dec.warp(xyz, moved[:, : 3 * k].view(1, k, 3))
+    assert torch.allclose(batched, dec(at_ref, warped_xyz), atol=1e-5)  # only the warp sees the handles
+    with torch.no_grad():
+        assert torch.allclose(dec(moved, xyz), batched, atol=1e-5)
+    assert torch.allclose(dec.forward_concat(moved, xyz), batched, atol=1e-5)
+    with pytest.raises(ValueError, match="handle_input"):
+        SDFDecoder(latent_dim=5, width=8, depth=2, skip_layers=[], handle_input=False)
+
+
 def test_handle_encoder_surface_centroid_frame_is_translation_equivariant():
     torch.manual_seed(0)
     enc = HandleEncoderNet(4, [8, 16], [16], frame="surface_centroid", frame_temperature=0.05)
@@ -151,6 +172,49 @@ def test_handle_encoder_surface_centroid_frame_is_translation_equivariant():
     assert torch.allclose(enc(moved), enc(samples) + t, atol=1e-5)
     with pytest.raises(ValueError, match="frame"):
         HandleEncoderNet(4, [8], [8], frame="relative")
+
+
+def test_local_refiner_starts_as_the_identity_and_is_translation_equivariant():
+    torch.manual_seed(0)
+    enc = HandleEncoderNet(4, [8, 16], [16], frame="surface_centroid", refine_rounds=2, refine_widths=[8, 16],
+                           refine_radius=0.5, refine_neighbours=16)
+    samples = torch.randn(2, 64, 4)
+    centre = enc.surface_centroid(samples)
+    local = torch.cat([samples[..., :3] - centre[:, None], samples[..., 3:]], dim=-1)
+    global_reading = centre[:, None] + enc.head(enc.embedding(local)).view(2, 4, 3)
+    assert torch.equal(enc(samples), global_reading)  # the refiner's output layer starts at zero
+    for p in enc.refiner.head.net[-1].parameters():
+        torch.nn.init.normal_(p, std=0.5)
+    assert not torch.allclose(enc(samples), global_reading, atol=1e-3)
+    t = torch.tensor([0.2, -0.1, 0.3])
+    moved = torch.cat([samples[..., :3] + t, samples[..., 3:]], dim=-1)
+    assert torch.allclose(enc(moved), enc(samples) + t, atol=1e-5)
+
+
+def test_mirror_filter_keeps_symmetric_moves_and_damps_the_rest():
+    enc = HandleEncoderNet(4, [8], [8], mirror_keep=0.25)
+    reference = torch.tensor([[-0.8, 0.0, 0.0], [0.8, 0.1, 0.0], [0.05, 0.9, 0.2], [-0.02, -0.9, 0.1]])
+    enc.set_mirror_pairs(reference)
+    assert enc.mirror_partner.tolist() == [1, 0, 2, 3]
+    h = reference[None].clone()
+    h[0, 1] = torch.tensor([0.8, 0.0, 0.0])  # exactly symmetric about x = 0: passes unchanged
+    h[0, 2:, 0] = 0.0
+    assert torch.allclose(enc.mirror_filter(h), h, atol=1e-6)
+    shifted = h + torch.tensor([0.3, -0.2, 0.1])  # translations keep the symmetry
+    assert torch.allclose(enc.mirror_filter(shifted), shifted, atol=1e-6)
+    one_sided = h.clone()
+    one_sided[0, 1, 0] += 0.2  # a one-sided stretch: half symmetric, half kept at 0.25
+    out = enc.mirror_filter(one_sided)
+    # The plane is the median of the midpoints (0.1, 0.1, 0, 0): it stays at x = 0 (a mean would move).
+    d = one_sided[0, :, 0]
+    sym1 = 0.5 * (d[1] - d[0])
+    assert torch.allclose(out[0, 1, 0], sym1 + 0.25 * (d[1] - sym1), atol=1e-6)
+    assert torch.allclose(out[0, 0, 0], -sym1 + 0.25 * (d[0] + sym1), atol=1e-6)
+    assert torch.allclose(out[0, 2:, 0], torch.zeros(2), atol=1e-6)
+    assert torch.allclose(out[0, :, 1:], one_sided[0, :, 1:], atol=1e-6)
+    assert not hasattr(HandleEncoderNet(3, [8], [8]), "mirror_partner")  # off: the paper's encoder, old checkpoints load
+    with pytest.raises(ValueError, match="mirror_keep"):
+        HandleEncoderNet(3, [8], [8], mirror_keep=1.5)
 
 
 def test_decoder_skip_layer_sees_the_input_again():

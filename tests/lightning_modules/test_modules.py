@@ -287,3 +287,35 @@ def test_ind_matched_targets_cancel_the_count_bias(shapes4, handle_ckpt):
             values[matched] = module._independence(uniform, handles, style).item()
     assert values[True] == pytest.approx(0.0, abs=1e-5)
     assert values[False] > 1e-3
+
+
+def test_handle_fit_recovers_moved_handles_of_a_warp_only_decoder():
+    """With handles acting only through the decoder's warp, a shape decoded at moved handles is the same
+    shape moved: fitting the handles to its samples finds the move the feed-forward encoder misses.
+    The decoder's MLP is replaced by the exact SDF of balls at the reference handles."""
+    torch.manual_seed(0)
+    network = {**TINY["network"], "decoder_handle_warp": True, "decoder_handle_input": False, "decoder_warp_sigma": 0.15}
+    module = StyleAutoencoderModule(network, TINY["losses"], tiny_optim("autoencoder")).eval()
+    k = module.n_handles
+    grid = torch.tensor([[x, y, z] for x in (-0.5, 0.5) for y in (-0.5, 0.5) for z in (-0.5, 0.5)])
+    reference = grid[:k]
+    module.decoder.reference_handles.copy_(reference)
+    balls = lambda _cache, xyz: (torch.cdist(xyz, reference[None].expand(len(xyz), -1, -1)) - 0.25).amin(dim=-1)
+    module.decoder._forward_plain = balls
+    module.decoder._forward_inference = lambda cache, xyz: balls(cache, module.decoder.warp(xyz, cache.handles))
+    xyz = torch.rand(1, 4096, 3) * 2.2 - 1.1
+    with torch.no_grad():
+        style, _ = module.style_encoder(torch.cat([xyz, torch.zeros(1, 4096, 1)], dim=-1))
+        moved = reference[None] + (torch.rand(1, k, 3) * 2 - 1) * 0.05
+        target = torch.cat([xyz, module.decode(moved, style, xyz)[..., None]], dim=-1)
+        module.handle_encoder.forward = lambda _samples: reference[None].clone()  # reads no move at all
+        assert torch.equal(module.encode(target)["handles"], reference[None])
+        module.net_cfg.encode_fit_steps, module.net_cfg.encode_fit_lr, module.net_cfg.encode_fit_points = 100, 0.01, 1024
+        assert torch.equal(module.encode(target)["handles"], reference[None])  # a first encoding: feed-forward
+        fitted = module.encode(target, fit=True)["handles"]
+    before = torch.linalg.norm(moved - reference, dim=-1).mean()
+    after = torch.linalg.norm(moved - fitted, dim=-1).mean()
+    assert after < 0.2 * before
+    assert all(p.grad is None for p in module.parameters())
+    module.train()
+    assert torch.equal(module.encode(target, fit=True)["handles"], reference[None])  # training: feed-forward
