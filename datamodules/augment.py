@@ -76,7 +76,8 @@ class HandleAugmentation:
         c = self.cfg
         return max(c.translation, c.scale, c.blend, c.perturb, c.sdf_noise) > 0
 
-    def __call__(self, index: torch.Tensor, subset: torch.Tensor, handles: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def __call__(self, index: torch.Tensor, subset: torch.Tensor,
+                 handles: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         c = self.cfg
         b, k = handles.shape[:2]
         pairs = self.pair_index(b) if c.paired else None
@@ -88,6 +89,7 @@ class HandleAugmentation:
         # Forward maps, applied to the handles now and inverted on the positions below (last one first).
         steps: list[tuple[str, tuple]] = []
         target = handles.float()
+
         def draw(*shape: int) -> torch.Tensor:
             values = torch.rand(b, *shape)
             if pairs is not None:

@@ -321,6 +321,32 @@ def near_surface_motion(before, after, handle_start: np.ndarray, handle_moved: f
     return float(dist.mean() / handle_moved), float(to_handle[nearest].mean())
 
 
+def support_motion(before, after, handle_start: np.ndarray, direction: np.ndarray, handle_moved: float,
+                   radius: float = 0.2) -> float:
+    """How far the surface reaches further along a handle's move (an extension, e.g. a longer wing):
+    among 20,000 surface samples of each mesh, those within `radius` of the line through the handle's
+    start along `direction` (unit), the largest projection on `direction`; returns (after - before) /
+    handle_moved (1: the surface's extreme moved with the handle). NaN when a mesh is empty, the handle
+    did not move or no sample lies near the line. :func:`near_surface_motion` measures the motion normal to
+    the surface instead, which an extension along the surface hardly shows."""
+    if len(before.faces) == 0 or len(after.faces) == 0 or handle_moved <= 0:
+        return float("nan")
+    d = np.asarray(direction, dtype=np.float64)
+    d = d / max(float(np.linalg.norm(d)), 1e-12)
+    start = np.asarray(handle_start, dtype=np.float64)
+    reach = []
+    for mesh, seed in ((before, 5), (after, 6)):
+        pts, _, _ = sample_mesh_surface(mesh, 20000, seed=seed)
+        rel = pts - start
+        along = rel @ d
+        off_line = np.linalg.norm(rel - along[:, None] * d, axis=1)
+        near = off_line < radius
+        if not near.any():
+            return float("nan")
+        reach.append(float(along[near].max()))
+    return (reach[1] - reach[0]) / handle_moved
+
+
 def demo_edit(editor, cfg: DictConfig, shape_id: str, out_dir: Path) -> dict:
     """The full edit (`ShapeEditor.outward_edit`: the outermost handle, a wing tip on airplanes, 0.2 outward)
     on one shape, written as meshes and a before/after render; how far its mirror and the surface next to it moved."""
@@ -345,15 +371,20 @@ def demo_edit(editor, cfg: DictConfig, shape_id: str, out_dir: Path) -> dict:
     atomic_write_json(out_dir / "edit_trajectory.json", {"shape": shape_id, "handle": idx, "target": outward.target,
                                                          "mirror_handle": mirror, "trajectory": result.trajectory})
     if len(before.faces) and len(after.faces):
-        save_png(np.concatenate([render_mesh(before, handles), render_mesh(after, new)], axis=1), out_dir / "edit.png")
+        # One view for both, so the edit shows as a change of size, not a rescaled picture.
+        extent = 1.05 * float(max(np.linalg.norm(np.concatenate([before.vertices, after.vertices, handles, new]), axis=1).max(), 1e-6))
+        save_png(np.concatenate([render_mesh(before, handles, extent=extent), render_mesh(after, new, extent=extent)], axis=1),
+                 out_dir / "edit.png")
     surface_ratio, surface_distance = near_surface_motion(before, after, handles[idx],
                                                           float(np.linalg.norm(new[idx] - handles[idx])))
+    extension = support_motion(before, after, handles[idx], direction, moved)
     return {
         "edit_shape": shape_id, "edit_handle": idx, "edit_rounds": result.rounds, "edit_seconds": edit_seconds,
         "edit_handle_moved": moved, "edit_mirror_handle": mirror, "edit_mirror_moved": mirror_moved,
         "edit_mirror_ratio": mirror_moved / moved if abs(moved) > 1e-9 else float("nan"),
         "edit_kept": outward.kept, "edit_reencoded_mirror_ratio": outward.mirror_ratio,
         "edit_surface_motion_ratio": surface_ratio, "edit_surface_distance": surface_distance,
+        "edit_surface_extension_ratio": extension,
         "edit_before_mesh": str(paths["edit_before"]), "edit_after_mesh": str(paths["edit_after"]),
     }
 
@@ -564,7 +595,7 @@ def format_summary(metrics: dict, run_dir: Path) -> str:
         lines.append(f"handles vs half extent x: canonical corr {f('canonical_extent_x_correlation')} slope "
                      f"{f('canonical_extent_x_slope')}, encoded corr {f('encoded_extent_x_correlation')} slope "
                      f"{f('encoded_extent_x_slope')} | encoder response: translation {f('encoder_translation_response')}, "
-                     f"stretch {f('encoder_stretch_response')}")
+                     f"stretch {f('encoder_stretch_response')}, per-handle warps read {f('encoder_warp_read')}")
     ious = [k for k in metrics if k.startswith("recon_iou_")]
     if ious:
         lines.append("reconstruction part IoU: " + ", ".join(f"{k[len('recon_iou_'):]} {f(k, '{:.2f}')}" for k in ious))
@@ -589,7 +620,7 @@ def format_summary(metrics: dict, run_dir: Path) -> str:
     lines += [
         f"demo edit: handle {metrics.get('edit_handle')} moved {f('edit_handle_moved')}, mirrored handle ratio "
         f"{f('edit_mirror_ratio')}, surface next to it (mean {f('edit_surface_distance')} away) moved "
-        f"{f('edit_surface_motion_ratio')} x as far",
+        f"{f('edit_surface_motion_ratio')} x as far (normal to it), its extreme along the move {f('edit_surface_extension_ratio')} x",
         f"edited meshes: {metrics.get('edit_before_mesh')} -> {metrics.get('edit_after_mesh')}",
         f"style transfer: {metrics.get('transfer_handles_a_style_b')} , {metrics.get('transfer_handles_b_style_a')}",
         f"evaluation time: {f('evaluation_seconds', '{:.0f}')} s",

@@ -54,6 +54,7 @@ REPORT_METRICS: list[tuple[str, str, str]] = [
     ("canonical_extent_x_slope", "  slope", "f"),
     ("encoder_translation_response", "handle encoder: response to a 0.08 translation", "f"),
     ("encoder_stretch_response", "handle encoder: response to a 15% width stretch", "f"),
+    ("encoder_warp_read", "handle encoder: share of per-handle warps U[-0.1, 0.1] read", "f"),
     ("cov_percent", "COV % (variations)", "f1"),
     ("mmd_x100", "MMD x100, 4096 points", "f"),
     ("mmd_x100_rescaled", "MMD x100, rescaled to evaluation.cov_rescale_points", "f"),

@@ -12,6 +12,10 @@
   d|x_j| / (s |x_j|)). Stretched shapes are meshed (marching cubes of the exact SDF), scaled and
   measured again with the mesh signed distance; the unstretched one goes through the same meshing, so
   the meshing error cancels. Shapes whose stretched half extent would leave the sampling box are skipped.
+  `warp_read`: every handle moved on its own by u ~ U[-0.1, 0.1]^3 and the exact SDF warped with them
+  (`geometry.warp`, width `warp_sigma`; the SDF of the warped shape at p is the shape's at the warp's
+  preimage of p): <h(warped) - h, u> / ||u||^2 (1: every handle's own move is read; what the encoder
+  reports of a one-part edit, the signal a re-encoding needs).
 """
 
 from __future__ import annotations
@@ -20,6 +24,9 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+import torch
+
+from datamodules.augment import invert_warp
 from geometry.marching_cubes import extract_mesh
 from geometry.mesh_sdf import mesh_signed_distance
 
@@ -62,7 +69,8 @@ def _cloud(positions: np.ndarray, sdf: np.ndarray) -> np.ndarray:
 
 def handle_encoder_response(editor, signed_distance_of: Callable[[str], Callable[[np.ndarray], np.ndarray]],
                             ids: Sequence[str], translation: float = 0.08, stretch: float = 0.15,
-                            mesh_resolution: int = 96, bound: float = 1.1) -> dict:
+                            mesh_resolution: int = 96, bound: float = 1.1, warp_shift: float = 0.1,
+                            warp_sigma: float = 0.15, warp_trials: int = 4, seed: int = 0) -> dict:
     """Translation and stretch responses of the editor's handle encoder (see the module docstring).
 
     signed_distance_of(shape_id) -> an exact SDF callable `(N, 3) -> (N,)` of the ground-truth shape.
@@ -70,7 +78,8 @@ def handle_encoder_response(editor, signed_distance_of: Callable[[str], Callable
     if translation <= 0 or stretch <= 0:
         raise ValueError(f"translation and stretch must be > 0, got {translation}, {stretch}")
     pos = np.asarray(editor.encode_positions, dtype=np.float64)
-    trans, stretched, skipped = [], [], 0
+    trans, stretched, skipped, read_num, read_den = [], [], 0, [], []
+    gen = torch.Generator().manual_seed(int(seed))
     for shape_id in ids:
         sdf = signed_distance_of(shape_id)
         clouds = [_cloud(pos, sdf(pos))]
@@ -85,6 +94,15 @@ def handle_encoder_response(editor, signed_distance_of: Callable[[str], Callable
         latents = editor.encode_many(clouds)
         h = [lat.handles.numpy().astype(np.float64) for lat in latents]
         trans += [float(((h[1 + a] - h[0]) @ shifts[a]).mean() / translation**2) for a in range(3)]
+        if warp_trials > 0:
+            h0 = torch.from_numpy(h[0]).float()
+            u = (torch.rand(int(warp_trials), *h0.shape, generator=gen) * 2 - 1) * warp_shift  # (T, k, 3)
+            points = torch.from_numpy(pos).float().expand(len(u), -1, -1)
+            preimage = invert_warp(points, h0.expand(len(u), -1, -1), u, warp_sigma).numpy().astype(np.float64)
+            warped = editor.encode_many([_cloud(pos, sdf(q)) for q in preimage])
+            moved = np.stack([lat.handles.numpy().astype(np.float64) for lat in warped]) - h[0]
+            read_num.append(float((moved * u.numpy()).sum()))
+            read_den.append(float((u.numpy() ** 2).sum()))
         if fits:
             h_mesh, h_long = h[4], h[5]
             outer = np.argsort(-np.abs(h_mesh[:, 0]))[:2]
@@ -96,6 +114,9 @@ def handle_encoder_response(editor, signed_distance_of: Callable[[str], Callable
         "encoder_stretch_response": float(np.median(stretched)) if stretched else float("nan"),
         "encoder_response_shapes": len(list(ids)),
         "encoder_stretch_skipped": skipped,
+        "encoder_warp_read": float(sum(read_num) / sum(read_den)) if read_den else float("nan"),
         "encoder_response_params": {"translation": float(translation), "stretch": float(stretch),
+                                    "warp_shift": float(warp_shift), "warp_sigma": float(warp_sigma),
+                                    "warp_trials": int(warp_trials), "warp_statistic": "pooled ratio of sums",
                                     "mesh_resolution": int(mesh_resolution), "statistic": "median"},
     }

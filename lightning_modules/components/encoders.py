@@ -62,6 +62,7 @@ class LocalHandleRefiner(nn.Module):
         return handles + self.radius * self.head(pooled)
 
     def forward(self, samples: torch.Tensor, handles: torch.Tensor) -> torch.Tensor:
+        """samples `(B, N, 4)`, handles `(B, k, 3)` -> the handles after `rounds` refinements `(B, k, 3)`."""
         for _ in range(self.rounds):
             handles = self.refine_once(samples, handles)
         return handles

@@ -4,9 +4,10 @@ import math
 from pathlib import Path
 
 import numpy as np
+import pytest
 import trimesh
 
-from experiments.evaluation import near_surface_motion
+from experiments.evaluation import near_surface_motion, support_motion
 
 
 def test_surface_next_to_a_handle_follows_a_translated_sphere():
@@ -23,6 +24,20 @@ def test_surface_next_to_a_handle_follows_a_translated_sphere():
     assert side_ratio < 0.2
     assert all(math.isnan(v) for v in near_surface_motion(before, trimesh.Trimesh(), np.zeros(3), 0.1))
     assert all(math.isnan(v) for v in near_surface_motion(before, after, np.zeros(3), 0.0))
+
+
+def test_support_motion_reads_an_extension_along_the_surface():
+    before = trimesh.creation.box(extents=[1.0, 0.2, 0.2])  # a "wing" from x = -0.5 to 0.5
+    longer = before.copy()
+    longer.apply_scale([1.4, 1.0, 1.0])  # its tips now at x = +-0.7: 0.2 further out
+    x = np.array([1.0, 0.0, 0.0])
+    assert support_motion(before, longer, np.array([0.55, 0.0, 0.0]), x, 0.2) == pytest.approx(1.0, abs=0.02)
+    # The normal-motion measure hardly sees the same extension: the old tip's points lie on the longer box.
+    ratio, _ = near_surface_motion(before, longer, np.array([0.55, 0.0, 0.0]), 0.2)
+    assert ratio < 0.7
+    assert support_motion(before, before.copy(), np.array([0.55, 0.0, 0.0]), x, 0.2) == pytest.approx(0.0, abs=1e-9)
+    assert math.isnan(support_motion(before, longer, np.array([0.0, 5.0, 0.0]), x, 0.2))  # nothing near the line
+    assert math.isnan(support_motion(before, trimesh.Trimesh(), np.zeros(3), x, 0.2))
 
 
 class _TruthOrEmptyEditor:

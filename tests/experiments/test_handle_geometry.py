@@ -63,6 +63,17 @@ def test_encoder_response_is_one_for_an_encoder_that_follows_the_geometry() -> N
     assert out["encoder_translation_response"] == pytest.approx(1.0, abs=0.1)
     assert out["encoder_stretch_response"] == pytest.approx(1.0, abs=0.1)
     assert out["encoder_stretch_skipped"] == 0
+    # Each ball moves with its own handle (they lie 1.0 apart, the warp's width is 0.15): both moves read.
+    assert out["encoder_warp_read"] == pytest.approx(1.0, abs=0.1)
+
+
+def test_encoder_warp_read_is_zero_for_an_encoder_that_sees_no_part_move() -> None:
+    class Fixed(HalfCentroidEditor):
+        def encode_many(self, clouds):
+            return [Latent(torch.tensor([[0.5, 0.0, 0.0], [-0.5, 0.0, 0.0]]), torch.zeros(1)) for _ in clouds]
+
+    out = handle_encoder_response(Fixed(), lambda _: _two_spheres, ["a"], mesh_resolution=32)
+    assert out["encoder_warp_read"] == pytest.approx(0.0, abs=1e-9)
 
 
 def test_encoder_response_skips_a_stretch_that_leaves_the_box() -> None:
