@@ -17,7 +17,7 @@ import hashlib
 import json
 import shutil
 import time
-from dataclasses import MISSING, dataclass, fields
+from dataclasses import MISSING, dataclass, fields, is_dataclass
 from pathlib import Path
 from typing import Any, Optional
 
@@ -27,14 +27,13 @@ from omegaconf import DictConfig, OmegaConf
 from rich.console import Console
 from rich.table import Table
 
-from datamodules.config import AugmentConfig
 from editing.run_folder import is_done, read_state, shared_stage_dir, write_run_record
 from experiments.config import flatten, to_yaml
 from experiments.evaluation import format_summary
 from experiments.run_context import RunContext, StageResult, is_rank_zero
 from experiments.stages import STAGE_REGISTRY, Stage
 from geometry.io import atomic_write_json
-from lightning_modules.config import NetworkConfig, network_section_keys
+from lightning_modules.config import network_section_keys
 
 #: The stages by name, in order (the registry is experiments.stages.STAGE_REGISTRY).
 STAGE_SPECS: dict[str, Stage] = {stage.name: stage for stage in STAGE_REGISTRY}
@@ -45,28 +44,33 @@ TRAINING_STAGES = tuple(stage.name for stage in STAGE_REGISTRY if stage.trains)
 def _late_defaults(cls: type) -> dict[str, Any]:
     """{field: default} of a config dataclass's fields marked `keyed_when_set` (added after run folders
     existed): at their default they stay out of the stage key, so those folders keep their keys."""
+    if not is_dataclass(cls):
+        return {}
+    return {f.name: f.default if f.default is not MISSING else f.default_factory()  # type: ignore[misc]
+            for f in fields(cls) if f.metadata.get("keyed_when_set")}
+
+
+def _without_late_defaults(node: DictConfig, values: dict) -> dict:
+    """`values` (plain, resolved, a subset of structured config `node`'s keys) without the late fields that
+    sit at their defaults, in `node` and in every nested structured config below it."""
+    late = _late_defaults(OmegaConf.get_type(node))
     out = {}
-    for f in fields(cls):
-        if f.metadata.get("keyed_when_set"):
-            out[f.name] = f.default if f.default is not MISSING else f.default_factory()  # type: ignore[misc]
+    for key, value in values.items():
+        child = node[key] if isinstance(value, dict) else None
+        if isinstance(child, DictConfig):
+            value = _without_late_defaults(child, value)
+        if not (key in late and value == late[key]):
+            out[key] = value
     return out
-
-
-def _drop_late_defaults(values: dict, cls: type) -> dict:
-    late = _late_defaults(cls)
-    return {k: v for k, v in values.items() if not (k in late and v == late[k])}
 
 
 def _select_for_hash(cfg: DictConfig, key: str) -> Any:
     if key.startswith("network."):
-        part = key.split(".", 1)[1]
         network = OmegaConf.to_container(cfg.network, resolve=True)
-        return _drop_late_defaults({f: network.get(f) for f in network_section_keys(part)}, NetworkConfig)
+        return _without_late_defaults(cfg.network, {f: network[f] for f in network_section_keys(key.split(".", 1)[1])})
     value = OmegaConf.select(cfg, key)
     if isinstance(value, DictConfig):
-        value = OmegaConf.to_container(value, resolve=True)
-        if key == "handle_encoder" and isinstance(value.get("augment"), dict):
-            value["augment"] = _drop_late_defaults(value["augment"], AugmentConfig)
+        return _without_late_defaults(value, OmegaConf.to_container(value, resolve=True))
     return value
 
 

@@ -300,11 +300,17 @@ def run_handles(ctx: RunContext) -> dict:
     return metrics
 
 
+def mean_canonical_handles(ctx: RunContext) -> torch.Tensor:
+    """The collection's mean canonical handles `(k, 3)` (handles stage): the reference frame of the decoder's
+    warp and of the handle encoder's mirror pairs."""
+    with np.load(ctx.stage_dir("handles") / "handles.npz") as z:
+        return torch.from_numpy(z["handles"].mean(axis=0))
+
+
 def run_handle_encoder(ctx: RunContext) -> dict:
     seed_stage(ctx)
     module = HandleEncoderModule(network=section(ctx.cfg, "network"), optim=section(ctx.cfg, "handle_encoder.optim"))
-    with np.load(ctx.stage_dir("handles") / "handles.npz") as z:
-        module.net.set_mirror_pairs(torch.from_numpy(z["handles"].mean(axis=0)))
+    module.net.set_mirror_pairs(mean_canonical_handles(ctx))
     dm = make_datamodule(ctx, "handle_encoder", handles_path=ctx.stage_dir("handles") / "handles.npz",
                          augment=section(ctx.cfg, "handle_encoder.augment"))
     return fit_stage(ctx, "handle_encoder", module, dm)
@@ -336,8 +342,7 @@ def run_autoencoder(ctx: RunContext) -> dict:
         handle_encoder_checkpoint=str(ctx.stage_dir("handle_encoder") / "handle_encoder.ckpt"),
     )
     if module.decoder.n_warp_handles:  # the warp's reference frame: the collection's mean canonical handles
-        with np.load(ctx.stage_dir("handles") / "handles.npz") as z:
-            module.decoder.reference_handles.copy_(torch.from_numpy(z["handles"].mean(axis=0)))
+        module.decoder.reference_handles.copy_(mean_canonical_handles(ctx))
     return fit_stage(ctx, "autoencoder", module, make_datamodule(ctx, "autoencoder"), autoencoder_callbacks(ctx))
 
 
