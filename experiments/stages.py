@@ -204,6 +204,8 @@ def fit_stage(ctx: RunContext, stage: str, module, datamodule, extra_callbacks: 
             logged = log_stage_artifact(ctx, stage, loggers, final, metrics)
             if logged:
                 print(f"{stage}: checkpoint logged to wandb as artifact {logged}")
+        # The next stage on every rank reads this checkpoint: no rank may go on before rank zero has put it in place.
+        trainer.strategy.barrier(f"{stage}_checkpoint")
     finally:
         finish_loggers(loggers)
     if trainer.interrupted:
