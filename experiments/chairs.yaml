@@ -4,3 +4,8 @@ preset: cpu
 data:
   source: procedural
   family: chairs
+losses:
+  # Chairs need more of L_ind than airplanes: at the preset's 10 their base re-encoding error rose to 0.26
+  # of a shift (0.19 at 100) and edit kept fell below 0.6. The paper's weight is 100: with preset=paper,
+  # add losses.lambda_ind=100.
+  lambda_ind: 30.0

@@ -307,7 +307,11 @@ PRESETS: dict[str, dict] = {
         # handle_weight_init 0.1: on procedural airplanes D_input is ~0.09 (0.04-0.15) per pair, while
         # sum_k ||h_a^k - h_b^k|| of canonical handles is of order 0.1-1, so w_k = 1 would make L_d fight
         # L_rec for longer than a CPU run lasts (w_k moves ~lr per step through the softplus).
-        "losses": as_plain_dict(LossConfig(clamp=0.1, ind_points=512, ind_matched_targets=True, handle_weight_init=0.1, warmup_steps=400, ramp_steps=200)),
+        # lambda_ind 10, not the paper's 100: with handles acting through the decoder's warp and
+        # re-projections fitted through the decoder, L_ind at 100 outweighed L_rec ~2:1 and cost half the
+        # reconstruction (airplanes, 1985 steps: Chamfer x100 10.6 at 100, 6.5 at 10) for 0.03 of edit kept.
+        "losses": as_plain_dict(LossConfig(lambda_ind=10.0, clamp=0.1, ind_points=512, ind_matched_targets=True,
+                                           handle_weight_init=0.1, warmup_steps=400, ramp_steps=200)),
         # Stage lengths on a CPU are counted in steps, so the drop is too (the runner sets max_steps).
         "canonicalizer": {"optim": {**_PAPER_OPTIM, "weight_decay": 0.0, "lr_drop_epoch": None}},
         "handle_encoder": {"optim": {**_PAPER_OPTIM, "lr_drop_epoch": None}},

@@ -219,7 +219,8 @@ def test_changed_late_config_reruns_only_that_stage_and_later(tiny_run, tmp_path
 
 def test_stage_keys_of_fixed_configs_are_unchanged():
     """The config hashes that name finished stages: a change here makes every existing run folder train again.
-    (Pinned values; the tiny and paper presets of airplanes.yaml, and chairs with two switched options.)"""
+    (Pinned values; the tiny and paper presets of airplanes.yaml, and chairs with two switched options and the
+    paper's lambda_ind, which chairs.yaml changes.)"""
     from experiments.runner import stage_keys
 
     pinned = {
@@ -229,7 +230,7 @@ def test_stage_keys_of_fixed_configs_are_unchanged():
         ("airplanes.yaml", "preset=paper"): {
             "prepare": "ea238959957152fb", "canonicalizer": "2cd5f447867d5022", "handles": "2d97274ff343edbd",
             "handle_encoder": "39288c7dcf324d06", "autoencoder": "a4c1d65880ebc1d7", "evaluate": "63a6315563eafa27"},
-        ("chairs.yaml", "preset=paper network.handle_encoder_frame=surface_centroid losses.use_d=false"): {
+        ("chairs.yaml", "preset=paper network.handle_encoder_frame=surface_centroid losses.use_d=false losses.lambda_ind=100"): {
             "prepare": "0978fab4ab9736a6", "canonicalizer": "bc458f3bacb47ccd", "handles": "76d1ea51a8c0ed55",
             "handle_encoder": "f6daf393d6f74191", "autoencoder": "d9daa3fe6bda3846", "evaluate": "69a98f31eaa01d11"},
     }
