@@ -64,7 +64,8 @@ def counted_gflop(preset: str, batch: int, n_uniform: int, n_near: int) -> float
     cfg = PRESETS[preset]
     net = network_config(cfg["network"])
     w, depth, skips = net.decoder_width, net.decoder_depth, set(net.decoder_skip_layers)
-    decoder = 3 * w + sum(w * w + (3 * w if i in skips else 0) for i in range(1, depth)) + w  # per point
+    xyz = 3 + 6 * net.decoder_fourier_bands  # what the MLP reads of a point
+    decoder = xyz * w + sum(w * w + (xyz * w if i in skips else 0) for i in range(1, depth)) + w  # per point
     widths = [4] + list(net.embed_widths)
     pointnet = sum(a * b for a, b in zip(widths[:-1], widths[1:]))
     ind = cfg["losses"].get("ind_points") or n_uniform

@@ -104,9 +104,11 @@ def edit_lost(editor: Any, shape: Any, shift: float = 0.1, seed: int = 0, n_tria
 def surface_follows_handle(editor: Any, shape: Any, distance: float = 0.15, samples: int = 2048) -> float:
     """How far the decoded surface follows a moved handle, with no projection: the handle farthest from
     the handles' centroid c moves ``distance`` further away from c; on the ray from c through it, the
-    outermost zero crossing of the decoded SDF is found before and after (to 1/``samples`` of the ray,
-    then refined linearly). Returns (t_after - t_before) / distance (1: the surface moved as far as
-    the handle); NaN when either SDF has no crossing on the ray inside the box.
+    outermost zero crossing of the decoded SDF is found before (on the ray inside the box) and after
+    (on the ray extended by ``distance`` beyond the box: a part next to the box wall that follows the
+    handle leaves the box), to 1/``samples`` of the ray, then refined linearly. Returns
+    (t_after - t_before) / distance (1: the surface moved as far as the handle); NaN when either SDF has
+    no crossing on its ray.
     """
     check_positive("distance", distance)
     latent = editor.encode(shape)
@@ -117,10 +119,12 @@ def surface_follows_handle(editor: Any, shape: Any, distance: float = 0.15, samp
     direction = direction / torch.linalg.norm(direction).clamp_min(1e-12)
     moved = latent.handles.clone()
     moved[j] = (handles[j] + distance * direction).float()
-    t = _ray_to_box(centroid.numpy(), direction.numpy(), BOX_BOUND) * np.linspace(0.0, 1.0, int(samples))
+    inside = _ray_to_box(centroid.numpy(), direction.numpy(), BOX_BOUND)
+    t = (inside + distance) * np.linspace(0.0, 1.0, int(samples))
     points = (centroid.numpy()[None] + t[:, None] * direction.numpy()[None]).astype(np.float32)
     sdf = editor._decode_batch(torch.stack([latent.handles, moved]), latent.style[None].expand(2, -1), points).cpu().numpy()
-    before, after = (_outermost_crossing(t, row) for row in sdf)
+    in_box = t <= inside
+    before, after = _outermost_crossing(t[in_box], sdf[0, in_box]), _outermost_crossing(t, sdf[1])
     return float((after - before) / distance)
 
 

@@ -80,6 +80,8 @@ class NetworkConfig:
         decoder_warp_sigma: initial width of that warp's blend weights (learned).
         decoder_handle_input: with the warp, False keeps the handles out of the MLP's input (they act only
             through the warp; beyond the paper). True: the MLP reads them too (the paper's decoder input).
+        decoder_fourier_bands: octaves F of sin/cos features of the query point the decoder MLP reads
+            beside it (beyond the paper; 0: the point alone, the paper).
         encode_fit_steps: steps of fitting the re-encoded handles of an edit's projection to the samples
             through the decoder (`StyleAutoencoderModule.fit_handles`, beyond the paper; 0: the
             feed-forward encoder, the paper's projection).
@@ -115,6 +117,7 @@ class NetworkConfig:
     decoder_handle_warp: bool = field(default=False, metadata=_part("decoder"))
     decoder_warp_sigma: float = field(default=0.3, metadata=_part("decoder"))
     decoder_handle_input: bool = field(default=True, metadata=_part("decoder", keyed_when_set=True))
+    decoder_fourier_bands: int = field(default=0, metadata=_part("decoder", keyed_when_set=True))
     encode_fit_steps: int = field(default=0, metadata=_part("decoder", keyed_when_set=True))
     encode_fit_lr: float = field(default=0.01, metadata=_part("decoder", keyed_when_set=True))
     encode_fit_points: int = field(default=512, metadata=_part("decoder", keyed_when_set=True))
@@ -157,6 +160,8 @@ class LossConfig:
         warmup_steps: training steps with L_ind and L_d off (not computed) before they ramp in, so the
             decoder first learns to reconstruct (0: from the start, the paper).
         ramp_steps: steps over which lambda_ind and lambda_d then rise linearly to their values.
+        near_weight: factor of the near-surface set's term in L_rec (1: the two sets count alike, the
+            paper; larger spends more of the decoder on the surface than on the far field).
     """
 
     lambda_rec: float = 100.0
@@ -175,6 +180,7 @@ class LossConfig:
     input_noise: float = 0.0
     warmup_steps: int = 0
     ramp_steps: int = 0
+    near_weight: float = field(default=1.0, metadata={"keyed_when_set": True})
 
 
 @dataclass
@@ -248,6 +254,8 @@ def loss_config(values: dict | LossConfig | None) -> LossConfig:
     if cfg.input_noise < 0 or cfg.warmup_steps < 0 or cfg.ramp_steps < 0:
         raise ValueError(f"loss config: input_noise, warmup_steps and ramp_steps must be >= 0, got "
                          f"{cfg.input_noise}, {cfg.warmup_steps}, {cfg.ramp_steps}")
+    if cfg.near_weight <= 0:
+        raise ValueError(f"loss config: near_weight must be > 0, got {cfg.near_weight}")
     if cfg.ind_points is not None and cfg.ind_points <= 0:
         raise ValueError(f"loss config: ind_points must be > 0 or None, got {cfg.ind_points}")
     return cfg
@@ -301,6 +309,7 @@ PRESETS: dict[str, dict] = {
             decoder_handle_warp=True,
             decoder_warp_sigma=0.15,
             decoder_handle_input=False,
+            decoder_fourier_bands=4,
             encode_fit_steps=20,
         )),
         # Clamp: the CPU budget buys few steps; spending them near the surface is what shows in meshes.

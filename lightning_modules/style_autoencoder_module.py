@@ -241,7 +241,7 @@ class StyleAutoencoderModule(SplitSteps, L.LightningModule):
         d_u = uniform[..., 3]
         d_n = near[..., 3] if near is not None else None
 
-        terms: dict[str, torch.Tensor] = {"rec": reconstruction_loss(pred_u, d_u, pred_n, d_n, cfg.clamp)}
+        terms: dict[str, torch.Tensor] = {"rec": reconstruction_loss(pred_u, d_u, pred_n, d_n, cfg.clamp, cfg.near_weight)}
         total = cfg.lambda_rec * terms["rec"]
         ramp = self.pairwise_weight()
         if cfg.use_d and b >= 2 and ramp > 0:

@@ -46,6 +46,10 @@ class SDFDecoder(nn.Module):
     the reference frame, moved with its handles, and an edit cannot be undone by the MLP reading the moved
     handles as another shape.
 
+    With ``fourier_bands = F > 0`` (beyond the paper) the MLP reads every (warped) query point as
+    [x, sin(2^f pi x), cos(2^f pi x) for f < F] (3 + 6F numbers, `xyz_features`) instead of x alone:
+    a small MLP on raw coordinates is biased toward smooth functions and rounds thin parts away.
+
     Shapes: latent `(B, L)`, xyz `(B, N, 3)` -> sdf `(B, N)`.
     """
 
@@ -60,8 +64,12 @@ class SDFDecoder(nn.Module):
 
     def __init__(self, latent_dim: int, width: int, depth: int, skip_layers: list[int] | tuple[int, ...] = (4,),
                  negative_slope: float = 0.01, n_warp_handles: int = 0, warp_sigma: float = 0.3,
-                 handle_input: bool = True) -> None:
+                 handle_input: bool = True, fourier_bands: int = 0) -> None:
         super().__init__()
+        if fourier_bands < 0:
+            raise ValueError(f"SDFDecoder: fourier_bands must be >= 0, got {fourier_bands}")
+        self.fourier_bands = int(fourier_bands)
+        self.xyz_dim = 3 + 6 * self.fourier_bands
         if n_warp_handles < 0 or 3 * n_warp_handles > latent_dim or warp_sigma <= 0:
             raise ValueError(f"SDFDecoder: need 0 <= 3 * n_warp_handles <= latent_dim and warp_sigma > 0, got "
                              f"{n_warp_handles}, {latent_dim}, {warp_sigma}")
@@ -80,7 +88,7 @@ class SDFDecoder(nn.Module):
             if not 1 <= s < depth:
                 raise ValueError(f"SDFDecoder: skip layer {s} must lie in [1, depth={depth})")
         self.latent_dim, self.width, self.depth, self.skip_layers = int(latent_dim), int(width), int(depth), skips
-        in_dim = self.latent_dim + 3
+        in_dim = self.latent_dim + self.xyz_dim
         self.layers = nn.ModuleList()
         for i in range(depth):
             n_in = in_dim if i == 0 else (width + in_dim if i in skips else width)
@@ -93,7 +101,7 @@ class SDFDecoder(nn.Module):
         """Build from a NetworkConfig: latent = 3 * n_handles + style_dim."""
         return cls(3 * cfg.n_handles + cfg.style_dim, cfg.decoder_width, cfg.decoder_depth, cfg.decoder_skip_layers,
                    cfg.negative_slope, cfg.n_handles if cfg.decoder_handle_warp else 0, cfg.decoder_warp_sigma,
-                   cfg.decoder_handle_input)
+                   cfg.decoder_handle_input, cfg.decoder_fourier_bands)
 
     def warp(self, xyz: torch.Tensor, handles: torch.Tensor | None) -> torch.Tensor:
         """Query points `(B, N, 3)` in the reference handles' frame (identity without the handle warp)."""
@@ -101,6 +109,16 @@ class SDFDecoder(nn.Module):
             return xyz
         ref = self.reference_handles.to(handles.dtype).unsqueeze(0)
         return handle_warp(xyz, handles, ref - handles, self.log_warp_sigma.exp().to(xyz.dtype))
+
+    def xyz_features(self, xyz: torch.Tensor) -> torch.Tensor:
+        """Points `(..., 3)` -> what the MLP reads of them `(..., xyz_dim)` (the points themselves without
+        Fourier bands)."""
+        if not self.fourier_bands:
+            return xyz
+        # In float32 whatever the input: a bf16 angle of 8 pi carries an error of ~0.1 rad.
+        freqs = math.pi * 2.0 ** torch.arange(self.fourier_bands, device=xyz.device, dtype=torch.float32)
+        angles = (xyz.float().unsqueeze(-1) * freqs).flatten(-2)  # (..., 3F)
+        return torch.cat([xyz, angles.sin().to(xyz.dtype), angles.cos().to(xyz.dtype)], dim=-1)
 
     def _latent_columns(self, i: int) -> slice:
         start = 0 if i == 0 else self.width
@@ -131,7 +149,7 @@ class SDFDecoder(nn.Module):
             raise ValueError(f"SDFDecoder: expected xyz ({cache.first.shape[0]}, N, 3), got {tuple(xyz.shape)}")
         if not torch.is_grad_enabled() and xyz.shape[0] > 0:
             return self._forward_inference(cache, xyz)
-        xyz = self.warp(xyz, cache.handles)
+        xyz = self.xyz_features(self.warp(xyz, cache.handles))
         return self._forward_fused(cache, xyz) if self.fused_training else self._forward_plain(cache, xyz)
 
     def _forward_plain(self, cache: DecoderCache, xyz: torch.Tensor) -> torch.Tensor:
@@ -189,13 +207,13 @@ class SDFDecoder(nn.Module):
         for b in range(xyz.shape[0]):
             rows = torch.cat([cache.first[b]] + [cache.skips[s][b] for s in self.skip_layers])
             handles = None if cache.handles is None else cache.handles[b:b + 1]
-            sdf.append(torch.cat([self._inference_chunk(rows, xyz_weight, self.warp(part[None], handles)[0])
+            sdf.append(torch.cat([self._inference_chunk(rows, xyz_weight, self.xyz_features(self.warp(part[None], handles)[0]))
                                   for part in xyz[b].split(self.inference_chunk_points)]))
         return torch.stack(sdf)
 
     def _inference_chunk(self, rows: torch.Tensor, xyz_weight: torch.Tensor, xyz: torch.Tensor) -> torch.Tensor:
         """One shape's fused chain (see `_forward_inference`): rows `(width * (1 + skips),)`, xyz_weight
-        `(3, width * (1 + skips))`, xyz `(n, 3)` -> `(n,)`."""
+        `(xyz_dim, width * (1 + skips))`, xyz features `(n, xyz_dim)` -> `(n,)`."""
         W = self.width
         xyz_terms = torch.addmm(rows, xyz, xyz_weight)
         h = F.leaky_relu(xyz_terms[:, :W], self.negative_slope, inplace=True)
@@ -221,6 +239,7 @@ class SDFDecoder(nn.Module):
             xyz = self.warp(xyz, latent[:, : 3 * self.n_warp_handles].reshape(-1, self.n_warp_handles, 3))
             if not self.handle_input:
                 latent = torch.cat([torch.zeros_like(latent[:, : 3 * self.n_warp_handles]), latent[:, 3 * self.n_warp_handles:]], dim=1)
+        xyz = self.xyz_features(xyz)
         inp = torch.cat([latent.unsqueeze(1).expand(-1, xyz.shape[1], -1), xyz], dim=-1)
         h = inp
         for i, layer in enumerate(self.layers):

@@ -225,6 +225,14 @@ def test_surface_follows_handle_measures_how_far_the_surface_moves(follow: float
     assert editor.surface_follows_handle(lat, distance=0.15, samples=4096) == pytest.approx(follow, abs=0.01)
 
 
+def test_surface_follows_handle_finds_a_surface_moved_beyond_the_box() -> None:
+    """The outermost sphere's surface lies at x = 1.05, inside the box (1.1); moved 0.15 it lies outside."""
+    lat = Latent(torch.tensor([[0.95, 0.0, 0.0], [-0.3, 0.0, 0.0], [0.0, 0.2, 0.0], [0.0, -0.2, 0.1]]), torch.zeros(S))
+    editor = ShapeEditor(SphereUnionModule(lat.handles, radius=0.1, follow=1.0), np.zeros((8, 3), dtype=np.float32),
+                         n_encode_points=8)
+    assert editor.surface_follows_handle(lat, distance=0.15, samples=4096) == pytest.approx(1.0, abs=0.01)
+
+
 def test_surface_follows_handle_is_nan_without_a_surface_on_the_ray() -> None:
     lat = make_latent()
     editor = ShapeEditor(SphereUnionModule(lat.handles, radius=-0.5), np.zeros((8, 3), dtype=np.float32), n_encode_points=8)

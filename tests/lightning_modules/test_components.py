@@ -118,6 +118,32 @@ def test_decoder_fused_training_path_matches_the_plain_path_in_values_and_gradie
     assert torch.allclose(f_bf16, p_bf16, atol=0.02 * p_out.abs().max().item())
 
 
+def test_decoder_fourier_features_are_exact_and_every_path_agrees():
+    torch.manual_seed(0)
+    dec = SDFDecoder(latent_dim=3 * 2 + 5, width=24, depth=5, skip_layers=[2], n_warp_handles=2, handle_input=False,
+                     fourier_bands=3)
+    assert dec.xyz_dim == 3 + 6 * 3 and dec.layers[0].in_features == 11 + 21 and dec.layers[2].in_features == 24 + 11 + 21
+    point = torch.tensor([[0.25, -0.5, 1.0]])
+    feats = dec.xyz_features(point)[0]
+    # sin(2^f pi x), cos(2^f pi x) by hand: x = 0.25 -> sin(pi/4), sin(pi/2), sin(pi); x = -0.5 -> sin(-pi/2), ...
+    assert torch.allclose(feats[:3], point[0])
+    assert torch.allclose(feats[3:6], torch.tensor([2 ** -0.5, 1.0, 0.0]), atol=1e-6)  # sin, x = 0.25, f = 0..2
+    assert torch.allclose(feats[6:9], torch.tensor([-1.0, 0.0, 0.0]), atol=1e-6)  # sin, x = -0.5
+    assert torch.allclose(feats[12:15], torch.tensor([2 ** -0.5, 0.0, -1.0]), atol=1e-6)  # cos, x = 0.25
+    dec.reference_handles.normal_()
+    lat, xyz = torch.randn(3, 11), torch.rand(3, 40, 3) * 2 - 1
+    with torch.enable_grad():
+        batched = dec(lat, xyz)
+        dec.fused_training = True
+        fused_training = dec(lat, xyz)
+    with torch.no_grad():
+        inference = dec(lat, xyz)
+    assert torch.allclose(dec.forward_concat(lat, xyz), batched, atol=1e-5)
+    assert torch.allclose(fused_training, batched, atol=1e-5) and torch.allclose(inference, batched, atol=1e-5)
+    with pytest.raises(ValueError, match="fourier_bands"):
+        SDFDecoder(latent_dim=5, width=8, depth=2, skip_layers=[], fourier_bands=-1)
+
+
 def test_decoder_handle_warp_paths_agree_and_reduce_to_the_plain_decoder_at_the_reference():
     torch.manual_seed(0)
     k = 3
