@@ -64,7 +64,7 @@ def counted_gflop(preset: str, batch: int, n_uniform: int, n_near: int) -> float
     cfg = PRESETS[preset]
     net = network_config(cfg["network"])
     w, depth, skips = net.decoder_width, net.decoder_depth, set(net.decoder_skip_layers)
-    xyz = 3 + 6 * net.decoder_fourier_bands  # what the MLP reads of a point
+    xyz = SDFDecoder.from_config(net).xyz_dim  # what the MLP reads of a point
     decoder = xyz * w + sum(w * w + (xyz * w if i in skips else 0) for i in range(1, depth)) + w  # per point
     widths = [4] + list(net.embed_widths)
     pointnet = sum(a * b for a, b in zip(widths[:-1], widths[1:]))

@@ -65,9 +65,10 @@ def reconstruction_loss(
     near_weight: float = 1.0,
 ) -> torch.Tensor:
     """L_rec: weighted L1 on the uniform set plus `near_weight` x weighted L1 on the near-surface set (each
-    normalised by its own weight sum; the paper: near_weight 1), averaged over the batch. The optional one-sided clamp applies to the near-surface
-    set only: the encoders read the uniform samples everywhere in the box, so the decoder is supervised
-    everywhere there (a clamped far field would leave L_ind free to write handles into far-field values).
+    normalised by its own weight sum; the paper: near_weight 1), averaged over the batch. The optional
+    one-sided clamp applies to the near-surface set only: the encoders read the uniform samples everywhere
+    in the box, so the decoder is supervised everywhere there (a clamped far field would leave L_ind free to
+    write handles into far-field values).
 
     pred_uniform, target_uniform `(B, Nu)`; pred_near, target_near `(B, Ng)` or None -> scalar.
     """

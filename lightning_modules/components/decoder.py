@@ -110,6 +110,10 @@ class SDFDecoder(nn.Module):
         ref = self.reference_handles.to(handles.dtype).unsqueeze(0)
         return handle_warp(xyz, handles, ref - handles, self.log_warp_sigma.exp().to(xyz.dtype))
 
+    def mlp_input(self, xyz: torch.Tensor, handles: torch.Tensor | None) -> torch.Tensor:
+        """Query points `(B, N, 3)` -> what the MLP reads of them `(B, N, xyz_dim)`: warped, then featured."""
+        return self.xyz_features(self.warp(xyz, handles))
+
     def xyz_features(self, xyz: torch.Tensor) -> torch.Tensor:
         """Points `(..., 3)` -> what the MLP reads of them `(..., xyz_dim)` (the points themselves without
         Fourier bands)."""
@@ -149,7 +153,7 @@ class SDFDecoder(nn.Module):
             raise ValueError(f"SDFDecoder: expected xyz ({cache.first.shape[0]}, N, 3), got {tuple(xyz.shape)}")
         if not torch.is_grad_enabled() and xyz.shape[0] > 0:
             return self._forward_inference(cache, xyz)
-        xyz = self.xyz_features(self.warp(xyz, cache.handles))
+        xyz = self.mlp_input(xyz, cache.handles)
         return self._forward_fused(cache, xyz) if self.fused_training else self._forward_plain(cache, xyz)
 
     def _forward_plain(self, cache: DecoderCache, xyz: torch.Tensor) -> torch.Tensor:
@@ -207,7 +211,7 @@ class SDFDecoder(nn.Module):
         for b in range(xyz.shape[0]):
             rows = torch.cat([cache.first[b]] + [cache.skips[s][b] for s in self.skip_layers])
             handles = None if cache.handles is None else cache.handles[b:b + 1]
-            sdf.append(torch.cat([self._inference_chunk(rows, xyz_weight, self.xyz_features(self.warp(part[None], handles)[0]))
+            sdf.append(torch.cat([self._inference_chunk(rows, xyz_weight, self.mlp_input(part[None], handles)[0])
                                   for part in xyz[b].split(self.inference_chunk_points)]))
         return torch.stack(sdf)
 
@@ -235,11 +239,10 @@ class SDFDecoder(nn.Module):
     def forward_concat(self, latent: torch.Tensor, xyz: torch.Tensor) -> torch.Tensor:
         """Reference evaluation with the latent repeated per point and concatenated (DeepSDF's way);
         equal to `forward` up to float rounding. latent `(B, L)`, xyz `(B, N, 3)` -> `(B, N)`."""
-        if self.n_warp_handles:
-            xyz = self.warp(xyz, latent[:, : 3 * self.n_warp_handles].reshape(-1, self.n_warp_handles, 3))
-            if not self.handle_input:
-                latent = torch.cat([torch.zeros_like(latent[:, : 3 * self.n_warp_handles]), latent[:, 3 * self.n_warp_handles:]], dim=1)
-        xyz = self.xyz_features(xyz)
+        handles = latent[:, : 3 * self.n_warp_handles].reshape(-1, self.n_warp_handles, 3) if self.n_warp_handles else None
+        xyz = self.mlp_input(xyz, handles)
+        if self.n_warp_handles and not self.handle_input:
+            latent = torch.cat([torch.zeros_like(latent[:, : 3 * self.n_warp_handles]), latent[:, 3 * self.n_warp_handles:]], dim=1)
         inp = torch.cat([latent.unsqueeze(1).expand(-1, xyz.shape[1], -1), xyz], dim=-1)
         h = inp
         for i, layer in enumerate(self.layers):
