@@ -3,6 +3,7 @@ the plain decoder path (the reference) and the fused one side by side, the count
 same run's measured bf16 matmul rate, and (--profile) the time of each part of a cpu-preset bf16 step.
 
     python bench/bench_training.py [--batch 16] [--uniform 2048] [--near 2048] [--steps 8] [--paper-steps 1] [--quick]
+                                   [--profile] [--compile]
 
 One step = ``compute_losses(batch)`` (every active loss of the preset: L_rec, L_d, L_ind, L_spen,
 L_rpen) + ``backward`` + the module's own AdamW(AMSGrad) ``step``, outside Lightning (no logging,
@@ -76,7 +77,10 @@ def counted_gflop(preset: str, batch: int, n_uniform: int, n_near: int) -> float
     return 2.0 * macs / 1e9
 
 
-def bench(preset: str, batch: dict, bf16: bool, steps: int, warmup: int, fused: bool = True) -> dict:
+def bench(preset: str, batch: dict, bf16: bool, steps: int, warmup: int, fused: bool = True,
+          compiled: bool = False) -> dict:
+    """compiled: `torch.compile` (inductor, static shapes) of the whole `compute_losses`; the first
+    (warm-up) step then includes the compile time, reported as `first`."""
     default_path = SDFDecoder.fused_training
     SDFDecoder.fused_training = fused
     torch.manual_seed(0)
@@ -84,20 +88,24 @@ def bench(preset: str, batch: dict, bf16: bool, steps: int, warmup: int, fused: 
     module = StyleAutoencoderModule(network=cfg["network"], losses=cfg["losses"], optim=cfg["autoencoder"]["optim"])
     module.train()
     opt = optimizer_of(module)
-    walls, cpus, losses = [], [], []
+    compute_losses = torch.compile(module.compute_losses, dynamic=False) if compiled else module.compute_losses
+    walls, cpus, losses, first = [], [], [], 0.0
     for i in range(warmup + steps):
         w0, c0 = time.perf_counter(), time.process_time()
         opt.zero_grad(set_to_none=True)
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
-            total, _, _ = module.compute_losses(batch)
+            total, _, _ = compute_losses(batch)
         total.backward()
         opt.step()
         if i >= warmup:
             walls.append(time.perf_counter() - w0)
             cpus.append(time.process_time() - c0)
+        elif i == 0:
+            first = time.perf_counter() - w0
         losses.append(float(total.detach()))
     SDFDecoder.fused_training = default_path
-    return {"wall": median(walls), "wall_best": min(walls), "cpu": median(cpus), "loss_first": losses[0],
+    return {"wall": median(walls), "wall_best": min(walls), "cpu": median(cpus), "loss_first": losses[0], "first": first,
+            "finite": bool(np.isfinite(losses).all()),
             "loss_last": losses[-1], "ind_points": cfg["losses"].get("ind_points")}
 
 
@@ -175,6 +183,8 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--quick", action="store_true", help="batch 4, 1024 + 1024 points, 3 / 1 steps")
     parser.add_argument("--profile", action="store_true", help="also time each part of a cpu-preset bf16 step")
+    parser.add_argument("--compile", action="store_true",
+                        help="also the cpu preset's plain path under torch.compile (fp32 and bf16; compile time counted)")
     args = parser.parse_args()
     if args.quick:
         args.batch, args.uniform, args.near, args.steps, args.paper_steps = 4, 1024, 1024, 3, 1
@@ -206,6 +216,17 @@ def main() -> None:
                       "2x" if bf16 and preset == "cpu" else "", plain / fused >= 2 if bf16 and preset == "cpu" else None)
             table.add(f"{preset} {mode} counted FLOP rate / matmul rate (fused)", f"{flop / fused / rate:.0%} ({flop:.1f} GFLOP/step)",
                       ">= 50%" if bf16 and preset == "cpu" else "", flop / fused / rate >= 0.5 if bf16 and preset == "cpu" else None)
+    if args.compile:
+        for bf16 in (False, True):
+            mode = "bf16-autocast" if bf16 else "fp32"
+            plain = bench("cpu", batch, bf16, args.steps, warmup=1, fused=False)
+            compiled = bench("cpu", batch, bf16, args.steps, warmup=1, fused=False, compiled=True)
+            print(f"  cpu   {mode:13s} torch.compile: first step (compiling) {compiled['first']:.1f} s, then "
+                  f"{1 / compiled['wall']:.2f} steps/s against {1 / plain['wall']:.2f} plain; losses finite: {compiled['finite']}",
+                  flush=True)
+            table.add(f"cpu {mode} steps/s plain -> torch.compile", f"{1 / plain['wall']:.2f} -> {1 / compiled['wall']:.2f} "
+                      f"({plain['wall'] / compiled['wall']:.2f}x; compile {compiled['first']:.0f} s"
+                      f"{'' if compiled['finite'] else '; NaN losses'})")
     if args.profile:
         parts = profile_parts("cpu", batch, bf16=True)
         print("cpu preset bf16 step, parts timed alone (s):")

@@ -185,6 +185,26 @@ class ShapeEditor:
             h, s = self._encode_cloud(value[None])
         return Latent(h[0], s[0])
 
+    def refine(self, shape: ShapeLike, steps: int = 300, lr: float = 0.005, points: int = 4096,
+               latent: Latent | None = None, seed: int = 0) -> Latent:
+        """Encode a shape, then fit its latent (handles and style) to `points` near-surface and `points`
+        uniform SDF samples of the shape through the decoder (`StyleAutoencoderModule.fit_latent`;
+        DeepSDF's inference, beyond the paper's feed-forward encoder): `steps` Adam steps from learning
+        rate `lr`. latent: start there instead of the encoding. Shapes as for `encode` except a Latent
+        (it has no samples to fit to). A fit can grow small surface pieces where none of its samples lie
+        (the README's refine figures)."""
+        steps = check_integer("steps", steps, minimum=0)
+        points = check_integer("points", points)
+        lr = check_positive("lr", lr)
+        start = latent if latent is not None else self.encode(shape)
+        if steps == 0:
+            return start.clone()
+        samples = torch.from_numpy(self.inputs.fit_samples(shape, points, seed))[None].to(self.device)
+        with self._inference_mode():
+            handles, style = self.module.fit_latent(samples, start.handles[None].to(self.device),
+                                                    start.style[None].to(self.device), steps, lr)
+        return Latent(handles[0], style[0])
+
     def encode_many(self, shapes: Sequence[ShapeLike]) -> list[Latent]:
         """Encode several shapes; those given as SDF at the fixed positions go through one batch."""
         with self._inference_mode():

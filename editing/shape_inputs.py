@@ -21,7 +21,7 @@ from datamodules.mesh_folder import load_normalized_mesh
 from datamodules.procedural import family_ground_z
 from editing.codec import Latent
 from geometry.mesh_sdf import mesh_signed_distance
-from geometry.sampling import sample_mesh_surface
+from geometry.sampling import near_surface_positions, sample_mesh_surface, uniform_positions
 
 #: File suffixes treated as mesh paths even when the file is missing (to name the missing file).
 MESH_SUFFIXES = (".obj", ".ply", ".off", ".stl", ".glb", ".gltf")
@@ -168,6 +168,30 @@ class ShapeInputs:
         if is_index(shape):
             return list(self.collection.shape_ids)[int(shape)]
         return shape if self.is_collection_id(shape) else None
+
+    def fit_samples(self, shape: ShapeLike, n: int, seed: int = 0) -> np.ndarray:
+        """SDF samples `(M, 4)` to fit a latent to: n near-surface samples beside n uniform ones in the box
+        (near ones alone leave the far field free to grow spurious surface). A collection shape gives
+        its prepared samples (drawn seeded), a mesh file fresh ones (its normalised mesh's exact SDF),
+        SDF samples `(N, 4)` are used as given. Raises ValueError for a Latent, which has no samples."""
+        kind, value = self.resolve(shape)
+        if kind == "latent":
+            raise ValueError("fitting a latent needs the shape's SDF samples: a Latent has none (pass the shape)")
+        rng = np.random.default_rng(seed)
+        if is_index(shape) or self.is_collection_id(shape):
+            data = self.collection.load(self.collection_id(shape))  # type: ignore[arg-type]
+            near = rng.choice(len(data["near_sdf"]), min(n, len(data["near_sdf"])), replace=False)
+            far = rng.choice(len(data["uniform_sdf"]), min(n, len(data["uniform_sdf"])), replace=False)
+            xyz = np.concatenate([data["near_points"][near], self.collection.uniform_positions[far]])
+            sdf = np.concatenate([data["near_sdf"][near], data["uniform_sdf"][far]])
+        elif kind == "cloud" or isinstance(shape, (np.ndarray, torch.Tensor)):
+            return np.asarray(torch.as_tensor(shape).detach().float().cpu().numpy(), dtype=np.float32)
+        else:
+            mesh = self.load_mesh(shape)  # type: ignore[arg-type]
+            surface, _, _ = sample_mesh_surface(mesh, max(n, 1024), seed)
+            xyz = np.concatenate([near_surface_positions(surface, n, seed), uniform_positions(n, seed=seed)])
+            sdf = mesh_signed_distance(np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces), xyz)
+        return np.concatenate([xyz, np.asarray(sdf)[:, None]], axis=1).astype(np.float32)
 
     def default_points(self, shape: ShapeLike, seed: int = 0) -> np.ndarray:
         """Surface points (M, 3) to segment: the collection's surface points of a collection shape, or

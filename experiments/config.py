@@ -101,6 +101,10 @@ class EvaluationConfig:
     surface_points: int = 30000  # points per shape for reconstruction Chamfer (DeepSDF: 30k)
     mesh_resolution: int = 128  # marching-cubes grid for reconstructions
     mesh_level: float = 0.0  # marching-cubes level
+    # Keyed only when set, so evaluations made before these fields existed keep their stage keys.
+    refine_steps: int = field(default=0, metadata={"keyed_when_set": True})  # also score reconstructions from latents fitted to the shape's samples (ShapeEditor.refine; 0: off)
+    refine_lr: float = field(default=0.005, metadata={"keyed_when_set": True})  # that fit's Adam learning rate
+    refine_points: int = field(default=4096, metadata={"keyed_when_set": True})  # near-surface and as many uniform samples it fits to
     n_noise_trials: int = 50  # noise re-projection trials (paper: 1000)
     n_edit_trials: int = 32  # random handle shift trials (edit_lost)
     segmentation_shapes: int = 8  # labelled held-out shapes segmented

@@ -147,7 +147,9 @@ def reconstruction_metrics(editor, collection, cfg: DictConfig, test_ids: list[s
     (all x100).
 
     With mesh_dir, the first `evaluation.saved_reconstructions` reconstructions are written there as
-    `recon_<id>.ply` (for the report's render grid).
+    `recon_<id>.ply` (for the report's render grid). With `evaluation.refine_steps > 0` every shape is
+    also reconstructed from its refined latent (`ShapeEditor.refine`), scored the same way under
+    `recon_refined_*` keys.
     """
     ev = cfg.evaluation
     n_points = int(ev.surface_points)
@@ -157,14 +159,14 @@ def reconstruction_metrics(editor, collection, cfg: DictConfig, test_ids: list[s
     train_sdf = np.stack([collection.load(i)["uniform_sdf"] for i in train_ids])
     rows = []
     n_saved = int(ev.get("saved_reconstructions", 0) or 0)
-    for position, shape_id in enumerate(test_ids):
-        truth = sampler(shape_id, n_points, 1)
-        truth_again = sampler(shape_id, n_points, 2)
-        latent = editor.encode(shape_id)
+    refine_steps = int(ev.get("refine_steps", 0) or 0)
+    refine_seconds = []
+
+    def score(latent, shape_id: str, truth: np.ndarray, position: int, suffix: str, save: Path | None) -> dict:
         mesh = editor.decode_mesh(latent, resolution=int(ev.mesh_resolution), level=float(ev.mesh_level))
-        if mesh_dir is not None and position < n_saved:
-            mesh_dir.mkdir(parents=True, exist_ok=True)
-            atomic_export_mesh(mesh, mesh_dir / f"recon_{shape_id}.ply")
+        if save is not None:
+            save.parent.mkdir(parents=True, exist_ok=True)
+            atomic_export_mesh(mesh, save)
         # The Hausdorff filter never sees an empty mesh (pymeshlab would end the process): it reports inf.
         hausdorff, empty = hausdorff_x100(mesh, truth, n_points)
         if empty:
@@ -172,30 +174,54 @@ def reconstruction_metrics(editor, collection, cfg: DictConfig, test_ids: list[s
         else:
             points, _, _ = sample_mesh_surface(mesh, n_points, seed=3)
             recon = _chamfer_x100(points, truth)
-        sdf = collection.load(shape_id)["uniform_sdf"]
-        candidates = np.argsort(np.abs(train_sdf - sdf[None]).mean(axis=1))[:RETRIEVAL_CANDIDATES]
-        retrieval = min(_chamfer_x100(sampler(train_ids[c], n_points, 1), truth) for c in candidates)
-        row = {"shape": shape_id, "recon": recon, "hausdorff": hausdorff, "empty": empty,
-               "floor": _chamfer_x100(truth_again, truth), "floor_hausdorff": _hausdorff_floor_x100(truth_again, truth),
-               "retrieval": retrieval}
+        out = {f"recon{suffix}": recon, f"hausdorff{suffix}": hausdorff, f"empty{suffix}": empty}
         if label_names:
             data = collection.load(shape_id)
             decoded = editor.sdf_function(latent)
             for label, name in enumerate(label_names):
-                row[f"iou_{name}"] = part_iou(decoded, geometry(shape_id).signed_distance, data["surface_points"],
-                                              data["surface_labels"], label, seed=position)
-        rows.append(row)
+                out[f"iou_{name}{suffix}"] = part_iou(decoded, geometry(shape_id).signed_distance, data["surface_points"],
+                                                      data["surface_labels"], label, seed=position)
+        return out
+
+    for position, shape_id in enumerate(test_ids):
+        truth = sampler(shape_id, n_points, 1)
+        truth_again = sampler(shape_id, n_points, 2)
+        latent = editor.encode(shape_id)
+        save = mesh_dir / f"recon_{shape_id}.ply" if mesh_dir is not None and position < n_saved else None
+        scored = score(latent, shape_id, truth, position, "", save)
+        if refine_steps > 0:
+            start = time.perf_counter()
+            refined = editor.refine(shape_id, steps=refine_steps, lr=float(ev.refine_lr), points=int(ev.refine_points),
+                                    latent=latent)
+            refine_seconds.append(time.perf_counter() - start)
+            scored.update(score(refined, shape_id, truth, position, "_refined", None))
+        sdf = collection.load(shape_id)["uniform_sdf"]
+        candidates = np.argsort(np.abs(train_sdf - sdf[None]).mean(axis=1))[:RETRIEVAL_CANDIDATES]
+        retrieval = min(_chamfer_x100(sampler(train_ids[c], n_points, 1), truth) for c in candidates)
+        rows.append({"shape": shape_id, **scored, "floor": _chamfer_x100(truth_again, truth),
+                     "floor_hausdorff": _hausdorff_floor_x100(truth_again, truth), "retrieval": retrieval})
     recon = np.array([r["recon"] for r in rows])
     hausdorff = np.array([r["hausdorff"] for r in rows])
     retrieval = np.array([r["retrieval"] for r in rows])
     ok = ~np.array([r["empty"] for r in rows], dtype=bool)
     diff = recon[ok] - retrieval[ok]
     part_ious = {}
-    for name in label_names:
-        values = np.array([r[f"iou_{name}"] for r in rows], dtype=np.float64)
-        part_ious[f"recon_iou_{name}"] = float(np.nanmean(values)) if np.isfinite(values).any() else float("nan")
+    for suffix in ("", "_refined") if refine_steps > 0 else ("",):
+        for name in label_names:
+            values = np.array([r[f"iou_{name}{suffix}"] for r in rows], dtype=np.float64)
+            part_ious[f"recon{suffix}_iou_{name}"] = float(np.nanmean(values)) if np.isfinite(values).any() else float("nan")
+    refined = {}
+    if refine_steps > 0:
+        values = np.array([r["recon_refined"] for r in rows], dtype=np.float64)
+        fine = np.isfinite(values)
+        refined = {"recon_refined_chamfer_x100": float(np.mean(values[fine])) if fine.any() else float("nan"),
+                   "recon_refined_chamfer_x100_median": float(np.median(values[fine])) if fine.any() else float("nan"),
+                   "recon_refined_minus_retrieval_x100": float(np.mean(values[fine] - retrieval[fine])) if fine.any() else float("nan"),
+                   "recon_refined_empty_meshes": int((~fine).sum()),
+                   "refine_steps": refine_steps, "refine_seconds_per_shape": float(np.mean(refine_seconds))}
     return {
         **part_ious,
+        **refined,
         "recon_chamfer_x100": float(np.mean(recon[ok])) if ok.any() else float("nan"),
         "recon_chamfer_x100_median": float(np.median(recon[ok])) if ok.any() else float("nan"),
         "recon_hausdorff_x100": float(np.mean(hausdorff[ok])) if ok.any() else float("inf"),
@@ -596,9 +622,15 @@ def format_summary(metrics: dict, run_dir: Path) -> str:
                      f"{f('canonical_extent_x_slope')}, encoded corr {f('encoded_extent_x_correlation')} slope "
                      f"{f('encoded_extent_x_slope')} | encoder response: translation {f('encoder_translation_response')}, "
                      f"stretch {f('encoder_stretch_response')}, per-handle warps read {f('encoder_warp_read')}")
-    ious = [k for k in metrics if k.startswith("recon_iou_")]
-    if ious:
-        lines.append("reconstruction part IoU: " + ", ".join(f"{k[len('recon_iou_'):]} {f(k, '{:.2f}')}" for k in ious))
+    if "recon_refined_chamfer_x100" in metrics:
+        lines.append(f"refined latents ({metrics.get('refine_steps')} fit steps, {f('refine_seconds_per_shape', '{:.1f}')} s "
+                     f"per shape): Chamfer {f('recon_refined_chamfer_x100')} (median {f('recon_refined_chamfer_x100_median')}), "
+                     f"mean paired difference to retrieval {f('recon_refined_minus_retrieval_x100')}")
+    for prefix in ("recon_iou_", "recon_refined_iou_"):
+        ious = [k for k in metrics if k.startswith(prefix)]
+        if ious:
+            lines.append(("refined " if "refined" in prefix else "") + "reconstruction part IoU: "
+                         + ", ".join(f"{k[len(prefix):]} {f(k, '{:.2f}')}" for k in ious))
     if "unique_edit_lost_mean" in metrics:
         lines.append(f"uniqueness vs editability ({metrics.get('uniqueness_group')} shapes per group): edit kept "
                      f"most unique {f('unique_edit_kept_median')}, least unique {f('common_edit_kept_median')} (medians); "

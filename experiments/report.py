@@ -32,6 +32,7 @@ TRAINING_STAGES = ("canonicalizer", "handle_encoder", "autoencoder")
 #: (metric key, label, format) of the report's table, in order; "%" formats a fraction as percent.
 REPORT_METRICS: list[tuple[str, str, str]] = [
     ("recon_chamfer_x100", "reconstruction Chamfer x100 (held out)", "f"),
+    ("recon_refined_chamfer_x100", "  from refined latents (fitted to the shape's samples)", "f"),
     ("floor_chamfer_x100", "  sampling floor (same points)", "f"),
     ("retrieval_chamfer_x100", "  retrieval baseline (nearest training shape)", "f"),
     ("recon_hausdorff_x100", "reconstruction Hausdorff x100 (held out, MeshLab)", "f"),
@@ -262,7 +263,8 @@ def plot_loss_curves(runs: Sequence[RunInfo], out_dir: Path) -> list[Path]:
 def plot_metrics(runs: Sequence[RunInfo], out_dir: Path) -> Optional[Path]:
     """`metrics.png`: bar charts of the main metrics across runs (references as lines)."""
     plt = _pyplot()
-    panels = [("reconstruction Chamfer x100", ["recon_chamfer_x100", "floor_chamfer_x100", "retrieval_chamfer_x100"]),
+    panels = [("reconstruction Chamfer x100", ["recon_chamfer_x100", "recon_refined_chamfer_x100", "floor_chamfer_x100",
+                                                     "retrieval_chamfer_x100"]),
               ("latent space (fractions)", ["noise_left_mean", "edit_kept_median", "edit_lost_mean", "surface_follows_median",
                                             "full_edit_kept_median", "full_edit_mirror_ratio_median"]),
               ("COV %", ["cov_percent", "noedit_cov_percent", "gtA_cov_percent"]),

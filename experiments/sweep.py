@@ -50,8 +50,8 @@ from geometry.io import atomic_write_bytes, atomic_write_json
 BASE_STAGES = ["prepare", "canonicalizer", "handles", "handle_encoder"]
 METHODS = ("grid", "random")
 #: Columns of the results table besides the swept parameters and the sweep metric.
-RESULT_KEYS = ("recon_chamfer_x100", "noise_left_mean", "edit_kept_median", "edit_lost_mean", "surface_follows_median",
-               "full_edit_kept_median", "cov_percent", "mmd_x100",
+RESULT_KEYS = ("recon_chamfer_x100", "recon_refined_chamfer_x100", "noise_left_mean", "edit_kept_median", "edit_lost_mean",
+               "surface_follows_median", "full_edit_kept_median", "cov_percent", "mmd_x100",
                "segmentation_accuracy", "abl_handle_sensitivity_cv")
 _AGENT_ENV = ("WANDB_RUN_ID", "WANDB_SWEEP_ID", "WANDB_SWEEP_PARAM_PATH")
 

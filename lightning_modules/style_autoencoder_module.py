@@ -127,30 +127,43 @@ class StyleAutoencoderModule(SplitSteps, L.LightningModule):
         return {"handles": handles, "style": style, "residual": residual}
 
     def fit_handles(self, uniform: torch.Tensor, handles: torch.Tensor, style: torch.Tensor) -> torch.Tensor:
-        """Analysis by synthesis (beyond the paper): starting from the encoder's handles `(B, k, 3)`, Adam
-        moves them for `network.encode_fit_steps` steps (learning rate `encode_fit_lr`, decaying linearly
-        to 0) to minimise the weighted L1 of L_rec between the decoded (handles, style) and the
+        """Analysis by synthesis (beyond the paper): starting from the encoder's handles `(B, k, 3)`, `fit_latent`
+        moves them for `network.encode_fit_steps` steps (learning rate `encode_fit_lr`) to the
         `encode_fit_points` samples of `uniform (B, N, 4)` nearest the surface; the style stays the
         encoder's. A re-encoding then reports the handle motions the decoded shape shows, not only what
-        the feed-forward encoder reads; the handle encoder's mirror filter (if any) applies to the result.
-        Gradients go to the handles only (no parameter's `.grad` changes), so callbacks may call it while
-        training."""
+        the feed-forward encoder reads; the handle encoder's mirror filter (if any) applies to the result."""
         cfg = self.net_cfg
-        steps, lr = int(cfg.encode_fit_steps), float(cfg.encode_fit_lr)
         samples = uniform.detach().float()
         if cfg.encode_fit_points < samples.shape[1]:
             near = samples[..., 3].abs().topk(int(cfg.encode_fit_points), dim=1, largest=False).indices
             samples = torch.gather(samples, 1, near.unsqueeze(-1).expand(-1, -1, 4))
-        xyz, target, s = samples[..., :3], samples[..., 3], style.detach().float()
+        fitted, _ = self.fit_latent(samples, handles, style, int(cfg.encode_fit_steps), float(cfg.encode_fit_lr),
+                                    fit_style=False)
+        return self.handle_encoder.mirror_filter(fitted).to(handles.dtype)
+
+    def fit_latent(self, samples: torch.Tensor, handles: torch.Tensor, style: torch.Tensor, steps: int, lr: float,
+                   fit_style: bool = True) -> tuple[torch.Tensor, torch.Tensor]:
+        """Fit a latent to SDF samples through the decoder (DeepSDF's inference, beyond the paper's encoder):
+        Adam moves handles `(B, k, 3)` and, with fit_style, style `(B, S)` for `steps` steps (learning
+        rate `lr`, decaying linearly to 0) to minimise the weighted L1 of L_rec between the decoded latent
+        and samples `(B, N, 4)`. Returns the fitted (handles, style), float32, detached.
+
+        Gradients go to the latent only (no parameter's `.grad` changes), so callbacks may call it while
+        training."""
+        xyz, target = samples[..., :3].detach().float(), samples[..., 3].detach().float()
+        h = handles.detach().float().clone().requires_grad_()
+        s = style.detach().float().clone().requires_grad_(fit_style)
+        codes = [h, s] if fit_style else [h]
         with torch.enable_grad():
-            h = handles.detach().float().clone().requires_grad_()
-            opt = torch.optim.Adam([h], lr=lr)
-            for i in range(steps):
+            opt = torch.optim.Adam(codes, lr=lr)
+            for i in range(int(steps)):
                 opt.param_groups[0]["lr"] = lr * (1.0 - i / steps)
                 loss = weighted_l1(self.decode(h, s, xyz), target).sum()
-                (h.grad,) = torch.autograd.grad(loss, [h])
+                grads = torch.autograd.grad(loss, codes)
+                for code, grad in zip(codes, grads):
+                    code.grad = grad
                 opt.step()
-        return self.handle_encoder.mirror_filter(h.detach()).to(handles.dtype)
+        return h.detach(), s.detach()
 
     def latent(self, handles: torch.Tensor, style: torch.Tensor) -> torch.Tensor:
         """handles `(B, k, 3)`, style `(B, S)` -> decoder latent `(B, 3k + S)` (handles flattened first)."""

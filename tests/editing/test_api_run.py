@@ -203,3 +203,39 @@ def test_from_run_reads_a_shared_stage_with_the_same_config_hash(tiny_run, tmp_p
     assert shared_stage_dir(shared, "prepare", "k-shared", "collection.json") == shared / "prepare"
     assert stage_file(run, "prepare", "collection.json") == shared / "prepare" / "collection.json"
     assert len(ShapeEditor.from_run(run).collection.shape_ids) == 6
+
+
+def test_refine_fits_the_latent_to_the_shapes_samples(tiny_editor) -> None:
+    from lightning_modules.losses import weighted_l1
+
+    sid = tiny_editor.collection.shape_ids[1]
+    start = tiny_editor.encode(sid)
+    samples = tiny_editor.inputs.fit_samples(sid, 512, seed=0)
+    assert samples.shape == (1024, 4)
+
+    def error(latent: Latent) -> float:
+        pred = torch.from_numpy(tiny_editor.decode_sdf(latent, samples[:, :3]))
+        return float(weighted_l1(pred[None], torch.from_numpy(samples[None, :, 3])))
+
+    # The tiny run's decoder (5 training steps) responds little to its latent: a small but real decrease.
+    refined = tiny_editor.refine(sid, steps=60, lr=0.05, points=512)
+    assert error(refined) < 0.97 * error(start)
+    assert torch.equal(tiny_editor.refine(sid, steps=0).style, start.style)
+    assert all(p.grad is None for p in tiny_editor.module.parameters())
+    with pytest.raises(ValueError, match="a Latent has none"):
+        tiny_editor.refine(start)
+    with pytest.raises(ValueError, match="lr"):
+        tiny_editor.refine(sid, lr=0.0)
+
+
+def test_fit_samples_of_a_mesh_file_carry_its_exact_signed_distance(tiny_editor, tmp_path) -> None:
+    path = tmp_path / "box.obj"
+    trimesh.creation.box(extents=(1.0, 0.6, 0.3)).export(path)
+    samples = tiny_editor.inputs.fit_samples(str(path), 400, seed=1)
+    assert samples.shape == (800, 4) and samples.dtype == np.float32
+    lo, hi = tiny_editor.inputs.load_mesh(str(path)).bounds  # the box as normalised: largest side 2
+    centre, half = (lo + hi) / 2, (hi - lo) / 2
+    q = np.abs(samples[:, :3] - centre) - half
+    box_sdf = np.linalg.norm(np.maximum(q, 0), axis=1) + np.minimum(q.max(axis=1), 0)
+    assert np.allclose(samples[:, 3], box_sdf, atol=1e-4)
+    assert np.median(np.abs(samples[:400, 3])) < 0.05 < np.median(np.abs(samples[400:, 3]))  # near, then uniform

@@ -51,8 +51,14 @@ class _TruthOrEmptyEditor:
     def encode(self, shape_id):
         return shape_id
 
+    def refine(self, shape_id, steps: int, lr: float, points: int, latent=None):
+        """A refined latent: the exact surface, empty or not before."""
+        return ("refined", shape_id)
+
     def decode_mesh(self, shape_id, resolution: int = 64, level: float = 0.0):
-        if shape_id in self.empty:
+        if isinstance(shape_id, tuple):
+            shape_id = shape_id[1]
+        elif shape_id in self.empty:
             return trimesh.Trimesh(np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64))
         from geometry.marching_cubes import extract_mesh
 
@@ -62,7 +68,7 @@ class _TruthOrEmptyEditor:
         return mesh
 
     def sdf_function(self, shape_id):
-        return self.geometry(shape_id).signed_distance
+        return self.geometry(shape_id[1] if isinstance(shape_id, tuple) else shape_id).signed_distance
 
 
 def test_reconstruction_reports_hausdorff_and_an_empty_mesh_as_results(tmp_path_factory):
@@ -91,7 +97,15 @@ def test_reconstruction_reports_hausdorff_and_an_empty_mesh_as_results(tmp_path_
     assert metrics["recon_hausdorff_x100"] == good["hausdorff"] and metrics["recon_chamfer_x100"] == good["recon"]
     text = format_summary(metrics, Path("run"))
     assert f"Hausdorff {good['hausdorff']:.3f}" in text and f"Chamfer {good['recon']:.3f}" in text
-    assert "1 empty reconstruction(s)" in text
+    assert "1 empty reconstruction(s)" in text and "refined latents" not in text
+    # Refined latents are scored beside the encoder's: here they decode every shape, the empty one too.
+    cfg.evaluation.refine_steps = 3
+    refined = reconstruction_metrics(_TruthOrEmptyEditor(geometry, {ids[1]}), collection, cfg, ids[:2], ids[2:])
+    rows = refined["per_shape"]
+    assert rows[1]["empty"] and not rows[1]["empty_refined"] and refined["recon_refined_empty_meshes"] == 0
+    assert refined["recon_refined_chamfer_x100"] == pytest.approx((rows[0]["recon_refined"] + rows[1]["recon_refined"]) / 2)
+    assert rows[1]["recon_refined"] < rows[1]["floor"] + 0.5 and refined["recon_empty_meshes"] == 1
+    assert "refined latents (3 fit steps" in format_summary(refined, Path("run"))
     # A reconstruction 0.2 off to the side: Chamfer normalises each cloud on its own and does not see
     # it; the Hausdorff distance, measured in the truth's frame, does (0.2 / radius, radius ~1.1).
     shifted = reconstruction_metrics(_TruthOrEmptyEditor(geometry, set(), shift=0.2), collection, cfg, ids[:1], ids[2:])
