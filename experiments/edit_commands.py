@@ -157,7 +157,7 @@ def cmd_edit(args: argparse.Namespace) -> int:
     moves = parse_moves(args.move)
     editor = _load_editor(args)
     shape = resolve_shape(editor, args.shape)
-    before = editor.encode(shape)
+    before = editor.refine(shape, steps=args.refine) if args.refine else editor.encode(shape)
     result = editor.edit(before, moves, step=args.step, max_rounds=args.rounds, min_progress=args.min_progress)
     mesh_before = _mesh_or_error(editor, before, args, "shape before the edit")
     mesh_after = _mesh_or_error(editor, result.latent, args, "edited shape")
@@ -167,6 +167,7 @@ def cmd_edit(args: argparse.Namespace) -> int:
         "step": args.step,
         "max_rounds": args.rounds,
         "min_progress": args.min_progress,
+        "refine_steps": args.refine or 0,
         "rounds": result.rounds,
         "stopped_because": result.stopped_because,
         "handles_before": before.handles.tolist(),
@@ -307,6 +308,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("--rounds", type=_positive_int("--rounds"), default=10, help="max projection rounds")
     p.add_argument("--min-progress", type=_finite_float("--min-progress"), default=0.03, dest="min_progress",
                    help="stop when a round brings the handle less than this closer")
+    p.add_argument("--refine", type=_positive_int("--refine"), default=None, metavar="STEPS",
+                   help="start from the encoding fitted to the shape's SDF samples for STEPS steps (ShapeEditor.refine)")
     p.set_defaults(func=_guarded(cmd_edit), command="edit")
 
     p = subparsers.add_parser("transfer", help="combine one shape's handles with another's style")

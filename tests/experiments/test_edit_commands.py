@@ -90,7 +90,13 @@ def test_edit_writes_mesh_before_and_trajectory(run, level, tmp_path, capsys) ->
     record = json.loads((tmp_path / "edited_trajectory.json").read_text())
     assert 1 <= record["rounds"] <= 3 and len(record["trajectory"]) == record["rounds"] + 1
     assert set(record["trajectory"][0]["distance_to_target"]) == {"1", "3"}
-    assert record["moves"] == {"3": [0.1, 0.0, 0.05], "1": [-0.2, 0.1, 0.0]}
+    assert record["moves"] == {"3": [0.1, 0.0, 0.05], "1": [-0.2, 0.1, 0.0]} and record["refine_steps"] == 0
+    # --refine: the edit starts from the latent fitted to the shape's samples.
+    rc = cli(["edit", str(run), "--shape", "0", "--move", "3:0.1,0.0,0.05", "--out", str(out), "--resolution", "20",
+              "--level", level, "--rounds", "1", "--refine", "5"])
+    assert rc == 0, capsys.readouterr().err
+    refined = json.loads((tmp_path / "edited_trajectory.json").read_text())
+    assert refined["refine_steps"] == 5 and refined["handles_before"] != record["handles_before"]
 
 
 def test_transfer_writes_mixed_and_swapped(run, level, tmp_path) -> None:
