@@ -174,19 +174,21 @@ class ShapeInputs:
         (near ones alone leave the far field free to grow spurious surface). A collection shape gives
         its prepared samples (drawn seeded), a mesh file fresh ones (its normalised mesh's exact SDF),
         SDF samples `(N, 4)` are used as given. Raises ValueError for a Latent, which has no samples."""
-        kind, value = self.resolve(shape)
-        if kind == "latent":
+        if isinstance(shape, Latent):
             raise ValueError("fitting a latent needs the shape's SDF samples: a Latent has none (pass the shape)")
-        rng = np.random.default_rng(seed)
+        if isinstance(shape, (np.ndarray, torch.Tensor)):
+            self.resolve(shape)  # checks the array's shape and values
+            return np.asarray(torch.as_tensor(shape).detach().float().cpu().numpy(), dtype=np.float32)
         if is_index(shape) or self.is_collection_id(shape):
+            rng = np.random.default_rng(seed)
             data = self.collection.load(self.collection_id(shape))  # type: ignore[arg-type]
             near = rng.choice(len(data["near_sdf"]), min(n, len(data["near_sdf"])), replace=False)
             far = rng.choice(len(data["uniform_sdf"]), min(n, len(data["uniform_sdf"])), replace=False)
             xyz = np.concatenate([data["near_points"][near], self.collection.uniform_positions[far]])
             sdf = np.concatenate([data["near_sdf"][near], data["uniform_sdf"][far]])
-        elif kind == "cloud" or isinstance(shape, (np.ndarray, torch.Tensor)):
-            return np.asarray(torch.as_tensor(shape).detach().float().cpu().numpy(), dtype=np.float32)
         else:
+            if not isinstance(shape, (str, Path)) or not Path(shape).exists():
+                self.resolve(shape)  # raises the error that names what the shape is not
             mesh = self.load_mesh(shape)  # type: ignore[arg-type]
             surface, _, _ = sample_mesh_surface(mesh, max(n, 1024), seed)
             xyz = np.concatenate([near_surface_positions(surface, n, seed), uniform_positions(n, seed=seed)])

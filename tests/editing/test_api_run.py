@@ -226,6 +226,10 @@ def test_refine_fits_the_latent_to_the_shapes_samples(tiny_editor) -> None:
         tiny_editor.refine(start)
     with pytest.raises(ValueError, match="lr"):
         tiny_editor.refine(sid, lr=0.0)
+    with pytest.raises(ValueError, match="neither a collection shape id"):
+        tiny_editor.inputs.fit_samples("no-such-id", 64)
+    with pytest.raises(ValueError, match=r"\(N, 4\)"):
+        tiny_editor.inputs.fit_samples(np.zeros((5, 3), dtype=np.float32), 64)
 
 
 def test_fit_samples_of_a_mesh_file_carry_its_exact_signed_distance(tiny_editor, tmp_path) -> None:
