@@ -197,6 +197,7 @@ def main() -> None:
     fp32_rate, _ = measured_matmul_gflops(torch.float32)
     print(f"measured 4096^3 matmul: bf16 {bf16_rate:.0f} GFLOP/s, fp32 {fp32_rate:.0f} GFLOP/s")
     table = ResultTable("autoencoder training throughput")
+    plain_runs: dict[tuple[str, bool], dict] = {}  # (preset, bf16) -> the plain path's figures
     for preset in args.presets.split(","):
         steps = args.steps if preset != "paper" else args.paper_steps
         flop = counted_gflop(preset, args.batch, args.uniform, args.near)
@@ -204,6 +205,7 @@ def main() -> None:
             mode = "bf16-autocast" if bf16 else "fp32"
             rate = bf16_rate if bf16 else fp32_rate
             runs = {name: bench(preset, batch, bf16, steps, warmup=1, fused=name == "fused") for name in ("plain", "fused")}
+            plain_runs[(preset, bf16)] = runs["plain"]
             for name, r in runs.items():
                 rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
                 print(f"  {preset:5s} {mode:13s} {name:5s}: {r['wall']:.3f} s/step (best {r['wall_best']:.3f}, CPU {r['cpu']:.3f} "
@@ -219,7 +221,7 @@ def main() -> None:
     if args.compile:
         for bf16 in (False, True):
             mode = "bf16-autocast" if bf16 else "fp32"
-            plain = bench("cpu", batch, bf16, args.steps, warmup=1, fused=False)
+            plain = plain_runs.get(("cpu", bf16)) or bench("cpu", batch, bf16, args.steps, warmup=1, fused=False)
             compiled = bench("cpu", batch, bf16, args.steps, warmup=1, fused=False, compiled=True)
             print(f"  cpu   {mode:13s} torch.compile: first step (compiling) {compiled['first']:.1f} s, then "
                   f"{1 / compiled['wall']:.2f} steps/s against {1 / plain['wall']:.2f} plain; losses finite: {compiled['finite']}",

@@ -19,9 +19,10 @@ import torch
 
 from datamodules.mesh_folder import load_normalized_mesh
 from datamodules.procedural import family_ground_z
+from datamodules.sources import ShapeGeometry, compute_samples
 from editing.codec import Latent
 from geometry.mesh_sdf import mesh_signed_distance
-from geometry.sampling import near_surface_positions, sample_mesh_surface, uniform_positions
+from geometry.sampling import sample_mesh_surface, uniform_positions
 
 #: File suffixes treated as mesh paths even when the file is missing (to name the missing file).
 MESH_SUFFIXES = (".obj", ".ply", ".off", ".stl", ".glb", ".gltf")
@@ -171,29 +172,33 @@ class ShapeInputs:
 
     def fit_samples(self, shape: ShapeLike, n: int, seed: int = 0) -> np.ndarray:
         """SDF samples `(M, 4)` to fit a latent to: n near-surface samples beside n uniform ones in the box
-        (near ones alone leave the far field free to grow spurious surface). A collection shape gives
-        its prepared samples (drawn seeded), a mesh file fresh ones (its normalised mesh's exact SDF),
-        SDF samples `(N, 4)` are used as given. Raises ValueError for a Latent, which has no samples."""
+        (near ones alone leave the far field free to grow spurious surface), drawn seeded. A collection
+        shape gives its prepared samples, a mesh file fresh ones made as `shape-edit prepare` makes them
+        (its normalised mesh's exact SDF), SDF samples `(N, 4)` are used as given. Raises ValueError for
+        a Latent, which has no samples."""
         if isinstance(shape, Latent):
             raise ValueError("fitting a latent needs the shape's SDF samples: a Latent has none (pass the shape)")
         if isinstance(shape, (np.ndarray, torch.Tensor)):
             self.resolve(shape)  # checks the array's shape and values
             return np.asarray(torch.as_tensor(shape).detach().float().cpu().numpy(), dtype=np.float32)
         if is_index(shape) or self.is_collection_id(shape):
-            rng = np.random.default_rng(seed)
             data = self.collection.load(self.collection_id(shape))  # type: ignore[arg-type]
-            near = rng.choice(len(data["near_sdf"]), min(n, len(data["near_sdf"])), replace=False)
-            far = rng.choice(len(data["uniform_sdf"]), min(n, len(data["uniform_sdf"])), replace=False)
-            xyz = np.concatenate([data["near_points"][near], self.collection.uniform_positions[far]])
-            sdf = np.concatenate([data["near_sdf"][near], data["uniform_sdf"][far]])
+            positions = self.collection.uniform_positions
         else:
             if not isinstance(shape, (str, Path)) or not Path(shape).exists():
                 self.resolve(shape)  # raises the error that names what the shape is not
             mesh = self.load_mesh(shape)  # type: ignore[arg-type]
-            surface, _, _ = sample_mesh_surface(mesh, max(n, 1024), seed)
-            xyz = np.concatenate([near_surface_positions(surface, n, seed), uniform_positions(n, seed=seed)])
-            sdf = mesh_signed_distance(np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces), xyz)
-        return np.concatenate([xyz, np.asarray(sdf)[:, None]], axis=1).astype(np.float32)
+            vertices, faces = np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces)
+            geometry = ShapeGeometry(lambda p: mesh_signed_distance(vertices, faces, p),
+                                     lambda m, s: (*sample_mesh_surface(mesh, m, s)[:2], None))
+            positions = uniform_positions(n, seed=seed)
+            data = compute_samples(geometry, positions, n_near=n, n_surface=1, seed=seed)
+        rng = np.random.default_rng(seed)
+        near = rng.choice(len(data["near_sdf"]), min(n, len(data["near_sdf"])), replace=False)
+        far = rng.choice(len(positions), min(n, len(positions)), replace=False)
+        xyz = np.concatenate([data["near_points"][near], positions[far]])
+        sdf = np.concatenate([data["near_sdf"][near], data["uniform_sdf"][far]])
+        return np.concatenate([xyz, sdf[:, None]], axis=1).astype(np.float32)
 
     def default_points(self, shape: ShapeLike, seed: int = 0) -> np.ndarray:
         """Surface points (M, 3) to segment: the collection's surface points of a collection shape, or
