@@ -1,6 +1,10 @@
 """Training throughput of the autoencoder stage (StyleAutoencoderModule), cpu and paper presets, fp32 and bf16:
-the plain decoder path (the reference) and the fused one side by side, the counted FLOP rate against the
-same run's measured bf16 matmul rate, and (--profile) the time of each part of a cpu-preset bf16 step.
+three code paths of the same computation side by side, the counted FLOP rate against the same run's
+measured bf16 matmul rate, and (--profile) the time of each part of a cpu-preset bf16 step.
+
+Paths: `reference` (the plain decoder path, autograd's amax in every PointNet pool), `default` (what
+training runs: the plain decoder path, `max_over_points` in the pools) and `fused` (the fused decoder
+path as well; off in training, see `SDFDecoder.fused_training`).
 
     python bench/bench_training.py [--batch 16] [--uniform 2048] [--near 2048] [--steps 8] [--paper-steps 1] [--quick]
                                    [--profile] [--compile]
@@ -37,6 +41,7 @@ from datamodules.procedural import make_shape
 from geometry.sampling import near_surface_positions, uniform_positions
 from experiments.cli import tune_allocator
 from lightning_modules.components.decoder import SDFDecoder
+from lightning_modules.components.pointnet import PointNetEmbedding
 from lightning_modules.config import PRESETS, network_config
 from lightning_modules.style_autoencoder_module import StyleAutoencoderModule
 
@@ -77,12 +82,16 @@ def counted_gflop(preset: str, batch: int, n_uniform: int, n_near: int) -> float
     return 2.0 * macs / 1e9
 
 
-def bench(preset: str, batch: dict, bf16: bool, steps: int, warmup: int, fused: bool = True,
+PATHS = ("reference", "default", "fused")
+
+
+def bench(preset: str, batch: dict, bf16: bool, steps: int, warmup: int, path: str = "default",
           compiled: bool = False) -> dict:
-    """compiled: `torch.compile` (inductor, static shapes) of the whole `compute_losses`; the first
-    (warm-up) step then includes the compile time, reported as `first`."""
-    default_path = SDFDecoder.fused_training
-    SDFDecoder.fused_training = fused
+    """path: one of PATHS (module docstring). compiled: `torch.compile` (inductor, static shapes) of the
+    whole `compute_losses`; the first (warm-up) step then includes the compile time, reported as `first`."""
+    default_path, default_pool = SDFDecoder.fused_training, PointNetEmbedding.fused_max_backward
+    SDFDecoder.fused_training = path == "fused"
+    PointNetEmbedding.fused_max_backward = path != "reference"
     torch.manual_seed(0)
     cfg = PRESETS[preset]
     module = StyleAutoencoderModule(network=cfg["network"], losses=cfg["losses"], optim=cfg["autoencoder"]["optim"])
@@ -103,7 +112,7 @@ def bench(preset: str, batch: dict, bf16: bool, steps: int, warmup: int, fused: 
         elif i == 0:
             first = time.perf_counter() - w0
         losses.append(float(total.detach()))
-    SDFDecoder.fused_training = default_path
+    SDFDecoder.fused_training, PointNetEmbedding.fused_max_backward = default_path, default_pool
     return {"wall": median(walls), "wall_best": min(walls), "cpu": median(cpus), "loss_first": losses[0], "first": first,
             "finite": bool(np.isfinite(losses).all()),
             "loss_last": losses[-1], "ind_points": cfg["losses"].get("ind_points")}
@@ -184,7 +193,7 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="batch 4, 1024 + 1024 points, 3 / 1 steps")
     parser.add_argument("--profile", action="store_true", help="also time each part of a cpu-preset bf16 step")
     parser.add_argument("--compile", action="store_true",
-                        help="also the cpu preset's plain path under torch.compile (fp32 and bf16; compile time counted)")
+                        help="also the cpu preset's default path under torch.compile (fp32 and bf16; compile time counted)")
     args = parser.parse_args()
     if args.quick:
         args.batch, args.uniform, args.near, args.steps, args.paper_steps = 4, 1024, 1024, 3, 1
@@ -197,36 +206,40 @@ def main() -> None:
     fp32_rate, _ = measured_matmul_gflops(torch.float32)
     print(f"measured 4096^3 matmul: bf16 {bf16_rate:.0f} GFLOP/s, fp32 {fp32_rate:.0f} GFLOP/s")
     table = ResultTable("autoencoder training throughput")
-    plain_runs: dict[tuple[str, bool], dict] = {}  # (preset, bf16) -> the plain path's figures
+    plain_runs: dict[tuple[str, bool], dict] = {}  # (preset, bf16) -> the default path's figures
     for preset in args.presets.split(","):
         steps = args.steps if preset != "paper" else args.paper_steps
         flop = counted_gflop(preset, args.batch, args.uniform, args.near)
         for bf16 in (False, True):
             mode = "bf16-autocast" if bf16 else "fp32"
             rate = bf16_rate if bf16 else fp32_rate
-            runs = {name: bench(preset, batch, bf16, steps, warmup=1, fused=name == "fused") for name in ("plain", "fused")}
-            plain_runs[(preset, bf16)] = runs["plain"]
+            runs = {name: bench(preset, batch, bf16, steps, warmup=1, path=name) for name in PATHS}
+            plain_runs[(preset, bf16)] = runs["default"]
             for name, r in runs.items():
                 rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
-                print(f"  {preset:5s} {mode:13s} {name:5s}: {r['wall']:.3f} s/step (best {r['wall_best']:.3f}, CPU {r['cpu']:.3f} "
+                print(f"  {preset:5s} {mode:13s} {name:9s}: {r['wall']:.3f} s/step (best {r['wall_best']:.3f}, CPU {r['cpu']:.3f} "
                       f"s/step over {steps} steps), {1 / r['wall']:.2f} steps/s, {points / r['wall']:,.0f} points/s, "
                       f"{flop / r['wall']:.0f} counted GFLOP/s = {flop / r['wall'] / rate:.0%} of the {mode[:4]} matmul rate, "
                       f"loss {r['loss_first']:.3f} -> {r['loss_last']:.3f}, L_ind points/pair {r['ind_points'] or args.uniform}, "
                       f"peak RSS {rss:.1f} GiB", flush=True)
-            plain, fused = runs["plain"]["wall"], runs["fused"]["wall"]
-            table.add(f"{preset} {mode} steps/s plain -> fused", f"{1 / plain:.2f} -> {1 / fused:.2f} ({plain / fused:.2f}x)",
-                      "2x" if bf16 and preset == "cpu" else "", plain / fused >= 2 if bf16 and preset == "cpu" else None)
-            table.add(f"{preset} {mode} counted FLOP rate / matmul rate (fused)", f"{flop / fused / rate:.0%} ({flop:.1f} GFLOP/step)",
-                      ">= 50%" if bf16 and preset == "cpu" else "", flop / fused / rate >= 0.5 if bf16 and preset == "cpu" else None)
+            ref = runs["reference"]["wall"]
+            best = min(runs["default"]["wall"], runs["fused"]["wall"])
+            goal = bf16 and preset == "cpu"
+            for name in ("default", "fused"):
+                fast = runs[name]["wall"]
+                table.add(f"{preset} {mode} steps/s reference -> {name}", f"{1 / ref:.2f} -> {1 / fast:.2f} ({ref / fast:.2f}x)",
+                          "2x" if goal else "", ref / fast >= 2 if goal else None)
+            table.add(f"{preset} {mode} counted FLOP rate / matmul rate (faster path)", f"{flop / best / rate:.0%} ({flop:.1f} GFLOP/step)",
+                      ">= 50%" if goal else "", flop / best / rate >= 0.5 if goal else None)
     if args.compile:
         for bf16 in (False, True):
             mode = "bf16-autocast" if bf16 else "fp32"
-            plain = plain_runs.get(("cpu", bf16)) or bench("cpu", batch, bf16, args.steps, warmup=1, fused=False)
-            compiled = bench("cpu", batch, bf16, args.steps, warmup=1, fused=False, compiled=True)
+            plain = plain_runs.get(("cpu", bf16)) or bench("cpu", batch, bf16, args.steps, warmup=1)
+            compiled = bench("cpu", batch, bf16, args.steps, warmup=1, compiled=True)
             print(f"  cpu   {mode:13s} torch.compile: first step (compiling) {compiled['first']:.1f} s, then "
-                  f"{1 / compiled['wall']:.2f} steps/s against {1 / plain['wall']:.2f} plain; losses finite: {compiled['finite']}",
+                  f"{1 / compiled['wall']:.2f} steps/s against {1 / plain['wall']:.2f} default; losses finite: {compiled['finite']}",
                   flush=True)
-            table.add(f"cpu {mode} steps/s plain -> torch.compile", f"{1 / plain['wall']:.2f} -> {1 / compiled['wall']:.2f} "
+            table.add(f"cpu {mode} steps/s default -> torch.compile", f"{1 / plain['wall']:.2f} -> {1 / compiled['wall']:.2f} "
                       f"({plain['wall'] / compiled['wall']:.2f}x; compile {compiled['first']:.0f} s"
                       f"{'' if compiled['finite'] else '; NaN losses'})")
     if args.profile:

@@ -247,6 +247,17 @@ def latent_metrics(editor, cfg: DictConfig, ids: list[str], seed: int = 0) -> di
     return out
 
 
+def style_spread_metrics(styles: np.ndarray) -> dict:
+    """How much the encoded styles `(M, S)` of M shapes differ: `style_spread`, the standard deviation over
+    the shapes of each entry, averaged over the entries, and `style_norm`, the mean ||s||. A spread near 0
+    is a collapsed style encoder: every shape gets the same style, and the decoder can only return the
+    collection's average wherever the handles do not say what is there."""
+    styles = np.asarray(styles, dtype=np.float64)
+    if styles.ndim != 2 or len(styles) < 2:
+        raise ValueError(f"style_spread_metrics: need styles (M >= 2, S), got {styles.shape}")
+    return {"style_spread": float(styles.std(axis=0).mean()), "style_norm": float(np.linalg.norm(styles, axis=1).mean())}
+
+
 def handle_metrics(editor, cfg: DictConfig, run_dir: Path, collection, ids: list[str]) -> dict:
     """Do the handles follow the geometry (experiments/protocols/handle_geometry.py): the canonical handles
     of every shape and the encoded handles of the held-out shapes against the shapes' half extents, and
@@ -260,8 +271,10 @@ def handle_metrics(editor, cfg: DictConfig, run_dir: Path, collection, ids: list
         surfaces = [collection.load(i)["surface_points"] for i in shape_ids]
         out.update(extent_metrics("canonical_extent", canonical, surfaces))
     if len(ids) >= 3:
-        encoded = np.stack([lat.handles.numpy() for lat in editor.encode_many(ids)])
+        latents = editor.encode_many(ids)
+        encoded = np.stack([lat.handles.numpy() for lat in latents])
         out.update(extent_metrics("encoded_extent", encoded, [collection.load(i)["surface_points"] for i in ids]))
+        out.update(style_spread_metrics(np.stack([lat.style.numpy() for lat in latents])))
     n = int(ev.encoder_response_shapes)
     if n > 0:
         geometry = geometry_loader(cfg)
@@ -622,6 +635,9 @@ def format_summary(metrics: dict, run_dir: Path) -> str:
                      f"{f('canonical_extent_x_slope')}, encoded corr {f('encoded_extent_x_correlation')} slope "
                      f"{f('encoded_extent_x_slope')} | encoder response: translation {f('encoder_translation_response')}, "
                      f"stretch {f('encoder_stretch_response')}, per-handle warps read {f('encoder_warp_read')}")
+    if "style_spread" in metrics:
+        lines.append(f"style of the held-out shapes: spread {f('style_spread', '{:.4f}')} (std over shapes, mean over "
+                     f"entries; near 0: every shape gets the same style), mean norm {f('style_norm', '{:.4f}')}")
     if "recon_refined_chamfer_x100" in metrics:
         lines.append(f"refined latents ({metrics.get('refine_steps')} fit steps, {f('refine_seconds_per_shape', '{:.1f}')} s "
                      f"per shape): Chamfer {f('recon_refined_chamfer_x100')} (median {f('recon_refined_chamfer_x100_median')}), "

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import torch
 
-__all__ = ["blend_weights", "handle_warp"]
+__all__ = ["anchor_grid", "blend_weights", "grid_gaussians", "handle_warp"]
 
 
 def blend_weights(points: torch.Tensor, handles: torch.Tensor, sigma: float | torch.Tensor) -> torch.Tensor:
@@ -29,3 +29,25 @@ def handle_warp(points: torch.Tensor, handles: torch.Tensor, offsets: torch.Tens
         raise ValueError(f"handle_warp: expected points (B, N, 3), handles and offsets (B, k, 3), got "
                          f"{tuple(points.shape)}, {tuple(handles.shape)}, {tuple(offsets.shape)}")
     return points + blend_weights(points, handles, sigma) @ offsets
+
+
+def anchor_grid(n: int) -> torch.Tensor:
+    """The centres of an n x n x n grid of cells over [-1, 1]^3 -> `(n^3, 3)`, x slowest, z fastest."""
+    if n < 1:
+        raise ValueError(f"anchor_grid: need n >= 1, got {n}")
+    axis = (torch.arange(n, dtype=torch.float32) * 2 + 1) / n - 1
+    return torch.cartesian_prod(axis, axis, axis)
+
+
+def grid_gaussians(points: torch.Tensor, n: int, sigma: float, normalize: bool = True) -> torch.Tensor:
+    """points `(..., 3)` -> exp(-|x - a|^2 / (2 sigma^2)) for every anchor a of `anchor_grid(n)`, `(..., n^3)`,
+    in float32 (normalize: divided by their sum over the anchors, i.e. `blend_weights` over the grid).
+
+    The Gaussian of a grid factors per axis, so this costs three `(..., n)` Gaussians and their outer
+    product instead of a `(..., n^3, 3)` difference array."""
+    axis = anchor_grid(n)[:n, 2].to(points.device)  # the n cell centres of one axis
+    per_axis = torch.exp(-(points.float().unsqueeze(-1) - axis).square() / (2 * sigma * sigma))  # (..., 3, n)
+    if normalize:
+        per_axis = per_axis / per_axis.sum(-1, keepdim=True)
+    gx, gy, gz = per_axis.unbind(-2)
+    return (gx[..., :, None, None] * gy[..., None, :, None] * gz[..., None, None, :]).flatten(-3)

@@ -82,6 +82,15 @@ class NetworkConfig:
             through the warp; beyond the paper). True: the MLP reads them too (the paper's decoder input).
         decoder_fourier_bands: octaves F of sin/cos features of the query point the decoder MLP reads
             beside it (beyond the paper; 0: the point alone, the paper).
+        style_local_grid: n > 0 makes the style's last n^3 * style_local_dim entries local codes, one per
+            cell of an n^3 grid over [-1, 1]^3, pooled from the samples near its centre and read by the
+            decoder where they are (beyond the paper; 0: one global style vector, the paper).
+        style_local_dim: entries per local code.
+        style_local_sigma: width of the Gaussian that pools the samples into an anchor's code and blends the
+            codes at a query point.
+        style_pool_batch_norm: batch-normalise the style/residual encoder's pooled embedding (running
+            statistics at evaluation), so the style differs between shapes from the first step (beyond the
+            paper, whose Appendix A names no normalisation).
         encode_fit_steps: steps of fitting the re-encoded handles of an edit's projection to the samples
             through the decoder (`StyleAutoencoderModule.fit_handles`, beyond the paper; 0: the
             feed-forward encoder, the paper's projection).
@@ -118,6 +127,10 @@ class NetworkConfig:
     decoder_warp_sigma: float = field(default=0.3, metadata=_part("decoder"))
     decoder_handle_input: bool = field(default=True, metadata=_part("decoder", keyed_when_set=True))
     decoder_fourier_bands: int = field(default=0, metadata=_part("decoder", keyed_when_set=True))
+    style_local_grid: int = field(default=0, metadata=_part("decoder", keyed_when_set=True))
+    style_local_dim: int = field(default=8, metadata=_part("decoder", keyed_when_set=True))
+    style_local_sigma: float = field(default=0.25, metadata=_part("decoder", keyed_when_set=True))
+    style_pool_batch_norm: bool = field(default=False, metadata=_part("decoder", keyed_when_set=True))
     encode_fit_steps: int = field(default=0, metadata=_part("decoder", keyed_when_set=True))
     encode_fit_lr: float = field(default=0.01, metadata=_part("decoder", keyed_when_set=True))
     encode_fit_points: int = field(default=512, metadata=_part("decoder", keyed_when_set=True))

@@ -205,7 +205,7 @@ class StyleAutoencoderModule(SplitSteps, L.LightningModule):
                 # then affects both sides of L_ind alike.
                 with torch.no_grad():
                     target_h = self.handle_encoder(pts)
-                target_s = self.style_encoder(pts)[0]
+                target_s = self.style_encoder(pts, track_stats=False)[0]
         else:
             pts = uniform[:-1]
         xyz = pts[..., :3]
@@ -217,7 +217,7 @@ class StyleAutoencoderModule(SplitSteps, L.LightningModule):
         clouds = torch.cat([torch.cat([xyz, xyz], dim=0), sdf.unsqueeze(-1).to(xyz.dtype)], dim=-1)
         p = h_i.shape[0]
         h_re = self.handle_encoder(clouds[:p])
-        s_re = self.style_encoder(clouds[p:])[0]
+        s_re = self.style_encoder(clouds[p:], track_stats=False)[0]
         return independence_loss(h_re, target_h.detach(), s_re, target_s)
 
     def pairwise_weight(self) -> float:
@@ -275,6 +275,9 @@ class StyleAutoencoderModule(SplitSteps, L.LightningModule):
             terms["ind"] = self._independence(uniform, handles, style)
             total = total + ramp * cfg.lambda_ind * terms["ind"]
         terms["spen"] = vector_penalty(style)
+        # How much the style differs between the shapes of the batch (0: a collapsed style encoder, whose
+        # decoder can only return the collection's average wherever the handles do not say what is there).
+        terms["style_spread"] = style.detach().float().std(dim=0).mean() if b >= 2 else style.new_zeros(())
         if cfg.use_spen:
             total = total + cfg.lambda_spen * terms["spen"]
         if cfg.use_residual and residual.shape[-1] > 0:

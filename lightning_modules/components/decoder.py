@@ -8,7 +8,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from geometry.warp import handle_warp
+from geometry.warp import grid_gaussians, handle_warp
 
 
 @dataclass
@@ -16,12 +16,14 @@ class DecoderCache:
     """The latent's contribution to the first layer and to every skip layer, computed once per shape.
 
     first: `(B, width)` = W0[:, latent] @ latent + b0; skips: {layer index: `(B, width)`} likewise;
-    handles: `(B, k, 3)` for a decoder with the handle warp, else None.
+    handles: `(B, k, 3)` for a decoder with the handle warp, else None; local: the local codes
+    `(B, n^3, local_dim)` for a decoder with local codes, else None.
     """
 
     first: torch.Tensor
     skips: dict[int, torch.Tensor]
     handles: torch.Tensor | None = None
+    local: torch.Tensor | None = None
 
 
 class SDFDecoder(nn.Module):
@@ -50,6 +52,13 @@ class SDFDecoder(nn.Module):
     [x, sin(2^f pi x), cos(2^f pi x) for f < F] (3 + 6F numbers, `xyz_features`) instead of x alone:
     a small MLP on raw coordinates is biased toward smooth functions and rounds thin parts away.
 
+    With ``local_grid = n > 0`` (beyond the paper) the latent's last n^3 * local_dim entries are local
+    codes at the anchors of `geometry.warp.anchor_grid(n)` (`StyleResidualEncoderNet` pools them): the MLP
+    reads at every (warped) query point the codes blended by the softmax over the anchors of
+    -|x' - anchor|^2 / (2 local_sigma^2) (`geometry.warp.grid_gaussians`), as local_dim more per-point
+    inputs, instead of through the per-shape latent columns. In the reference frame, so the codes move
+    with the handles.
+
     Shapes: latent `(B, L)`, xyz `(B, N, 3)` -> sdf `(B, N)`.
     """
 
@@ -64,12 +73,20 @@ class SDFDecoder(nn.Module):
 
     def __init__(self, latent_dim: int, width: int, depth: int, skip_layers: list[int] | tuple[int, ...] = (4,),
                  negative_slope: float = 0.01, n_warp_handles: int = 0, warp_sigma: float = 0.3,
-                 handle_input: bool = True, fourier_bands: int = 0) -> None:
+                 handle_input: bool = True, fourier_bands: int = 0, local_grid: int = 0, local_dim: int = 8,
+                 local_sigma: float = 0.25) -> None:
         super().__init__()
         if fourier_bands < 0:
             raise ValueError(f"SDFDecoder: fourier_bands must be >= 0, got {fourier_bands}")
+        if local_grid < 0 or (local_grid and (local_dim <= 0 or local_sigma <= 0
+                                              or local_grid ** 3 * local_dim + 3 * n_warp_handles > latent_dim)):
+            raise ValueError(f"SDFDecoder: need local_grid >= 0 and, with local codes, local_dim > 0, local_sigma > 0 "
+                             f"and room for {local_grid}^3 x {local_dim} entries in latent_dim {latent_dim}")
         self.fourier_bands = int(fourier_bands)
-        self.xyz_dim = 3 + 6 * self.fourier_bands
+        self.local_dim = int(local_dim) if local_grid else 0
+        self.local_size = int(local_grid) ** 3 * self.local_dim
+        self.local_grid, self.local_sigma = int(local_grid), float(local_sigma)
+        self.xyz_dim = 3 + 6 * self.fourier_bands + self.local_dim
         if n_warp_handles < 0 or 3 * n_warp_handles > latent_dim or warp_sigma <= 0:
             raise ValueError(f"SDFDecoder: need 0 <= 3 * n_warp_handles <= latent_dim and warp_sigma > 0, got "
                              f"{n_warp_handles}, {latent_dim}, {warp_sigma}")
@@ -88,7 +105,9 @@ class SDFDecoder(nn.Module):
             if not 1 <= s < depth:
                 raise ValueError(f"SDFDecoder: skip layer {s} must lie in [1, depth={depth})")
         self.latent_dim, self.width, self.depth, self.skip_layers = int(latent_dim), int(width), int(depth), skips
-        in_dim = self.latent_dim + self.xyz_dim
+        # What the per-shape latent columns read: the latent without its local codes (those enter per point).
+        self.code_dim = self.latent_dim - self.local_size
+        in_dim = self.code_dim + self.xyz_dim
         self.layers = nn.ModuleList()
         for i in range(depth):
             n_in = in_dim if i == 0 else (width + in_dim if i in skips else width)
@@ -101,7 +120,8 @@ class SDFDecoder(nn.Module):
         """Build from a NetworkConfig: latent = 3 * n_handles + style_dim."""
         return cls(3 * cfg.n_handles + cfg.style_dim, cfg.decoder_width, cfg.decoder_depth, cfg.decoder_skip_layers,
                    cfg.negative_slope, cfg.n_handles if cfg.decoder_handle_warp else 0, cfg.decoder_warp_sigma,
-                   cfg.decoder_handle_input, cfg.decoder_fourier_bands)
+                   cfg.decoder_handle_input, cfg.decoder_fourier_bands, cfg.style_local_grid, cfg.style_local_dim,
+                   cfg.style_local_sigma)
 
     def warp(self, xyz: torch.Tensor, handles: torch.Tensor | None) -> torch.Tensor:
         """Query points `(B, N, 3)` in the reference handles' frame (identity without the handle warp)."""
@@ -110,9 +130,29 @@ class SDFDecoder(nn.Module):
         ref = self.reference_handles.to(handles.dtype).unsqueeze(0)
         return handle_warp(xyz, handles, ref - handles, self.log_warp_sigma.exp().to(xyz.dtype))
 
-    def mlp_input(self, xyz: torch.Tensor, handles: torch.Tensor | None) -> torch.Tensor:
-        """Query points `(B, N, 3)` -> what the MLP reads of them `(B, N, xyz_dim)`: warped, then featured."""
-        return self.xyz_features(self.warp(xyz, handles))
+    def mlp_input(self, xyz: torch.Tensor, handles: torch.Tensor | None, local: torch.Tensor | None = None) -> torch.Tensor:
+        """Query points `(B, N, 3)` -> what the MLP reads of them `(B, N, xyz_dim)`: warped, then featured,
+        then (with local codes `(B, n^3, local_dim)`) the codes blended at the warped point."""
+        warped = self.warp(xyz, handles)
+        feats = self.xyz_features(warped)
+        if local is None:
+            return feats
+        weights = grid_gaussians(warped, self.local_grid, self.local_sigma)  # (B, N, n^3), summing to 1
+        blended = weights.to(warped.dtype) @ local.to(warped.dtype)  # (B, N, local_dim)
+        return torch.cat([feats, blended.to(feats.dtype)], dim=-1)
+
+    def split_latent(self, latent: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor | None]:
+        """latent `(B, L)` -> (what the latent columns read `(B, code_dim)`, handles `(B, k, 3)` or None,
+        local codes `(B, n^3, local_dim)` or None)."""
+        if latent.dim() != 2 or latent.shape[1] != self.latent_dim:
+            raise ValueError(f"SDFDecoder: expected latent (B, {self.latent_dim}), got {tuple(latent.shape)}")
+        k3 = 3 * self.n_warp_handles
+        handles = latent[:, :k3].reshape(-1, self.n_warp_handles, 3) if self.n_warp_handles else None
+        code = latent[:, : self.code_dim]
+        if not self.handle_input:
+            code = torch.cat([torch.zeros_like(code[:, :k3]), code[:, k3:]], dim=1)
+        local = latent[:, self.code_dim:].reshape(latent.shape[0], -1, self.local_dim) if self.local_size else None
+        return code, handles, local
 
     def xyz_features(self, xyz: torch.Tensor) -> torch.Tensor:
         """Points `(..., 3)` -> what the MLP reads of them `(..., xyz_dim)` (the points themselves without
@@ -126,22 +166,17 @@ class SDFDecoder(nn.Module):
 
     def _latent_columns(self, i: int) -> slice:
         start = 0 if i == 0 else self.width
-        return slice(start, start + self.latent_dim)
+        return slice(start, start + self.code_dim)
 
     def latent_cache(self, latent: torch.Tensor) -> DecoderCache:
         """latent `(B, L)` -> DecoderCache with `(B, width)` contributions to layer 0 and the skip layers."""
-        if latent.dim() != 2 or latent.shape[1] != self.latent_dim:
-            raise ValueError(f"SDFDecoder: expected latent (B, {self.latent_dim}), got {tuple(latent.shape)}")
-
-        handles = latent[:, : 3 * self.n_warp_handles].reshape(-1, self.n_warp_handles, 3) if self.n_warp_handles else None
-        read = latent if self.handle_input else torch.cat([torch.zeros_like(latent[:, : 3 * self.n_warp_handles]),
-                                                            latent[:, 3 * self.n_warp_handles:]], dim=1)
+        read, handles, local = self.split_latent(latent)
 
         def part(i: int) -> torch.Tensor:
             layer = self.layers[i]
             return F.linear(read, layer.weight[:, self._latent_columns(i)], layer.bias)
 
-        return DecoderCache(first=part(0), skips={s: part(s) for s in self.skip_layers}, handles=handles)
+        return DecoderCache(first=part(0), skips={s: part(s) for s in self.skip_layers}, handles=handles, local=local)
 
     def forward_cached(self, cache: DecoderCache, xyz: torch.Tensor) -> torch.Tensor:
         """cache (from `latent_cache`, B shapes), xyz `(B, N, 3)` -> sdf `(B, N)`.
@@ -153,12 +188,12 @@ class SDFDecoder(nn.Module):
             raise ValueError(f"SDFDecoder: expected xyz ({cache.first.shape[0]}, N, 3), got {tuple(xyz.shape)}")
         if not torch.is_grad_enabled() and xyz.shape[0] > 0:
             return self._forward_inference(cache, xyz)
-        xyz = self.mlp_input(xyz, cache.handles)
+        xyz = self.mlp_input(xyz, cache.handles, cache.local)
         return self._forward_fused(cache, xyz) if self.fused_training else self._forward_plain(cache, xyz)
 
     def _forward_plain(self, cache: DecoderCache, xyz: torch.Tensor) -> torch.Tensor:
         """The reference autograd path: one `F.linear` per input block, separate adds, fresh activations."""
-        L = self.latent_dim
+        L = self.code_dim
         h = xyz
         for i, layer in enumerate(self.layers):
             w = layer.weight
@@ -177,7 +212,7 @@ class SDFDecoder(nn.Module):
         arrays. Layer 0 and the xyz columns of every skip layer are one batched GEMM whose `baddbmm` input
         rows are the per-shape caches; a skip layer accumulates its hidden-column GEMM onto its block, and
         activations run in place (neither GEMM keeps its output for the backward pass)."""
-        b, W, L = xyz.shape[0], self.width, self.latent_dim
+        b, W, L = xyz.shape[0], self.width, self.code_dim
         xyz_weight = torch.cat([self.layers[0].weight[:, L:]] + [self.layers[s].weight[:, W + L:] for s in self.skip_layers]).t()
         rows = torch.cat([cache.first] + [cache.skips[s] for s in self.skip_layers], dim=1).unsqueeze(1)
         terms = torch.baddbmm(rows, xyz, xyz_weight.to(rows.dtype).expand(b, -1, -1))  # (B, N, W (1 + skips))
@@ -204,14 +239,15 @@ class SDFDecoder(nn.Module):
         decoder 2.1-3.0x faster than the batched path on 2 cores (bench/bench_decoder.py, 65,536 points):
         the batched path's separate bias / cache adds and fresh activation tensors are memory-bound
         passes over `(N, width)` arrays."""
-        L, W = self.latent_dim, self.width
+        L, W = self.code_dim, self.width
         xyz_weight = torch.cat([self.layers[0].weight[:, L:]]
                                + [self.layers[s].weight[:, W + L:] for s in self.skip_layers]).t()
         sdf = []
         for b in range(xyz.shape[0]):
             rows = torch.cat([cache.first[b]] + [cache.skips[s][b] for s in self.skip_layers])
             handles = None if cache.handles is None else cache.handles[b:b + 1]
-            sdf.append(torch.cat([self._inference_chunk(rows, xyz_weight, self.mlp_input(part[None], handles)[0])
+            local = None if cache.local is None else cache.local[b:b + 1]
+            sdf.append(torch.cat([self._inference_chunk(rows, xyz_weight, self.mlp_input(part[None], handles, local)[0])
                                   for part in xyz[b].split(self.inference_chunk_points)]))
         return torch.stack(sdf)
 
@@ -239,11 +275,9 @@ class SDFDecoder(nn.Module):
     def forward_concat(self, latent: torch.Tensor, xyz: torch.Tensor) -> torch.Tensor:
         """Reference evaluation with the latent repeated per point and concatenated (DeepSDF's way);
         equal to `forward` up to float rounding. latent `(B, L)`, xyz `(B, N, 3)` -> `(B, N)`."""
-        handles = latent[:, : 3 * self.n_warp_handles].reshape(-1, self.n_warp_handles, 3) if self.n_warp_handles else None
-        xyz = self.mlp_input(xyz, handles)
-        if self.n_warp_handles and not self.handle_input:
-            latent = torch.cat([torch.zeros_like(latent[:, : 3 * self.n_warp_handles]), latent[:, 3 * self.n_warp_handles:]], dim=1)
-        inp = torch.cat([latent.unsqueeze(1).expand(-1, xyz.shape[1], -1), xyz], dim=-1)
+        code, handles, local = self.split_latent(latent)
+        xyz = self.mlp_input(xyz, handles, local)
+        inp = torch.cat([code.unsqueeze(1).expand(-1, xyz.shape[1], -1), xyz], dim=-1)
         h = inp
         for i, layer in enumerate(self.layers):
             if i in self.skip_layers:

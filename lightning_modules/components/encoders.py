@@ -4,6 +4,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from geometry.warp import grid_gaussians
+
 from lightning_modules.components.mlp import MLP
 from lightning_modules.components.pointnet import PointNetEmbedding
 
@@ -176,6 +178,17 @@ class StyleResidualEncoderNet(nn.Module):
 
     Input `(B, N, 4)`, output `(style (B, S), residual (B, R))`; with `residual_dim=0` there is no
     residual layer and the residual is an empty `(B, 0)` tensor.
+
+    With ``local_grid = n > 0`` (beyond the paper) the style's last n^3 * local_dim entries are local
+    codes, one per anchor of `geometry.warp.anchor_grid(n)`: the embedding's per-point features pooled
+    by a softmax over the points of -|x - anchor|^2 / (2 local_sigma^2) (`geometry.warp.grid_gaussians`;
+    a Gaussian-weighted mean of the samples near the anchor), then a small MLP with a learned per-anchor
+    bias. The decoder reads
+    them where they are (`SDFDecoder(local_grid=...)`), so a part is described by the codes around it
+    instead of by the one global vector alone.
+
+    With ``pool_batch_norm`` (beyond the paper) the pooled embedding is batch-normalised before the
+    heads (running statistics in eval mode).
     """
 
     def __init__(
@@ -186,13 +199,36 @@ class StyleResidualEncoderNet(nn.Module):
         residual_dim: int,
         shared_trunk: bool = True,
         negative_slope: float = 0.01,
+        local_grid: int = 0,
+        local_dim: int = 8,
+        local_sigma: float = 0.25,
+        pool_batch_norm: bool = False,
     ) -> None:
         super().__init__()
-        if style_dim <= 0 or residual_dim < 0:
-            raise ValueError(f"StyleResidualEncoderNet: need style_dim > 0, residual_dim >= 0, got {style_dim}, {residual_dim}")
+        local_size = int(local_grid) ** 3 * int(local_dim) if local_grid else 0
+        if style_dim <= 0 or residual_dim < 0 or local_grid < 0 or (local_grid and (local_dim <= 0 or local_sigma <= 0)):
+            raise ValueError(f"StyleResidualEncoderNet: need style_dim > 0, residual_dim >= 0, local_grid >= 0 (with "
+                             f"local_dim > 0, local_sigma > 0), got {style_dim}, {residual_dim}, {local_grid}, "
+                             f"{local_dim}, {local_sigma}")
+        if local_size >= style_dim:
+            raise ValueError(f"StyleResidualEncoderNet: style_dim {style_dim} must exceed the local codes' "
+                             f"{local_grid}^3 x {local_dim} = {local_size} entries (the rest is the global style)")
         self.style_dim, self.residual_dim, self.shared_trunk = int(style_dim), int(residual_dim), bool(shared_trunk)
+        self.local_size, self.local_dim, self.local_sigma = local_size, int(local_dim), float(local_sigma)
         self.embedding = PointNetEmbedding(4, embed_widths, negative_slope)
         in_dim = self.embedding.out_dim
+        # What the pools share across shapes (the distance field of the average shape at the positions,
+        # ~97% of every pooled value) removed, what differs scaled to unit variance: otherwise the style
+        # starts almost the same for every shape and the decoder learns to do without it.
+        self.pool_norm = nn.BatchNorm1d(in_dim) if pool_batch_norm else None
+        global_dim = self.style_dim - local_size
+        self.local_grid = int(local_grid)
+        if local_size:
+            point_width = in_dim // 2
+            self.local_in = nn.Linear(point_width, point_width // 4)
+            self.local_bias = nn.Parameter(torch.zeros(local_grid ** 3, point_width // 4))
+            self.local_out = nn.Linear(point_width // 4, self.local_dim)
+            self.negative_slope = float(negative_slope)
         if self.shared_trunk:
             layers: list[nn.Module] = []
             prev = in_dim
@@ -200,10 +236,10 @@ class StyleResidualEncoderNet(nn.Module):
                 layers += [nn.Linear(prev, int(w)), nn.LeakyReLU(negative_slope)]
                 prev = int(w)
             self.trunk = nn.Sequential(*layers)
-            self.style_out = nn.Linear(prev, self.style_dim)
+            self.style_out = nn.Linear(prev, global_dim)
             self.residual_out = nn.Linear(prev, self.residual_dim) if self.residual_dim > 0 else None
         else:
-            self.style_head = MLP(in_dim, list(head_widths), self.style_dim, negative_slope)
+            self.style_head = MLP(in_dim, list(head_widths), global_dim, negative_slope)
             self.residual_head = MLP(in_dim, list(head_widths), self.residual_dim, negative_slope) if self.residual_dim > 0 else None
 
     @classmethod
@@ -211,11 +247,31 @@ class StyleResidualEncoderNet(nn.Module):
         """Build from a NetworkConfig; `residual_dim` / `shared_trunk` override the config's values."""
         return cls(cfg.embed_widths, cfg.style_head_widths, cfg.style_dim,
                    cfg.residual_dim if residual_dim is None else residual_dim,
-                   cfg.shared_style_trunk if shared_trunk is None else shared_trunk, cfg.negative_slope)
+                   cfg.shared_style_trunk if shared_trunk is None else shared_trunk, cfg.negative_slope,
+                   cfg.style_local_grid, cfg.style_local_dim, cfg.style_local_sigma, cfg.style_pool_batch_norm)
 
-    def forward(self, samples: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """samples `(B, N, 4)` -> (style `(B, S)`, residual `(B, R)`)."""
-        emb = self.embedding(samples)
+    def forward(self, samples: torch.Tensor, track_stats: bool = True) -> tuple[torch.Tensor, torch.Tensor]:
+        """samples `(B, N, 4)` -> (style `(B, S)`, residual `(B, R)`).
+
+        track_stats: with `pool_batch_norm`, whether a training-mode call updates the running statistics
+        (False for L_ind's re-encodings: other point counts, decoded shapes)."""
+        feats = self.embedding.point_features(samples)
+        pooled = self.embedding.pool(feats)
+        if self.pool_norm is not None:
+            norm = self.pool_norm
+            pooled = F.batch_norm(pooled, norm.running_mean, norm.running_var, norm.weight, norm.bias,
+                                  self.training and samples.shape[0] > 1, norm.momentum if track_stats else 0.0, norm.eps)
+        style, residual = self._global(pooled)
+        if not self.local_size:
+            return style, residual
+        near = grid_gaussians(samples[..., :3], self.local_grid, self.local_sigma, normalize=False)  # (B, N, A)
+        weights = near / near.sum(1, keepdim=True).clamp_min(1e-30)  # a softmax over the points, per anchor
+        pooled = weights.transpose(1, 2).to(feats.dtype) @ feats  # (B, A, W)
+        hidden = F.leaky_relu(self.local_in(pooled) + self.local_bias.to(pooled.dtype), self.negative_slope)
+        return torch.cat([style, self.local_out(hidden).flatten(1).to(style.dtype)], dim=-1), residual
+
+    def _global(self, emb: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """pooled embedding `(B, E)` -> (global style `(B, S - local entries)`, residual `(B, R)`)."""
         if self.shared_trunk:
             h = self.trunk(emb)
             style = self.style_out(h)

@@ -1,4 +1,4 @@
-"""The demo edit's surface-motion measure against analytic truth (a translated sphere)."""
+"""The demo edit's surface-motion measure against analytic truth (a translated sphere); the style spread."""
 
 import math
 from pathlib import Path
@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from experiments.evaluation import near_surface_motion, support_motion
+from experiments.evaluation import near_surface_motion, style_spread_metrics, support_motion
 
 
 def test_surface_next_to_a_handle_follows_a_translated_sphere():
@@ -111,3 +111,13 @@ def test_reconstruction_reports_hausdorff_and_an_empty_mesh_as_results(tmp_path_
     shifted = reconstruction_metrics(_TruthOrEmptyEditor(geometry, set(), shift=0.2), collection, cfg, ids[:1], ids[2:])
     row = shifted["per_shape"][0]
     assert row["recon"] < good["floor"] + 0.5 and row["hausdorff"] > good["hausdorff"] + 10
+
+
+def test_style_spread_is_the_per_entry_std_over_shapes():
+    styles = np.array([[0.0, 1.0, 5.0], [2.0, 1.0, 5.0]])  # entry stds 1, 0, 0
+    out = style_spread_metrics(styles)
+    assert out["style_spread"] == pytest.approx(1.0 / 3)
+    assert out["style_norm"] == pytest.approx((np.sqrt(26.0) + np.sqrt(30.0)) / 2)
+    assert style_spread_metrics(np.ones((4, 6)))["style_spread"] == 0.0  # a collapsed encoder
+    with pytest.raises(ValueError, match="M >= 2"):
+        style_spread_metrics(np.ones((1, 6)))

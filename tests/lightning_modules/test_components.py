@@ -7,7 +7,8 @@ from lightning_modules.components.canonicalizer_net import CanonicalizerNet
 from lightning_modules.components.decoder import SDFDecoder
 from lightning_modules.components.encoders import HandleEncoderNet, StyleResidualEncoderNet
 from lightning_modules.components.mlp import MLP
-from lightning_modules.components.pointnet import PointNetEmbedding
+from lightning_modules.components.pointnet import PointNetEmbedding, max_over_points
+from geometry.warp import anchor_grid
 from lightning_modules.config import PRESETS, count_parameters, get_preset, loss_config, network_config, optim_config
 
 
@@ -25,6 +26,22 @@ def test_pointnet_and_mlp_shapes():
     assert MLP(64, [32, 16], 5)(out).shape == (3, 5)
     with pytest.raises(ValueError):
         emb(torch.randn(3, 50, 3))
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.bfloat16])
+def test_max_over_points_matches_amax_in_values_and_gradients_with_ties(dtype):
+    torch.manual_seed(0)
+    x = torch.randn(3, 50, 7).to(dtype)
+    x[0, [4, 9, 20], 2] = 5.0  # a three-way tie: each gets a third of the gradient
+    x[1, :, 5] = -1.0  # every point ties
+    x.requires_grad_()
+    grad = torch.randn(3, 7).to(dtype)
+    ours = max_over_points(x)
+    (ours_grad,) = torch.autograd.grad(ours, x, grad)
+    ref = x.amax(dim=1)
+    (ref_grad,) = torch.autograd.grad(ref, x, grad)
+    assert torch.equal(ours, ref) and torch.equal(ours_grad, ref_grad)
+    assert torch.allclose(ours_grad[0, [4, 9, 20], 2].float(), grad[0, 2].float() / 3, rtol=1e-2)
 
 
 def test_pointnet_is_permutation_invariant():
@@ -144,6 +161,17 @@ def test_decoder_fourier_features_are_exact_and_every_path_agrees():
         SDFDecoder(latent_dim=5, width=8, depth=2, skip_layers=[], fourier_bands=-1)
 
 
+def decoder_paths_agree(dec: SDFDecoder, lat: torch.Tensor, xyz: torch.Tensor) -> torch.Tensor:
+    """Assert that the autograd, inference and concatenated paths give the same SDF; returns it."""
+    with torch.enable_grad():
+        batched = dec(lat, xyz)
+    with torch.no_grad():
+        inference = dec(lat, xyz)
+    assert torch.allclose(inference, batched, atol=1e-5)
+    assert torch.allclose(dec.forward_concat(lat, xyz), batched, atol=1e-5)
+    return batched
+
+
 def test_decoder_handle_warp_paths_agree_and_reduce_to_the_plain_decoder_at_the_reference():
     torch.manual_seed(0)
     k = 3
@@ -153,12 +181,7 @@ def test_decoder_handle_warp_paths_agree_and_reduce_to_the_plain_decoder_at_the_
     ref = torch.randn(k, 3) * 0.5
     warped.reference_handles.copy_(ref)
     lat, xyz = torch.randn(2, 3 * k + 2), torch.randn(2, 40, 3)
-    with torch.enable_grad():
-        batched = warped(lat, xyz)
-    with torch.no_grad():
-        fused = warped(lat, xyz)
-    assert torch.allclose(fused, batched, atol=1e-5)
-    assert torch.allclose(warped.forward_concat(lat, xyz), batched, atol=1e-5)
+    batched = decoder_paths_agree(warped, lat, xyz)
     at_ref = lat.clone()
     at_ref[:, : 3 * k] = ref.flatten()
     assert torch.allclose(warped(at_ref, xyz), plain(at_ref, xyz), atol=1e-5)
@@ -187,6 +210,83 @@ def test_decoder_without_handle_input_is_the_reference_shape_moved_by_the_warp()
     assert torch.allclose(dec.forward_concat(moved, xyz), batched, atol=1e-5)
     with pytest.raises(ValueError, match="handle_input"):
         SDFDecoder(latent_dim=5, width=8, depth=2, skip_layers=[], handle_input=False)
+
+
+def test_anchor_grid_is_the_cell_centres():
+    grid = anchor_grid(2)
+    assert grid.shape == (8, 3) and set(grid.flatten().tolist()) == {-0.5, 0.5}
+    assert torch.allclose(grid[1], torch.tensor([-0.5, -0.5, 0.5]))  # z fastest
+    assert torch.allclose(anchor_grid(1), torch.zeros(1, 3))
+    with pytest.raises(ValueError, match="n >= 1"):
+        anchor_grid(0)
+
+
+def test_decoder_local_codes_act_near_their_anchor_and_every_path_agrees():
+    torch.manual_seed(0)
+    k, n, c = 2, 2, 3
+    dec = SDFDecoder(latent_dim=3 * k + 4 + n ** 3 * c, width=24, depth=4, skip_layers=[2], n_warp_handles=k,
+                     handle_input=False, fourier_bands=2, local_grid=n, local_dim=c, local_sigma=0.2)
+    # The local codes enter per point (local_dim more inputs), not through the per-shape latent columns.
+    assert dec.code_dim == 3 * k + 4 and dec.layers[0].in_features == 3 * k + 4 + 3 + 12 + c
+    ref = torch.randn(k, 3) * 0.3
+    dec.reference_handles.copy_(ref)
+    lat = torch.randn(2, dec.latent_dim)
+    lat[:, : 3 * k] = ref.flatten()  # at the reference handles the warp is the identity
+    decoder_paths_agree(dec, lat, torch.rand(2, 60, 3) * 2 - 1)
+    # Changing the code of the anchor at (-0.5, -0.5, -0.5) changes the SDF near it, hardly at the far corner.
+    probe = torch.tensor([[[-0.5, -0.5, -0.5], [0.5, 0.5, 0.5]]]).expand(2, -1, -1)
+    changed = lat.clone()
+    changed[:, dec.code_dim: dec.code_dim + c] += 2.0
+    with torch.no_grad():
+        delta = (dec(changed, probe) - dec(lat, probe)).abs()
+    assert (delta[:, 0] > 100 * delta[:, 1]).all()
+    with pytest.raises(ValueError, match="room for"):
+        SDFDecoder(latent_dim=10, width=8, depth=2, skip_layers=[], local_grid=2, local_dim=2)
+
+
+def test_style_encoder_local_codes_pool_the_samples_near_their_anchor():
+    torch.manual_seed(0)
+    n, c = 2, 4
+    enc = StyleResidualEncoderNet([8, 16], [16], style_dim=6 + n ** 3 * c, residual_dim=3, local_grid=n, local_dim=c,
+                                  local_sigma=0.15)
+    samples = torch.rand(1, 400, 4) * 2 - 1
+    style, residual = enc(samples)
+    assert style.shape == (1, 6 + n ** 3 * c) and residual.shape == (1, 3)
+    # New SDF values only near the anchor (0.5, 0.5, 0.5): its code moves, the opposite corner's hardly.
+    near = (samples[0, :, :3] - 0.5).norm(dim=-1) < 0.3
+    edited = samples.clone()
+    edited[0, near, 3] += 1.0
+    moved = (enc(edited)[0] - style).abs()[0, 6:].view(n ** 3, c).sum(-1)
+    assert moved[7] > 100 * moved[0]
+    with pytest.raises(ValueError, match="must exceed"):
+        StyleResidualEncoderNet([8, 16], [16], style_dim=8, residual_dim=3, local_grid=2, local_dim=1)
+
+
+def test_style_encoder_pool_batch_norm_separates_shapes_and_tracks_only_when_asked():
+    torch.manual_seed(0)
+    positions = torch.rand(1, 300, 3) * 2 - 1
+    # Four "shapes" at the same positions whose distances differ by 5% of their common part: the case of
+    # uniform samples of one collection.
+    common = positions.norm(dim=-1, keepdim=True) - 0.5
+    samples = torch.cat([positions.expand(4, -1, -1), common + 0.05 * torch.randn(4, 300, 1)], dim=-1)
+    plain = StyleResidualEncoderNet([8, 16], [16], style_dim=6, residual_dim=2)
+    normed = StyleResidualEncoderNet([8, 16], [16], style_dim=6, residual_dim=2, pool_batch_norm=True)
+    normed.load_state_dict(plain.state_dict(), strict=False)
+    normed.train()
+    plain_style, normed_style = plain(samples)[0], normed(samples)[0]
+
+    def relative_spread(style):
+        return (style.std(dim=0).mean() / style.abs().mean()).item()
+
+    assert relative_spread(normed_style) > 5 * relative_spread(plain_style)
+    before = normed.pool_norm.running_mean.clone()
+    normed(samples, track_stats=False)
+    assert torch.equal(normed.pool_norm.running_mean, before)
+    normed(samples)
+    assert not torch.equal(normed.pool_norm.running_mean, before)
+    normed.eval()  # running statistics: a shape's style does not depend on the batch it comes in
+    with torch.no_grad():
+        assert torch.allclose(normed(samples[:1])[0], normed(samples)[0][:1], atol=1e-6)
 
 
 def test_handle_encoder_surface_centroid_frame_is_translation_equivariant():

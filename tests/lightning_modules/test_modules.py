@@ -41,6 +41,18 @@ def ae_module(handle_ckpt: str | None, **loss_overrides) -> StyleAutoencoderModu
 # ---------------------------------------------------------------------------------------------- overfit
 
 
+def overfit(module: StyleAutoencoderModule, shapes, steps: int):
+    """Fit `steps` steps on `shapes`; returns (L_rec before, the loss terms after in eval mode, trainer)."""
+    batch = collate(shapes)
+    with torch.no_grad():
+        before = module.compute_losses(batch)[1]["rec"].item()
+    trainer = fit(module, shapes, max_steps=steps)
+    module.eval()
+    with torch.no_grad():
+        terms = module.compute_losses(batch)[1]
+    return before, terms, trainer
+
+
 def test_canonicalizer_overfits_8_shapes(shapes8):
     torch.manual_seed(0)
     module = CanonicalizerModule(TINY["network"], tiny_optim("canonicalizer", lr=3e-3))
@@ -62,18 +74,31 @@ def test_autoencoder_overfits_4_shapes(shapes4, handle_ckpt):
     spend; at 100 the same run still falls ~3.4x in 400 steps."""
     torch.manual_seed(0)
     module = ae_module(handle_ckpt, lambda_ind=10.0, handle_weight_init=0.1)
-    batch = collate(shapes4)
-    with torch.no_grad():
-        before = module.compute_losses(batch)[1]["rec"].item()
-    trainer = fit(module, shapes4, max_steps=250)
-    module.eval()
-    with torch.no_grad():
-        total, terms, _ = module.compute_losses(batch)
+    before, terms, trainer = overfit(module, shapes4, steps=250)
     after = terms["rec"].item()
     assert after < before / 5, (before, after)
-    assert set(terms) >= {"rec", "d", "ind", "spen", "rpen"}
-    for key in ("train/loss", "train/loss_rec", "train/loss_d", "train/loss_ind", "train/loss_spen", "train/loss_rpen"):
+    assert set(terms) >= {"rec", "d", "ind", "spen", "rpen", "style_spread"}
+    for key in ("train/loss", "train/loss_rec", "train/loss_d", "train/loss_ind", "train/loss_spen", "train/loss_rpen",
+                "train/style_spread"):
         assert key in trainer.callback_metrics and torch.isfinite(trainer.callback_metrics[key])
+
+
+def test_autoencoder_with_local_codes_overfits_4_shapes_and_reloads(tmp_path, shapes4, handle_ckpt):
+    """network.style_local_grid: the style's last 2^3 x 2 entries are local codes (encoder pooling, decoder
+    lookup); every loss term runs on the longer style, and the checkpoint rebuilds the same networks."""
+    torch.manual_seed(0)
+    network = {**TINY["network"], "style_dim": 16 + 2 ** 3 * 2, "style_local_grid": 2, "style_local_dim": 2}
+    module = StyleAutoencoderModule(network, {**TINY["losses"], "lambda_ind": 10.0, "handle_weight_init": 0.1},
+                                    tiny_optim("autoencoder", lr=3e-3), handle_encoder_checkpoint=handle_ckpt)
+    assert module.decoder.local_size == 16 and module.style_encoder.local_size == 16
+    before, terms, trainer = overfit(module, shapes4, steps=200)
+    batch = collate(shapes4)
+    assert terms["rec"].item() < before / 4 and set(terms) >= {"rec", "d", "ind", "spen", "rpen"}
+    trainer.save_checkpoint(tmp_path / "local.ckpt")
+    again = StyleAutoencoderModule.load_from_checkpoint(tmp_path / "local.ckpt").eval()
+    xyz = batch["near"][..., :3]
+    with torch.no_grad():
+        assert torch.equal(module(batch["uniform"], xyz), again(batch["uniform"], xyz))
 
 
 def test_decode_all_orders_by_index(shapes8):
