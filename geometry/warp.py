@@ -33,10 +33,15 @@ def handle_warp(points: torch.Tensor, handles: torch.Tensor, offsets: torch.Tens
 
 def anchor_grid(n: int) -> torch.Tensor:
     """The centres of an n x n x n grid of cells over [-1, 1]^3 -> `(n^3, 3)`, x slowest, z fastest."""
+    axis = _cell_centres(n)
+    return torch.cartesian_prod(axis, axis, axis)
+
+
+def _cell_centres(n: int) -> torch.Tensor:
+    """The centres of n equal cells over [-1, 1] -> `(n,)`."""
     if n < 1:
         raise ValueError(f"anchor_grid: need n >= 1, got {n}")
-    axis = (torch.arange(n, dtype=torch.float32) * 2 + 1) / n - 1
-    return torch.cartesian_prod(axis, axis, axis)
+    return (torch.arange(n, dtype=torch.float32) * 2 + 1) / n - 1
 
 
 def grid_gaussians(points: torch.Tensor, n: int, sigma: float, normalize: bool = True) -> torch.Tensor:
@@ -45,7 +50,7 @@ def grid_gaussians(points: torch.Tensor, n: int, sigma: float, normalize: bool =
 
     The Gaussian of a grid factors per axis, so this costs three `(..., n)` Gaussians and their outer
     product instead of a `(..., n^3, 3)` difference array."""
-    axis = anchor_grid(n)[:n, 2].to(points.device)  # the n cell centres of one axis
+    axis = _cell_centres(n).to(points.device)
     per_axis = torch.exp(-(points.float().unsqueeze(-1) - axis).square() / (2 * sigma * sigma))  # (..., 3, n)
     if normalize:
         per_axis = per_axis / per_axis.sum(-1, keepdim=True)
