@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
+import torch
 from omegaconf import DictConfig, OmegaConf
 
 from datamodules.shape_datamodule import split_indices
@@ -46,6 +47,7 @@ from geometry.marching_cubes import extract_mesh
 from geometry.meshlab import hausdorff_distance, one_sided_hausdorff
 from geometry.render import render_mesh, save_png
 from geometry.sampling import sample_mesh_surface
+from lightning_modules.losses import style_spread, vector_penalty
 
 RETRIEVAL_CANDIDATES = 4
 
@@ -248,14 +250,10 @@ def latent_metrics(editor, cfg: DictConfig, ids: list[str], seed: int = 0) -> di
 
 
 def style_spread_metrics(styles: np.ndarray) -> dict:
-    """How much the encoded styles `(M, S)` of M shapes differ: `style_spread`, the standard deviation over
-    the shapes of each entry, averaged over the entries, and `style_norm`, the mean ||s||. A spread near 0
-    is a collapsed style encoder: every shape gets the same style, and the decoder can only return the
-    collection's average wherever the handles do not say what is there."""
-    styles = np.asarray(styles, dtype=np.float64)
-    if styles.ndim != 2 or len(styles) < 2:
-        raise ValueError(f"style_spread_metrics: need styles (M >= 2, S), got {styles.shape}")
-    return {"style_spread": float(styles.std(axis=0).mean()), "style_norm": float(np.linalg.norm(styles, axis=1).mean())}
+    """The encoded styles `(M, S)` of M >= 2 shapes -> `style_spread` (`lightning_modules.losses.style_spread`,
+    the same figure training logs) and `style_norm`, the mean ||s||."""
+    styles_t = torch.as_tensor(np.asarray(styles, dtype=np.float64))
+    return {"style_spread": float(style_spread(styles_t)), "style_norm": float(vector_penalty(styles_t))}
 
 
 def handle_metrics(editor, cfg: DictConfig, run_dir: Path, collection, ids: list[str]) -> dict:

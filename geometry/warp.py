@@ -40,7 +40,7 @@ def anchor_grid(n: int) -> torch.Tensor:
 def _cell_centres(n: int) -> torch.Tensor:
     """The centres of n equal cells over [-1, 1] -> `(n,)`."""
     if n < 1:
-        raise ValueError(f"anchor_grid: need n >= 1, got {n}")
+        raise ValueError(f"anchor grid: need n >= 1 cells per axis, got {n}")
     return (torch.arange(n, dtype=torch.float32) * 2 + 1) / n - 1
 
 

@@ -147,6 +147,16 @@ def independence_loss(
     return (dh + ds).mean()
 
 
+def style_spread(styles: torch.Tensor) -> torch.Tensor:
+    """How much the styles `(M, S)` of M >= 2 shapes differ: the standard deviation over the shapes of each
+    entry (no Bessel correction), averaged over the entries -> scalar. Near 0: a collapsed style encoder
+    (every shape the same style; the decoder then returns the collection's average wherever the handles
+    do not say what is there). A diagnostic, not a loss: no gradient."""
+    if styles.dim() != 2 or styles.shape[0] < 2:
+        raise ValueError(f"style_spread: need styles (M >= 2, S), got {tuple(styles.shape)}")
+    return styles.detach().float().std(dim=0, correction=0).mean()
+
+
 def vector_penalty(v: torch.Tensor) -> torch.Tensor:
     """L_spen / L_rpen = mean over the batch of ||v||_2. v `(B, D)` -> scalar (0 for D = 0)."""
     if v.shape[-1] == 0:

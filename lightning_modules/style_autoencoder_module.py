@@ -18,6 +18,7 @@ from lightning_modules.losses import (
     output_distance,
     raw_from_handle_weight,
     reconstruction_loss,
+    style_spread,
     successive_pairs,
     distance_loss,
     vector_penalty,
@@ -275,9 +276,7 @@ class StyleAutoencoderModule(SplitSteps, L.LightningModule):
             terms["ind"] = self._independence(uniform, handles, style)
             total = total + ramp * cfg.lambda_ind * terms["ind"]
         terms["spen"] = vector_penalty(style)
-        # How much the style differs between the shapes of the batch (0: a collapsed style encoder, whose
-        # decoder can only return the collection's average wherever the handles do not say what is there).
-        terms["style_spread"] = style.detach().float().std(dim=0).mean() if b >= 2 else style.new_zeros(())
+        terms["style_spread"] = style_spread(style) if b >= 2 else style.new_zeros(())
         if cfg.use_spen:
             total = total + cfg.lambda_spen * terms["spen"]
         if cfg.use_residual and residual.shape[-1] > 0:
