@@ -138,10 +138,11 @@ class ShapeEditor:
             self._encode_positions_t = torch.from_numpy(self.encode_positions).to(self.device)
         return self._encode_positions_t
 
-    def _encode_sdf(self, sdf: torch.Tensor, fit: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
-        """sdf (B, n) at the fixed positions -> handles (B, k, 3), style (B, S) on self.device (fit: see
-        :func:`editing.codec.encode_sdf`)."""
-        return codec.encode_sdf(self.module, self._positions_t(), sdf, fit=fit)
+    def _encode_sdf(self, sdf: torch.Tensor, fit: bool = False,
+                    fit_style: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """sdf (B, n) at the fixed positions -> handles (B, k, 3), style (B, S) on self.device (fit, fit_style:
+        see :func:`editing.codec.encode_sdf`)."""
+        return codec.encode_sdf(self.module, self._positions_t(), sdf, fit=fit, fit_style=fit_style)
 
     def _encode_cloud(self, cloud: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """cloud (B, N, 4) -> handles (B, k, 3), style (B, S)."""
@@ -154,7 +155,7 @@ class ShapeEditor:
     def _project(self, handles: torch.Tensor, style: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """One decode/encode round: (B,k,3), (B,S) -> re-encoded handles (B,k,3), style (B,S)."""
         sdf = self._decode_batch(handles, style, self._positions_t())
-        return self._encode_sdf(sdf, fit=True)
+        return self._encode_sdf(sdf, fit=True, fit_style=style)
 
     @property
     def ground_z(self) -> float:

@@ -1,7 +1,7 @@
 """Chunked encode and decode of a StyleAutoencoderModule at inference: the latent type, the device choice
 and the memory bounds every editing operation goes through.
 
-The module is duck-typed: ``encode(cloud (B, N, 4), fit=False) -> {"handles": (B, k, 3), "style": (B, S), ...}``,
+The module is duck-typed: ``encode(cloud (B, N, 4), fit=False, fit_style=None) -> {"handles": (B, k, 3), "style": (B, S), ...}``,
 ``decoder_cache(handles (B, k, 3), style (B, S))`` and ``decode_cached(cache, xyz (B, N, 3)) -> (B, N)``.
 """
 
@@ -114,11 +114,11 @@ def inference(method: Callable) -> Callable:
 
 
 def encode_sdf(module: torch.nn.Module, positions: torch.Tensor, sdf: torch.Tensor,
-               fit: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
+               fit: bool = False, fit_style: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
     """sdf (B, n) at positions (n, 3) -> handles (B, k, 3), style (B, S) on the module's device.
 
     fit: a re-projection's encoding (the module fits the handles to the samples when configured to;
-    ``StyleAutoencoderModule.encode``).
+    ``StyleAutoencoderModule.encode``); fit_style (B, S): the style the sdf was decoded from, for that fit.
 
     Latents go through the encoder in chunks of at most MAX_ENCODE_POINTS_PER_PASS points (PointNet keeps a
     (B, n, width) activation per layer).
@@ -132,7 +132,8 @@ def encode_sdf(module: torch.nn.Module, positions: torch.Tensor, sdf: torch.Tens
         for b0 in range(0, sdf.shape[0], chunk):
             part = sdf[b0 : b0 + chunk]
             cloud = torch.cat([pos.unsqueeze(0).expand(part.shape[0], -1, -1), part.unsqueeze(-1)], dim=-1)
-            out = module.encode(cloud, fit=fit)
+            given = None if fit_style is None else fit_style[b0 : b0 + chunk].to(device, torch.float32)
+            out = module.encode(cloud, fit=fit, fit_style=given)
             handles.append(out["handles"].float())
             styles.append(out["style"].float())
         return torch.cat(handles), torch.cat(styles)

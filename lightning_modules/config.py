@@ -94,6 +94,9 @@ class NetworkConfig:
         encode_fit_steps: steps of fitting the re-encoded handles of an edit's projection to the samples
             through the decoder (`StyleAutoencoderModule.fit_handles`, beyond the paper; 0: the
             feed-forward encoder, the paper's projection).
+        encode_fit_given_style: that fit decodes with the style of the latent being projected (the one the
+            samples were decoded from) instead of the style re-encoded from them: a re-encoded style that
+            misses part of the shape then does not pull the fitted handles off (beyond the paper).
         encode_fit_lr: that fit's Adam learning rate (normalised units per step at the start).
         encode_fit_points: samples nearest the surface the fit compares (fewer: faster).
         negative_slope: LeakyReLU slope.
@@ -133,6 +136,7 @@ class NetworkConfig:
     style_pool_batch_norm: bool = field(default=False, metadata=_part("decoder", keyed_when_set=True))
     encode_fit_steps: int = field(default=0, metadata=_part("decoder", keyed_when_set=True))
     encode_fit_lr: float = field(default=0.01, metadata=_part("decoder", keyed_when_set=True))
+    encode_fit_given_style: bool = field(default=False, metadata=_part("decoder", keyed_when_set=True))
     encode_fit_points: int = field(default=512, metadata=_part("decoder", keyed_when_set=True))
     negative_slope: float = field(default=0.01, metadata=_part("canonicalizer"))
     canonicalizer_points: int = field(default=2048, metadata=_part("canonicalizer"))
@@ -175,6 +179,17 @@ class LossConfig:
         ramp_steps: steps over which lambda_ind and lambda_d then rise linearly to their values.
         near_weight: factor of the near-surface set's term in L_rec (1: the two sets count alike, the
             paper; larger spends more of the decoder on the surface than on the far field).
+        ind_trains: "all": L_ind's gradients reach the style encoder and the decoder (the paper); "decoder":
+            L_ind trains the decoder only (the swapped codes enter detached and the style is re-encoded with
+            the encoder's weights held fixed), so it cannot be met by making every style the same.
+        d_relative: False: L_d compares D_output with D_input as they are (the paper); True: each divided by
+            its mean over the batch's pairs, so L_d asks the latent distances to be proportional to the input
+            distances and leaves their scale free (D_input ~0.1 would otherwise hold every latent distance
+            at ~0.1, less than the handle term alone, and squeeze the style to one point).
+        ind_style_weight: weight of L_ind's style term against its handle term (1: the paper; 0: L_ind asks only
+            that the handles survive a decode and re-encode, with any style).
+        learn_handle_weights: True: L_d learns the per-handle weights w_k of D_output (the paper); False:
+            they stay at handle_weight_init, so L_d cannot meet D_input with the handle term alone.
     """
 
     lambda_rec: float = 100.0
@@ -194,6 +209,10 @@ class LossConfig:
     warmup_steps: int = 0
     ramp_steps: int = 0
     near_weight: float = field(default=1.0, metadata={"keyed_when_set": True})
+    ind_trains: str = field(default="all", metadata={"keyed_when_set": True})
+    learn_handle_weights: bool = field(default=True, metadata={"keyed_when_set": True})
+    d_relative: bool = field(default=False, metadata={"keyed_when_set": True})
+    ind_style_weight: float = field(default=1.0, metadata={"keyed_when_set": True})
 
 
 @dataclass
@@ -271,6 +290,10 @@ def loss_config(values: dict | LossConfig | None) -> LossConfig:
         raise ValueError(f"loss config: near_weight must be > 0, got {cfg.near_weight}")
     if cfg.ind_points is not None and cfg.ind_points <= 0:
         raise ValueError(f"loss config: ind_points must be > 0 or None, got {cfg.ind_points}")
+    if cfg.ind_style_weight < 0:
+        raise ValueError(f"loss config: ind_style_weight must be >= 0, got {cfg.ind_style_weight}")
+    if cfg.ind_trains not in ("all", "decoder"):
+        raise ValueError(f"loss config: ind_trains must be 'all' or 'decoder', got {cfg.ind_trains!r}")
     return cfg
 
 

@@ -124,9 +124,16 @@ def output_distance(
     return out + (per_handle * handle_weights.float()).sum(dim=-1)
 
 
-def distance_loss(d_input: torch.Tensor, d_output: torch.Tensor) -> torch.Tensor:
-    """L_d = sum over pairs of (D_input - D_output)^2. d_input, d_output `(P,)` -> scalar (0 if P = 0)."""
-    return ((d_input.float() - d_output.float()) ** 2).sum()
+def distance_loss(d_input: torch.Tensor, d_output: torch.Tensor, relative: bool = False) -> torch.Tensor:
+    """L_d = sum over pairs of (D_input - D_output)^2. d_input, d_output `(P,)` -> scalar (0 if P = 0).
+
+    relative: each side divided by its mean over the pairs first (D_output's mean with its gradient), so
+    only the distances' proportions count, not their scale."""
+    d_input, d_output = d_input.float(), d_output.float()
+    if relative and d_input.numel() > 0:
+        d_input = d_input / d_input.mean().clamp_min(1e-12)
+        d_output = d_output / d_output.mean().clamp_min(1e-12)
+    return ((d_input - d_output) ** 2).sum()
 
 
 def independence_loss(
@@ -134,8 +141,10 @@ def independence_loss(
     handles_target: torch.Tensor,
     style_reencoded: torch.Tensor,
     style_target: torch.Tensor,
+    style_weight: float = 1.0,
 ) -> torch.Tensor:
-    """L_ind = mean over pairs of ||f_H(g'(h_i, s_{i+1})) - h_i||_2 + ||f_S(g'(h_{i+1}, s_i)) - s_i||_2.
+    """L_ind = mean over pairs of ||f_H(g'(h_i, s_{i+1})) - h_i||_2 + style_weight ||f_S(g'(h_{i+1}, s_i)) - s_i||_2
+    (the paper: style_weight 1).
 
     handles_reencoded, handles_target `(P, k, 3)` (flattened to 3k for the norm); style_reencoded,
     style_target `(P, S)` -> scalar (0 if P = 0). The decoding and re-encoding happen in the module.
@@ -144,7 +153,7 @@ def independence_loss(
         return handles_reencoded.float().sum() * 0.0
     dh = torch.linalg.vector_norm((handles_reencoded.float() - handles_target.float()).flatten(1), dim=-1)
     ds = torch.linalg.vector_norm(style_reencoded.float() - style_target.float(), dim=-1)
-    return (dh + ds).mean()
+    return (dh + style_weight * ds).mean()
 
 
 def style_spread(styles: torch.Tensor) -> torch.Tensor:

@@ -97,7 +97,7 @@ class StyleAutoencoderModule(SplitSteps, L.LightningModule):
         self.decoder = SDFDecoder.from_config(net_cfg)
         self.handle_weight_raw = nn.Parameter(
             torch.full((net_cfg.n_handles,), raw_from_handle_weight(loss_cfg.handle_weight_init)),
-            requires_grad=loss_cfg.use_d)  # only L_d uses them; an unused trainable parameter breaks DDP
+            requires_grad=loss_cfg.use_d and loss_cfg.learn_handle_weights)  # only L_d uses them; an unused trainable parameter breaks DDP
         for split in SPLITS:
             setattr(self, f"{split}_sdf_mae", MeanMetric())
 
@@ -114,17 +114,21 @@ class StyleAutoencoderModule(SplitSteps, L.LightningModule):
         """The learned positive D_output weights w_k `(k,)`."""
         return handle_weights_from_raw(self.handle_weight_raw)
 
-    def encode(self, uniform: torch.Tensor, fit: bool = False) -> dict[str, torch.Tensor]:
+    def encode(self, uniform: torch.Tensor, fit: bool = False,
+               fit_style: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
         """uniform `(B, N, 4)` -> dict(handles `(B, k, 3)`, style `(B, S)`, residual `(B, R)`).
 
         fit: in eval mode with `network.encode_fit_steps > 0`, the handles are then fitted to the samples
-        (`fit_handles`); the editor's re-projection asks for it, a first encoding does not."""
+        (`fit_handles`); the editor's re-projection asks for it, a first encoding does not.
+        fit_style `(B, S)`: the style the samples were decoded from (a re-projection knows it); with
+        `network.encode_fit_given_style` the fit decodes with it instead of the re-encoded style."""
         if uniform.dim() != 3 or uniform.shape[-1] != 4:
             raise ValueError(f"StyleAutoencoderModule.encode: expected uniform (B, N, 4), got {tuple(uniform.shape)}")
         handles = self.handle_encoder(uniform)
         style, residual = self.style_encoder(uniform)
         if fit and self.net_cfg.encode_fit_steps > 0 and not self.training:
-            handles = self.fit_handles(uniform, handles, style)
+            given = fit_style is not None and self.net_cfg.encode_fit_given_style
+            handles = self.fit_handles(uniform, handles, fit_style.to(style) if given else style)
         return {"handles": handles, "style": style, "residual": residual}
 
     def fit_handles(self, uniform: torch.Tensor, handles: torch.Tensor, style: torch.Tensor) -> torch.Tensor:
@@ -195,6 +199,9 @@ class StyleAutoencoderModule(SplitSteps, L.LightningModule):
         re-encode with f_H (frozen, gradients pass through) and f_S."""
         n = uniform.shape[1]
         m = self.loss_cfg.ind_points
+        decoder_only = self.loss_cfg.ind_trains == "decoder"
+        if decoder_only:
+            style = style.detach()
         h_i, h_j = successive_pairs(handles)
         s_i, s_j = successive_pairs(style)
         target_h, target_s = h_i, s_i
@@ -207,6 +214,8 @@ class StyleAutoencoderModule(SplitSteps, L.LightningModule):
                 with torch.no_grad():
                     target_h = self.handle_encoder(pts)
                 target_s = self.style_encoder(pts, track_stats=False)[0]
+                if decoder_only:
+                    target_s = target_s.detach()
         else:
             pts = uniform[:-1]
         xyz = pts[..., :3]
@@ -218,8 +227,12 @@ class StyleAutoencoderModule(SplitSteps, L.LightningModule):
         clouds = torch.cat([torch.cat([xyz, xyz], dim=0), sdf.unsqueeze(-1).to(xyz.dtype)], dim=-1)
         p = h_i.shape[0]
         h_re = self.handle_encoder(clouds[:p])
-        s_re = self.style_encoder(clouds[p:], track_stats=False)[0]
-        return independence_loss(h_re, target_h.detach(), s_re, target_s)
+        if decoder_only:
+            fixed = {name: w.detach() for name, w in self.style_encoder.named_parameters()}
+            s_re = torch.func.functional_call(self.style_encoder, fixed, (clouds[p:],), {"track_stats": False})[0]
+        else:
+            s_re = self.style_encoder(clouds[p:], track_stats=False)[0]
+        return independence_loss(h_re, target_h.detach(), s_re, target_s, self.loss_cfg.ind_style_weight)
 
     def pairwise_weight(self) -> float:
         """The warm-up factor of lambda_ind and lambda_d at this training step (1 outside training)."""
@@ -265,7 +278,7 @@ class StyleAutoencoderModule(SplitSteps, L.LightningModule):
             d_in = input_distance(*successive_pairs(d_u))
             res = successive_pairs(residual) if cfg.use_residual and residual.shape[-1] > 0 else (None, None)
             d_out = output_distance(*successive_pairs(style), *successive_pairs(handles), self.handle_weights, *res)
-            terms["d"] = distance_loss(d_in, d_out)
+            terms["d"] = distance_loss(d_in, d_out, relative=cfg.d_relative)
             terms["d_input_mean"] = d_in.mean().detach()
             terms["d_output_mean"] = d_out.mean().detach()
             total = total + ramp * cfg.lambda_d * terms["d"]

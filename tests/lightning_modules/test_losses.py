@@ -103,6 +103,19 @@ def test_distance_loss_by_hand():
     assert L.distance_loss(d_in, d_out).item() == pytest.approx(expected, rel=1e-6)
 
 
+def test_relative_distance_loss_by_hand_and_scale_free():
+    d_in, d_out = t([1.0, 3.0]), t([2.0, 2.0])
+    # relative: [0.5, 1.5] against [1, 1]
+    assert L.distance_loss(d_in, d_out, relative=True).item() == pytest.approx(0.25 + 0.25)
+    assert L.distance_loss(0.01 * d_in, 40 * d_out, relative=True).item() == pytest.approx(0.5)
+    assert L.distance_loss(d_in, d_out).item() == pytest.approx(1 + 1)  # the paper's form is not scale-free
+    d_out = t([2.0, 1.0]).requires_grad_()
+    L.distance_loss(d_in, 5 * d_out, relative=True).backward()
+    # scale-free: the gradient never pushes along d_out itself (growing or shrinking every distance alike)
+    assert float((d_out.grad * d_out).sum()) == pytest.approx(0.0, abs=1e-6)
+    assert float(d_out.grad.abs().sum()) > 0
+
+
 def test_handle_weights_positive_and_invertible():
     raw = t([-30.0, 0.0, 5.0])
     w = L.handle_weights_from_raw(raw)
@@ -118,6 +131,7 @@ def test_independence_loss_by_hand():
     s_re, s_t = t([[0, 3], [1, 1]]), t([[4, 3], [1, 1]])
     # pair 0: ||(1,2,2)|| = 3 and ||(-4,0)|| = 4; pair 1: 1 and 0; averaged over the pairs
     assert L.independence_loss(h_re, h_t, s_re, s_t).item() == pytest.approx(((3 + 4) + (1 + 0)) / 2)
+    assert L.independence_loss(h_re, h_t, s_re, s_t, style_weight=0.5).item() == pytest.approx(((3 + 2) + (1 + 0)) / 2)
     empty = L.independence_loss(h_re[:0], h_t[:0], s_re[:0], s_t[:0])
     assert empty.item() == 0.0
 

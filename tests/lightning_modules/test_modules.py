@@ -159,6 +159,44 @@ def test_ind_gradients_pass_through_frozen_encoder(shapes4, handle_ckpt):
     assert module.style_encoder.style_out.weight.grad.abs().sum() > 0
 
 
+@pytest.mark.parametrize("matched", [False, True])
+def test_ind_trains_decoder_leaves_the_style_encoder_alone(shapes4, handle_ckpt, matched):
+    """`losses.ind_trains=decoder`: L_ind's gradients reach the decoder only, with the same loss value (also with
+    the targets re-encoded from a subset of the samples)."""
+    batch = collate(shapes4)
+    uniform = batch["uniform"]
+    subset = {"ind_points": uniform.shape[1] // 2, "ind_matched_targets": True} if matched else {}
+    values = {}
+    for mode in ("all", "decoder"):
+        torch.manual_seed(0)
+        module = ae_module(handle_ckpt, ind_trains=mode, **subset)
+        torch.manual_seed(1)  # the same random subset in both modes
+        with torch.no_grad():
+            handles = module.handle_encoder(uniform)
+        style, _ = module.style_encoder(uniform)
+        loss = module._independence(uniform, handles, style)
+        loss.backward()
+        values[mode] = loss.item()
+        assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in module.decoder.parameters())
+        style_grads = [p.grad for p in module.style_encoder.parameters()]
+        if mode == "all":
+            assert any(g is not None and g.abs().sum() > 0 for g in style_grads)
+        else:
+            assert all(g is None for g in style_grads)
+    assert values["decoder"] == pytest.approx(values["all"], rel=1e-6)
+    with pytest.raises(ValueError, match="ind_trains"):
+        ae_module(handle_ckpt, ind_trains="style")
+
+
+def test_fixed_handle_weights_stay_put(shapes4, handle_ckpt):
+    module = ae_module(handle_ckpt, learn_handle_weights=False, handle_weight_init=0.3)
+    opt = module.configure_optimizers()
+    opt = opt["optimizer"] if isinstance(opt, dict) else opt
+    assert id(module.handle_weight_raw) not in {id(p) for g in opt.param_groups for p in g["params"]}
+    fit(module, shapes4, max_steps=3)
+    assert module.handle_weights.tolist() == pytest.approx([0.3] * module.n_handles, rel=1e-5)
+
+
 def test_handle_encoder_checkpoint_errors(tmp_path, handle_ckpt):
     with pytest.raises(FileNotFoundError, match="not found"):
         ae_module(str(tmp_path / "missing.ckpt"))
@@ -344,3 +382,27 @@ def test_handle_fit_recovers_moved_handles_of_a_warp_only_decoder():
     assert all(p.grad is None for p in module.parameters())
     module.train()
     assert torch.equal(module.encode(target, fit=True)["handles"], reference[None])  # training: feed-forward
+
+
+def test_projection_fit_decodes_with_the_given_style(monkeypatch):
+    """`network.encode_fit_given_style`: a re-projection's handle fit decodes with the style the samples came
+    from (passed through editing.codec in chunks), not the re-encoded one."""
+    from editing import codec
+
+    torch.manual_seed(0)
+    module = StyleAutoencoderModule({**TINY["network"], "encode_fit_steps": 2}, TINY["losses"], tiny_optim("autoencoder")).eval()
+    seen = []
+    monkeypatch.setattr(module, "fit_handles", lambda uniform, handles, style: seen.append(style.clone()) or handles)
+    monkeypatch.setattr(codec, "MAX_ENCODE_POINTS_PER_PASS", 2 * 256)  # two shapes per encoder pass
+    positions = torch.rand(256, 3) * 2 - 1
+    sdf = torch.rand(5, 256) - 0.5
+    given = torch.randn(5, module.style_encoder.style_dim)
+    _, reencoded = codec.encode_sdf(module, positions, sdf, fit=True, fit_style=given)
+    assert torch.allclose(torch.cat(seen), reencoded)  # off: the re-encoded style
+    seen.clear()
+    module.net_cfg.encode_fit_given_style = True
+    codec.encode_sdf(module, positions, sdf, fit=True, fit_style=given)
+    assert len(seen) == 3 and torch.equal(torch.cat(seen), given)
+    seen.clear()
+    codec.encode_sdf(module, positions, sdf, fit=False, fit_style=given)  # a first encoding fits nothing
+    assert seen == []
