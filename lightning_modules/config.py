@@ -180,8 +180,8 @@ class LossConfig:
         near_weight: factor of the near-surface set's term in L_rec (1: the two sets count alike, the
             paper; larger spends more of the decoder on the surface than on the far field).
         ind_trains: "all": L_ind's gradients reach the style encoder and the decoder (the paper); "decoder":
-            L_ind trains the decoder only (the swapped codes enter detached and the style is re-encoded with
-            the encoder's weights held fixed), so it cannot be met by making every style the same.
+            L_ind trains the decoder only (the swapped codes and the targets enter detached, the style is
+            re-encoded with the encoder's weights held fixed), so it cannot be met by making every style the same.
         d_relative: False: L_d compares D_output with D_input as they are (the paper); True: each divided by
             its mean over the batch's pairs, so L_d asks the latent distances to be proportional to the input
             distances and leaves their scale free (D_input ~0.1 would otherwise hold every latent distance
