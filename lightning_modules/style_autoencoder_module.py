@@ -214,13 +214,14 @@ class StyleAutoencoderModule(SplitSteps, L.LightningModule):
                 with torch.no_grad():
                     target_h = self.handle_encoder(pts)
                 target_s = self.style_encoder(pts, track_stats=False)[0]
-                if decoder_only:
-                    target_s = target_s.detach()
         else:
             pts = uniform[:-1]
         xyz = pts[..., :3]
-        # The style target s_i keeps its gradient (the formula as written); detaching it let the style
-        # encoder run away (|s| ~ 1e3 within 200 steps) in our overfit runs.
+        # With ind_trains=all the style target keeps its gradient (the formula as written); detaching it alone
+        # let the style encoder run away (|s| ~ 1e3 within 200 steps) in our overfit runs. With "decoder" every
+        # input of the term is detached, the target too.
+        if decoder_only:
+            target_s = target_s.detach()
         # One decoder call for both swaps: rows [0, P) are (h_i, s_{i+1}), rows [P, 2P) are (h_{i+1}, s_i).
         lat = torch.cat([self.latent(h_i, s_j), self.latent(h_j, s_i)], dim=0)
         sdf = self.decoder(lat, torch.cat([xyz, xyz], dim=0))
