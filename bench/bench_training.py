@@ -9,11 +9,12 @@ path as well; off in training, see `SDFDecoder.fused_training`).
     python bench/bench_training.py [--batch 16] [--uniform 2048] [--near 2048] [--steps 8] [--paper-steps 1] [--quick]
                                    [--profile] [--compile]
 
-One step = ``compute_losses(batch)`` (every active loss of the preset: L_rec, L_d, L_ind, L_spen,
-L_rpen) + ``backward`` + the module's own AdamW(AMSGrad) ``step``, outside Lightning (no logging,
-no dataloader). bf16 = ``torch.autocast("cpu", torch.bfloat16)`` around ``compute_losses`` (weights
-and optimiser stay fp32). The batch is real data: procedural airplanes with exact SDFs, ``uniform``
-at one shared random subset of positions (as the datamodule does) and ``near`` per shape.
+One step = ``compute_losses(batch)`` (every active loss of the preset: L_rec, L_ind, L_spen, L_rpen,
+and L_d where the preset has it, the paper's) + ``backward`` + the module's own AdamW(AMSGrad)
+``step``, outside Lightning (no logging, no dataloader). bf16 = ``torch.autocast("cpu", torch.bfloat16)``
+around ``compute_losses`` (weights and optimiser stay fp32). The batch is real data: procedural airplanes
+with exact SDFs, ``uniform`` at one shared random subset of positions (as the datamodule does) and ``near``
+per shape.
 
 shapes/s = batch / step time; points/s counts the SDF samples of the batch (batch x (uniform +
 near)); the L_ind decode/re-encode runs on top (ind_points per pair, all uniform points when None).
@@ -23,8 +24,8 @@ the `shape-edit` CLI tunes it (large arrays stay on the heap instead of fresh mm
 
 Counted FLOP = 2 x the multiply-adds of the per-point layers (decoder on the L_rec and L_ind points, the
 PointNet layers of every encoder pass), x 3 where gradients flow (forward, input and weight gradients;
-x 2 for the frozen handle encoder's L_ind pass, which needs input gradients only), latent columns and
-the per-shape heads excluded.
+x 2 for the frozen handle encoder's L_ind pass and, with `losses.ind_trains=decoder`, the style
+encoder's, which need input gradients only), latent columns and the per-shape heads excluded.
 """
 
 from __future__ import annotations
@@ -74,11 +75,16 @@ def counted_gflop(preset: str, batch: int, n_uniform: int, n_near: int) -> float
     decoder = xyz * w + sum(w * w + (xyz * w if i in skips else 0) for i in range(1, depth)) + w  # per point
     widths = [4] + list(net.embed_widths)
     pointnet = sum(a * b for a, b in zip(widths[:-1], widths[1:]))
-    ind = cfg["losses"].get("ind_points") or n_uniform
+    losses = cfg["losses"]
+    ind = losses.get("ind_points") or n_uniform
     pairs = batch - 1
-    macs = (decoder * 3 * (batch * (n_uniform + n_near) + 2 * pairs * ind)  # L_rec and L_ind decodes
+    # L_ind's style half (decode + f_S re-encode) is skipped at style weight 0; with ind_trains=decoder its
+    # f_S re-encode needs input gradients only, like f_H's.
+    style_half = losses.get("ind_style_weight", 1.0) > 0
+    f_s_factor = 2 if losses.get("ind_trains", "all") == "decoder" else 3
+    macs = (decoder * 3 * (batch * (n_uniform + n_near) + (2 if style_half else 1) * pairs * ind)  # L_rec, L_ind decodes
             + pointnet * (3 * batch * n_uniform + batch * n_uniform)  # f_S trained, f_H forward only
-            + pointnet * (3 * pairs * ind + 2 * pairs * ind))  # L_ind re-encodes: f_S trained, f_H input grads
+            + pointnet * ((f_s_factor if style_half else 0) * pairs * ind + 2 * pairs * ind))  # L_ind re-encodes
     return 2.0 * macs / 1e9
 
 

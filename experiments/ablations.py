@@ -9,7 +9,9 @@ switch, and `shared_run=<full run folder>`, so prepare, canonicalizer, handles a
 config hashes do not depend on the losses) are taken from the full run and only the autoencoder and the
 evaluation run again. Every run is tagged `ablation:<name>` (runner) and `ablation-study:<name>`.
 The evaluation of each run includes the ablation measures (experiments/protocols/ablation_measures.py);
-`<runs_dir>/<name>-ablations/ablations.md` and `.json` tabulate them for the five runs.
+`<runs_dir>/<name>-ablations/ablations.md` and `.json` tabulate them for the five runs. An ablation the full
+run already is (its switch already off in the config, e.g. L_d in the cpu preset) is not run again: the
+table says so under its rows.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ import json
 from pathlib import Path
 from typing import Optional, Sequence
 
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
 from experiments.config import load_config
 from experiments.protocols.ablation_measures import ABLATION_COLUMNS
@@ -40,9 +42,20 @@ def _fmt_value(value: object) -> str:
     return str(value).lower() if isinstance(value, bool) else str(value)
 
 
+def already_ablated(cfg: DictConfig) -> dict[str, str]:
+    """{ablation: why} for the ablations the config's own full run already is (every switch of the ablation
+    already holds in it, e.g. `losses.use_d=false` in the preset): such a run would repeat the full one."""
+    out = {}
+    for name, switches in ABLATIONS.items():
+        if switches and all(OmegaConf.select(cfg, k) == v for k, v in switches.items()):
+            out[name] = "the full run already has " + ", ".join(f"{k}={_fmt_value(v)}" for k, v in switches.items())
+    return out
+
+
 def ablation_configs(yaml_path: str | Path, overrides: Sequence[str] = (),
                      only: Optional[Sequence[str]] = None) -> list[tuple[str, DictConfig]]:
-    """The five (ablation name, config) pairs, full model first.
+    """The (ablation name, config) pairs, full model first: five, less those the full run already is
+    (`already_ablated`).
 
     only: a subset of ABLATIONS' names (the full run is always built: the others share its stages).
     Raises ValueError naming an unknown ablation.
@@ -54,9 +67,10 @@ def ablation_configs(yaml_path: str | Path, overrides: Sequence[str] = (),
     base_name = str(base.name)
     full_dir = (Path(str(base.runs_dir)) / base_name).resolve()
     study_tag = f"ablation-study:{base_name}"
+    same_as_full = already_ablated(base)
     out = []
     for name, switches in ABLATIONS.items():
-        if only and name not in only and name != "full":
+        if (only and name not in only and name != "full") or name in same_as_full:
             continue
         items = list(overrides)
         if name == "full":
@@ -78,6 +92,9 @@ def run_ablations(yaml_path: str | Path, overrides: Sequence[str] = (), only: Op
 
     console = console or Console()
     configs = ablation_configs(yaml_path, overrides, only)
+    not_run = {name: why for name, why in already_ablated(configs[0][1]).items() if not only or name in only}
+    for name, why in not_run.items():
+        console.print(f"ablation {name}: not run, {why}")
     run_dirs = []
     for name, cfg in configs:
         console.rule(f"[bold]ablation {name}: run {cfg.name}")
@@ -85,7 +102,7 @@ def run_ablations(yaml_path: str | Path, overrides: Sequence[str] = (), only: Op
         run_dirs.append((name, Path(str(cfg.runs_dir)) / str(cfg.name)))
     base = configs[0][1]
     out_dir = Path(str(base.runs_dir)) / f"{base.name}-ablations"
-    table = write_ablation_table(run_dirs, out_dir)
+    table = write_ablation_table(run_dirs, out_dir, not_run)
     console.print(table["markdown"])
     console.print(f"ablation table: {out_dir / 'ablations.md'}")
     return table
@@ -106,8 +123,11 @@ def _cell(value: object) -> str:
     return str(value)
 
 
-def write_ablation_table(runs: Sequence[tuple[str, Path]], out_dir: Path) -> dict:
-    """Markdown + JSON table of the ablation measures of finished runs: rows = runs, columns = measures."""
+def write_ablation_table(runs: Sequence[tuple[str, Path]], out_dir: Path, not_run: Optional[dict[str, str]] = None) -> dict:
+    """Markdown + JSON table of the ablation measures of finished runs: rows = runs, columns = measures.
+
+    not_run: {ablation: why} listed under the table (ablations the full run already is)."""
+    not_run = dict(not_run or {})
     rows = []
     for name, run_dir in runs:
         metrics = _load_metrics(run_dir)
@@ -124,9 +144,12 @@ def write_ablation_table(runs: Sequence[tuple[str, Path]], out_dir: Path) -> dic
         "",
         *lines,
         "",
+        *[f"Not run: {name} ({why})." for name, why in not_run.items()],
+        *([""] if not_run else []),
     ])
     out_dir.mkdir(parents=True, exist_ok=True)
     atomic_write_bytes(out_dir / "ablations.md", markdown.encode())
-    payload = {"columns": [{"key": k, "title": t, "better": b} for k, t, b in ABLATION_COLUMNS], "rows": rows}
+    payload = {"columns": [{"key": k, "title": t, "better": b} for k, t, b in ABLATION_COLUMNS], "rows": rows,
+               "not_run": not_run}
     atomic_write_json(out_dir / "ablations.json", payload)
     return {"markdown": markdown, "rows": rows, "path": str(out_dir / "ablations.md")}

@@ -29,6 +29,9 @@ class StageConfig:
     batch_size: int = 16  # shapes per batch
     check_val_every_n_epoch: int = 10  # validation frequency in epochs
     optim: OptimConfig = field(default_factory=OptimConfig)  # optimiser of this stage
+    # Keyed only when set, so stages trained before these fields existed keep their stage keys.
+    ema_decay: Optional[float] = field(default=None, metadata={"keyed_when_set": True})  # exponential moving average of the weights with this decay per step, used for validation and saved as the stage's weights (None: off, the paper)
+    ema_start_step: int = field(default=0, metadata={"keyed_when_set": True})  # optimiser step from which the average is taken (the weights before it are not averaged in)
 
 
 @dataclass
@@ -262,6 +265,13 @@ def validate(cfg: DictConfig) -> None:
         value = OmegaConf.select(cfg, key)
         if value is not None and value <= 0:
             raise ConfigError(f"bad value for '{key}': {value}; must be > 0")
+    for stage in ("canonicalizer", "handle_encoder", "autoencoder"):
+        decay = OmegaConf.select(cfg, f"{stage}.ema_decay")
+        if decay is not None and not 0.0 < decay < 1.0:
+            raise ConfigError(f"bad value for '{stage}.ema_decay': {decay}; must lie in (0, 1) or be null (off)")
+        start = OmegaConf.select(cfg, f"{stage}.ema_start_step")
+        if start < 0:
+            raise ConfigError(f"bad value for '{stage}.ema_start_step': {start}; must be >= 0")
     for key in ("callbacks.mesh_max_faces",):
         value = OmegaConf.select(cfg, key)
         if value is not None and value < 0:

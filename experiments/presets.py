@@ -43,8 +43,10 @@ _STAGES = {
                            "augment": {"translation": 0.1, "scale": 0.15, "blend": 0.5, "perturb": 0.1, "sigma": 0.15,
                                        "perturb_fraction": 1.0, "off_manifold_keep": 1.0, "sdf_noise": 0.02,
                                        "paired": True}},
+        # The weights averaged over the steps after the lr drop (the last ~200 weigh most): one checkpoint's
+        # Chamfer moved by up to 0.7 between steps 129 apart; the average's val L_rec is 4% lower.
         "autoencoder": {"max_epochs": 1000, "max_steps": 3000, "max_minutes": 13.0, "batch_size": 16,
-                        "check_val_every_n_epoch": 25},
+                        "check_val_every_n_epoch": 25, "ema_decay": 0.995, "ema_start_step": 1000},
         "callbacks": {"mesh_every_n_epochs": 50, "mesh_resolution": 80, "projection_every_n_epochs": 25,
                       "segmentation_shifts": 64, "n_segmentation_shapes": 2},
         "evaluation": {"n_shapes": 16, "mesh_resolution": 128, "n_noise_trials": 50, "n_edit_trials": 32,

@@ -21,6 +21,7 @@ from callbacks.epoch_seed import EpochSeed
 from callbacks.mesh_export import MeshExport
 from callbacks.nan_guard import NanGuard
 from callbacks.segmentation_metrics import SegmentationMetrics
+from callbacks.weight_average import WeightAverage
 from datamodules.handles_file import load_handles
 from datamodules.prepare import prepare_collection
 from datamodules.shape_datamodule import ShapeDataModule
@@ -146,7 +147,11 @@ def make_trainer(ctx: RunContext, stage: str, loggers: list, extra_callbacks: li
     if tcfg.num_threads and tcfg.accelerator == "cpu":
         torch.set_num_threads(int(tcfg.num_threads))
     stage_dir = ctx.stage_dir(stage)
-    callbacks: list = [
+    callbacks: list = []
+    if scfg.ema_decay is not None:
+        # First: see WeightAverage for why its place in the list matters.
+        callbacks.append(WeightAverage(decay=float(scfg.ema_decay), start_step=int(scfg.ema_start_step)))
+    callbacks += [
         ModelCheckpoint(dirpath=str(stage_dir / "checkpoints"), filename="epoch{epoch:04d}", auto_insert_metric_name=False,
                         save_last=True, save_top_k=1, every_n_epochs=1),
         NanGuard(stage=stage),

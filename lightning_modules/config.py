@@ -12,10 +12,12 @@ and, per training stage, `canonicalizer.optim`, `handle_encoder.optim`, `autoenc
 - `cpu`: the same method scaled down for a 2-core CPU (the whole airplane pipeline in about 25 minutes):
   PointNet 32-64-256, heads 256-128, style 64, residual 32, decoder 160 x 6 with the skip at layer 3,
   512 canonicalizer points, one-sided clamp 0.1 on the near-surface samples, L_ind on 512 of the uniform
-  samples with targets encoded at the same 512, L_ind and L_d ramped in after 400 reconstruction-only
-  steps; beyond the paper: handle encoder in the near-surface centroid frame with two rounds of local
+  samples with targets encoded at the same 512, L_ind ramped in after 400 reconstruction-only steps;
+  beyond the paper: handle encoder in the near-surface centroid frame with two rounds of local
   per-handle refinement and a mirror filter (0.1 of the asymmetric part kept), handles acting on the
-  decoder only through its warp (width 0.15), re-projections fitted through the decoder (20 steps).
+  decoder only through its warp (width 0.15), L_ind trained through the decoder only and no L_d (both
+  collapse the style otherwise), the style pool batch-normalised, re-projections fitted through the
+  decoder (20 steps) with the style of the latent being projected.
 - `tiny`: for tests (seconds).
 """
 
@@ -347,16 +349,24 @@ PRESETS: dict[str, dict] = {
             decoder_handle_input=False,
             decoder_fourier_bands=4,
             encode_fit_steps=20,
+            style_pool_batch_norm=True,
+            encode_fit_given_style=True,
         )),
         # Clamp: the CPU budget buys few steps; spending them near the surface is what shows in meshes.
-        # handle_weight_init 0.1: on procedural airplanes D_input is ~0.09 (0.04-0.15) per pair, while
-        # sum_k ||h_a^k - h_b^k|| of canonical handles is of order 0.1-1, so w_k = 1 would make L_d fight
-        # L_rec for longer than a CPU run lasts (w_k moves ~lr per step through the softplus).
+        # handle_weight_init 0.1 (for L_d, when switched on): on procedural airplanes D_input is ~0.09
+        # (0.04-0.15) per pair, while sum_k ||h_a^k - h_b^k|| of canonical handles is of order 0.1-1, so w_k = 1
+        # would make L_d fight L_rec for longer than a CPU run lasts (w_k moves ~lr per step through the softplus).
         # lambda_ind 10, not the paper's 100: with handles acting through the decoder's warp and
         # re-projections fitted through the decoder, L_ind at 100 outweighed L_rec ~2:1 and cost half the
         # reconstruction (airplanes, 1985 steps: Chamfer x100 10.6 at 100, 6.5 at 10) for 0.03 of edit kept.
+        # L_ind trained through the decoder only and no L_d: either of them through the style encoder (L_d at
+        # the paper's scale: D_input ~0.09 per pair against a live style's distances ~1.4) collapses the
+        # style to one point, and the decoder then returns the collection's average wherever the handles do
+        # not say what is there (README, "Keeping the style alive"). L_d's relative form kept the style but
+        # cost reconstruction, so the preset leaves L_d out (the paper preset keeps it).
         "losses": as_plain_dict(LossConfig(lambda_ind=10.0, clamp=0.1, ind_points=512, ind_matched_targets=True,
-                                           handle_weight_init=0.1, warmup_steps=400, ramp_steps=200)),
+                                           handle_weight_init=0.1, warmup_steps=400, ramp_steps=200,
+                                           ind_trains="decoder", use_d=False)),
         # Stage lengths on a CPU are counted in steps, so the drop is too (the runner sets max_steps).
         "canonicalizer": {"optim": {**_PAPER_OPTIM, "weight_decay": 0.0, "lr_drop_epoch": None}},
         "handle_encoder": {"optim": {**_PAPER_OPTIM, "lr_drop_epoch": None}},

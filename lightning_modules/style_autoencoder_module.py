@@ -213,7 +213,8 @@ class StyleAutoencoderModule(SplitSteps, L.LightningModule):
                 # then affects both sides of L_ind alike.
                 with torch.no_grad():
                     target_h = self.handle_encoder(pts)
-                target_s = self.style_encoder(pts, track_stats=False)[0]
+                if self.loss_cfg.ind_style_weight > 0:
+                    target_s = self.style_encoder(pts, track_stats=False)[0]
         else:
             pts = uniform[:-1]
         xyz = pts[..., :3]
@@ -222,11 +223,18 @@ class StyleAutoencoderModule(SplitSteps, L.LightningModule):
         # input of the term is detached, the target too.
         if decoder_only:
             target_s = target_s.detach()
+        p = h_i.shape[0]
+        if self.loss_cfg.ind_style_weight == 0:
+            # The style half weighs nothing: decode and re-encode the handle half alone (half of L_ind's
+            # decoder rows). The style term is then 0 with no gradient.
+            sdf = self.decoder(self.latent(h_i, s_j), xyz)
+            h_re = self.handle_encoder(torch.cat([xyz, sdf.unsqueeze(-1).to(xyz.dtype)], dim=-1))
+            target_s = target_s.detach()
+            return independence_loss(h_re, target_h.detach(), target_s, target_s, 0.0)
         # One decoder call for both swaps: rows [0, P) are (h_i, s_{i+1}), rows [P, 2P) are (h_{i+1}, s_i).
         lat = torch.cat([self.latent(h_i, s_j), self.latent(h_j, s_i)], dim=0)
         sdf = self.decoder(lat, torch.cat([xyz, xyz], dim=0))
         clouds = torch.cat([torch.cat([xyz, xyz], dim=0), sdf.unsqueeze(-1).to(xyz.dtype)], dim=-1)
-        p = h_i.shape[0]
         h_re = self.handle_encoder(clouds[:p])
         if decoder_only:
             fixed = {name: w.detach() for name, w in self.style_encoder.named_parameters()}

@@ -13,6 +13,10 @@ metric:
   goal: minimize
 run_cap: 4
 parameters:
+  # The cpu preset leaves L_d out (it collapses the style, README "Keeping the style alive"); the sweep
+  # is over its weight, so it switches it on.
+  losses.use_d:
+    value: true
   losses.lambda_d:
     values: [10.0, 100.0]
   losses.lambda_ind:

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from experiments.ablations import ABLATIONS, ablation_configs, run_ablations, write_ablation_table
+from experiments.ablations import ABLATIONS, ablation_configs, already_ablated, run_ablations, write_ablation_table
 from experiments.runner import stage_keys
 from tests.experiments._analysis_run import AIRPLANES, tiny_analysis_run, tiny_overrides
 
@@ -20,7 +20,8 @@ def tiny(tmp_path_factory):
 
 
 def test_five_configs_are_built_correctly(tmp_path):
-    configs = ablation_configs(AIRPLANES, [f"runs_dir={tmp_path}", "logger.mode=disabled"])
+    # The cpu preset leaves L_d out (test below); with it on, all five runs are built.
+    configs = ablation_configs(AIRPLANES, [f"runs_dir={tmp_path}", "logger.mode=disabled", "losses.use_d=true"])
     assert [n for n, _ in configs] == ["full", "no_residual", "no_ind", "no_spen", "no_d"]
     full = configs[0][1]
     assert full.name == "airplanes" and full.ablation == "full" and full.shared_run is None
@@ -41,9 +42,19 @@ def test_five_configs_are_built_correctly(tmp_path):
             assert all(cfg.losses[f] for f in switches.values())
 
 
+def test_an_ablation_the_full_run_already_is_is_not_run(tmp_path):
+    configs = ablation_configs(AIRPLANES, [f"runs_dir={tmp_path}", "logger.mode=disabled"])
+    assert [n for n, _ in configs] == ["full", "no_residual", "no_ind", "no_spen"]
+    assert already_ablated(configs[0][1]) == {"no_d": "the full run already has losses.use_d=false"}
+    assert all(not cfg.losses.use_d for _, cfg in configs)
+    configs = ablation_configs(AIRPLANES, [f"runs_dir={tmp_path}", "losses.use_d=true", "losses.use_spen=false"])
+    assert [n for n, _ in configs] == ["full", "no_residual", "no_ind", "no_d"]
+    assert already_ablated(configs[0][1]) == {"no_spen": "the full run already has losses.use_spen=false"}
+
+
 def test_only_and_unknown_ablations(tmp_path):
-    names = [n for n, _ in ablation_configs(AIRPLANES, [f"runs_dir={tmp_path}"], only=["no_d"])]
-    assert names == ["full", "no_d"]
+    names = [n for n, _ in ablation_configs(AIRPLANES, [f"runs_dir={tmp_path}"], only=["no_spen"])]
+    assert names == ["full", "no_spen"]
     with pytest.raises(ValueError, match="unknown ablation"):
         ablation_configs(AIRPLANES, [], only=["no_everything"])
     assert set(ABLATIONS) == {"full", "no_residual", "no_ind", "no_spen", "no_d"}
@@ -69,3 +80,14 @@ def test_one_ablation_runs_on_tiny_sharing_stages(tiny):
 def test_ablation_table_names_the_missing_run(tmp_path):
     with pytest.raises(FileNotFoundError, match="metrics.json"):
         write_ablation_table([("full", tmp_path / "nope")], tmp_path / "out")
+
+
+def test_ablation_table_lists_what_was_not_run(tmp_path):
+    run = tmp_path / "full"
+    run.mkdir()
+    (run / "metrics.json").write_text(json.dumps({"abl_edit_lost": 0.5}))
+    table = write_ablation_table([("full", run)], tmp_path / "out", {"no_d": "the full run already has losses.use_d=false"})
+    text = Path(table["path"]).read_text()
+    assert "Not run: no_d (the full run already has losses.use_d=false)." in text and "| full |" in text
+    assert json.loads(Path(table["path"]).with_suffix(".json").read_text())["not_run"] == {
+        "no_d": "the full run already has losses.use_d=false"}

@@ -56,6 +56,10 @@ def test_bad_choice_and_bad_override_form():
         load_config(EXPERIMENTS[0], ["autoencoder.batch_size"])
     with pytest.raises(ConfigError, match="unknown preset|preset"):
         load_config(EXPERIMENTS[0], ["preset=huge"])
+    with pytest.raises(ConfigError, match=r"autoencoder\.ema_decay.*1\.5"):
+        load_config(EXPERIMENTS[0], ["autoencoder.ema_decay=1.5"])
+    with pytest.raises(ConfigError, match=r"canonicalizer\.ema_start_step.*-3"):
+        load_config(EXPERIMENTS[0], ["canonicalizer.ema_start_step=-3"])
 
 
 def test_config_command_prints_the_resolved_config(capsys):

@@ -220,7 +220,7 @@ def test_changed_late_config_reruns_only_that_stage_and_later(tiny_run, tmp_path
 def test_stage_keys_of_fixed_configs_are_unchanged():
     """The config hashes that name finished stages: a change here makes every existing run folder train again.
     (Pinned values; the tiny and paper presets of airplanes.yaml, and chairs with two switched options and the
-    paper's lambda_ind, which chairs.yaml changes.)"""
+    paper's lambda_ind and L_ind style weight, which chairs.yaml changes.)"""
     from experiments.runner import stage_keys
 
     pinned = {
@@ -230,7 +230,8 @@ def test_stage_keys_of_fixed_configs_are_unchanged():
         ("airplanes.yaml", "preset=paper"): {
             "prepare": "ea238959957152fb", "canonicalizer": "2cd5f447867d5022", "handles": "2d97274ff343edbd",
             "handle_encoder": "39288c7dcf324d06", "autoencoder": "a4c1d65880ebc1d7", "evaluate": "63a6315563eafa27"},
-        ("chairs.yaml", "preset=paper network.handle_encoder_frame=surface_centroid losses.use_d=false losses.lambda_ind=100"): {
+        ("chairs.yaml", "preset=paper network.handle_encoder_frame=surface_centroid losses.use_d=false losses.lambda_ind=100 "
+                        "losses.ind_style_weight=1"): {
             "prepare": "0978fab4ab9736a6", "canonicalizer": "bc458f3bacb47ccd", "handles": "76d1ea51a8c0ed55",
             "handle_encoder": "f6daf393d6f74191", "autoencoder": "d9daa3fe6bda3846", "evaluate": "69a98f31eaa01d11"},
     }
@@ -264,8 +265,11 @@ def test_late_fields_key_their_stage_only_when_set():
     base = stage_keys(load_config(AIRPLANES, ["preset=tiny"]))
     for override, first in (("network.handle_refine_rounds=1", "handle_encoder"),
                             ("handle_encoder.augment.paired=true", "handle_encoder"),
-                            ("network.encode_fit_steps=5", "autoencoder")):
+                            ("network.encode_fit_steps=5", "autoencoder"),
+                            ("autoencoder.ema_decay=0.99", "autoencoder"),
+                            ("handle_encoder.ema_start_step=10", "handle_encoder")):
         changed = stage_keys(load_config(AIRPLANES, ["preset=tiny", override]))
         assert [s for s in STAGES if base[s] != changed[s]][0] == first, override
-    same = stage_keys(load_config(AIRPLANES, ["preset=tiny", "network.handle_refine_rounds=0", "network.encode_fit_steps=0"]))
+    same = stage_keys(load_config(AIRPLANES, ["preset=tiny", "network.handle_refine_rounds=0", "network.encode_fit_steps=0",
+                                              "autoencoder.ema_decay=null", "autoencoder.ema_start_step=0"]))
     assert same == base

@@ -36,6 +36,7 @@ def test_default_spec_parses_as_a_wandb_sweep():
     assert spec.experiment.resolve() == AIRPLANES.resolve()
     assert set(spec.swept) == {"losses.lambda_d", "losses.lambda_ind"}
     assert spec.fixed["autoencoder.max_minutes"] == 6.0
+    assert spec.fixed["losses.use_d"] is True  # the cpu preset leaves L_d out; its weight is swept
     trials = generate_trials(spec)
     assert len(trials) == 4 and len({trial_name(spec, t) for t in trials}) == 4
 

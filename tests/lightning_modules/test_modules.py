@@ -188,6 +188,37 @@ def test_ind_trains_decoder_leaves_the_style_encoder_alone(shapes4, handle_ckpt,
         ae_module(handle_ckpt, ind_trains="style")
 
 
+@pytest.mark.parametrize("matched", [False, True])
+def test_ind_without_its_style_term_skips_the_style_half(shapes4, handle_ckpt, matched):
+    """`losses.ind_style_weight=0` decodes and re-encodes the handle half alone: the same value and gradients
+    (decoder and style encoder, which the handle term reaches through s_{i+1}) as the whole term with a style
+    weight too small to count."""
+    batch = collate(shapes4)
+    uniform = batch["uniform"]
+    subset = {"ind_points": uniform.shape[1] // 2, "ind_matched_targets": True} if matched else {}
+    results = {}
+    for weight in (0.0, 1e-30):
+        torch.manual_seed(0)
+        module = ae_module(handle_ckpt, ind_style_weight=weight, **subset)
+        torch.manual_seed(1)
+        with torch.no_grad():
+            handles = module.handle_encoder(uniform)
+        style, _ = module.style_encoder(uniform)
+        rows = []
+        decode = module.decoder.forward
+        module.decoder.forward = lambda lat, xyz: rows.append(lat.shape[0]) or decode(lat, xyz)
+        loss = module._independence(uniform, handles, style)
+        assert rows == [len(uniform) - 1 if weight == 0 else 2 * (len(uniform) - 1)]  # pairs decoded
+        loss.backward()
+        grads = [p.grad for p in [*module.decoder.parameters(), *module.style_encoder.parameters()]]
+        results[weight] = (loss.item(), [torch.zeros(()) if g is None else g.clone() for g in grads])
+    (v0, grads0), (v1, grads1) = results[0.0], results[1e-30]
+    assert v0 == pytest.approx(v1, rel=1e-6) and v0 > 0
+    assert sum(float(g.abs().sum()) for g in grads0) > 0
+    for g0, g1 in zip(grads0, grads1):
+        torch.testing.assert_close(g0, g1, rtol=1e-5, atol=1e-8)
+
+
 def test_fixed_handle_weights_stay_put(shapes4, handle_ckpt):
     module = ae_module(handle_ckpt, learn_handle_weights=False, handle_weight_init=0.3)
     opt = module.configure_optimizers()
@@ -304,6 +335,26 @@ def test_checkpoints_reload_alone(tmp_path, shapes4, handle_ckpt):
         assert torch.equal(ae(batch["uniform"], xyz), ae2(batch["uniform"], xyz))
         assert torch.equal(ae.handle_weights, ae2.handle_weights)
     assert not any(p.requires_grad for p in ae2.handle_encoder.parameters())
+
+
+def test_weight_average_of_the_autoencoder_is_its_checkpoint(tmp_path, shapes4, handle_ckpt):
+    """The averaged module (a copy of the whole autoencoder, frozen handle encoder included) ends up in the
+    module and its checkpoint; the frozen encoder is averaged into itself."""
+    from callbacks.weight_average import WeightAverage
+
+    items = with_corner_handles(shapes4)
+    ae = ae_module(handle_ckpt)
+    frozen = copy.deepcopy(ae.handle_encoder.state_dict())
+    average = WeightAverage(decay=0.5)
+    trainer = fit(ae, items, max_steps=3, batch_size=2, callbacks=[average])
+    assert int(average._average_model.n_averaged) == 3
+    for name, value in ae.handle_encoder.state_dict().items():
+        assert torch.equal(value, frozen[name]), name
+    trainer.save_checkpoint(tmp_path / "a.ckpt")
+    reloaded = StyleAutoencoderModule.load_from_checkpoint(tmp_path / "a.ckpt")
+    averaged = average._average_model.module
+    for (name, p), q in zip(averaged.named_parameters(), reloaded.parameters()):
+        assert torch.equal(p.detach(), q.detach()), name
 
 
 # ---------------------------------------------------------------------------------------------- precision
