@@ -200,6 +200,8 @@ class StyleAutoencoderModule(SplitSteps, L.LightningModule):
         n = uniform.shape[1]
         m = self.loss_cfg.ind_points
         decoder_only = self.loss_cfg.ind_trains == "decoder"
+        # At style weight 0 the style half (its decode, its re-encode, its matched target) is not computed.
+        style_term = self.loss_cfg.ind_style_weight > 0
         if decoder_only:
             style = style.detach()
         h_i, h_j = successive_pairs(handles)
@@ -213,7 +215,7 @@ class StyleAutoencoderModule(SplitSteps, L.LightningModule):
                 # then affects both sides of L_ind alike.
                 with torch.no_grad():
                     target_h = self.handle_encoder(pts)
-                if self.loss_cfg.ind_style_weight > 0:
+                if style_term:
                     target_s = self.style_encoder(pts, track_stats=False)[0]
         else:
             pts = uniform[:-1]
@@ -221,22 +223,18 @@ class StyleAutoencoderModule(SplitSteps, L.LightningModule):
         # With ind_trains=all the style target keeps its gradient (the formula as written); detaching it alone
         # let the style encoder run away (|s| ~ 1e3 within 200 steps) in our overfit runs. With "decoder" every
         # input of the term is detached, the target too.
-        if decoder_only:
+        if decoder_only or not style_term:
             target_s = target_s.detach()
-        p = h_i.shape[0]
-        if self.loss_cfg.ind_style_weight == 0:
-            # The style half weighs nothing: decode and re-encode the handle half alone (half of L_ind's
-            # decoder rows). The style term is then 0 with no gradient.
-            sdf = self.decoder(self.latent(h_i, s_j), xyz)
-            h_re = self.handle_encoder(torch.cat([xyz, sdf.unsqueeze(-1).to(xyz.dtype)], dim=-1))
-            target_s = target_s.detach()
-            return independence_loss(h_re, target_h.detach(), target_s, target_s, 0.0)
         # One decoder call for both swaps: rows [0, P) are (h_i, s_{i+1}), rows [P, 2P) are (h_{i+1}, s_i).
-        lat = torch.cat([self.latent(h_i, s_j), self.latent(h_j, s_i)], dim=0)
-        sdf = self.decoder(lat, torch.cat([xyz, xyz], dim=0))
-        clouds = torch.cat([torch.cat([xyz, xyz], dim=0), sdf.unsqueeze(-1).to(xyz.dtype)], dim=-1)
+        latents = [self.latent(h_i, s_j)] + ([self.latent(h_j, s_i)] if style_term else [])
+        xyz_rows = torch.cat([xyz] * len(latents), dim=0)
+        sdf = self.decoder(torch.cat(latents, dim=0), xyz_rows)
+        clouds = torch.cat([xyz_rows, sdf.unsqueeze(-1).to(xyz.dtype)], dim=-1)
+        p = h_i.shape[0]
         h_re = self.handle_encoder(clouds[:p])
-        if decoder_only:
+        if not style_term:
+            s_re = target_s  # the style term is then 0, with no gradient
+        elif decoder_only:
             fixed = {name: w.detach() for name, w in self.style_encoder.named_parameters()}
             s_re = torch.func.functional_call(self.style_encoder, fixed, (clouds[p:],), {"track_stats": False})[0]
         else:
