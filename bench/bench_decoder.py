@@ -33,6 +33,7 @@ import torch.nn.functional as F
 
 from common import (
     ResultTable,
+    bf16_matmul_gflops,
     measured_matmul_gflops,
     print_header,
     theoretical_fp32_peak,
@@ -128,10 +129,10 @@ def main() -> None:
     print(f"theoretical fp32 peak: {peak.describe()}")
     threads = torch.get_num_threads()
     mm32, mm32_cpu = measured_matmul_gflops(torch.float32, n=2048 if args.quick else 4096)
-    mm16, mm16_cpu = measured_matmul_gflops(torch.bfloat16, n=2048 if args.quick else 4096)
+    mm16, mm16_cpu, native = bf16_matmul_gflops(n=2048 if args.quick else 4096)
     print(f"measured peak: fp32 4096^3 torch.matmul {mm32:.1f} GFLOP/s ({100 * mm32 / peak.gflops:.0f}% of theoretical; "
-          f"{mm32_cpu:.1f} by CPU time); bf16 matmul {mm16:.1f} GFLOP/s ({mm16_cpu:.1f} by CPU time; AMX, "
-          f"{mm16 / mm32:.1f}x fp32)")
+          f"{mm32_cpu:.1f} by CPU time); bf16 matmul {mm16:.1f} GFLOP/s ({mm16_cpu:.1f} by CPU time; "
+          f"{mm16 / mm32:.1f}x fp32{'' if native else '; 256^3 probe, emulated: no AVX512-BF16 or AMX, bf16 modes skipped'})")
     print("figures 'by CPU time' divide the work by process CPU seconds / threads: an estimate for dedicated cores "
           "when other jobs share them (spinning OpenMP threads count as busy, so it errs low)")
     table = ResultTable("decoder throughput")
@@ -148,7 +149,7 @@ def main() -> None:
               f"{fpp / 1e6:.3f} MFLOP/point (per-point part), batch {args.points} points")
         reference = None
         fp32_rate = None
-        for mode in ("fp32", "autocast-bf16", "bf16-weights"):
+        for mode in ("fp32", "autocast-bf16", "bf16-weights") if native else ("fp32",):
             fn = runner(dec, latent, xyz, mode)
             out = fn().float()
             if reference is None:

@@ -1,6 +1,7 @@
 """Training throughput of the autoencoder stage (StyleAutoencoderModule), cpu and paper presets, fp32 and bf16:
 three code paths of the same computation side by side, the counted FLOP rate against the same run's
-measured bf16 matmul rate, and (--profile) the time of each part of a cpu-preset bf16 step.
+measured bf16 matmul rate, and (--profile) the time of each part of a cpu-preset bf16 step. On a CPU without
+AVX512-BF16 or AMX (bf16 emulated, ~300x slower than fp32) the bf16 runs are skipped and fp32 is what counts.
 
 Paths: `reference` (the plain decoder path, autograd's amax in every PointNet pool), `default` (what
 training runs: the plain decoder path, `max_over_points` in the pools) and `fused` (the fused decoder
@@ -37,7 +38,7 @@ import time
 import numpy as np
 import torch
 
-from common import ResultTable, measured_matmul_gflops, median, print_header, time_all
+from common import ResultTable, bf16_matmul_gflops, measured_matmul_gflops, median, print_header, time_all
 from datamodules.procedural import make_shape
 from geometry.sampling import near_surface_positions, uniform_positions
 from experiments.cli import tune_allocator
@@ -197,7 +198,8 @@ def main() -> None:
     parser.add_argument("--presets", default="cpu,paper")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--quick", action="store_true", help="batch 4, 1024 + 1024 points, 3 / 1 steps")
-    parser.add_argument("--profile", action="store_true", help="also time each part of a cpu-preset bf16 step")
+    parser.add_argument("--profile", action="store_true",
+                        help="also time each part of a cpu-preset step (bf16 where native, else fp32)")
     parser.add_argument("--compile", action="store_true",
                         help="also the cpu preset's default path under torch.compile (fp32 and bf16; compile time counted)")
     args = parser.parse_args()
@@ -208,15 +210,19 @@ def main() -> None:
     batch = make_batch(args.batch, args.uniform, args.near)
     points = args.batch * (args.uniform + args.near)
     print(f"batch: {args.batch} shapes x ({args.uniform} uniform + {args.near} near) = {points:,} SDF samples")
-    bf16_rate, _ = measured_matmul_gflops(torch.bfloat16)
+    bf16_rate, _, native = bf16_matmul_gflops()
     fp32_rate, _ = measured_matmul_gflops(torch.float32)
-    print(f"measured 4096^3 matmul: bf16 {bf16_rate:.0f} GFLOP/s, fp32 {fp32_rate:.0f} GFLOP/s")
+    print(f"measured 4096^3 matmul: fp32 {fp32_rate:.0f} GFLOP/s, bf16 {bf16_rate:.1f} GFLOP/s"
+          + ("" if native else " (256^3 probe: no AVX512-BF16 or AMX, bf16 is emulated; bf16 steps skipped, "
+                               "the cpu preset trains in fp32 here and the goals apply to it)"))
+    # The goals apply to the precision the cpu preset trains in on this machine (trainer.precision=auto).
+    precisions = (False, True) if native else (False,)
     table = ResultTable("autoencoder training throughput")
     plain_runs: dict[tuple[str, bool], dict] = {}  # (preset, bf16) -> the default path's figures
     for preset in args.presets.split(","):
         steps = args.steps if preset != "paper" else args.paper_steps
         flop = counted_gflop(preset, args.batch, args.uniform, args.near)
-        for bf16 in (False, True):
+        for bf16 in precisions:
             mode = "bf16-autocast" if bf16 else "fp32"
             rate = bf16_rate if bf16 else fp32_rate
             runs = {name: bench(preset, batch, bf16, steps, warmup=1, path=name) for name in PATHS}
@@ -230,7 +236,7 @@ def main() -> None:
                       f"peak RSS {rss:.1f} GiB", flush=True)
             ref = runs["reference"]["wall"]
             best = min(runs["default"]["wall"], runs["fused"]["wall"])
-            goal = bf16 and preset == "cpu"
+            goal = bf16 == native and preset == "cpu"
             for name in ("default", "fused"):
                 fast = runs[name]["wall"]
                 table.add(f"{preset} {mode} steps/s reference -> {name}", f"{1 / ref:.2f} -> {1 / fast:.2f} ({ref / fast:.2f}x)",
@@ -238,7 +244,7 @@ def main() -> None:
             table.add(f"{preset} {mode} counted FLOP rate / matmul rate (faster path)", f"{flop / best / rate:.0%} ({flop:.1f} GFLOP/step)",
                       ">= 50%" if goal else "", flop / best / rate >= 0.5 if goal else None)
     if args.compile:
-        for bf16 in (False, True):
+        for bf16 in precisions:
             mode = "bf16-autocast" if bf16 else "fp32"
             plain = plain_runs.get(("cpu", bf16)) or bench("cpu", batch, bf16, args.steps, warmup=1)
             compiled = bench("cpu", batch, bf16, args.steps, warmup=1, compiled=True)
@@ -249,10 +255,11 @@ def main() -> None:
                       f"({plain['wall'] / compiled['wall']:.2f}x; compile {compiled['first']:.0f} s"
                       f"{'' if compiled['finite'] else '; NaN losses'})")
     if args.profile:
-        parts = profile_parts("cpu", batch, bf16=True)
-        print("cpu preset bf16 step, parts timed alone (s):")
+        mode = "bf16" if native else "fp32"
+        parts = profile_parts("cpu", batch, bf16=native)
+        print(f"cpu preset {mode} step, parts timed alone (s):")
         for name, seconds in parts.items():
-            table.add(f"cpu bf16 part: {name}", f"{seconds:.4f} s ({seconds / parts['step']:.0%} of the step)")
+            table.add(f"cpu {mode} part: {name}", f"{seconds:.4f} s ({seconds / parts['step']:.0%} of the step)")
     table.print()
 
 

@@ -25,6 +25,8 @@ REPO_ROOT = Path(__file__).resolve().parents[1]
 if str(REPO_ROOT) not in sys.path:  # scripts run as `python bench/x.py` from the repo root
     sys.path.insert(0, str(REPO_ROOT))
 
+from lightning_modules.training import has_native_bf16  # noqa: E402
+
 # AVX-512 FMA: 2 FMA ports x 16 fp32 lanes x 2 FLOP per FMA (Sapphire Rapids / Ice Lake server).
 AVX512_FP32_FLOP_PER_CYCLE = 2 * 16 * 2
 AVX2_FP32_FLOP_PER_CYCLE = 2 * 8 * 2
@@ -118,6 +120,14 @@ def measured_matmul_gflops(dtype: torch.dtype = torch.float32, n: int = 4096, re
     wall, cpu = time_best_cpu(lambda: torch.matmul(a, b), repeats=repeats, warmup=1)
     flop = 2.0 * n**3
     return flop / wall / 1e9, flop / (cpu / torch.get_num_threads()) / 1e9
+
+
+def bf16_matmul_gflops(n: int = 4096) -> tuple[float, float, bool]:
+    """(GFLOP/s by wall time, by CPU time, native) of a bf16 matmul: n^3 where the CPU multiplies bf16 in
+    hardware (`has_native_bf16`), else a 256^3 probe (an emulated 4096^3 product would take minutes)."""
+    native = has_native_bf16(torch.device("cpu"))
+    wall, cpu = measured_matmul_gflops(torch.bfloat16, n=n if native else 256, repeats=5 if native else 1)
+    return wall, cpu, native
 
 
 def load_average() -> str:

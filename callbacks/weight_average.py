@@ -51,6 +51,15 @@ class WeightAverage(EMAWeightAveraging):
         if self.averaging:
             self._copy_average_to_current(pl_module)
 
+    def state_dict(self) -> dict:
+        # The start step may have moved during the fit (callbacks.time_milestones): a resume keeps it.
+        return {**super().state_dict(), "start_step": self.update_starting_at_step}
+
+    def load_state_dict(self, state_dict: dict) -> None:
+        super().load_state_dict(state_dict)
+        if state_dict.get("start_step") is not None:
+            self.update_starting_at_step = int(state_dict["start_step"])
+
     def on_save_checkpoint(self, trainer, pl_module, checkpoint: dict) -> None:
         if self.averaging:
             super().on_save_checkpoint(trainer, pl_module, checkpoint)

@@ -32,6 +32,7 @@ class StageConfig:
     # Keyed only when set, so stages trained before these fields existed keep their stage keys.
     ema_decay: Optional[float] = field(default=None, metadata={"keyed_when_set": True})  # exponential moving average of the weights with this decay per step, used for validation and saved as the stage's weights (None: off, the paper)
     ema_start_step: int = field(default=0, metadata={"keyed_when_set": True})  # optimiser step from which the average is taken (the weights before it are not averaged in)
+    milestones_time_fraction: Optional[float] = field(default=None, metadata={"keyed_when_set": True})  # with max_minutes: once this fraction of the minutes has passed, the lr drop and the average's start still ahead move to the next step (None: steps only)
 
 
 @dataclass
@@ -60,7 +61,7 @@ class TrainerConfig:
     devices: Any = 1  # number of devices or "auto"
     strategy: str = "auto"  # "auto", "ddp", "ddp_spawn", ...
     num_nodes: int = 1  # nodes for multi-node DDP
-    precision: str = "32-true"  # "32-true", "bf16-mixed", "16-mixed"
+    precision: str = "32-true"  # "32-true", "bf16-mixed", "16-mixed", or "auto": bf16-mixed where the device does bf16 in hardware (CUDA, AVX512-BF16/AMX CPUs), else 32-true
     deterministic: bool = False  # torch deterministic algorithms and seeded workers
     log_every_n_steps: int = 10  # logging frequency in steps
     gradient_clip_val: Optional[float] = None  # clip gradients by norm (None: off)
@@ -272,6 +273,11 @@ def validate(cfg: DictConfig) -> None:
         start = OmegaConf.select(cfg, f"{stage}.ema_start_step")
         if start < 0:
             raise ConfigError(f"bad value for '{stage}.ema_start_step': {start}; must be >= 0")
+        fraction = OmegaConf.select(cfg, f"{stage}.milestones_time_fraction")
+        if fraction is not None and not 0.0 < fraction < 1.0:
+            raise ConfigError(f"bad value for '{stage}.milestones_time_fraction': {fraction}; must lie in (0, 1) or be null")
+        if fraction is not None and not OmegaConf.select(cfg, f"{stage}.max_minutes"):
+            raise ConfigError(f"'{stage}.milestones_time_fraction' needs '{stage}.max_minutes' (a time-capped stage)")
     for key in ("callbacks.mesh_max_faces",):
         value = OmegaConf.select(cfg, key)
         if value is not None and value < 0:

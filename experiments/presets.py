@@ -45,13 +45,17 @@ _STAGES = {
                                        "paired": True}},
         # The weights averaged over the steps after the lr drop (the last ~200 weigh most): one checkpoint's
         # Chamfer moved by up to 0.7 between steps 129 apart; the average's val L_rec is 4% lower.
+        # A CPU without AMX (fp32, ~1/3 of the steps) reaches both at half the minutes instead.
         "autoencoder": {"max_epochs": 1000, "max_steps": 3000, "max_minutes": 13.0, "batch_size": 16,
-                        "check_val_every_n_epoch": 25, "ema_decay": 0.995, "ema_start_step": 1000},
+                        "check_val_every_n_epoch": 25, "ema_decay": 0.995, "ema_start_step": 1000,
+                        "milestones_time_fraction": 0.5},
         "callbacks": {"mesh_every_n_epochs": 50, "mesh_resolution": 80, "projection_every_n_epochs": 25,
                       "segmentation_shifts": 64, "n_segmentation_shapes": 2},
         "evaluation": {"n_shapes": 16, "mesh_resolution": 128, "n_noise_trials": 50, "n_edit_trials": 32,
                        "segmentation_shifts": 256, "segmentation_shapes": 4},
-        "trainer": {"precision": "bf16-mixed", "num_threads": 2},
+        # bf16 where the CPU has it in hardware (AMX: ~1.7x the fp32 steps); an AVX2-only CPU emulates bf16
+        # products ~300x slower than fp32 and trains in fp32.
+        "trainer": {"precision": "auto", "num_threads": 2},
     },
     "tiny": {
         "data": {"n_shapes": 12, "n_uniform": 2048, "n_near": 2048, "n_surface": 512, "uniform_per_item": 512,

@@ -21,6 +21,7 @@ from callbacks.epoch_seed import EpochSeed
 from callbacks.mesh_export import MeshExport
 from callbacks.nan_guard import NanGuard
 from callbacks.segmentation_metrics import SegmentationMetrics
+from callbacks.time_milestones import TimeMilestones
 from callbacks.weight_average import WeightAverage
 from datamodules.handles_file import load_handles
 from datamodules.prepare import prepare_collection
@@ -36,6 +37,7 @@ from geometry.registration import refine_correspondences, snap_to_surface
 from lightning_modules.canonicalizer_module import CanonicalizerModule
 from lightning_modules.handle_encoder_module import HandleEncoderModule
 from lightning_modules.style_autoencoder_module import StyleAutoencoderModule
+from lightning_modules.training import has_native_bf16, resolve_precision
 
 LAST_CKPT = "last.ckpt"
 
@@ -151,6 +153,8 @@ def make_trainer(ctx: RunContext, stage: str, loggers: list, extra_callbacks: li
     if scfg.ema_decay is not None:
         # First: see WeightAverage for why its place in the list matters.
         callbacks.append(WeightAverage(decay=float(scfg.ema_decay), start_step=int(scfg.ema_start_step)))
+    if scfg.milestones_time_fraction is not None:
+        callbacks.append(TimeMilestones(float(scfg.milestones_time_fraction), float(scfg.max_minutes)))
     callbacks += [
         ModelCheckpoint(dirpath=str(stage_dir / "checkpoints"), filename="epoch{epoch:04d}", auto_insert_metric_name=False,
                         save_last=True, save_top_k=1, every_n_epochs=1),
@@ -162,12 +166,13 @@ def make_trainer(ctx: RunContext, stage: str, loggers: list, extra_callbacks: li
     callbacks.append(LearningRateMonitor(logging_interval="step"))
     callbacks.extend(extra_callbacks or [])
     max_time = datetime.timedelta(minutes=float(scfg.max_minutes)) if scfg.max_minutes else None
+    precision = trainer_precision(tcfg.precision, tcfg.accelerator, stage)
     return L.Trainer(
         accelerator=tcfg.accelerator,
         devices=tcfg.devices,
         strategy=tcfg.strategy,
         num_nodes=tcfg.num_nodes,
-        precision=tcfg.precision,
+        precision=precision,
         deterministic=tcfg.deterministic,
         max_epochs=int(scfg.max_epochs),
         max_steps=int(scfg.max_steps),
@@ -181,6 +186,23 @@ def make_trainer(ctx: RunContext, stage: str, loggers: list, extra_callbacks: li
         callbacks=callbacks,
         num_sanity_val_steps=0,
     )
+
+
+def trainer_precision(precision: str, accelerator: str, stage: str) -> str:
+    """The Trainer precision of a stage: "auto" resolved for the accelerator's device (`resolve_precision`),
+    printed; an explicit bf16 on a CPU that emulates it is kept, with a warning naming the cost."""
+    precision = str(precision)
+    if precision != "auto" and not precision.startswith("bf16"):
+        return precision
+    device = resolve_device(accelerator)
+    resolved = resolve_precision(precision, device)
+    if precision == "auto":
+        print(f"{stage}: trainer.precision=auto -> {resolved} ({'native' if has_native_bf16(device) else 'no native'} "
+              f"bf16 on {device.type})")
+    elif resolved.startswith("bf16") and device.type == "cpu" and not has_native_bf16(device):
+        print(f"warning: {stage}: trainer.precision={resolved} on a CPU without AVX512-BF16 or AMX: its bf16 matrix "
+              f"products are emulated, ~100x slower than fp32; trainer.precision=auto picks 32-true here")
+    return resolved
 
 
 def fit_stage(ctx: RunContext, stage: str, module, datamodule, extra_callbacks: list | None = None) -> dict:

@@ -9,6 +9,27 @@ from lightning_modules.config import OptimConfig
 SPLITS = ("train", "val", "test")
 
 
+def has_native_bf16(device: torch.device) -> bool:
+    """Whether `device` multiplies bf16 matrices in hardware: CUDA as torch reports it, a CPU with
+    AVX512-BF16 or AMX-BF16. Elsewhere bf16 products are emulated: on a 2-core AVX2 EPYC a 2048^3 bf16
+    matmul ran 0.28 GFLOP/s against 91 GFLOP/s in fp32."""
+    if device.type == "cuda":
+        return bool(torch.cuda.is_available() and torch.cuda.is_bf16_supported())
+    if device.type == "cpu":
+        capabilities = getattr(torch.cpu, "get_capabilities", None)
+        flags = capabilities() if capabilities is not None else {}
+        return bool(flags.get("avx512_bf16") or flags.get("amx_bf16"))
+    return False
+
+
+def resolve_precision(precision: str, device: torch.device) -> str:
+    """A Trainer precision for `device`: "auto" -> "bf16-mixed" where bf16 runs in hardware
+    (`has_native_bf16`), else "32-true"; any other value unchanged."""
+    if precision != "auto":
+        return precision
+    return "bf16-mixed" if has_native_bf16(device) else "32-true"
+
+
 def configure_adamw(param_groups: list[dict], optim: OptimConfig) -> dict | torch.optim.Optimizer:
     """AdamW (AMSGrad per config) over `param_groups` (dicts with `params` and optionally their own
     `weight_decay`), with the MultiStepLR-like drop lr -> lr_after at `lr_drop_epoch` (epochs or steps).

@@ -60,6 +60,10 @@ def test_bad_choice_and_bad_override_form():
         load_config(EXPERIMENTS[0], ["autoencoder.ema_decay=1.5"])
     with pytest.raises(ConfigError, match=r"canonicalizer\.ema_start_step.*-3"):
         load_config(EXPERIMENTS[0], ["canonicalizer.ema_start_step=-3"])
+    with pytest.raises(ConfigError, match=r"autoencoder\.milestones_time_fraction.*1\.5"):
+        load_config(EXPERIMENTS[0], ["autoencoder.milestones_time_fraction=1.5"])
+    with pytest.raises(ConfigError, match=r"autoencoder\.milestones_time_fraction.*needs 'autoencoder\.max_minutes'"):
+        load_config(EXPERIMENTS[0], ["autoencoder.milestones_time_fraction=0.5", "autoencoder.max_minutes=null"])
 
 
 def test_config_command_prints_the_resolved_config(capsys):
