@@ -3,9 +3,10 @@ three code paths of the same computation side by side, the counted FLOP rate aga
 measured bf16 matmul rate, and (--profile) the time of each part of a cpu-preset bf16 step. On a CPU without
 AVX512-BF16 or AMX (bf16 emulated, ~300x slower than fp32) the bf16 runs are skipped and fp32 is what counts.
 
-Paths: `reference` (the plain decoder path, autograd's amax in every PointNet pool), `default` (what
-training runs: the plain decoder path, `max_over_points` in the pools) and `fused` (the fused decoder
-path as well; off in training, see `SDFDecoder.fused_training`).
+Paths: `reference` (the plain decoder path, autograd's amax in every PointNet pool, the handle warp's blend
+weights from the `(N, k, 3)` difference array), `default` (what training runs: the plain decoder path,
+`max_over_points` in the pools, the blend weights as one product) and `fused` (the fused decoder path as
+well; off in training, see `SDFDecoder.fused_training`).
 
     python bench/bench_training.py [--batch 16] [--uniform 2048] [--near 2048] [--steps 8] [--paper-steps 1] [--quick]
                                    [--profile] [--compile]
@@ -40,6 +41,7 @@ import torch
 
 from common import ResultTable, bf16_matmul_gflops, measured_matmul_gflops, median, print_header, time_all
 from datamodules.procedural import make_shape
+from geometry import warp
 from geometry.sampling import near_surface_positions, uniform_positions
 from experiments.cli import tune_allocator
 from lightning_modules.components.decoder import SDFDecoder
@@ -90,6 +92,7 @@ def counted_gflop(preset: str, batch: int, n_uniform: int, n_near: int) -> float
 
 
 PATHS = ("reference", "default", "fused")
+FAST_BLEND_WEIGHTS = warp.blend_weights
 
 
 def bench(preset: str, batch: dict, bf16: bool, steps: int, warmup: int, path: str = "default",
@@ -99,6 +102,7 @@ def bench(preset: str, batch: dict, bf16: bool, steps: int, warmup: int, path: s
     default_path, default_pool = SDFDecoder.fused_training, PointNetEmbedding.fused_max_backward
     SDFDecoder.fused_training = path == "fused"
     PointNetEmbedding.fused_max_backward = path != "reference"
+    warp.blend_weights = warp.blend_weights_reference if path == "reference" else FAST_BLEND_WEIGHTS
     torch.manual_seed(0)
     cfg = PRESETS[preset]
     module = StyleAutoencoderModule(network=cfg["network"], losses=cfg["losses"], optim=cfg["autoencoder"]["optim"])
@@ -120,6 +124,7 @@ def bench(preset: str, batch: dict, bf16: bool, steps: int, warmup: int, path: s
             first = time.perf_counter() - w0
         losses.append(float(total.detach()))
     SDFDecoder.fused_training, PointNetEmbedding.fused_max_backward = default_path, default_pool
+    warp.blend_weights = FAST_BLEND_WEIGHTS
     return {"wall": median(walls), "wall_best": min(walls), "cpu": median(cpus), "loss_first": losses[0], "first": first,
             "finite": bool(np.isfinite(losses).all()),
             "loss_last": losses[-1], "ind_points": cfg["losses"].get("ind_points")}

@@ -14,11 +14,24 @@ from __future__ import annotations
 
 import torch
 
-__all__ = ["anchor_grid", "blend_weights", "grid_gaussians", "handle_warp"]
+__all__ = ["anchor_grid", "blend_weights", "blend_weights_reference", "grid_gaussians", "handle_warp"]
 
 
 def blend_weights(points: torch.Tensor, handles: torch.Tensor, sigma: float | torch.Tensor) -> torch.Tensor:
-    """points `(B, N, 3)`, handles `(B, k, 3)`, sigma (scalar) -> weights `(B, N, k)` summing to 1 over k."""
+    """points `(B, N, 3)`, handles `(B, k, 3)`, sigma (scalar) -> weights `(B, N, k)` summing to 1 over k.
+
+    softmax_k(-|x - h_k|^2 / 2 sigma^2) = softmax_k((x . h_k - |h_k|^2 / 2) / sigma^2), since |x|^2 is the
+    same for every k: one `(N, 3) @ (3, k)` product instead of an `(N, k, 3)` difference array (5-6x less
+    time). In float32 even under autocast: bf16 would put errors of ~0.2 into logits of scale 1 / sigma^2."""
+    dtype = torch.result_type(points, handles)
+    with torch.autocast(points.device.type, enabled=False):
+        p, h = points.float(), handles.float()
+        logits = torch.baddbmm(-0.5 * h.square().sum(-1).unsqueeze(1), p, h.transpose(1, 2))  # (B, N, k)
+        return torch.softmax(logits / (sigma * sigma), dim=-1).to(dtype)
+
+
+def blend_weights_reference(points: torch.Tensor, handles: torch.Tensor, sigma: float | torch.Tensor) -> torch.Tensor:
+    """`blend_weights` as written in the module docstring, from the difference array (tests and benchmarks)."""
     sq = (points.unsqueeze(2) - handles.unsqueeze(1)).pow(2).sum(-1)  # (B, N, k)
     return torch.softmax(-sq / (2 * sigma * sigma), dim=-1)
 
