@@ -95,14 +95,15 @@ def gemm_only(dec: SDFDecoder, n: int):
     for i, layer in enumerate(dec.layers):
         w = layer.weight.detach()
         if i == 0:
-            ws.append(w[:, dec.latent_dim:].contiguous())
+            ws.append(w[:, dec.code_dim:].contiguous())
         elif i in dec.skip_layers:
-            ws.append(torch.cat([w[:, : dec.width], w[:, dec.width + dec.latent_dim:]], 1).contiguous())
+            ws.append(torch.cat([w[:, : dec.width], w[:, dec.width + dec.code_dim:]], 1).contiguous())
         else:
             ws.append(w.contiguous())
     ws.append(dec.output.weight.detach().contiguous())
-    x0 = torch.rand(n, 3)
-    xs = torch.rand(n, dec.width + 3)
+    # What the MLP reads of a point (xyz, Fourier features, local codes): xyz_dim numbers.
+    x0 = torch.rand(n, dec.xyz_dim)
+    xs = torch.rand(n, dec.width + dec.xyz_dim)
 
     def fn():
         with torch.inference_mode():

@@ -1,7 +1,7 @@
 """Training throughput of the autoencoder stage (StyleAutoencoderModule), cpu and paper presets, fp32 and bf16:
 three code paths of the same computation side by side, the counted FLOP rate against the same run's
 measured bf16 matmul rate, and (--profile) the time of each part of a cpu-preset bf16 step. On a CPU without
-AVX512-BF16 or AMX (bf16 emulated, ~300x slower than fp32) the bf16 runs are skipped and fp32 is what counts.
+AVX512-BF16 or AMX (bf16 emulated, 100-300x slower than fp32) the bf16 runs are skipped and fp32 is what counts.
 
 Paths: `reference` (the plain decoder path, autograd's amax in every PointNet pool, the handle warp's blend
 weights from the `(N, k, 3)` difference array), `default` (what training runs: the plain decoder path,

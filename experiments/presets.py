@@ -54,7 +54,7 @@ _STAGES = {
         "evaluation": {"n_shapes": 16, "mesh_resolution": 128, "n_noise_trials": 50, "n_edit_trials": 32,
                        "segmentation_shifts": 256, "segmentation_shapes": 4},
         # bf16 where the CPU has it in hardware (AMX: ~1.7x the fp32 steps); an AVX2-only CPU emulates bf16
-        # products ~300x slower than fp32 and trains in fp32.
+        # products 100-300x slower than fp32 and trains in fp32.
         "trainer": {"precision": "auto", "num_threads": 2},
     },
     "tiny": {

@@ -201,7 +201,7 @@ def trainer_precision(precision: str, accelerator: str, stage: str) -> str:
               f"bf16 on {device.type})")
     elif resolved.startswith("bf16") and device.type == "cpu" and not has_native_bf16(device):
         print(f"warning: {stage}: trainer.precision={resolved} on a CPU without AVX512-BF16 or AMX: its bf16 matrix "
-              f"products are emulated, ~100x slower than fp32; trainer.precision=auto picks 32-true here")
+              f"products are emulated, 100-300x slower than fp32; trainer.precision=auto picks 32-true here")
     return resolved
 
 
