@@ -196,8 +196,8 @@ def trainer_precision(precision: str, accelerator: str, stage: str) -> str:
         return precision
     device = resolve_device(accelerator)
     resolved = resolve_precision(precision, device)
-    if precision == "auto":
-        print(f"{stage}: trainer.precision=auto -> {resolved} ({'native' if has_native_bf16(device) else 'no native'} "
+    if precision == "auto":  # auto resolves to bf16 exactly where the device has it natively
+        print(f"{stage}: trainer.precision=auto -> {resolved} ({'native' if resolved.startswith('bf16') else 'no native'} "
               f"bf16 on {device.type})")
     elif resolved.startswith("bf16") and device.type == "cpu" and not has_native_bf16(device):
         print(f"warning: {stage}: trainer.precision={resolved} on a CPU without AVX512-BF16 or AMX: its bf16 matrix "
