@@ -26,7 +26,7 @@ from dataclasses import asdict, dataclass, field, fields
 from typing import Any, Optional
 
 from lightning_modules.components.canonicalizer_net import CanonicalizerNet
-from lightning_modules.components.decoder import SDFDecoder
+from lightning_modules.components.decoder import DECODER_INITS, SDFDecoder
 from lightning_modules.components.encoders import HandleEncoderNet, StyleResidualEncoderNet
 
 
@@ -84,6 +84,9 @@ class NetworkConfig:
             through the warp; beyond the paper). True: the MLP reads them too (the paper's decoder input).
         decoder_fourier_bands: octaves F of sin/cos features of the query point the decoder MLP reads
             beside it (beyond the paper; 0: the point alone, the paper).
+        decoder_init: "default" (PyTorch's nn.Linear init, the paper names none) or "geometric" (beyond the
+            paper: the SAL/IGR initialisation, so the untrained decoder is the SDF of a sphere and its hidden
+            activations keep their scale through the layers; the latent and Fourier columns start at zero).
         style_local_grid: n > 0 makes the style's last n^3 * style_local_dim entries local codes, one per
             cell of an n^3 grid over [-1, 1]^3, pooled from the samples near its centre and read by the
             decoder where they are (beyond the paper; 0: one global style vector, the paper).
@@ -132,6 +135,7 @@ class NetworkConfig:
     decoder_warp_sigma: float = field(default=0.3, metadata=_part("decoder"))
     decoder_handle_input: bool = field(default=True, metadata=_part("decoder", keyed_when_set=True))
     decoder_fourier_bands: int = field(default=0, metadata=_part("decoder", keyed_when_set=True))
+    decoder_init: str = field(default="default", metadata=_part("decoder", keyed_when_set=True))
     style_local_grid: int = field(default=0, metadata=_part("decoder", keyed_when_set=True))
     style_local_dim: int = field(default=8, metadata=_part("decoder", keyed_when_set=True))
     style_local_sigma: float = field(default=0.25, metadata=_part("decoder", keyed_when_set=True))
@@ -267,6 +271,8 @@ def network_config(values: dict | NetworkConfig | None) -> NetworkConfig:
     for name in ("embed_widths", "canonicalizer_embed_widths", "canonicalizer_encoder_widths"):
         if len(getattr(cfg, name)) == 0:
             raise ValueError(f"network config: {name} must not be empty")
+    if cfg.decoder_init not in DECODER_INITS:
+        raise ValueError(f"network config: decoder_init must be one of {DECODER_INITS}, got {cfg.decoder_init!r}")
     if cfg.canonicalizer_points <= 0:
         raise ValueError(f"network config: canonicalizer_points must be > 0, got {cfg.canonicalizer_points}")
     if cfg.encode_fit_steps < 0 or cfg.encode_fit_lr <= 0 or cfg.encode_fit_points < 1:
@@ -348,6 +354,10 @@ PRESETS: dict[str, dict] = {
             decoder_warp_sigma=0.15,
             decoder_handle_input=False,
             decoder_fourier_bands=4,
+            # An untrained decoder that is a sphere's SDF with live activations, not a near-constant: half the
+            # loss over the first 50 steps, edit kept +0.02 in both airplane pairs measured, and chairs without
+            # the stray surface pieces that carried their Chamfer (README, "Initialising the decoder").
+            decoder_init="geometric",
             encode_fit_steps=20,
             style_pool_batch_norm=True,
             encode_fit_given_style=True,

@@ -26,6 +26,10 @@ class DecoderCache:
     local: torch.Tensor | None = None
 
 
+#: SDFDecoder initialisations (`NetworkConfig.decoder_init`).
+DECODER_INITS = ("default", "geometric")
+
+
 class SDFDecoder(nn.Module):
     """MLP on (latent ++ xyz): `depth` hidden layers of `width`, the full input (latent ++ xyz) concatenated
     again to the input of every layer in `skip_layers` (0-based; the paper's "5th layer" = 4), LeakyReLU
@@ -74,7 +78,7 @@ class SDFDecoder(nn.Module):
     def __init__(self, latent_dim: int, width: int, depth: int, skip_layers: list[int] | tuple[int, ...] = (4,),
                  negative_slope: float = 0.01, n_warp_handles: int = 0, warp_sigma: float = 0.3,
                  handle_input: bool = True, fourier_bands: int = 0, local_grid: int = 0, local_dim: int = 8,
-                 local_sigma: float = 0.25) -> None:
+                 local_sigma: float = 0.25, init: str = "default") -> None:
         super().__init__()
         if fourier_bands < 0:
             raise ValueError(f"SDFDecoder: fourier_bands must be >= 0, got {fourier_bands}")
@@ -114,6 +118,10 @@ class SDFDecoder(nn.Module):
             self.layers.append(nn.Linear(n_in, width))
         self.output = nn.Linear(width, 1)
         self.negative_slope = float(negative_slope)
+        if init not in DECODER_INITS:
+            raise ValueError(f"SDFDecoder: init must be one of {DECODER_INITS}, got {init!r}")
+        if init == "geometric":
+            self.geometric_init()
 
     @classmethod
     def from_config(cls, cfg) -> "SDFDecoder":
@@ -121,7 +129,30 @@ class SDFDecoder(nn.Module):
         return cls(3 * cfg.n_handles + cfg.style_dim, cfg.decoder_width, cfg.decoder_depth, cfg.decoder_skip_layers,
                    cfg.negative_slope, cfg.n_handles if cfg.decoder_handle_warp else 0, cfg.decoder_warp_sigma,
                    cfg.decoder_handle_input, cfg.decoder_fourier_bands, cfg.style_local_grid, cfg.style_local_dim,
-                   cfg.style_local_sigma)
+                   cfg.style_local_sigma, cfg.decoder_init)
+
+    @torch.no_grad()
+    def geometric_init(self, radius: float = 0.5) -> None:
+        """SAL's geometric initialisation (Atzmon & Lipman 2020): the MLP on the raw point alone is the SDF of
+        a sphere of `radius`, |x'| - radius, up to the random features' spread, with hidden weights
+        N(0, 2 / width) so activations keep their scale through the layers (PyTorch's default shrinks
+        them ~0.4x per layer: the untrained cpu-preset decoder, depth 6, returns an SDF of std ~0.008
+        that its latent moves by ~0.004). Every column the point's raw coordinates do not feed (the latent, the Fourier
+        features, the local codes, the input again at skip layers) starts at zero, as in IGR, and grows
+        from its first gradient."""
+        std = math.sqrt(2.0 / self.width)
+        xyz_first = self.code_dim  # layer 0's columns: [latent | x, y, z | Fourier | local]
+        for i, layer in enumerate(self.layers):
+            layer.bias.zero_()
+            if i == 0:
+                layer.weight.zero_()
+                layer.weight[:, xyz_first:xyz_first + 3].normal_(0.0, std)
+            else:
+                layer.weight.normal_(0.0, std)
+                if i in self.skip_layers:
+                    layer.weight[:, self.width:].zero_()
+        self.output.weight.normal_(math.sqrt(math.pi) / math.sqrt(self.width), 1e-4)
+        self.output.bias.fill_(-radius)
 
     def warp(self, xyz: torch.Tensor, handles: torch.Tensor | None) -> torch.Tensor:
         """Query points `(B, N, 3)` in the reference handles' frame (identity without the handle warp)."""

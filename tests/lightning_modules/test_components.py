@@ -351,6 +351,30 @@ def test_decoder_skip_layer_sees_the_input_again():
         SDFDecoder(latent_dim=5, width=16, depth=4, skip_layers=[4])
 
 
+def test_decoder_geometric_init_is_a_sphere_sdf_that_keeps_its_scale_and_ignores_the_latent_at_first():
+    torch.manual_seed(0)
+    dec = SDFDecoder(24 + 16, 160, 6, [3], fourier_bands=4, init="geometric")
+    xyz = torch.rand(2, 4096, 3) * 2 - 1
+    latent = torch.randn(2, 24 + 16)
+    with torch.no_grad():
+        sdf = dec(latent, xyz)
+        truth = xyz.norm(dim=-1) - 0.5
+        assert torch.corrcoef(torch.stack([sdf.flatten(), truth.flatten()]))[0, 1] > 0.8
+        assert (sdf[truth < -0.3] < 0).float().mean() > 0.9 and (sdf[truth > 0.6] > 0).float().mean() > 0.9
+        # the latent, Fourier and skip-input columns start at zero: the latent has no effect yet
+        assert torch.equal(sdf, dec(torch.zeros_like(latent), xyz))
+        default = SDFDecoder(24 + 16, 160, 6, [3], fourier_bands=4)(latent, xyz)
+        assert sdf.std() > 10 * default.std()  # PyTorch's init shrinks the activations layer by layer
+    # the zero columns get gradients, so the latent starts to act after one step
+    dec(latent, xyz).square().mean().backward()
+    assert dec.layers[0].weight.grad[:, :24 + 16].abs().sum() > 0
+    assert dec.layers[3].weight.grad[:, 160:].abs().sum() > 0
+    with pytest.raises(ValueError, match="init"):
+        SDFDecoder(8, 16, 2, [1], init="sphere")
+    with pytest.raises(ValueError, match="decoder_init"):
+        network_config({"decoder_init": "sphere"})
+
+
 def test_paper_parameter_count():
     counts = count_parameters("paper")
     # worked out by hand: embedding 4->64->128->1024 = 140,736; heads 2048->512->256
