@@ -137,9 +137,9 @@ class SDFDecoder(nn.Module):
         a sphere of `radius`, |x'| - radius, up to the random features' spread, with hidden weights
         N(0, 2 / width) so activations keep their scale through the layers (PyTorch's default shrinks
         them ~0.4x per layer: the untrained cpu-preset decoder, depth 6, returns an SDF of std ~0.008
-        that its latent moves by ~0.004). Every column the point's raw coordinates do not feed (the latent, the Fourier
-        features, the local codes, the input again at skip layers) starts at zero, as in IGR, and grows
-        from its first gradient."""
+        that its latent moves by ~0.004). Every column the point's raw coordinates do not feed (the
+        latent, the Fourier features, the local codes, the input again at skip layers) starts at zero,
+        as in IGR, and grows from its first gradient."""
         std = math.sqrt(2.0 / self.width)
         xyz_first = self.code_dim  # layer 0's columns: [latent | x, y, z | Fourier | local]
         for i, layer in enumerate(self.layers):
