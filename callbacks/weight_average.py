@@ -51,6 +51,13 @@ class WeightAverage(EMAWeightAveraging):
         if self.averaging:
             self._copy_average_to_current(pl_module)
 
+    def adopt_buffers(self, pl_module) -> None:
+        """Copy the module's buffers into the average (after `on_train_end` copied it in and the buffers were
+        recomputed for it: `BatchNormRefresh`), so the checkpoint, which holds the average, has them."""
+        if self.averaging:
+            for average, current in zip(self._average_model.module.buffers(), pl_module.buffers()):
+                average.data.copy_(current.data)
+
     def state_dict(self) -> dict:
         # The start step may have moved during the fit (callbacks.time_milestones): a resume keeps it.
         return {**super().state_dict(), "start_step": self.update_starting_at_step}

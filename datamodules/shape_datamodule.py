@@ -139,6 +139,17 @@ class ShapeDataset(Dataset):
         return item
 
 
+def fixed_uniform_subset(n_total: int, n: int, seed: int = 0) -> np.ndarray:
+    """Sorted row indices `(min(n, n_total),)` of the fixed subset of the shared uniform positions that
+    validation, evaluation and `ShapeEditor` encode from, drawn by a generator seeded with `seed`.
+
+    One subset for all of them: a PointNet max pool over one set of positions carries an offset common to
+    every shape, which a training batch's norm removes (one subset per batch) but running statistics do
+    not; the batch-norm refresh (`fixed_train_dataloader`) computes the statistics at these positions."""
+    rng = np.random.default_rng(int(seed))
+    return np.sort(rng.choice(int(n_total), size=min(int(n), int(n_total)), replace=False)).astype(np.int64)
+
+
 class UniformSubsetCollate:
     """Stacks items and adds ``uniform`` (B, Nu, 4): one subset of the shared positions for the whole batch.
 
@@ -305,8 +316,7 @@ class ShapeDataModule(L.LightningDataModule):
         self.train_ids = [collection.shape_ids[i] for i in train]
         self.val_ids = [collection.shape_ids[i] for i in val]
         self.test_ids = [collection.shape_ids[i] for i in test]
-        generator = torch.Generator().manual_seed(self.eval_seed)
-        self._fixed_uniform = torch.randperm(n_uniform, generator=generator)[: self.uniform_per_item]
+        self._fixed_uniform = torch.from_numpy(fixed_uniform_subset(n_uniform, self.uniform_per_item, self.eval_seed))
         if self.augment_cfg is not None and self.handles is not None:
             projection = principal_projection(self.handles[train], self.augment_cfg.subspace_variance)
             augmentation = HandleAugmentation(self.augment_cfg, self.data["uniform_positions"], self.data["uniform_sdf"], projection)
@@ -342,12 +352,21 @@ class ShapeDataModule(L.LightningDataModule):
         )
 
     def train_dataloader(self) -> DataLoader:
+        self.setup()  # the split's indices exist only after setup
         return self._loader(self.train_indices, train=True)
 
+    def fixed_train_dataloader(self) -> DataLoader:
+        """The training shapes in order at the fixed subsets of validation (no shuffle, no augmentation): the
+        batches the batch-norm refresh (`callbacks.BatchNormRefresh`) computes its statistics from."""
+        self.setup()
+        return self._loader(self.train_indices, train=False)
+
     def val_dataloader(self) -> DataLoader:
+        self.setup()  # the split's indices exist only after setup
         return self._loader(self.val_indices, train=False)
 
     def test_dataloader(self) -> DataLoader:
+        self.setup()  # the split's indices exist only after setup
         return self._loader(self.test_indices, train=False)
 
     def predict_dataloader(self) -> DataLoader:

@@ -28,6 +28,7 @@ import torch
 from scipy import sparse
 
 from datamodules.prepare import open_collection
+from datamodules.shape_datamodule import fixed_uniform_subset
 from editing import codec, measures
 from editing.codec import BOX_BOUND, MAX_POINTS_PER_PASS, Latent, inference, inference_mode, module_device, resolve_device
 from editing.measures import EditRetention, OutwardEdit, score_segmentation
@@ -74,9 +75,8 @@ class ShapeEditor:
         self.collection = collection
         self.uniform_positions = positions
         n = min(int(n_encode_points), len(positions))
-        rng = np.random.default_rng(encode_seed)
-        # Sorted so that reading the subset from an npz array is a cheap fancy index.
-        self.encode_index = np.sort(rng.choice(len(positions), size=n, replace=False)).astype(np.int64)
+        # The subset validation encodes from too: the style pool's norm statistics are computed at it.
+        self.encode_index = fixed_uniform_subset(len(positions), n, encode_seed)
         self.encode_positions = positions[self.encode_index]  # (n, 3)
         self._encode_positions_t: torch.Tensor | None = None
         self.inputs = ShapeInputs(collection, self.encode_positions, self.encode_index)

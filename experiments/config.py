@@ -32,6 +32,7 @@ class StageConfig:
     # Keyed only when set, so stages trained before these fields existed keep their stage keys.
     ema_decay: Optional[float] = field(default=None, metadata={"keyed_when_set": True})  # exponential moving average of the weights with this decay per step, used for validation and saved as the stage's weights (None: off, the paper)
     ema_start_step: int = field(default=0, metadata={"keyed_when_set": True})  # optimiser step from which the average is taken (the weights before it are not averaged in)
+    refresh_batch_norm: bool = field(default=False, metadata={"keyed_when_set": True})  # recompute the module's batch-norm statistics (the style pool's) for the weights in place, from one pass over the training set, before every validation and at the end (False: the running averages of training, the paper)
     milestones_time_fraction: Optional[float] = field(default=None, metadata={"keyed_when_set": True})  # with max_minutes: once this fraction of the minutes has passed, the lr drop and the average's start still ahead move to the next step (None: steps only)
 
 

@@ -38,7 +38,7 @@ from editing.api import ShapeEditor, resolve_device
 from editing.run_folder import stage_file
 from experiments.protocols.ablation_measures import ablation_measures
 from experiments.protocols.cov_mmd import cov_mmd_protocol
-from experiments.protocols.handle_geometry import extent_metrics, handle_encoder_response
+from experiments.protocols.handle_geometry import collection_extent_metrics, handle_encoder_response
 from experiments.protocols.latent_properties import editability, noise_reprojection, uniqueness_editability
 from experiments.protocols.segmentation_protocol import segmentation_protocol
 from geometry.chamfer import chamfer_distance, normalize_to_unit_sphere
@@ -266,12 +266,11 @@ def handle_metrics(editor, cfg: DictConfig, run_dir: Path, collection, ids: list
     if handles_file.is_file():
         with np.load(handles_file) as z:
             canonical, shape_ids = z["handles"], [str(i) for i in z["shape_ids"]]
-        surfaces = [collection.load(i)["surface_points"] for i in shape_ids]
-        out.update(extent_metrics("canonical_extent", canonical, surfaces))
+        out.update(collection_extent_metrics("canonical_extent", canonical, collection, shape_ids))
     if len(ids) >= 3:
         latents = editor.encode_many(ids)
         encoded = np.stack([lat.handles.numpy() for lat in latents])
-        out.update(extent_metrics("encoded_extent", encoded, [collection.load(i)["surface_points"] for i in ids]))
+        out.update(collection_extent_metrics("encoded_extent", encoded, collection, ids))
         out.update(style_spread_metrics(np.stack([lat.style.numpy() for lat in latents])))
     n = int(ev.encoder_response_shapes)
     if n > 0:
@@ -633,6 +632,12 @@ def format_summary(metrics: dict, run_dir: Path) -> str:
                      f"{f('canonical_extent_x_slope')}, encoded corr {f('encoded_extent_x_correlation')} slope "
                      f"{f('encoded_extent_x_slope')} | encoder response: translation {f('encoder_translation_response')}, "
                      f"stretch {f('encoder_stretch_response')}, per-handle warps read {f('encoder_warp_read')}")
+    part_fits = sorted({k[len("canonical_extent_part_"):-len("_correlation")] for k in metrics
+                        if k.startswith("canonical_extent_part_") and k.endswith("_correlation")})
+    if part_fits:
+        lines.append("canonical handles vs part half extents (corr / slope): " + ", ".join(
+            f"{fit.replace('_', ' ')} {f(f'canonical_extent_part_{fit}_correlation')} / "
+            f"{f(f'canonical_extent_part_{fit}_slope')}" for fit in part_fits))
     if "style_spread" in metrics:
         lines.append(f"style of the held-out shapes: spread {f('style_spread', '{:.4f}')} (std over shapes, mean over "
                      f"entries; near 0: every shape gets the same style), mean norm {f('style_norm', '{:.4f}')}")

@@ -46,9 +46,11 @@ _STAGES = {
         # The weights averaged over the steps after the lr drop (the last ~200 weigh most): one checkpoint's
         # Chamfer moved by up to 0.7 between steps 129 apart; the average's val L_rec is 4% lower.
         # A CPU without AMX (fp32, ~1/3 of the steps) reaches both at half the minutes instead.
+        # The style pool's norm statistics recomputed for the averaged weights (the running averages belong to
+        # past weights): held-out Chamfer x100 6.79 -> 5.88 on the same weights (README, "Batch-norm statistics").
         "autoencoder": {"max_epochs": 1000, "max_steps": 3000, "max_minutes": 13.0, "batch_size": 16,
                         "check_val_every_n_epoch": 25, "ema_decay": 0.995, "ema_start_step": 1000,
-                        "milestones_time_fraction": 0.5},
+                        "milestones_time_fraction": 0.5, "refresh_batch_norm": True},
         "callbacks": {"mesh_every_n_epochs": 50, "mesh_resolution": 80, "projection_every_n_epochs": 25,
                       "segmentation_shifts": 64, "n_segmentation_shapes": 2},
         "evaluation": {"n_shapes": 16, "mesh_resolution": 128, "n_noise_trials": 50, "n_edit_trials": 32,

@@ -21,6 +21,7 @@ from callbacks.epoch_seed import EpochSeed
 from callbacks.mesh_export import MeshExport
 from callbacks.nan_guard import NanGuard
 from callbacks.segmentation_metrics import SegmentationMetrics
+from callbacks.batch_norm_refresh import BatchNormRefresh
 from callbacks.time_milestones import TimeMilestones
 from callbacks.weight_average import WeightAverage
 from datamodules.handles_file import load_handles
@@ -30,7 +31,7 @@ from editing.api import resolve_device
 from experiments.config import section
 from experiments.evaluation import evaluate_run
 from experiments.handles import canonical_handles
-from experiments.protocols.handle_geometry import extent_metrics
+from experiments.protocols.handle_geometry import collection_extent_metrics
 from experiments.run_context import RunContext, is_rank_zero
 from geometry.io import atomic_save_npz, atomic_write_json
 from geometry.registration import refine_correspondences, snap_to_surface
@@ -153,6 +154,9 @@ def make_trainer(ctx: RunContext, stage: str, loggers: list, extra_callbacks: li
     if scfg.ema_decay is not None:
         # First: see WeightAverage for why its place in the list matters.
         callbacks.append(WeightAverage(decay=float(scfg.ema_decay), start_step=int(scfg.ema_start_step)))
+    if scfg.refresh_batch_norm:
+        # Right after the weight average: it refreshes what the average swapped in.
+        callbacks.append(BatchNormRefresh())
     if scfg.milestones_time_fraction is not None:
         callbacks.append(TimeMilestones(float(scfg.milestones_time_fraction), float(scfg.max_minutes)))
     callbacks += [
@@ -325,7 +329,7 @@ def run_handles(ctx: RunContext) -> dict:
     spacing = spacing[~np.eye(k, dtype=bool)].min() if k > 1 else 0.0
     metrics = {"n_shapes": int(handles.shape[0]), "k": k, "min_handle_spacing": float(spacing)}
     if len(handles) >= 3:
-        metrics.update(extent_metrics("canonical_extent", handles, [collection.load(i)["surface_points"] for i in collection.shape_ids]))
+        metrics.update(collection_extent_metrics("canonical_extent", handles, collection, list(collection.shape_ids)))
     return metrics
 
 

@@ -2,6 +2,7 @@
 
 from dataclasses import asdict
 from pathlib import Path
+from typing import Iterable
 
 import lightning as L
 import torch
@@ -130,6 +131,13 @@ class StyleAutoencoderModule(SplitSteps, L.LightningModule):
             given = fit_style is not None and self.net_cfg.encode_fit_given_style
             handles = self.fit_handles(uniform, handles, fit_style.to(style) if given else style)
         return {"handles": handles, "style": style, "residual": residual}
+
+    def refresh_batch_norm(self, batches: Iterable[dict]) -> int:
+        """Recompute the style encoder's pool-norm statistics for the current weights from the `uniform`
+        `(B, N, 4)` entries of `batches` (one pass over the training set: `callbacks.BatchNormRefresh`);
+        returns the number of shapes seen (0 when the style pool has no norm)."""
+        device = self.handle_weight_raw.device
+        return self.style_encoder.recompute_pool_statistics(batch["uniform"].to(device) for batch in batches)
 
     def fit_handles(self, uniform: torch.Tensor, handles: torch.Tensor, style: torch.Tensor) -> torch.Tensor:
         """Analysis by synthesis (beyond the paper): starting from the encoder's handles `(B, k, 3)`, `fit_latent`

@@ -5,6 +5,11 @@
   regressed against each shape's half extent along a (max |coordinate a| of its surface points, the
   bounding box: shapes are centred in x and y). A handle at the tip of every shape gives correlation 1
   and slope 1; handles that sit near the mean shape whatever the shape give slope ~0.
+- Part extent fit (labelled collections): the same fit per part and axis, with the part's own half extent
+  (max |coordinate a| of the surface points labelled with it: a chair's leg spread, its seat width, an
+  airplane's wing span) and the outermost of the handles that belong to the part (a handle belongs to the
+  part that labels its nearest surface point in most shapes). A chair's bounding box is set by its widest
+  part, which changes from chair to chair (seat, arms, splayed legs), so its box fit mixes parts.
 - Handle-encoder response (the frozen f_H on exact signed distances at the editor's fixed positions):
   a shape translated by t should move every handle by t (`translation_response` = mean_j <dh_j, t> /
   ||t||^2 over the three axes), and a shape stretched by 1 + s along x about the mirror plane x = 0
@@ -60,6 +65,61 @@ def extent_metrics(prefix: str, handles: np.ndarray, surface_points: Sequence[np
         fit = extent_fit(handles, surface_points, AXES.index(name))
         out.update({f"{prefix}_{name}_correlation": fit["correlation"], f"{prefix}_{name}_slope": fit["slope"],
                     f"{prefix}_{name}_handle": fit["handle"]})
+    return out
+
+
+def handle_parts(handles: np.ndarray, surface_points: Sequence[np.ndarray],
+                 surface_labels: Sequence[np.ndarray]) -> np.ndarray:
+    """handles `(n, k, 3)`, per shape surface points `(M_i, 3)` and their labels `(M_i,)` -> `(k,)` the part
+    of each handle: the label of its nearest surface point, the most frequent over the n shapes."""
+    h = np.asarray(handles, dtype=np.float64)
+    if h.ndim != 3 or h.shape[2] != 3 or not len(h) == len(surface_points) == len(surface_labels):
+        raise ValueError(f"handle_parts: expected handles (n, k, 3) and n labelled surface clouds, got {h.shape}, "
+                         f"{len(surface_points)} clouds and {len(surface_labels)} label arrays")
+    votes = []
+    for hs, pts, labels in zip(h, surface_points, surface_labels):
+        pts, labels = np.asarray(pts, dtype=np.float64), np.asarray(labels)
+        if len(pts) != len(labels):
+            raise ValueError(f"handle_parts: a cloud of {len(pts)} points has {len(labels)} labels")
+        votes.append(labels[np.linalg.norm(pts[None] - hs[:, None], axis=-1).argmin(axis=1)])
+    votes = np.stack(votes).astype(np.int64)  # (n, k)
+    return np.array([np.bincount(column).argmax() for column in votes.T])
+
+
+def part_extent_metrics(prefix: str, handles: np.ndarray, surface_points: Sequence[np.ndarray],
+                        surface_labels: Sequence[np.ndarray], label_names: Sequence[str], axes: str = "xy",
+                        min_points: int = 10) -> dict:
+    """`extent_fit` of each part's outermost handle against the part's half extent (module docstring), over
+    the shapes with at least `min_points` surface points of the part, flattened to
+    `{prefix}_{part}_{axis}_correlation` / `_slope` / `_handle` (the handle's index among all k). Parts no
+    handle belongs to, or present in fewer than 3 shapes, are left out."""
+    parts = handle_parts(handles, surface_points, surface_labels)
+    h = np.asarray(handles, dtype=np.float64)
+    out = {}
+    for label, name in enumerate(label_names):
+        members = np.flatnonzero(parts == label)
+        masks = [np.asarray(labels) == label for labels in surface_labels]
+        shapes = [i for i, mask in enumerate(masks) if mask.sum() >= min_points]
+        if len(members) == 0 or len(shapes) < 3:
+            continue
+        clouds = [np.asarray(surface_points[i])[masks[i]] for i in shapes]
+        for axis_name in axes:
+            fit = extent_fit(h[shapes][:, members], clouds, AXES.index(axis_name))
+            key = f"{prefix}_{name}_{axis_name}"
+            out.update({f"{key}_correlation": fit["correlation"], f"{key}_slope": fit["slope"],
+                        f"{key}_handle": int(members[fit["handle"]])})
+    return out
+
+
+def collection_extent_metrics(prefix: str, handles: np.ndarray, collection, shape_ids: Sequence[str]) -> dict:
+    """`extent_metrics` of handles `(n, k, 3)` of the collection's shapes `shape_ids` (n of them), and for a
+    labelled collection `part_extent_metrics` under `{prefix}_part`."""
+    data = [collection.load(i) for i in shape_ids]
+    surfaces = [d["surface_points"] for d in data]
+    out = extent_metrics(prefix, handles, surfaces)
+    if collection.label_names and all("surface_labels" in d for d in data):
+        out.update(part_extent_metrics(f"{prefix}_part", handles, surfaces, [d["surface_labels"] for d in data],
+                                       list(collection.label_names)))
     return out
 
 

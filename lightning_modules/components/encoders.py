@@ -1,5 +1,7 @@
 """Encoders of the main network: handles f_H, style f_S and residual f_R from 4D SDF samples."""
 
+from typing import Iterable
+
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -269,6 +271,27 @@ class StyleResidualEncoderNet(nn.Module):
         pooled = weights.transpose(1, 2).to(feats.dtype) @ feats  # (B, A, W)
         hidden = F.leaky_relu(self.local_in(pooled) + self.local_bias.to(pooled.dtype), self.negative_slope)
         return torch.cat([style, self.local_out(hidden).flatten(1).to(style.dtype)], dim=-1), residual
+
+    @torch.no_grad()
+    def recompute_pool_statistics(self, sample_batches: Iterable[torch.Tensor]) -> int:
+        """Set the pool norm's running mean and variance to those of the pooled embeddings of every shape in
+        `sample_batches` (each `(B, N, 4)`) under the current weights; returns the number of shapes (0
+        without `pool_batch_norm`).
+
+        The running averages training leaves mix the statistics of past weights and of other sample positions
+        (a max pool over one set of positions adds an offset common to every shape, which a training batch's
+        own mean removes); the pooled values differ between shapes by ~1e-3 (variance ~3e-6, below the
+        norm's eps), so an offset of a few 1e-4 moves every style in eval mode. For averaged weights this
+        is SWA's `update_bn`; `sample_batches` should hold the positions the encoder will read."""
+        if self.pool_norm is None:
+            return 0
+        pooled = torch.cat([self.embedding.pool(self.embedding.point_features(s)).float() for s in sample_batches])
+        if len(pooled) < 2:
+            raise ValueError(f"recompute_pool_statistics needs at least 2 shapes, got {len(pooled)}")
+        norm = self.pool_norm
+        norm.running_mean.copy_(pooled.mean(0))
+        norm.running_var.copy_(pooled.var(0))  # unbiased, as BatchNorm's running variance
+        return len(pooled)
 
     def _global(self, emb: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """pooled embedding `(B, E)` -> (global style `(B, S - local entries)`, residual `(B, R)`)."""

@@ -9,7 +9,8 @@ import pytest
 import torch
 
 from editing.api import Latent
-from experiments.protocols.handle_geometry import extent_fit, extent_metrics, handle_encoder_response
+from experiments.protocols.handle_geometry import (extent_fit, extent_metrics, handle_encoder_response, handle_parts,
+                                                   part_extent_metrics)
 
 
 def _clouds(extents: np.ndarray) -> list[np.ndarray]:
@@ -33,6 +34,32 @@ def test_extent_fit_of_handles_at_the_tips_and_of_constant_handles() -> None:
     assert set(out) == {"canonical_x_correlation", "canonical_x_slope", "canonical_x_handle"}
     with pytest.raises(ValueError, match="at least 3"):
         extent_fit(handles[:2], clouds[:2])
+
+
+def test_part_extent_fit_follows_each_part_not_the_widest() -> None:
+    # A "seat" whose half width grows 0.4 -> 0.6 and "legs" whose spread shrinks 0.7 -> 0.5: the bounding box is
+    # the legs' in most shapes, so the box fit of the seat handle has the wrong sign; the part fit reads each part.
+    n = 10
+    seat_w, leg_w = np.linspace(0.4, 0.6, n), np.linspace(0.7, 0.5, n)
+    rng = np.random.default_rng(1)
+    clouds, labels, handles = [], [], np.zeros((n, 3, 3))
+    for i in range(n):
+        seat = np.c_[rng.uniform(-seat_w[i], seat_w[i], 300), rng.uniform(-0.3, 0.3, 300), np.zeros(300)]
+        seat[0, 0] = seat_w[i]
+        legs = np.c_[rng.choice([-leg_w[i], leg_w[i]], 100), rng.uniform(-0.3, 0.3, 100), rng.uniform(-1, -0.1, 100)]
+        clouds.append(np.concatenate([seat, legs]))
+        labels.append(np.r_[np.zeros(300, int), np.ones(100, int)])
+        handles[i] = [[seat_w[i], 0.0, 0.0], [-leg_w[i], 0.0, -0.9], [0.0, 0.0, 0.0]]
+    assert handle_parts(handles, clouds, labels).tolist() == [0, 1, 0]
+    box = extent_fit(handles[:, :1], clouds, axis=0)
+    assert box["correlation"] < -0.5
+    out = part_extent_metrics("c", handles, clouds, labels, ["seat", "leg", "arm"], axes="x")
+    assert out["c_seat_x_handle"] == 0 and out["c_leg_x_handle"] == 1
+    for part in ("seat", "leg"):
+        assert out[f"c_{part}_x_correlation"] == pytest.approx(1.0) and out[f"c_{part}_x_slope"] == pytest.approx(1.0)
+    assert not any(k.startswith("c_arm") for k in out)  # no shape has arms
+    with pytest.raises(ValueError, match="labels"):
+        handle_parts(handles, clouds, [lab[:-1] for lab in labels])
 
 
 def _two_spheres(points: np.ndarray) -> np.ndarray:

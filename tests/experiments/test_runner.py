@@ -17,8 +17,10 @@ AIRPLANES = ROOT / "experiments" / "airplanes.yaml"
 
 
 def tiny_overrides(tmp: Path, name: str = "tiny", **extra) -> list[str]:
+    # The style pool's norm with its statistics refreshed (the cpu preset's), so the end-to-end run covers it.
     items = {"preset": "tiny", "name": name, "runs_dir": str(tmp / "runs"), "data.cache_dir": str(tmp / "cache"),
-             "logger.mode": "disabled", **extra}
+             "logger.mode": "disabled", "network.style_pool_batch_norm": True, "autoencoder.refresh_batch_norm": True,
+             **extra}
     return [f"{k}={v}" for k, v in items.items()]
 
 
@@ -65,6 +67,26 @@ def test_callbacks_write_files_and_metrics(tiny_run):
                for l in lines)
     seg = [json.loads(l) for l in (stage / "segmentation.jsonl").read_text().splitlines()]
     assert any("val/seg_present_accuracy" in l and "val/seg_present_miou" in l for l in seg)
+
+
+def test_autoencoder_checkpoint_holds_the_refreshed_pool_statistics(tiny_run):
+    import torch
+
+    from experiments.run_context import RunContext
+    from experiments.stages import make_datamodule
+    from lightning_modules.style_autoencoder_module import StyleAutoencoderModule
+
+    _, cfg, _, _ = tiny_run
+    run = Path(cfg.runs_dir) / cfg.name
+    ckpt = run / "autoencoder" / "autoencoder.ckpt"
+    module = StyleAutoencoderModule.load_from_checkpoint(str(ckpt), map_location="cpu")
+    saved = module.style_encoder.pool_norm.running_mean.clone()
+    datamodule = make_datamodule(RunContext(cfg, run, keys={}), "autoencoder")
+    assert module.refresh_batch_norm(datamodule.fixed_train_dataloader()) > 0
+    # The refresh reads fixed subsets: a second pass gives the statistics the stage saved.
+    assert torch.allclose(module.style_encoder.pool_norm.running_mean, saved, atol=1e-6)
+    # The running averages of the tiny stage's few steps, started from 0, lie ~65% short of the mean.
+    assert saved.norm() > 0.1
 
 
 def test_wandb_offline_runs_exist(tiny_run):
@@ -267,6 +289,7 @@ def test_late_fields_key_their_stage_only_when_set():
                             ("handle_encoder.augment.paired=true", "handle_encoder"),
                             ("network.encode_fit_steps=5", "autoencoder"),
                             ("autoencoder.ema_decay=0.99", "autoencoder"),
+                            ("autoencoder.refresh_batch_norm=true", "autoencoder"),
                             ("handle_encoder.ema_start_step=10", "handle_encoder")):
         changed = stage_keys(load_config(AIRPLANES, ["preset=tiny", override]))
         assert [s for s in STAGES if base[s] != changed[s]][0] == first, override

@@ -289,6 +289,30 @@ def test_style_encoder_pool_batch_norm_separates_shapes_and_tracks_only_when_ask
         assert torch.allclose(normed(samples[:1])[0], normed(samples)[0][:1], atol=1e-6)
 
 
+def test_style_encoder_recomputed_pool_statistics_are_the_population_statistics_of_its_weights():
+    torch.manual_seed(0)
+    positions = torch.rand(1, 200, 3) * 2 - 1
+    common = positions.norm(dim=-1, keepdim=True) - 0.5
+    shapes = torch.cat([positions.expand(10, -1, -1), common + 0.05 * torch.randn(10, 200, 1)], dim=-1)
+    enc = StyleResidualEncoderNet([8, 16], [16], style_dim=6, residual_dim=2, pool_batch_norm=True)
+    with torch.no_grad():
+        pooled = enc.embedding.pool(enc.embedding.point_features(shapes))
+    assert enc.recompute_pool_statistics([shapes[:4], shapes[4:]]) == 10
+    assert torch.allclose(enc.pool_norm.running_mean, pooled.mean(0), atol=1e-7)
+    assert torch.allclose(enc.pool_norm.running_var, pooled.var(0), rtol=1e-5)
+    # In eval mode the styles are then those of a training-mode pass over the whole set at once (which
+    # normalises with the biased variance: scaled to it here).
+    enc.pool_norm.running_var.mul_(9 / 10)
+    with torch.no_grad():
+        enc.eval()
+        eval_style = enc(shapes)[0]
+        enc.train()
+        assert torch.allclose(enc(shapes, track_stats=False)[0], eval_style, atol=1e-5)
+    assert StyleResidualEncoderNet([8, 16], [16], style_dim=6, residual_dim=2).recompute_pool_statistics([shapes]) == 0
+    with pytest.raises(ValueError, match="at least 2 shapes"):
+        enc.recompute_pool_statistics([shapes[:1]])
+
+
 def test_handle_encoder_surface_centroid_frame_is_translation_equivariant():
     torch.manual_seed(0)
     enc = HandleEncoderNet(4, [8, 16], [16], frame="surface_centroid", frame_temperature=0.05)
