@@ -16,12 +16,12 @@ import numpy as np
 import torch
 from omegaconf import OmegaConf
 
+from callbacks.batch_norm_refresh import BatchNormRefresh
 from callbacks.edit_projection import EditProjectionCheck
 from callbacks.epoch_seed import EpochSeed
 from callbacks.mesh_export import MeshExport
 from callbacks.nan_guard import NanGuard
 from callbacks.segmentation_metrics import SegmentationMetrics
-from callbacks.batch_norm_refresh import BatchNormRefresh
 from callbacks.time_milestones import TimeMilestones
 from callbacks.weight_average import WeightAverage
 from datamodules.handles_file import load_handles
