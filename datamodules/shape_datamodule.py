@@ -323,8 +323,10 @@ class ShapeDataModule(L.LightningDataModule):
             self.augmentation = augmentation if augmentation.active else None
         self.collection = collection
 
-    def _loader(self, indices: list[int], train: bool) -> DataLoader:
+    def _loader(self, split: str, train: bool) -> DataLoader:
+        """A loader over `<split>_indices`, read after `setup` (which computes them)."""
         self.setup()
+        indices = getattr(self, f"{split}_indices")
         dataset = ShapeDataset(
             self.data,
             indices,
@@ -352,24 +354,24 @@ class ShapeDataModule(L.LightningDataModule):
         )
 
     def train_dataloader(self) -> DataLoader:
-        self.setup()  # the split's indices exist only after setup
-        return self._loader(self.train_indices, train=True)
+        return self._loader("train", train=True)
 
     def fixed_train_dataloader(self) -> DataLoader:
         """The training shapes in order at the fixed subsets of validation (no shuffle, no augmentation): the
         batches the batch-norm refresh (`callbacks.BatchNormRefresh`) computes its statistics from."""
-        self.setup()
-        return self._loader(self.train_indices, train=False)
+        return self._loader("train", train=False)
 
     def val_dataloader(self) -> DataLoader:
-        self.setup()  # the split's indices exist only after setup
-        return self._loader(self.val_indices, train=False)
+        return self._loader("val", train=False)
 
     def test_dataloader(self) -> DataLoader:
-        self.setup()  # the split's indices exist only after setup
-        return self._loader(self.test_indices, train=False)
+        return self._loader("test", train=False)
 
     def predict_dataloader(self) -> DataLoader:
         """Every shape in collection order with fixed subsets (e.g. to compute handles for all shapes)."""
-        self.setup()
-        return self._loader(list(range(len(self.shape_ids))), train=False)
+        return self._loader("predict", train=False)
+
+    @property
+    def predict_indices(self) -> list[int]:
+        """Every shape of the collection, in order (after `setup`)."""
+        return list(range(len(self.shape_ids)))
