@@ -652,7 +652,8 @@ def format_summary(metrics: dict, run_dir: Path) -> str:
                          + ", ".join(f"{k[len(prefix):]} {f(k, '{:.2f}')}" for k in ious))
     if "unique_edit_lost_mean" in metrics:
         lines.append(f"uniqueness vs editability ({metrics.get('uniqueness_group')} shapes per group): edit kept "
-                     f"most unique {f('unique_edit_kept_median')}, least unique {f('common_edit_kept_median')} (medians); "
+                     f"most unique {f('unique_edit_kept_median')}, least unique {f('common_edit_kept_median')} (medians), gap of the "
+                     f"means {f('uniqueness_kept_gap', '{:+.3f}')} +- {f('uniqueness_kept_gap_se', '{:.3f}')} (s.e.); "
                      f"edit lost most unique {f('unique_edit_lost_mean', '{:.1%}')}, least unique {f('common_edit_lost_mean', '{:.1%}')}")
     if "cov_percent" in metrics:
         lines.append(f"COV/MMD (4096 pts): variations COV {f('cov_percent', '{:.1f}')}%, MMD x100 {f('mmd_x100')} "

@@ -43,6 +43,8 @@ REPORT_METRICS: list[tuple[str, str, str]] = [
     ("edit_base_error_median", "  base re-encoding error / shift, median", "f"),
     ("unique_edit_kept_median", "edit kept, most unique shapes", "f"),
     ("common_edit_kept_median", "edit kept, least unique shapes", "f"),
+    ("uniqueness_kept_gap", "  gap of the means, least minus most unique (s.e. below)", "f"),
+    ("uniqueness_kept_gap_se", "  standard error of that gap", "f"),
     ("edit_lost_mean", "edit lost (paper's measure, random shifts), mean", "%"),
     ("unique_edit_lost_mean", "edit lost, most unique shapes", "%"),
     ("common_edit_lost_mean", "edit lost, least unique shapes", "%"),

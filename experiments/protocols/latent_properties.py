@@ -11,7 +11,8 @@
     re-encoded once (`ShapeEditor.edit_retention`, batched per shape): the edit kept (sum <P(h+u) - P(h), u> /
     sum ||u||^2, the re-encoding's own bias taken out) and the paper's fraction lost (mean_j ||h'_j - (h_j+u_j)||
     / mean_j ||u_j||). Mean and median over the shapes of each group (paper: 75% lost unique, 58% common, on
-    chairs).
+    chairs), and the gap of the groups' mean edit kept (least minus most unique: positive in the paper's order)
+    with its standard error over the shapes, so a gap smaller than the shape-to-shape spread reads as such.
 1c. Editability on held-out shapes: the edit kept, the base re-encoding error and the paper's edit lost of
     random shifts; how far the decoded surface follows a handle moved 0.15 away from the handles' centroid
     (no projection); and the full edit: `ShapeEditor.edit` moves the outermost handle 0.2 outward, the
@@ -60,6 +61,16 @@ def handle_uniqueness(handles: np.ndarray) -> np.ndarray:
     return dist[:, 1]
 
 
+def mean_gap(a: Sequence[float], b: Sequence[float]) -> tuple[float, float]:
+    """mean(a) - mean(b) and its standard error sqrt(var(a)/n_a + var(b)/n_b) (unbiased variances; nan for a
+    group of one)."""
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    if len(a) < 1 or len(b) < 1:
+        raise ValueError(f"mean_gap needs two non-empty groups, got {len(a)} and {len(b)} values")
+    se = float(np.sqrt(a.var(ddof=1) / len(a) + b.var(ddof=1) / len(b))) if min(len(a), len(b)) > 1 else float("nan")
+    return float(a.mean() - b.mean()), se
+
+
 def uniqueness_editability(editor, ids: Sequence[str], group: int, n_shifts: int = 10, shift: float = 0.1,
                            seed: int = 0, pool: Optional[int] = None) -> dict:
     """Protocol 1b. Returns unique_/common_edit_lost_mean/median, the groups' uniqueness, params and rows."""
@@ -78,6 +89,7 @@ def uniqueness_editability(editor, ids: Sequence[str], group: int, n_shifts: int
     groups = {"unique": order[:group], "common": order[::-1][:group]}
     out: dict = {}
     rows = []
+    kept_by_group = {}
     for name, members in groups.items():
         lost, kept = [], []
         for rank, i in enumerate(members):
@@ -91,6 +103,8 @@ def uniqueness_editability(editor, ids: Sequence[str], group: int, n_shifts: int
         out[f"{name}_edit_kept_mean"] = float(np.mean(kept))
         out[f"{name}_edit_kept_median"] = float(np.median(kept))
         out[f"{name}_uniqueness_mean"] = float(np.mean(uniq[members]))
+        kept_by_group[name] = kept
+    out["uniqueness_kept_gap"], out["uniqueness_kept_gap_se"] = mean_gap(kept_by_group["common"], kept_by_group["unique"])
     out.update({
         "uniqueness_group": group,
         "uniqueness_shifts": int(n_shifts),

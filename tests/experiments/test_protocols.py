@@ -11,7 +11,7 @@ import trimesh
 
 from experiments.protocols import cov_mmd
 from experiments.protocols.ablation_measures import ablation_measures
-from experiments.protocols.latent_properties import handle_uniqueness, noise_reprojection, uniqueness_editability
+from experiments.protocols.latent_properties import handle_uniqueness, mean_gap, noise_reprojection, uniqueness_editability
 from editing.measures import score_segmentation
 from experiments.protocols.segmentation_protocol import apply_remap, class_of, label_remap, segmentation_protocol
 from geometry.chamfer import chamfer_distance, chamfer_matrix
@@ -156,8 +156,20 @@ def test_uniqueness_editability_on_tiny_run(tiny):
     unique = {r["shape"] for r in out["uniqueness_rows"] if r["group"] == "unique"}
     common = {r["shape"] for r in out["uniqueness_rows"] if r["group"] == "common"}
     assert not unique & common
+    kept = {g: [r["edit_kept"] for r in out["uniqueness_rows"] if r["group"] == g] for g in ("unique", "common")}
+    assert out["uniqueness_kept_gap"] == pytest.approx(np.mean(kept["common"]) - np.mean(kept["unique"]))
+    assert math.isfinite(out["uniqueness_kept_gap_se"]) and out["uniqueness_kept_gap_se"] >= 0
     # A group larger than half the pool is capped so the groups never overlap.
     assert uniqueness_editability(editor, ids[:4], group=10, n_shifts=1)["uniqueness_group"] == 2
+
+
+def test_mean_gap_against_hand_computed_values():
+    # means 2 and 5; unbiased variances 1 and 4 over 3 values each -> se sqrt(1/3 + 4/3)
+    gap, se = mean_gap([1.0, 2.0, 3.0], [3.0, 5.0, 7.0])
+    assert gap == pytest.approx(-3.0) and se == pytest.approx(np.sqrt(5.0 / 3.0))
+    assert math.isnan(mean_gap([1.0], [2.0, 3.0])[1])
+    with pytest.raises(ValueError, match="non-empty"):
+        mean_gap([], [1.0])
 
 
 # ------------------------------------------------------------------------------------------- segmentation
