@@ -59,7 +59,8 @@ class PeriodicEditorCallback(Callback):
         # The encoders see as many samples as in training (PointNet's max pool depends on the count).
         count = int(getattr(trainer.datamodule, "uniform_per_item", 4096) or 4096)
         editor = ShapeEditor(pl_module, self.collection.uniform_positions, self.collection, n_encode_points=count,
-                             device=pl_module.device)
+                             device=pl_module.device,
+                             encode_subset=getattr(trainer.datamodule, "encode_subset", "farthest"))
         metrics = self.measure(trainer, pl_module, editor, ids, final)
         self.last_metrics = metrics
         numeric = {k: float(v) for k, v in metrics.items() if isinstance(v, (int, float))}

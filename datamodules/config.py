@@ -5,11 +5,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Optional
 
-__all__ = ["AugmentConfig", "DataConfig", "SOURCES", "UP_AXES", "SIGN_TYPES"]
+__all__ = ["AugmentConfig", "DataConfig", "SOURCES", "UP_AXES", "SIGN_TYPES", "ENCODE_SUBSETS"]
 
 SOURCES = ("procedural", "mesh_folder")
 UP_AXES = ("auto", "z", "y", "x")
 SIGN_TYPES = ("fast_winding_number", "winding_number")
+ENCODE_SUBSETS = ("farthest", "random")
 
 
 @dataclass
@@ -40,6 +41,9 @@ class DataConfig:
         uniform_per_item: uniform samples per shape in a batch (the same positions for the whole batch).
         near_per_item: near-surface samples per shape in a batch.
         surface_per_item: surface points per shape in a batch.
+        encode_subset: how the fixed subset of the uniform positions that validation, evaluation and the
+            editor encode from is drawn: "farthest" (farthest-point sampling: evenly spread, so an
+            encoding follows a moved shape alike for every shape) or "random" (runs made before the option).
     """
 
     source: str = "procedural"
@@ -64,6 +68,7 @@ class DataConfig:
     uniform_per_item: int = 4096
     near_per_item: int = 4096
     surface_per_item: int = 2048
+    encode_subset: str = "farthest"
 
     def validate(self) -> "DataConfig":
         """Raise ValueError naming the first bad field; returns self."""
@@ -71,6 +76,8 @@ class DataConfig:
             raise ValueError(f"data.source must be one of {SOURCES}, got {self.source!r}")
         if self.up_axis not in UP_AXES:
             raise ValueError(f"data.up_axis must be one of {UP_AXES}, got {self.up_axis!r}")
+        if self.encode_subset not in ENCODE_SUBSETS:
+            raise ValueError(f"data.encode_subset must be one of {ENCODE_SUBSETS}, got {self.encode_subset!r}")
         if self.sign_type not in SIGN_TYPES:
             raise ValueError(f"data.sign_type must be one of {SIGN_TYPES}, got {self.sign_type!r}")
         for name in ("n_uniform", "n_near", "n_surface", "uniform_per_item", "near_per_item", "surface_per_item"):

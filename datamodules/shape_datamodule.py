@@ -15,6 +15,8 @@ file against its manifest checksum.
 
 from __future__ import annotations
 
+import hashlib
+
 import lightning as L
 import numpy as np
 import torch
@@ -22,8 +24,9 @@ from torch.utils.data import DataLoader, Dataset
 
 from datamodules.augment import HandleAugmentation, principal_projection
 from datamodules.cache import PreparedCollection, open_collection
-from datamodules.config import AugmentConfig, DataConfig
+from datamodules.config import ENCODE_SUBSETS, AugmentConfig, DataConfig
 from datamodules.handles_file import load_handles
+from geometry.sampling import farthest_point_sampling
 
 __all__ = ["ShapeDataModule", "ShapeDataset", "split_indices", "load_collection_arrays"]
 
@@ -139,15 +142,38 @@ class ShapeDataset(Dataset):
         return item
 
 
-def fixed_uniform_subset(n_total: int, n: int, seed: int = 0) -> np.ndarray:
-    """Sorted row indices `(min(n, n_total),)` of the fixed subset of the shared uniform positions that
-    validation, evaluation and `ShapeEditor` encode from, drawn by a generator seeded with `seed`.
+_SUBSETS: dict[tuple, np.ndarray] = {}
+
+
+def fixed_uniform_subset(positions: np.ndarray, n: int, seed: int = 0, method: str = "farthest") -> np.ndarray:
+    """Sorted row indices `(min(n, N),)` of the fixed subset of the shared uniform positions `(N, 3)` that
+    validation, evaluation and `ShapeEditor` encode from.
+
+    method "farthest": farthest-point sampling from row `seed mod N`. Evenly spread positions matter for
+    every reading that moves with the shape: an encoder reads a translated shape through the distances at
+    fixed positions, and the clumps and holes of a random subset make it misread the motion by an amount
+    that depends on the draw (a near-surface centroid of an airplane following a 0.08 shift: standard
+    deviation 0.2-0.3 of the shift over random draws of 2048 positions). The shapes of a collection are
+    aligned, so one draw's error is common to all of them instead of averaging out (held-out airplanes,
+    median over 24 shapes x 3 axes: 0.865 of the shift at the random subset of seed 0, 0.984 at this one).
+    method "random": drawn by a generator seeded with `seed`.
 
     One subset for all of them: a PointNet max pool over one set of positions carries an offset common to
     every shape, which a training batch's norm removes (one subset per batch) but running statistics do
     not; the batch-norm refresh (`fixed_train_dataloader`) computes the statistics at these positions."""
-    rng = np.random.default_rng(int(seed))
-    return np.sort(rng.choice(int(n_total), size=min(int(n), int(n_total)), replace=False)).astype(np.int64)
+    n_total = len(positions)
+    n = min(int(n), n_total)
+    key = (hashlib.sha1(np.ascontiguousarray(positions, dtype=np.float32).tobytes()).hexdigest(), n, int(seed), method)
+    if key in _SUBSETS:  # every callback's editor asks again; farthest-point sampling takes seconds
+        return _SUBSETS[key].copy()
+    if method == "farthest":
+        chosen = farthest_point_sampling(np.asarray(positions, dtype=np.float64), n, start_index=int(seed) % n_total)
+    elif method == "random":
+        chosen = np.random.default_rng(int(seed)).choice(n_total, size=n, replace=False)
+    else:
+        raise ValueError(f"encode subset method must be one of {ENCODE_SUBSETS}, got {method!r}")
+    _SUBSETS[key] = np.sort(chosen).astype(np.int64)
+    return _SUBSETS[key].copy()
 
 
 class UniformSubsetCollate:
@@ -198,6 +224,7 @@ class ShapeDataModule(L.LightningDataModule):
         num_workers: DataLoader workers.
         handles_path: npz with ``handles (n_shapes, k, 3)`` aligned with the collection's shape_ids.
         eval_seed: seeds the fixed val/test/predict subsets.
+        encode_subset: how they are drawn (`fixed_uniform_subset`'s method).
         drop_last: drop the last incomplete training batch; None = when the split has at least one full batch
             (pairwise losses need batches of 2 or more).
         augment: AugmentConfig fields (plain dict) of the handle encoder's geometric augmentation of training
@@ -219,6 +246,7 @@ class ShapeDataModule(L.LightningDataModule):
         eval_seed: int = 0,
         drop_last: bool | None = None,
         augment: dict | None = None,
+        encode_subset: str = "farthest",
     ) -> None:
         super().__init__()
         self.save_hyperparameters()  # plain values only: logged with the run, stored in checkpoints
@@ -235,6 +263,9 @@ class ShapeDataModule(L.LightningDataModule):
         self.num_workers = int(num_workers)
         self.handles_path = handles_path
         self.eval_seed = int(eval_seed)
+        if encode_subset not in ENCODE_SUBSETS:
+            raise ValueError(f"encode_subset must be one of {ENCODE_SUBSETS}, got {encode_subset!r}")
+        self.encode_subset = encode_subset
         self.drop_last = drop_last
         self.augment_cfg = AugmentConfig(**augment).validate() if augment else None
         self.augmentation: HandleAugmentation | None = None
@@ -271,6 +302,7 @@ class ShapeDataModule(L.LightningDataModule):
             num_workers=num_workers,
             handles_path=handles_path,
             augment=augment,
+            encode_subset=cfg.encode_subset,
         )
 
     @property
@@ -316,7 +348,8 @@ class ShapeDataModule(L.LightningDataModule):
         self.train_ids = [collection.shape_ids[i] for i in train]
         self.val_ids = [collection.shape_ids[i] for i in val]
         self.test_ids = [collection.shape_ids[i] for i in test]
-        self._fixed_uniform = torch.from_numpy(fixed_uniform_subset(n_uniform, self.uniform_per_item, self.eval_seed))
+        self._fixed_uniform = torch.from_numpy(fixed_uniform_subset(
+            collection.uniform_positions, self.uniform_per_item, self.eval_seed, self.encode_subset))
         if self.augment_cfg is not None and self.handles is not None:
             projection = principal_projection(self.handles[train], self.augment_cfg.subspace_variance)
             augmentation = HandleAugmentation(self.augment_cfg, self.data["uniform_positions"], self.data["uniform_sdf"], projection)

@@ -54,6 +54,8 @@ class ShapeEditor:
     device: where to run (see :func:`resolve_device`); None keeps the module where it is (callbacks pass a
         module that is training, which must not be moved).
     encode_seed: seed of the fixed subset.
+    encode_subset: how it is drawn ("farthest" or "random", `fixed_uniform_subset`); the datamodule that
+        trained the module must use the same (validation and the norm statistics read that subset).
     """
 
     def __init__(
@@ -64,6 +66,7 @@ class ShapeEditor:
         n_encode_points: int = 4096,
         device: str | torch.device | None = None,
         encode_seed: int = 0,
+        encode_subset: str = "farthest",
     ) -> None:
         positions = np.asarray(uniform_positions, dtype=np.float32)
         if positions.ndim != 2 or positions.shape[1] != 3 or len(positions) == 0:
@@ -74,9 +77,8 @@ class ShapeEditor:
             self.module.to(resolve_device(device))
         self.collection = collection
         self.uniform_positions = positions
-        n = min(int(n_encode_points), len(positions))
         # The subset validation encodes from too: the style pool's norm statistics are computed at it.
-        self.encode_index = fixed_uniform_subset(len(positions), n, encode_seed)
+        self.encode_index = fixed_uniform_subset(positions, int(n_encode_points), encode_seed, encode_subset)
         self.encode_positions = positions[self.encode_index]  # (n, 3)
         self._encode_positions_t: torch.Tensor | None = None
         self.inputs = ShapeInputs(collection, self.encode_positions, self.encode_index)
@@ -89,7 +91,8 @@ class ShapeEditor:
         ``run_dir/prepare/collection.json`` ({"root": path}). A stage the run reused from another run
         (its config's ``shared_run``: ablations, sweep trials) is read from that run's folder. Unless
         given, ``n_encode_points`` is the run's ``data.uniform_per_item``: the encoders see as many samples
-        as in training (PointNet's max pool depends on the count).
+        as in training (PointNet's max pool depends on the count), and ``encode_subset`` the run's
+        ``data.encode_subset`` ("random" for runs whose config predates the option).
 
         Raises FileNotFoundError naming the missing file when the run lacks one of them.
         """
@@ -109,6 +112,7 @@ class ShapeEditor:
             count = read_config_value(run_dir, "data.uniform_per_item")
             if count:
                 kwargs["n_encode_points"] = int(count)
+        kwargs.setdefault("encode_subset", read_config_value(run_dir, "data.encode_subset", "random"))
         module = StyleAutoencoderModule.load_from_checkpoint(str(ckpt), map_location=target)
         module.to(target)
         module.eval()

@@ -12,7 +12,8 @@ import trimesh
 from datamodules.cache import open_collection
 from datamodules.config import DataConfig
 from datamodules.prepare import prepare_collection
-from datamodules.shape_datamodule import ShapeDataModule, split_indices
+from datamodules.shape_datamodule import ShapeDataModule, fixed_uniform_subset, split_indices
+from geometry.sampling import uniform_positions
 
 N_SHAPES = 10
 KEYS = {"index", "surface", "surface_normals", "surface_labels", "uniform", "near"}
@@ -118,6 +119,55 @@ def test_train_subsets_fresh_eval_subsets_fixed(collection):
     assert len(list(dm.test_dataloader())) == 0
     predict = list(dm.predict_dataloader())
     assert torch.cat([b["index"] for b in predict]).tolist() == list(range(N_SHAPES))
+
+
+def test_farthest_encode_subset_spreads_evenly_and_reads_a_translation():
+    positions = uniform_positions(8192, seed=3)
+    far = fixed_uniform_subset(positions, 512, seed=0, method="farthest")
+    rand = fixed_uniform_subset(positions, 512, seed=0, method="random")
+    for idx in (far, rand):
+        assert idx.shape == (512,) and np.all(np.diff(idx) > 0) and idx.dtype == np.int64
+    assert np.array_equal(far, fixed_uniform_subset(positions, 512, seed=0, method="farthest"))
+    assert np.array_equal(fixed_uniform_subset(positions, 9999, method="farthest"), np.arange(8192))
+
+    def gaps(idx):  # (nearest-neighbour distance within the subset, the largest distance of any position to it)
+        sub = positions[idx]
+        d = np.linalg.norm(sub[:, None] - sub[None], axis=-1) + 1e9 * np.eye(len(sub))
+        return d.min(), np.linalg.norm(positions[:, None] - sub[None], axis=-1).min(1).max()
+    (far_min, far_cover), (rand_min, rand_cover) = gaps(far), gaps(rand)
+    assert far_min > 2 * rand_min and far_cover < 0.8 * rand_cover
+
+    # The exp(-|d| / 0.1)-weighted mean position of a sphere of radius 0.4 (an exact SDF) shifted by 0.03
+    # and 0.06 along each axis from two centres: the evenly spread subset reads the shifts within 12%
+    # (6% on average), where the random one of the same size errs by twice as much on average.
+    dense = uniform_positions(16384, seed=3)
+
+    def response_errors(idx):
+        sub = dense[idx]
+
+        def centre(c):
+            w = np.exp(-np.abs(np.linalg.norm(sub - c, axis=1) - 0.4) / 0.1)
+            return (w[:, None] * sub).sum(0) / w.sum()
+        return np.array([abs((centre(c + s * e) - centre(c)) @ e / s - 1) for c in (np.zeros(3), np.array([0.1, -0.2, 0.05]))
+                         for s in (0.03, 0.06) for e in np.eye(3)])
+    far_err = response_errors(fixed_uniform_subset(dense, 2048, method="farthest"))
+    rand_err = response_errors(fixed_uniform_subset(dense, 2048, method="random"))
+    assert far_err.max() < 0.12 and far_err.mean() < 0.06 and rand_err.mean() > 2 * far_err.mean()
+    with pytest.raises(ValueError, match="'grid'"):
+        fixed_uniform_subset(positions, 8, method="grid")
+
+
+def test_encode_subset_reaches_the_fixed_loaders(collection):
+    positions = collection.uniform_positions
+    for method in ("farthest", "random"):
+        dm = _dm(collection, encode_subset=method)
+        expected = positions[fixed_uniform_subset(positions, 128, 0, method)]
+        assert np.allclose(next(iter(dm.val_dataloader()))["uniform"][0, :, :3].numpy(), expected)
+    with pytest.raises(ValueError, match="encode_subset"):
+        _dm(collection, encode_subset="grid")
+    with pytest.raises(ValueError, match="data.encode_subset"):
+        DataConfig(encode_subset="grid").validate()
+    assert ShapeDataModule.from_config(DataConfig(encode_subset="random"), str(collection.root), 2).encode_subset == "random"
 
 
 def test_drop_last_keeps_pairs(collection):

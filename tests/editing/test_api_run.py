@@ -243,3 +243,19 @@ def test_fit_samples_of_a_mesh_file_carry_its_exact_signed_distance(tiny_editor,
     box_sdf = np.linalg.norm(np.maximum(q, 0), axis=1) + np.minimum(q.max(axis=1), 0)
     assert np.allclose(samples[:, 3], box_sdf, atol=1e-4)
     assert np.median(np.abs(samples[:400, 3])) < 0.05 < np.median(np.abs(samples[400:, 3]))  # near, then uniform
+
+
+def test_from_run_encodes_at_the_runs_subset(tiny_run, tmp_path) -> None:
+    """The run's data.encode_subset picks the fixed positions; a config from before the option means "random"."""
+    from datamodules.shape_datamodule import fixed_uniform_subset
+
+    run = tmp_path / "run"
+    for rel in ("autoencoder/autoencoder.ckpt", "prepare/collection.json"):
+        (run / rel).parent.mkdir(parents=True, exist_ok=True)
+        (run / rel).write_bytes((tiny_run / rel).read_bytes())
+    for config, method in (("data:\n  uniform_per_item: 512\n", "random"),
+                           ("data:\n  uniform_per_item: 512\n  encode_subset: farthest\n", "farthest")):
+        (run / "config.yaml").write_text(config)
+        editor = ShapeEditor.from_run(run, device="cpu")
+        assert np.array_equal(editor.encode_index, fixed_uniform_subset(editor.uniform_positions, 512, 0, method))
+        assert np.array_equal(editor.encode_positions, editor.uniform_positions[editor.encode_index])

@@ -247,15 +247,15 @@ def test_stage_keys_of_fixed_configs_are_unchanged():
 
     pinned = {
         ("airplanes.yaml", "preset=tiny"): {
-            "prepare": "c4ec4fb23ed7775c", "canonicalizer": "a3c31b474bdceea7", "handles": "5dfa6e294b1bee99",
-            "handle_encoder": "354a7ee5afe8bd49", "autoencoder": "6c275655bff80ebb", "evaluate": "eb55634df1dceffc"},
+            "prepare": "3238c82283ec4bbe", "canonicalizer": "50db64056db8fb2d", "handles": "dc09a57ae873b65f",
+            "handle_encoder": "f64d773686553457", "autoencoder": "78cf5bb65272953f", "evaluate": "15d7c7f38b75b74b"},
         ("airplanes.yaml", "preset=paper"): {
-            "prepare": "ea238959957152fb", "canonicalizer": "2cd5f447867d5022", "handles": "2d97274ff343edbd",
-            "handle_encoder": "39288c7dcf324d06", "autoencoder": "a4c1d65880ebc1d7", "evaluate": "63a6315563eafa27"},
+            "prepare": "fb925210af60e424", "canonicalizer": "e61f58769a65f280", "handles": "9710aef314bbd76b",
+            "handle_encoder": "2daac0d889f0acdc", "autoencoder": "fc422e0ef4ac442f", "evaluate": "a60f22ced976a768"},
         ("chairs.yaml", "preset=paper network.handle_encoder_frame=surface_centroid losses.use_d=false losses.lambda_ind=100 "
                         "losses.ind_style_weight=1"): {
-            "prepare": "0978fab4ab9736a6", "canonicalizer": "bc458f3bacb47ccd", "handles": "76d1ea51a8c0ed55",
-            "handle_encoder": "f6daf393d6f74191", "autoencoder": "d9daa3fe6bda3846", "evaluate": "69a98f31eaa01d11"},
+            "prepare": "96401b787175a577", "canonicalizer": "beb2f5bfb19d2617", "handles": "9d85b903de2b3958",
+            "handle_encoder": "4398dd26c2462531", "autoencoder": "a96cbbf947d9b1bc", "evaluate": "71e39ccd2838719e"},
     }
     for (yaml, overrides), keys in pinned.items():
         got = stage_keys(load_config(ROOT / "experiments" / yaml, overrides.split()))
