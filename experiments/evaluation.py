@@ -622,7 +622,10 @@ def format_summary(metrics: dict, run_dir: Path) -> str:
         f"noise left: mean {f('noise_left_mean', '{:.1%}')}, median {f('noise_left_median', '{:.1%}')} "
         f"({metrics.get('noise_trials', '?')} trials)",
         f"random handle shifts: edit kept median {f('edit_kept_median')} (mean {f('edit_kept_mean')}), base re-encoding "
-        f"error / shift {f('edit_base_error_median')}, paper edit lost {f('edit_lost_mean', '{:.1%}')}",
+        f"error / shift {f('edit_base_error_median')}, paper edit lost {f('edit_lost_mean', '{:.1%}')}"
+        + (f" | without the mirror filter: edit kept {f('edit_unfiltered_kept_median')}, base error "
+           f"{f('edit_unfiltered_base_error_median')}, edit lost {f('edit_unfiltered_lost_mean', '{:.1%}')}"
+           if "edit_unfiltered_kept_median" in metrics else ""),
         f"surface follows a moved handle: {f('surface_follows_median')} x | full edit kept {f('full_edit_kept_median')}, "
         f"mirror {f('full_edit_mirror_ratio_median')} x | pinned: kept {f('pinned_edit_kept_median')}, "
         f"mirror {f('pinned_edit_mirror_ratio_median')} x",
@@ -654,7 +657,10 @@ def format_summary(metrics: dict, run_dir: Path) -> str:
         lines.append(f"uniqueness vs editability ({metrics.get('uniqueness_group')} shapes per group): edit kept "
                      f"most unique {f('unique_edit_kept_median')}, least unique {f('common_edit_kept_median')} (medians), gap of the "
                      f"means {f('uniqueness_kept_gap', '{:+.3f}')} +- {f('uniqueness_kept_gap_se', '{:.3f}')} (s.e.); "
-                     f"edit lost most unique {f('unique_edit_lost_mean', '{:.1%}')}, least unique {f('common_edit_lost_mean', '{:.1%}')}")
+                     f"edit lost most unique {f('unique_edit_lost_mean', '{:.1%}')}, least unique {f('common_edit_lost_mean', '{:.1%}')}"
+                     + (f" | without the mirror filter: edit kept {f('unique_edit_kept_unfiltered_median')} / "
+                        f"{f('common_edit_kept_unfiltered_median')}, gap {f('uniqueness_kept_gap_unfiltered', '{:+.3f}')} +- "
+                        f"{f('uniqueness_kept_gap_unfiltered_se', '{:.3f}')}" if "uniqueness_kept_gap_unfiltered" in metrics else ""))
     if "cov_percent" in metrics:
         lines.append(f"COV/MMD (4096 pts): variations COV {f('cov_percent', '{:.1f}')}%, MMD x100 {f('mmd_x100')} "
                      f"(rescaled {f('mmd_x100_rescaled')}, coef {f('cov_rescale_coefficient')}) | sampling floor {f('cov_floor_x100')}"

@@ -23,7 +23,8 @@
 from __future__ import annotations
 
 import time
-from typing import Optional, Sequence
+from contextlib import contextmanager
+from typing import Iterator, Optional, Sequence
 
 import numpy as np
 
@@ -73,7 +74,9 @@ def mean_gap(a: Sequence[float], b: Sequence[float]) -> tuple[float, float]:
 
 def uniqueness_editability(editor, ids: Sequence[str], group: int, n_shifts: int = 10, shift: float = 0.1,
                            seed: int = 0, pool: Optional[int] = None) -> dict:
-    """Protocol 1b. Returns unique_/common_edit_lost_mean/median, the groups' uniqueness, params and rows."""
+    """Protocol 1b. Returns unique_/common_edit_lost_mean/median, the groups' uniqueness, params and rows;
+    with a mirror filter in the handle encoder also each group's edit kept without it
+    (`*_edit_kept_unfiltered_median`, `uniqueness_kept_gap_unfiltered` / `_se`)."""
     ids = list(ids)
     if pool is not None and pool < len(ids):
         order = np.random.default_rng(seed).permutation(len(ids))[: int(pool)]
@@ -90,14 +93,25 @@ def uniqueness_editability(editor, ids: Sequence[str], group: int, n_shifts: int
     out: dict = {}
     rows = []
     kept_by_group = {}
+    unfiltered_by_group = {}
     for name, members in groups.items():
-        lost, kept = [], []
+        lost, kept, unfiltered = [], [], []
         for rank, i in enumerate(members):
-            r = editor.edit_retention(latents[int(i)], shift=float(shift), seed=int(seed) * 7919 + int(i), n_trials=int(n_shifts))
+            retention = lambda: editor.edit_retention(latents[int(i)], shift=float(shift), seed=int(seed) * 7919 + int(i),
+                                                      n_trials=int(n_shifts))
+            r = retention()
             lost.append(r.lost)
             kept.append(r.kept)
-            rows.append({"group": name, "rank": rank, "shape": ids[int(i)], "uniqueness": float(uniq[i]),
-                         "edit_lost": r.lost, "edit_kept": r.kept, "edit_base_error": r.base_error})
+            row = {"group": name, "rank": rank, "shape": ids[int(i)], "uniqueness": float(uniq[i]),
+                   "edit_lost": r.lost, "edit_kept": r.kept, "edit_base_error": r.base_error}
+            with mirror_filter_off(editor) as filtered:
+                if filtered:
+                    row["edit_kept_unfiltered"] = retention().kept
+                    unfiltered.append(row["edit_kept_unfiltered"])
+            rows.append(row)
+        if unfiltered:
+            out[f"{name}_edit_kept_unfiltered_median"] = float(np.median(unfiltered))
+            unfiltered_by_group[name] = unfiltered
         out[f"{name}_edit_lost_mean"] = float(np.mean(lost))
         out[f"{name}_edit_lost_median"] = float(np.median(lost))
         out[f"{name}_edit_kept_mean"] = float(np.mean(kept))
@@ -105,6 +119,9 @@ def uniqueness_editability(editor, ids: Sequence[str], group: int, n_shifts: int
         out[f"{name}_uniqueness_mean"] = float(np.mean(uniq[members]))
         kept_by_group[name] = kept
     out["uniqueness_kept_gap"], out["uniqueness_kept_gap_se"] = mean_gap(kept_by_group["common"], kept_by_group["unique"])
+    if unfiltered_by_group:
+        out["uniqueness_kept_gap_unfiltered"], out["uniqueness_kept_gap_unfiltered_se"] = mean_gap(
+            unfiltered_by_group["common"], unfiltered_by_group["unique"])
     out.update({
         "uniqueness_group": group,
         "uniqueness_shifts": int(n_shifts),
@@ -116,15 +133,23 @@ def uniqueness_editability(editor, ids: Sequence[str], group: int, n_shifts: int
     return out
 
 
-def editability(editor, ids: Sequence[str], n_trials: int, shift: float = 0.1, surface_distance: float = 0.15,
-                edit_offset: float = 0.2, seed: int = 0) -> dict:
-    """Protocol 1c (see the module docstring): `edit_kept_*`, `edit_base_error_*`, `edit_lost_*` over
-    n_trials random (shape, shift) draws; `surface_follows_median`, `full_edit_kept_median`,
-    `full_edit_mirror_ratio_median` (and `pinned_edit_*`) over the shapes."""
-    ids = list(ids)
-    if not ids or n_trials < 1:
-        raise ValueError(f"editability needs shapes and n_trials >= 1, got {len(ids)} shapes, {n_trials} trials")
-    t0 = time.perf_counter()
+@contextmanager
+def mirror_filter_off(editor) -> Iterator[bool]:
+    """Inside: the editor's handle encoder without its mirror filter (`HandleEncoderNet.mirror_keep` None), so
+    a re-encoding reports what the encoder reads. Yields whether there was a filter to switch off."""
+    encoder = getattr(editor.module, "handle_encoder", None)
+    keep = getattr(encoder, "mirror_keep", None)
+    if keep is not None:
+        encoder.mirror_keep = None
+    try:
+        yield keep is not None
+    finally:
+        if keep is not None:
+            encoder.mirror_keep = keep
+
+
+def _retention_draws(editor, ids: Sequence[str], n_trials: int, shift: float, seed: int) -> dict:
+    """`edit_{kept,base_error,lost}_{mean,median}` over n_trials random (shape, shift) draws."""
     rng = np.random.default_rng(seed + 1)
     draws = [editor.edit_retention(ids[rng.integers(len(ids))], shift=float(shift), seed=int(s))
              for s in rng.integers(1 << 30, size=int(n_trials))]
@@ -132,6 +157,24 @@ def editability(editor, ids: Sequence[str], n_trials: int, shift: float = 0.1, s
     for key in ("kept", "base_error", "lost"):
         values = np.array([getattr(d, key) for d in draws])
         out[f"edit_{key}_mean"], out[f"edit_{key}_median"] = float(values.mean()), float(np.median(values))
+    return out
+
+
+def editability(editor, ids: Sequence[str], n_trials: int, shift: float = 0.1, surface_distance: float = 0.15,
+                edit_offset: float = 0.2, seed: int = 0) -> dict:
+    """Protocol 1c (see the module docstring): `edit_kept_*`, `edit_base_error_*`, `edit_lost_*` over
+    n_trials random (shape, shift) draws (with a mirror filter in the handle encoder also
+    `edit_unfiltered_*`: the same draws re-encoded without it); `surface_follows_median`, `full_edit_kept_median`,
+    `full_edit_mirror_ratio_median` (and `pinned_edit_*`) over the shapes."""
+    ids = list(ids)
+    if not ids or n_trials < 1:
+        raise ValueError(f"editability needs shapes and n_trials >= 1, got {len(ids)} shapes, {n_trials} trials")
+    t0 = time.perf_counter()
+    out = _retention_draws(editor, ids, n_trials, shift, seed)
+    with mirror_filter_off(editor) as filtered:
+        if filtered:  # the same draws without the filter: what the latent space itself keeps
+            out.update({k.replace("edit_", "edit_unfiltered_", 1): v
+                        for k, v in _retention_draws(editor, ids, n_trials, shift, seed).items()})
     follows = np.array([editor.surface_follows_handle(i, distance=float(surface_distance)) for i in ids])
     out["surface_follows_median"] = float(np.nanmedian(follows)) if np.isfinite(follows).any() else float("nan")
     out["surface_follows_missing"] = int((~np.isfinite(follows)).sum())

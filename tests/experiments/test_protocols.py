@@ -11,7 +11,8 @@ import trimesh
 
 from experiments.protocols import cov_mmd
 from experiments.protocols.ablation_measures import ablation_measures
-from experiments.protocols.latent_properties import handle_uniqueness, mean_gap, noise_reprojection, uniqueness_editability
+from experiments.protocols.latent_properties import (editability, handle_uniqueness, mean_gap, mirror_filter_off,
+                                                     noise_reprojection, uniqueness_editability)
 from editing.measures import score_segmentation
 from experiments.protocols.segmentation_protocol import apply_remap, class_of, label_remap, segmentation_protocol
 from geometry.chamfer import chamfer_distance, chamfer_matrix
@@ -161,6 +162,58 @@ def test_uniqueness_editability_on_tiny_run(tiny):
     assert math.isfinite(out["uniqueness_kept_gap_se"]) and out["uniqueness_kept_gap_se"] >= 0
     # A group larger than half the pool is capped so the groups never overlap.
     assert uniqueness_editability(editor, ids[:4], group=10, n_shifts=1)["uniqueness_group"] == 2
+
+
+class _FilteredEditor:
+    """An editor whose re-encoding keeps 1.0 of a shift without the handle encoder's mirror filter and 0.4 with it
+    (base error 0.1 / 0.2); shape i's handles are i * ones, so the uniqueness order is known."""
+
+    def __init__(self, keep):
+        from types import SimpleNamespace
+
+        self.module = SimpleNamespace(handle_encoder=SimpleNamespace(mirror_keep=keep))
+
+    def edit_retention(self, shape, shift, seed, n_trials=1):
+        from types import SimpleNamespace
+
+        filtered = self.module.handle_encoder.mirror_keep is not None
+        kept = (0.4 if filtered else 1.0) - 0.01 * (seed % 3)
+        return SimpleNamespace(kept=kept, base_error=0.2 if filtered else 0.1, lost=1.0 - kept)
+
+    def surface_follows_handle(self, shape, distance):
+        return 1.0
+
+    def outward_edit(self, shape, offset, pin):
+        from types import SimpleNamespace
+
+        return SimpleNamespace(kept=0.9, mirror_ratio=0.9)
+
+    def encode_many(self, ids):
+        import torch
+        from types import SimpleNamespace
+
+        return [SimpleNamespace(handles=torch.full((2, 3), float(i) ** 2)) for i in range(len(ids))]
+
+
+def test_unfiltered_measures_switch_the_mirror_filter_off_and_back():
+    ids = [f"s{i}" for i in range(6)]
+    editor = _FilteredEditor(keep=0.1)
+    with mirror_filter_off(editor) as filtered:
+        assert filtered and editor.module.handle_encoder.mirror_keep is None
+    assert editor.module.handle_encoder.mirror_keep == 0.1
+    out = editability(editor, ids, n_trials=5, seed=0)
+    assert editor.module.handle_encoder.mirror_keep == 0.1
+    assert 0.37 <= out["edit_kept_median"] <= 0.4 and 0.97 <= out["edit_unfiltered_kept_median"] <= 1.0
+    assert out["edit_unfiltered_kept_median"] - out["edit_kept_median"] == pytest.approx(0.6)  # the same draws
+    assert out["edit_base_error_median"] == pytest.approx(0.2) and out["edit_unfiltered_base_error_median"] == pytest.approx(0.1)
+    unique = uniqueness_editability(editor, ids, group=2, n_shifts=2, seed=0)
+    rows = unique["uniqueness_rows"]
+    assert [r["edit_kept_unfiltered"] - r["edit_kept"] for r in rows] == pytest.approx([0.6] * 4)
+    assert unique["uniqueness_kept_gap_unfiltered"] == pytest.approx(unique["uniqueness_kept_gap"])
+    assert unique["unique_edit_kept_unfiltered_median"] == pytest.approx(unique["unique_edit_kept_median"] + 0.6)
+    plain = _FilteredEditor(keep=None)
+    assert not any("unfiltered" in k for k in editability(plain, ids, n_trials=2, seed=0))
+    assert "uniqueness_kept_gap_unfiltered" not in uniqueness_editability(plain, ids, group=2, n_shifts=1)
 
 
 def test_mean_gap_against_hand_computed_values():
