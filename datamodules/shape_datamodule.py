@@ -171,7 +171,7 @@ def fixed_uniform_subset(positions: np.ndarray, n: int, seed: int = 0, method: s
     elif method == "random":
         chosen = np.random.default_rng(int(seed)).choice(n_total, size=n, replace=False)
     else:
-        raise ValueError(f"encode subset method must be one of {ENCODE_SUBSETS}, got {method!r}")
+        raise ValueError(f"encode_subset must be one of {ENCODE_SUBSETS}, got {method!r}")
     _SUBSETS[key] = np.sort(chosen).astype(np.int64)
     return _SUBSETS[key].copy()
 
@@ -263,9 +263,7 @@ class ShapeDataModule(L.LightningDataModule):
         self.num_workers = int(num_workers)
         self.handles_path = handles_path
         self.eval_seed = int(eval_seed)
-        if encode_subset not in ENCODE_SUBSETS:
-            raise ValueError(f"encode_subset must be one of {ENCODE_SUBSETS}, got {encode_subset!r}")
-        self.encode_subset = encode_subset
+        self.encode_subset = encode_subset  # checked by fixed_uniform_subset at setup
         self.drop_last = drop_last
         self.augment_cfg = AugmentConfig(**augment).validate() if augment else None
         self.augmentation: HandleAugmentation | None = None
