@@ -14,7 +14,8 @@ and, per training stage, `canonicalizer.optim`, `handle_encoder.optim`, `autoenc
   512 canonicalizer points, one-sided clamp 0.1 on the near-surface samples, L_ind on 512 of the uniform
   samples with targets encoded at the same 512, L_ind ramped in after 400 reconstruction-only steps;
   beyond the paper: handle encoder in the near-surface centroid frame with two rounds of local
-  per-handle refinement and a mirror filter (0.1 of the asymmetric part kept), handles acting on the
+  per-handle refinement and a mirror filter (a shape's first encoding mirror symmetric, a re-encoding
+  keeping 0.25 of its asymmetric part), handles acting on the
   decoder only through its warp (width 0.15), L_ind trained through the decoder only and no L_d (both
   collapse the style otherwise), the style pool batch-normalised, re-projections fitted through the
   decoder (20 steps) with the style of the latent being projected.
@@ -68,6 +69,10 @@ class NetworkConfig:
             [0, 1] (beyond the paper, for mirror-symmetric collections): its output keeps the reading's
             mirror-symmetric part and a of the rest (`HandleEncoderNet.mirror_filter`; pairs from the
             mean canonical handles), trained on unfiltered targets.
+        handle_mirror_keep_first: with handle_mirror_keep set, the share of the asymmetric part a shape's
+            first encoding keeps (None: handle_mirror_keep; re-encodings of decoded latents keep
+            handle_mirror_keep). 0: shapes encode mirror symmetric, so re-encoding an unedited latent has
+            no asymmetry left to remove (the filter is idempotent only at 0 and 1).
         style_head_widths: hidden widths of the style/residual encoder MLP.
         shared_style_trunk: True: style and residual share the hidden MLP and get two linear output
             layers; False: two separate MLPs on the shared embedding.
@@ -124,6 +129,7 @@ class NetworkConfig:
     handle_refine_radius: float = field(default=0.4, metadata=_part("encoder", keyed_when_set=True))
     handle_refine_neighbours: int = field(default=128, metadata=_part("encoder", keyed_when_set=True))
     handle_mirror_keep: Optional[float] = field(default=None, metadata=_part("encoder", keyed_when_set=True))
+    handle_mirror_keep_first: Optional[float] = field(default=None, metadata=_part("encoder", keyed_when_set=True))
     style_head_widths: list[int] = field(default_factory=lambda: [512, 256], metadata=_part("decoder"))
     shared_style_trunk: bool = field(default=True, metadata=_part("decoder"))
     style_dim: int = field(default=200, metadata=_part("decoder"))
@@ -275,6 +281,10 @@ def network_config(values: dict | NetworkConfig | None) -> NetworkConfig:
         raise ValueError(f"network config: decoder_init must be one of {DECODER_INITS}, got {cfg.decoder_init!r}")
     if cfg.canonicalizer_points <= 0:
         raise ValueError(f"network config: canonicalizer_points must be > 0, got {cfg.canonicalizer_points}")
+    if cfg.handle_mirror_keep_first is not None and (cfg.handle_mirror_keep is None
+                                                     or not 0.0 <= cfg.handle_mirror_keep_first <= 1.0):
+        raise ValueError(f"network config: handle_mirror_keep_first must lie in [0, 1] and needs handle_mirror_keep, "
+                         f"got {cfg.handle_mirror_keep_first} with handle_mirror_keep {cfg.handle_mirror_keep}")
     if cfg.encode_fit_steps < 0 or cfg.encode_fit_lr <= 0 or cfg.encode_fit_points < 1:
         raise ValueError(f"network config: encode_fit_steps must be >= 0, encode_fit_lr > 0 and encode_fit_points "
                          f">= 1, got {cfg.encode_fit_steps}, {cfg.encode_fit_lr}, {cfg.encode_fit_points}")
@@ -349,7 +359,13 @@ PRESETS: dict[str, dict] = {
             handle_frame_temperature=0.05,
             handle_refine_rounds=2,
             handle_refine_widths=[64, 128],
-            handle_mirror_keep=0.1,
+            # A shape encodes mirror symmetric; a re-encoding keeps 0.25 of its asymmetric part. Measured on the
+            # weights of runs I / J (AMD): the symmetric first encoding cut the base re-encoding error
+            # 0.038 -> 0.016 (airplanes) and 0.121 -> 0.016 (chairs, edit lost 58.0% -> 54.4%); keep 0.25
+            # instead of 0.1 on top: edit lost 53.2% -> 45.5% / 54.4% -> 47.0%, mirror ratio 1.00 -> 0.94 /
+            # 0.99 -> 0.95, noise left unchanged (README, "Mirror filter: a symmetric first encoding").
+            handle_mirror_keep=0.25,
+            handle_mirror_keep_first=0.0,
             decoder_handle_warp=True,
             decoder_warp_sigma=0.15,
             decoder_handle_input=False,

@@ -119,13 +119,14 @@ class StyleAutoencoderModule(SplitSteps, L.LightningModule):
                fit_style: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
         """uniform `(B, N, 4)` -> dict(handles `(B, k, 3)`, style `(B, S)`, residual `(B, R)`).
 
-        fit: in eval mode with `network.encode_fit_steps > 0`, the handles are then fitted to the samples
-        (`fit_handles`); the editor's re-projection asks for it, a first encoding does not.
+        fit: a re-projection's encoding (the editor's re-projection asks for it, a first encoding does not):
+        the handle encoder's mirror filter at its re-encoding keep and, in eval mode with
+        `network.encode_fit_steps > 0`, the handles then fitted to the samples (`fit_handles`).
         fit_style `(B, S)`: the style the samples were decoded from (a re-projection knows it); with
         `network.encode_fit_given_style` the fit decodes with it instead of the re-encoded style."""
         if uniform.dim() != 3 or uniform.shape[-1] != 4:
             raise ValueError(f"StyleAutoencoderModule.encode: expected uniform (B, N, 4), got {tuple(uniform.shape)}")
-        handles = self.handle_encoder(uniform)
+        handles = self.handle_encoder(uniform, reencoding=fit)
         style, residual = self.style_encoder(uniform)
         if fit and self.net_cfg.encode_fit_steps > 0 and not self.training:
             given = fit_style is not None and self.net_cfg.encode_fit_given_style
@@ -239,7 +240,7 @@ class StyleAutoencoderModule(SplitSteps, L.LightningModule):
         sdf = self.decoder(torch.cat(latents, dim=0), xyz_rows)
         clouds = torch.cat([xyz_rows, sdf.unsqueeze(-1).to(xyz.dtype)], dim=-1)
         p = h_i.shape[0]
-        h_re = self.handle_encoder(clouds[:p])
+        h_re = self.handle_encoder(clouds[:p], reencoding=True)
         if not style_term:
             s_re = target_s  # the style term is then 0, with no gradient
         elif decoder_only:

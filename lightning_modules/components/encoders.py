@@ -83,6 +83,8 @@ class HandleEncoderNet(nn.Module):
     With `refine_rounds > 0` a `LocalHandleRefiner` then corrects every handle from its neighbourhood.
     With `mirror_keep` set, the reading then goes through `mirror_filter` (see there): `forward` returns
     the filtered handles, `read` the unfiltered ones (what the training loss compares with its targets).
+    `mirror_keep_first` (None: `mirror_keep`) is the share of the asymmetric part a shape's first encoding
+    keeps; `mirror_keep` applies to re-encodings of decoded latents (`forward(..., reencoding=True)`).
 
     Input `(B, N, 4)`, output `(B, k, 3)`.
     """
@@ -90,7 +92,7 @@ class HandleEncoderNet(nn.Module):
     def __init__(self, n_handles: int, embed_widths: list[int], head_widths: list[int], negative_slope: float = 0.01,
                  frame: str = "absolute", frame_temperature: float = 0.05, refine_rounds: int = 0,
                  refine_widths: tuple[int, ...] = (32, 64), refine_radius: float = 0.4, refine_neighbours: int = 128,
-                 mirror_keep: float | None = None) -> None:
+                 mirror_keep: float | None = None, mirror_keep_first: float | None = None) -> None:
         super().__init__()
         if n_handles <= 0:
             raise ValueError(f"HandleEncoderNet: n_handles must be > 0, got {n_handles}")
@@ -105,6 +107,10 @@ class HandleEncoderNet(nn.Module):
         if mirror_keep is not None and not 0.0 <= mirror_keep <= 1.0:
             raise ValueError(f"HandleEncoderNet: mirror_keep must lie in [0, 1] or be None, got {mirror_keep}")
         self.mirror_keep = None if mirror_keep is None else float(mirror_keep)
+        if mirror_keep_first is not None and (mirror_keep is None or not 0.0 <= mirror_keep_first <= 1.0):
+            raise ValueError(f"HandleEncoderNet: mirror_keep_first must lie in [0, 1] and needs mirror_keep, got "
+                             f"{mirror_keep_first} with mirror_keep {mirror_keep}")
+        self.mirror_keep_first = None if mirror_keep_first is None else float(mirror_keep_first)
         if self.mirror_keep is not None:
             # Every handle's mirror partner (itself on the mirror plane); set from reference handles by
             # `set_mirror_pairs` before training, saved with the weights.
@@ -116,7 +122,7 @@ class HandleEncoderNet(nn.Module):
         return cls(cfg.n_handles, cfg.embed_widths, cfg.handle_head_widths, cfg.negative_slope,
                    cfg.handle_encoder_frame, cfg.handle_frame_temperature, cfg.handle_refine_rounds,
                    cfg.handle_refine_widths, cfg.handle_refine_radius, cfg.handle_refine_neighbours,
-                   cfg.handle_mirror_keep)
+                   cfg.handle_mirror_keep, cfg.handle_mirror_keep_first)
 
     def surface_centroid(self, samples: torch.Tensor) -> torch.Tensor:
         """samples `(B, N, 4)` -> c `(B, 3)`, the positions' mean weighted by softmax(-|d| / temperature)."""
@@ -136,9 +142,10 @@ class HandleEncoderNet(nn.Module):
         own = torch.arange(self.n_handles)
         self.mirror_partner.copy_(torch.where(partner[partner] == own, partner, own))
 
-    def mirror_filter(self, handles: torch.Tensor) -> torch.Tensor:
+    def mirror_filter(self, handles: torch.Tensor, reencoding: bool = True) -> torch.Tensor:
         """handles `(B, k, 3)` -> their mirror-symmetric part plus `mirror_keep` of the rest (an option beyond
-        the paper; the identity when mirror_keep is None).
+        the paper; the identity when mirror_keep is None); with reencoding False, `mirror_keep_first` of the
+        rest where that is set.
 
         About the plane x = c, with M the reflection x -> -x and m(j) the partner of handle j: c is the
         median over the handles of their midpoint with their partner, (x_j + x_m(j)) / 2, so translations
@@ -147,20 +154,24 @@ class HandleEncoderNet(nn.Module):
         sym_j = (d_j + M d_m(j)) / 2, out_j = c e_x + sym_j + mirror_keep (d_j - sym_j). Collections
         that are mirror symmetric then re-encode a one-sided edit as part symmetric (the mirrored handle
         follows) and part kept, which a gradual edit propagates round by round; a symmetric shape reads
-        as before."""
+        as before. sym + a (d - sym) is idempotent only for a in {0, 1}: a re-encoding of a latent whose
+        handles kept a of their asymmetry removes a further 1 - a of it, which a symmetric first encoding
+        (`mirror_keep_first` 0) does not leave to remove."""
         if self.mirror_keep is None:
             return handles
+        keep = self.mirror_keep if reencoding or self.mirror_keep_first is None else self.mirror_keep_first
         x = handles[..., 0]
         centre = torch.zeros_like(handles[:, :1])
         centre[..., 0] = (0.5 * (x + x[:, self.mirror_partner])).median(dim=1, keepdim=True).values
         d = handles - centre
         mirror = torch.tensor([-1.0, 1.0, 1.0], dtype=handles.dtype, device=handles.device)
         sym = 0.5 * (d + d[:, self.mirror_partner] * mirror)
-        return centre + sym + self.mirror_keep * (d - sym)
+        return centre + sym + keep * (d - sym)
 
-    def forward(self, samples: torch.Tensor) -> torch.Tensor:
-        """samples `(B, N, 4)` -> handles `(B, k, 3)` (through `mirror_filter`)."""
-        return self.mirror_filter(self.read(samples))
+    def forward(self, samples: torch.Tensor, reencoding: bool = False) -> torch.Tensor:
+        """samples `(B, N, 4)` -> handles `(B, k, 3)` (through `mirror_filter`; reencoding: the samples are a
+        decoded latent's, not a shape's own)."""
+        return self.mirror_filter(self.read(samples), reencoding)
 
     def read(self, samples: torch.Tensor) -> torch.Tensor:
         """samples `(B, N, 4)` -> the handles as read, before `mirror_filter`, `(B, k, 3)`."""

@@ -271,7 +271,8 @@ def test_a_new_network_field_keys_the_stage_of_its_part():
     assert set(network_section_keys("encoder")) == {"embed_widths", "handle_head_widths", "handle_encoder_frame",
                                                     "handle_frame_temperature", "handle_refine_rounds",
                                                     "handle_refine_widths", "handle_refine_radius",
-                                                    "handle_refine_neighbours", "handle_mirror_keep"}
+                                                    "handle_refine_neighbours", "handle_mirror_keep",
+                                                    "handle_mirror_keep_first"}
     all_fields = [f for part in ("canonicalizer", "n_handles", "encoder", "decoder") for f in network_section_keys(part)]
     assert sorted(all_fields) == sorted(NetworkConfig.__dataclass_fields__)
     base = stage_keys(load_config(AIRPLANES, ["preset=tiny"]))

@@ -367,6 +367,34 @@ def test_mirror_filter_keeps_symmetric_moves_and_damps_the_rest():
         HandleEncoderNet(3, [8], [8], mirror_keep=1.5)
 
 
+
+def test_mirror_keep_first_makes_a_first_encoding_symmetric_and_the_filter_idempotent():
+    reference = torch.tensor([[-0.8, 0.0, 0.0], [0.8, 0.1, 0.0], [0.05, 0.9, 0.2], [-0.02, -0.9, 0.1]])
+    enc = HandleEncoderNet(4, [8], [8], mirror_keep=0.25, mirror_keep_first=0.0)
+    enc.set_mirror_pairs(reference)
+    reading = reference[None] + 0.05 * torch.randn(2, 4, 3, generator=torch.Generator().manual_seed(0))
+    first = enc.mirror_filter(reading, reencoding=False)
+    mirror = torch.tensor([-1.0, 1.0, 1.0])
+    centre = 0.5 * (first[:, 0, 0] + first[:, 1, 0])
+    d = first.clone()
+    d[..., 0] -= centre[:, None]
+    assert torch.allclose(d[:, 1], d[:, 0] * mirror, atol=1e-6)  # the pair mirrors exactly
+    assert torch.allclose(d[:, 2:, 0], torch.zeros(2, 2), atol=1e-6)  # self-partners lie on the plane
+    # A re-encoding of the symmetric first encoding removes nothing more; of a 0.25-filtered one it would
+    # remove a further 0.75 of the asymmetry left (sym + a (d - sym) is idempotent only at a = 0 and 1).
+    assert torch.allclose(enc.mirror_filter(first), first, atol=1e-6)
+    once = enc.mirror_filter(reading)
+    assert not torch.allclose(enc.mirror_filter(once), once, atol=1e-3)
+    samples = torch.randn(2, 64, 4, generator=torch.Generator().manual_seed(1))
+    assert torch.allclose(enc(samples), enc.mirror_filter(enc.read(samples), reencoding=False))
+    assert torch.allclose(enc(samples, reencoding=True), enc.mirror_filter(enc.read(samples)))
+    unset = HandleEncoderNet(4, [8], [8], mirror_keep=0.25)  # None: first encodings keep mirror_keep too
+    assert unset.mirror_keep_first is None
+    with pytest.raises(ValueError, match="mirror_keep_first"):
+        HandleEncoderNet(4, [8], [8], mirror_keep_first=0.0)  # nothing to pair without mirror_keep
+    with pytest.raises(ValueError, match="mirror_keep_first"):
+        HandleEncoderNet(4, [8], [8], mirror_keep=0.25, mirror_keep_first=-0.1)
+
 def test_decoder_skip_layer_sees_the_input_again():
     dec = SDFDecoder(latent_dim=5, width=16, depth=8, skip_layers=[4])
     assert dec.layers[4].in_features == 16 + 5 + 3 and dec.layers[0].in_features == 5 + 3

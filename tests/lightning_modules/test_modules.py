@@ -280,6 +280,25 @@ def test_encode_decode_api_shapes(shapes4):
         module.decode(code["handles"][:, :3], code["style"], xyz)
 
 
+
+def test_first_encodings_and_reencodings_take_their_own_mirror_keep(shapes4, monkeypatch):
+    net = {**TINY["network"], "handle_mirror_keep": 0.25, "handle_mirror_keep_first": 0.0}
+    module = StyleAutoencoderModule(net, {**TINY["losses"], "ind_points": None}, tiny_optim("autoencoder"))
+    module.handle_encoder.set_mirror_pairs(torch.tensor([[-0.5, 0, 0], [0.5, 0, 0]] * (net["n_handles"] // 2)))
+    module.eval()
+    uniform = collate(shapes4)["uniform"]
+    reading = module.handle_encoder.read(uniform)
+    f = module.handle_encoder.mirror_filter
+    assert torch.allclose(module.encode(uniform)["handles"], f(reading, reencoding=False))
+    assert torch.allclose(module.encode(uniform, fit=True)["handles"], f(reading, reencoding=True))  # no fit steps
+    assert not torch.allclose(f(reading, reencoding=False), f(reading, reencoding=True), atol=1e-4)
+    seen = []
+    real = type(module.handle_encoder).forward
+    monkeypatch.setattr(type(module.handle_encoder), "forward",
+                        lambda self, samples, reencoding=False: seen.append(reencoding) or real(self, samples, reencoding))
+    module.compute_losses(collate(shapes4))  # eval mode: L_ind at full weight
+    assert seen == [False, True]  # the shapes' own encoding, then L_ind's re-encoding of decoded swaps
+
 # ---------------------------------------------------------------------------------------------- optimiser
 
 
@@ -422,7 +441,7 @@ def test_handle_fit_recovers_moved_handles_of_a_warp_only_decoder():
         style, _ = module.style_encoder(torch.cat([xyz, torch.zeros(1, 4096, 1)], dim=-1))
         moved = reference[None] + (torch.rand(1, k, 3) * 2 - 1) * 0.05
         target = torch.cat([xyz, module.decode(moved, style, xyz)[..., None]], dim=-1)
-        module.handle_encoder.forward = lambda _samples: reference[None].clone()  # reads no move at all
+        module.handle_encoder.forward = lambda _samples, reencoding=False: reference[None].clone()  # reads no move at all
         assert torch.equal(module.encode(target)["handles"], reference[None])
         module.net_cfg.encode_fit_steps, module.net_cfg.encode_fit_lr, module.net_cfg.encode_fit_points = 100, 0.01, 1024
         assert torch.equal(module.encode(target)["handles"], reference[None])  # a first encoding: feed-forward
