@@ -56,8 +56,10 @@ prepare-airplanes: $(STAMP) ## Prepare the procedural airplane samples (cache on
 train-airplanes: $(STAMP) ## Whole pipeline on procedural airplanes, cpu preset (ARGS="key=value ...")
 	$(PY) -m experiments.cli train experiments/airplanes.yaml $(ARGS)
 
-train-chairs: $(STAMP) ## Whole pipeline on procedural chairs
-	$(PY) -m experiments.cli train experiments/chairs.yaml $(ARGS)
+# Chairs' thin legs grow with autoencoder steps (AMD: leg IoU 0.46 / 0.48 / 0.52 at 979 / 1195 / 1760 steps, README
+# runs J / L / L20), so the cpu run gives the autoencoder 20 minutes instead of 13 (the YAML stays preset-neutral).
+train-chairs: $(STAMP) ## Whole pipeline on procedural chairs (autoencoder 20 minutes)
+	$(PY) -m experiments.cli train experiments/chairs.yaml autoencoder.max_minutes=20 $(ARGS)
 
 train-tables: $(STAMP) ## Whole pipeline on procedural tables
 	$(PY) -m experiments.cli train experiments/tables.yaml $(ARGS)

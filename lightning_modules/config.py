@@ -281,10 +281,6 @@ def network_config(values: dict | NetworkConfig | None) -> NetworkConfig:
         raise ValueError(f"network config: decoder_init must be one of {DECODER_INITS}, got {cfg.decoder_init!r}")
     if cfg.canonicalizer_points <= 0:
         raise ValueError(f"network config: canonicalizer_points must be > 0, got {cfg.canonicalizer_points}")
-    if cfg.handle_mirror_keep_first is not None and (cfg.handle_mirror_keep is None
-                                                     or not 0.0 <= cfg.handle_mirror_keep_first <= 1.0):
-        raise ValueError(f"network config: handle_mirror_keep_first must lie in [0, 1] and needs handle_mirror_keep, "
-                         f"got {cfg.handle_mirror_keep_first} with handle_mirror_keep {cfg.handle_mirror_keep}")
     if cfg.encode_fit_steps < 0 or cfg.encode_fit_lr <= 0 or cfg.encode_fit_points < 1:
         raise ValueError(f"network config: encode_fit_steps must be >= 0, encode_fit_lr > 0 and encode_fit_points "
                          f">= 1, got {cfg.encode_fit_steps}, {cfg.encode_fit_lr}, {cfg.encode_fit_points}")
