@@ -469,6 +469,10 @@ class ShapeEditor:
         """:func:`editing.measures.edit_retention` of a shape."""
         return measures.edit_retention(self, shape, shift=shift, seed=seed, n_trials=n_trials)
 
+    def directed_kept(self, shape: ShapeLike, shifts: Any) -> np.ndarray:
+        """:func:`editing.measures.directed_kept` of a shape."""
+        return measures.directed_kept(self, shape, shifts)
+
     def edit_lost(self, shape: ShapeLike, shift: float = 0.1, seed: int = 0, n_trials: int = 1) -> float:
         """:func:`editing.measures.edit_lost` of a shape."""
         return measures.edit_lost(self, shape, shift=shift, seed=seed, n_trials=n_trials)

@@ -81,16 +81,39 @@ def edit_retention(editor: Any, shape: Any, shift: float = 0.1, seed: int = 0, n
     latent = editor.encode(shape)
     gen = torch.Generator().manual_seed(int(seed))
     u = (torch.rand(t, *latent.handles.shape, generator=gen) * 2 - 1) * shift  # (T, k, 3)
-    handles = torch.cat([latent.handles[None], latent.handles[None] + u])  # (1 + T, k, 3)
-    projected, _ = editor._project(handles, latent.style[None].expand(t + 1, -1))
-    projected = projected.cpu()
-    hb, hs = projected[:1], projected[1:]
+    hb, hs = _project_shifted(editor, latent, u)
     u_norm = torch.linalg.norm(u, dim=-1).mean()
     return EditRetention(
         kept=float(((hs - hb) * u).sum() / (u * u).sum()),
         base_error=float(torch.linalg.norm(hb[0] - latent.handles, dim=-1).mean() / u_norm),
-        lost=float(torch.linalg.norm(hs - handles[1:], dim=-1).mean() / u_norm),
+        lost=float(torch.linalg.norm(hs - (latent.handles + u), dim=-1).mean() / u_norm),
     )
+
+
+@inference
+def directed_kept(editor: Any, shape: Any, shifts: Any) -> np.ndarray:
+    """:func:`edit_retention`'s kept for given handle shifts, one number per shift: shifts `(T, k, 3)`
+    (e.g. away from and toward the collection's mean handles) -> `(T,)` with
+    kept_t = <hs_t - hb, u_t> / ||u_t||^2, the unshifted and the T shifted latents re-encoded in one batch."""
+    latent = editor.encode(shape)
+    u = torch.as_tensor(np.asarray(shifts, dtype=np.float32))
+    if u.ndim != 3 or tuple(u.shape[1:]) != tuple(latent.handles.shape):
+        raise ValueError(f"directed_kept: shifts must have shape (T, {', '.join(map(str, latent.handles.shape))}), "
+                         f"got {tuple(u.shape)}")
+    norm2 = (u * u).flatten(1).sum(1)
+    if not bool((norm2 > 0).all()):
+        raise ValueError("directed_kept: every shift must be non-zero")
+    hb, hs = _project_shifted(editor, latent, u)
+    return (((hs - hb) * u).flatten(1).sum(1) / norm2).numpy()
+
+
+def _project_shifted(editor: Any, latent: Any, u: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """The latent's handles unshifted and shifted by each of u `(T, k, 3)`, decoded and re-encoded in one
+    batch (the style fixed) -> hb `(1, k, 3)`, hs `(T, k, 3)` on the CPU."""
+    handles = torch.cat([latent.handles[None], latent.handles[None] + u])  # (1 + T, k, 3)
+    projected, _ = editor._project(handles, latent.style[None].expand(len(handles), -1))
+    projected = projected.cpu()
+    return projected[:1], projected[1:]
 
 
 def edit_lost(editor: Any, shape: Any, shift: float = 0.1, seed: int = 0, n_trials: int = 1) -> float:

@@ -661,6 +661,11 @@ def format_summary(metrics: dict, run_dir: Path) -> str:
                      + (f" | without the mirror filter: edit kept {f('unique_edit_kept_unfiltered_median')} / "
                         f"{f('common_edit_kept_unfiltered_median')}, gap {f('uniqueness_kept_gap_unfiltered', '{:+.3f}')} +- "
                         f"{f('uniqueness_kept_gap_unfiltered_se', '{:.3f}')}" if "uniqueness_kept_gap_unfiltered" in metrics else ""))
+    if "unique_boundary_gap" in metrics:
+        lines.append(f"collection boundary: a shift away from / toward the mean handles kept {f('unique_outward_kept_mean')} / "
+                     f"{f('unique_inward_kept_mean')} by the most unique shapes (paired gap {f('unique_boundary_gap', '{:+.3f}')} +- "
+                     f"{f('unique_boundary_gap_se', '{:.3f}')}), {f('common_outward_kept_mean')} / {f('common_inward_kept_mean')} by "
+                     f"the least unique ({f('common_boundary_gap', '{:+.3f}')} +- {f('common_boundary_gap_se', '{:.3f}')})")
     if "cov_percent" in metrics:
         lines.append(f"COV/MMD (4096 pts): variations COV {f('cov_percent', '{:.1f}')}%, MMD x100 {f('mmd_x100')} "
                      f"(rescaled {f('mmd_x100_rescaled')}, coef {f('cov_rescale_coefficient')}) | sampling floor {f('cov_floor_x100')}"

@@ -240,6 +240,9 @@ def plan_stages(cfg: DictConfig, stages: Optional[list[str]] = None) -> list[Sta
                 plan = StagePlan(stage, "run", "interrupted before it finished")
         if runs_again and plan.action == "resume":  # its checkpoint was trained on the old artifacts
             plan = StagePlan(stage, "run", f"follows {runs_again}, which runs again", fresh=True)
+        if plan.action in ("run", "resume") and folder.is_symlink():  # a stage linked from another run by hand
+            plan = StagePlan(stage, "run", f"{plan.reason}; its folder links to another run's, so it gets its own",
+                             fresh=True)
         if plan.action in ("run", "resume") and runs_again is None:
             runs_again = stage
         plans.append(plan)
@@ -268,9 +271,13 @@ def run_experiment(cfg: DictConfig, stages: Optional[list[str]] = None, console=
         # Stages that run again because an earlier one does (or their artifact is gone) are cleared before
         # any work: their checkpoints came from the old artifacts.
         for plan in plans.values():
-            if plan.fresh and (run_dir / plan.stage).exists():
+            stage_dir = run_dir / plan.stage
+            if plan.fresh and (stage_dir.exists() or stage_dir.is_symlink()):
                 console.print(f"[yellow]{plan.stage}: runs again from the start ({plan.reason})[/yellow]")
-                shutil.rmtree(run_dir / plan.stage)
+                if stage_dir.is_symlink():  # a stage linked from another run: drop the link, keep that run's stage
+                    stage_dir.unlink()
+                else:
+                    shutil.rmtree(stage_dir)
         write_run_record(run_dir, to_yaml(cfg), keys)
     selected = list(stages) if stages else list(STAGES)
     results: list[StageResult] = []

@@ -13,6 +13,11 @@
     / mean_j ||u_j||). Mean and median over the shapes of each group (paper: 75% lost unique, 58% common, on
     chairs), and the gap of the groups' mean edit kept (least minus most unique: positive in the paper's order)
     with its standard error over the shapes, so a gap smaller than the shape-to-shape spread reads as such.
+    The collection's boundary, apart: each shape of both groups also gets one shift away from the pool's
+    mean handle set and one toward it (along h - mean, as long as a random shift's RMS norm s sqrt(k)),
+    re-encoded in one batch (`ShapeEditor.directed_kept`): a model that projects onto the collection keeps
+    less of the outward one where the collection ends, i.e. at its most unique shapes (the paper's "fewer
+    plausible directions"), which a random shift in 3k dimensions probes only along 1/(3k) of its square.
 1c. Editability on held-out shapes: the edit kept, the base re-encoding error and the paper's edit lost of
     random shifts; how far the decoded surface follows a handle moved 0.15 away from the handles' centroid
     (no projection); and the full edit: `ShapeEditor.edit` moves the outermost handle 0.2 outward, the
@@ -74,9 +79,10 @@ def mean_gap(a: Sequence[float], b: Sequence[float]) -> tuple[float, float]:
 
 def uniqueness_editability(editor, ids: Sequence[str], group: int, n_shifts: int = 10, shift: float = 0.1,
                            seed: int = 0, pool: Optional[int] = None) -> dict:
-    """Protocol 1b. Returns unique_/common_edit_lost_mean/median, the groups' uniqueness, params and rows;
-    with a mirror filter in the handle encoder also each group's edit kept without it
-    (`*_edit_kept_unfiltered_median`, `uniqueness_kept_gap_unfiltered` / `_se`)."""
+    """Protocol 1b. Returns unique_/common_edit_lost_mean/median, the groups' uniqueness, the kept of the
+    outward and the inward shift (`*_outward_kept_mean`, `*_inward_kept_mean`, their paired difference
+    `*_boundary_gap` / `_se`), params and rows; with a mirror filter in the handle encoder also each group's
+    edit kept without it (`*_edit_kept_unfiltered_median`, `uniqueness_kept_gap_unfiltered` / `_se`)."""
     ids = list(ids)
     if pool is not None and pool < len(ids):
         order = np.random.default_rng(seed).permutation(len(ids))[: int(pool)]
@@ -90,20 +96,31 @@ def uniqueness_editability(editor, ids: Sequence[str], group: int, n_shifts: int
     uniq = handle_uniqueness(handles)
     order = np.argsort(-uniq)  # most unique first
     groups = {"unique": order[:group], "common": order[::-1][:group]}
+    centre = handles.mean(axis=0)  # (k, 3)
     out: dict = {}
     rows = []
     kept_by_group = {}
     unfiltered_by_group = {}
     for name, members in groups.items():
-        lost, kept, unfiltered = [], [], []
+        lost, kept, unfiltered, outward, inward = [], [], [], [], []
         for rank, i in enumerate(members):
+            radial = handles[int(i)] - centre
+            length = float(np.linalg.norm(radial))
+            if length > 0:
+                u = radial * (float(shift) * np.sqrt(len(centre)) / length)
+                out_kept, in_kept = (float(v) for v in editor.directed_kept(latents[int(i)], np.stack([u, -u])))
+            else:  # the mean set itself: no outward direction
+                out_kept = in_kept = float("nan")
+            outward.append(out_kept)
+            inward.append(in_kept)
             retention = lambda: editor.edit_retention(latents[int(i)], shift=float(shift), seed=int(seed) * 7919 + int(i),
                                                       n_trials=int(n_shifts))
             r = retention()
             lost.append(r.lost)
             kept.append(r.kept)
             row = {"group": name, "rank": rank, "shape": ids[int(i)], "uniqueness": float(uniq[i]),
-                   "edit_lost": r.lost, "edit_kept": r.kept, "edit_base_error": r.base_error}
+                   "edit_lost": r.lost, "edit_kept": r.kept, "edit_base_error": r.base_error,
+                   "outward_kept": out_kept, "inward_kept": in_kept}
             with mirror_filter_off(editor) as filtered:
                 if filtered:
                     row["edit_kept_unfiltered"] = retention().kept
@@ -117,6 +134,14 @@ def uniqueness_editability(editor, ids: Sequence[str], group: int, n_shifts: int
         out[f"{name}_edit_kept_mean"] = float(np.mean(kept))
         out[f"{name}_edit_kept_median"] = float(np.median(kept))
         out[f"{name}_uniqueness_mean"] = float(np.mean(uniq[members]))
+        out[f"{name}_outward_kept_mean"] = _finite_mean(outward)
+        out[f"{name}_inward_kept_mean"] = _finite_mean(inward)
+        difference = np.asarray(inward) - np.asarray(outward)
+        difference = difference[np.isfinite(difference)]
+        # Paired over the group's shapes: positive when the outward shift is the one re-encoding reverts.
+        out[f"{name}_boundary_gap"] = float(difference.mean()) if len(difference) else float("nan")
+        out[f"{name}_boundary_gap_se"] = (float(difference.std(ddof=1) / np.sqrt(len(difference)))
+                                          if len(difference) > 1 else float("nan"))
         kept_by_group[name] = kept
     out["uniqueness_kept_gap"], out["uniqueness_kept_gap_se"] = mean_gap(kept_by_group["common"], kept_by_group["unique"])
     if unfiltered_by_group:
@@ -128,9 +153,15 @@ def uniqueness_editability(editor, ids: Sequence[str], group: int, n_shifts: int
         "uniqueness_rows": rows,
         "uniqueness_seconds": time.perf_counter() - t0,
         "uniqueness_params": {"group": group, "shifts": int(n_shifts), "shift": float(shift), "pool": len(ids),
-                              "seed": int(seed), "uniqueness": "L2 distance of flattened handles to the nearest other shape"},
+                              "seed": int(seed), "uniqueness": "L2 distance of flattened handles to the nearest other shape",
+                              "boundary_shift": "along +-(h - the pool's mean handles), norm shift * sqrt(k)"},
     })
     return out
+
+
+def _finite_mean(values: Sequence[float]) -> float:
+    finite = [v for v in values if np.isfinite(v)]
+    return float(np.mean(finite)) if finite else float("nan")
 
 
 @contextmanager

@@ -217,6 +217,27 @@ def test_edit_kept_is_what_the_projection_keeps_whatever_the_base_bias(alpha: fl
     assert editor.edit_lost(lat, shift=0.1, seed=0, n_trials=3) == pytest.approx(biased.lost)
 
 
+def test_directed_kept_is_each_shifts_share_the_projection_keeps() -> None:
+    """A projection that reverts every handle's x and keeps the rest: a shift along x is kept 0, along y 1, and
+    one with equal parts of both 1/2 (kept_t = <hs_t - hb, u_t> / ||u_t||^2), whatever the base bias."""
+    editor, module = make_editor()
+    lat = make_latent()
+    proj = torch.eye(3 * K + S)
+    proj[0 : 3 * K : 3, 0 : 3 * K : 3] = 0.0
+    bias = torch.zeros(3 * K + S)
+    bias[1 : 3 * K : 3] = 0.03
+    module.set_projection(proj, ref=latent_vector(lat), bias=bias)
+    along_x, along_y = torch.zeros(K, 3), torch.zeros(K, 3)
+    along_x[:, 0], along_y[:, 1] = 0.05, -0.08
+    kept = editor.directed_kept(lat, torch.stack([along_x, along_y, along_x + 0.625 * along_y]))
+    assert kept.shape == (3,)
+    assert kept == pytest.approx([0.0, 1.0, 0.5], abs=1e-3)
+    with pytest.raises(ValueError, match=r"shifts must have shape \(T, 4, 3\)"):
+        editor.directed_kept(lat, np.zeros((2, K, 2)))
+    with pytest.raises(ValueError, match="non-zero"):
+        editor.directed_kept(lat, np.stack([along_x.numpy(), np.zeros((K, 3))]))
+
+
 @pytest.mark.parametrize("follow", [1.0, 0.5, 0.0])
 def test_surface_follows_handle_measures_how_far_the_surface_moves(follow: float) -> None:
     lat = make_latent()

@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+import torch
 import trimesh
 
 from experiments.protocols import cov_mmd
@@ -180,6 +181,9 @@ class _FilteredEditor:
         kept = (0.4 if filtered else 1.0) - 0.01 * (seed % 3)
         return SimpleNamespace(kept=kept, base_error=0.2 if filtered else 0.1, lost=1.0 - kept)
 
+    def directed_kept(self, shape, shifts):
+        return np.full(len(shifts), 0.4)
+
     def surface_follows_handle(self, shape, distance):
         return 1.0
 
@@ -214,6 +218,56 @@ def test_unfiltered_measures_switch_the_mirror_filter_off_and_back():
     plain = _FilteredEditor(keep=None)
     assert not any("unfiltered" in k for k in editability(plain, ids, n_trials=2, seed=0))
     assert "uniqueness_kept_gap_unfiltered" not in uniqueness_editability(plain, ids, group=2, n_shifts=1)
+
+
+class _ClippingEditor:
+    """An editor whose collection fills the box [-1, 1]^3 and whose re-encoding clips handles to it, so a shift
+    leaving the box is reverted: shape i's handles are values[i] * ones (2 handles), the two outermost alone
+    at the box's corners (the most unique), the others clustered inside."""
+
+    values = [-1.0, 1.0, 0.0, 0.02, 0.05, 0.09]
+
+    def __init__(self):
+        from types import SimpleNamespace
+
+        self.module = SimpleNamespace(handle_encoder=SimpleNamespace(mirror_keep=None))
+
+    def encode_many(self, ids):
+        from types import SimpleNamespace
+
+        return [SimpleNamespace(handles=torch.full((2, 3), v)) for v in self.values[: len(ids)]]
+
+    @staticmethod
+    def _kept(h, u):
+        hb, hs = torch.clamp(h, -1, 1), torch.clamp(h[None] + u, -1, 1)
+        return ((hs - hb) * u).flatten(1).sum(1) / (u * u).flatten(1).sum(1)
+
+    def directed_kept(self, latent, shifts):
+        return self._kept(latent.handles, torch.as_tensor(shifts, dtype=torch.float32)).numpy()
+
+    def edit_retention(self, latent, shift, seed, n_trials=1):
+        from types import SimpleNamespace
+
+        u = (torch.rand(n_trials, 2, 3, generator=torch.Generator().manual_seed(seed)) * 2 - 1) * shift
+        kept = float(self._kept(latent.handles, u).mean())
+        return SimpleNamespace(kept=kept, base_error=0.0, lost=1.0 - kept)
+
+
+def test_boundary_shifts_find_the_collection_edge():
+    """At the box's corners the outward shift (away from the mean handles) is clipped, so kept 0, the inward one
+    1; inside the box both are kept, 1."""
+    out = uniqueness_editability(_ClippingEditor(), [f"s{i}" for i in range(6)], group=2, n_shifts=4, seed=0)
+    rows = {r["shape"]: r for r in out["uniqueness_rows"]}
+    assert {r["group"] for s, r in rows.items() if s in ("s0", "s1")} == {"unique"}
+    assert rows["s0"]["outward_kept"] == pytest.approx(0.0, abs=1e-6) and rows["s0"]["inward_kept"] == pytest.approx(1.0)
+    assert out["unique_outward_kept_mean"] == pytest.approx(0.0, abs=1e-6)
+    assert out["unique_inward_kept_mean"] == pytest.approx(1.0)
+    assert out["unique_boundary_gap"] == pytest.approx(1.0) and out["unique_boundary_gap_se"] == pytest.approx(0.0, abs=1e-6)
+    assert out["common_outward_kept_mean"] == pytest.approx(1.0) and out["common_inward_kept_mean"] == pytest.approx(1.0)
+    assert out["common_boundary_gap"] == pytest.approx(0.0, abs=1e-6)
+    # Random shifts at a corner are clipped in about half their coordinates: less kept than inside, but the
+    # boundary gap reads the edge apart from that.
+    assert out["uniqueness_kept_gap"] > 0
 
 
 def test_mean_gap_against_hand_computed_values():

@@ -199,6 +199,8 @@ def test_dry_run_missing_artifact_and_interrupted_stage(tiny_run, tmp_path, caps
 
 def test_runner_reruns_a_missing_artifact_and_clears_the_stages_after_it(tmp_path, monkeypatch):
     """With stand-in stage functions: the plan the dry run prints is what the runner does."""
+    import shutil
+
     import experiments.runner as runner
 
     calls: list[str] = []
@@ -229,6 +231,26 @@ def test_runner_reruns_a_missing_artifact_and_clears_the_stages_after_it(tmp_pat
     calls.clear()
     run_experiment(cfg)
     assert calls == []
+    # Stage folders linked from another run (stages shared by hand) that must run: the links go, this run gets
+    # its own folders, and the other run's stages stay as they were, whether they had finished (handle encoder,
+    # after handles run again) or not (autoencoder: no stage.json).
+    run = tmp_path / "runs" / "tiny"
+    other = tmp_path / "other_run"
+    shutil.copytree(run / "handle_encoder", other / "handle_encoder")
+    (other / "autoencoder").mkdir()
+    for stage in ("handle_encoder", "autoencoder"):
+        (other / stage / "kept.txt").write_text("other run")
+        shutil.rmtree(run / stage)
+        (run / stage).symlink_to(other / stage, target_is_directory=True)
+    before = {p.relative_to(other): p.read_bytes() for p in other.rglob("*") if p.is_file()}
+    (run / "handles" / "handles.npz").unlink()
+    rows = {p.stage: p for p in runner.plan_stages(cfg)}
+    assert rows["handle_encoder"].fresh and rows["autoencoder"].fresh
+    run_experiment(cfg)
+    assert calls == ["handles", "handle_encoder", "autoencoder", "evaluate"]
+    for i, stage in enumerate(["handle_encoder", "autoencoder"]):
+        assert not (run / stage).is_symlink() and (run / stage / "made_by_this_run.txt").read_text() == str(i + 2)
+    assert {p.relative_to(other): p.read_bytes() for p in other.rglob("*") if p.is_file()} == before
 
 
 # Last: it evaluates the shared run again with another config, which the dry-run tests above do not expect.
