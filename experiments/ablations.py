@@ -24,6 +24,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from experiments.config import load_config
 from experiments.protocols.ablation_measures import ABLATION_COLUMNS
+from experiments.protocols.latent_properties import paired_difference
 from experiments.runner import run_experiment
 from geometry.io import atomic_write_bytes, atomic_write_json
 
@@ -115,6 +116,40 @@ def _load_metrics(run_dir: Path) -> dict:
     return json.loads(path.read_text())
 
 
+#: Per-draw editability (`edit_draws` in each run's evaluate/details.json), compared with the full run draw by
+#: draw: every run of a study is evaluated with the same seed, so the draws (shape, shift) are the same.
+PAIRED_COLUMNS = [
+    ("edit_draws", "edit kept - full, paired over the draws (+- s.e.)"),
+    ("edit_unfiltered_draws", "the same without the mirror filter"),
+]
+
+
+def _load_draws(run_dir: Path) -> dict:
+    path = Path(run_dir) / "evaluate" / "details.json"
+    if not path.is_file():
+        return {}
+    details = json.loads(path.read_text())
+    return {key: details[key] for key, _ in PAIRED_COLUMNS if key in details}
+
+
+def _paired_vs_full(draws: dict, name: str, key: str) -> Optional[list[float]]:
+    """[mean, s.e.] of this run's edit kept minus the full run's over the same draws; None where either run
+    lacks them (evaluated before they were recorded) or they are not the same draws."""
+    full, own = draws.get("full", {}).get(key), draws.get(name, {}).get(key)
+    if name == "full" or not full or not own:
+        return None
+    try:
+        return list(paired_difference(own, full, "kept"))
+    except ValueError:
+        return None
+
+
+def _paired_cell(value: Optional[list[float]], name: str) -> str:
+    if name == "full":
+        return "(reference)"
+    return "n/a" if value is None else f"{value[0]:+.4f} +- {value[1]:.4f}"
+
+
 def _cell(value: object) -> str:
     if isinstance(value, bool) or value is None:
         return "n/a" if value is None else str(value)
@@ -132,10 +167,17 @@ def write_ablation_table(runs: Sequence[tuple[str, Path]], out_dir: Path, not_ru
     for name, run_dir in runs:
         metrics = _load_metrics(run_dir)
         rows.append({"ablation": name, "run": str(run_dir), **{key: metrics.get(key) for key, _, _ in ABLATION_COLUMNS}})
-    header = ["ablation"] + [f"{title} ({better})" if better != "-" else title for _, title, better in ABLATION_COLUMNS]
+    draws = {name: _load_draws(run_dir) for name, run_dir in runs}
+    for row in rows:
+        for key, _ in PAIRED_COLUMNS:
+            row[f"{key}_vs_full"] = _paired_vs_full(draws, row["ablation"], key)
+    header = (["ablation"] + [f"{title} ({better})" if better != "-" else title for _, title, better in ABLATION_COLUMNS]
+              + [title for _, title in PAIRED_COLUMNS])
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for row in rows:
-        lines.append("| " + " | ".join([row["ablation"]] + [_cell(row[k]) for k, _, _ in ABLATION_COLUMNS]) + " |")
+        cells = [row["ablation"]] + [_cell(row[k]) for k, _, _ in ABLATION_COLUMNS]
+        cells += [_paired_cell(row[f"{key}_vs_full"], row["ablation"]) for key, _ in PAIRED_COLUMNS]
+        lines.append("| " + " | ".join(cells) + " |")
     markdown = "\n".join([
         "# Ablations",
         "",

@@ -478,7 +478,7 @@ PROTOCOLS: tuple[Protocol, ...] = (
                                                                 mesh_dir=c.out_dir / "meshes"), details=("per_shape",)),
     Protocol("latent", lambda c: latent_metrics(c.editor, c.cfg, c.held, seed=c.seed),
              params={"noise_params": "noise_reprojection", "editability_params": "editability"},
-             details=("noise_left_values", "editability_rows")),
+             details=("noise_left_values", "editability_rows", "edit_draws", "edit_unfiltered_draws")),
     Protocol("handles", lambda c: handle_metrics(c.editor, c.cfg, c.run_dir, c.collection, c.held),
              params={"encoder_response_params": "handle_encoder_response"}),
     Protocol("uniqueness", lambda c: uniqueness_metrics(c.editor, c.collection, c.cfg, seed=c.seed),

@@ -180,15 +180,28 @@ def mirror_filter_off(editor) -> Iterator[bool]:
 
 
 def _retention_draws(editor, ids: Sequence[str], n_trials: int, shift: float, seed: int) -> dict:
-    """`edit_{kept,base_error,lost}_{mean,median}` over n_trials random (shape, shift) draws."""
+    """`edit_{kept,base_error,lost}_{mean,median}` over n_trials random (shape, shift) draws, and the draws
+    themselves (`edit_draws`: shape, shift seed, kept, base_error, lost), so two runs measured with the same
+    seed compare draw by draw (`paired_difference`)."""
     rng = np.random.default_rng(seed + 1)
-    draws = [editor.edit_retention(ids[rng.integers(len(ids))], shift=float(shift), seed=int(s))
-             for s in rng.integers(1 << 30, size=int(n_trials))]
+    picks = [(ids[rng.integers(len(ids))], int(s)) for s in rng.integers(1 << 30, size=int(n_trials))]
+    draws = [editor.edit_retention(shape, shift=float(shift), seed=s) for shape, s in picks]
     out: dict = {}
     for key in ("kept", "base_error", "lost"):
         values = np.array([getattr(d, key) for d in draws])
         out[f"edit_{key}_mean"], out[f"edit_{key}_median"] = float(values.mean()), float(np.median(values))
+    out["edit_draws"] = [{"shape": shape, "seed": s, "kept": float(d.kept), "base_error": float(d.base_error),
+                          "lost": float(d.lost)} for (shape, s), d in zip(picks, draws)]
     return out
+
+
+def paired_difference(draws_a: Sequence[dict], draws_b: Sequence[dict], key: str = "kept") -> tuple[float, float]:
+    """Mean over the draws of a[key] - b[key] and its standard error, for two lists of `edit_draws` of the same
+    (shape, seed) sequence (two runs evaluated with the same seed); ValueError when the draws differ."""
+    if [(d["shape"], d["seed"]) for d in draws_a] != [(d["shape"], d["seed"]) for d in draws_b] or not draws_a:
+        raise ValueError("paired_difference needs the same non-empty (shape, seed) draws on both sides")
+    diff = np.array([a[key] - b[key] for a, b in zip(draws_a, draws_b)], dtype=np.float64)
+    return float(diff.mean()), float(diff.std(ddof=1) / np.sqrt(len(diff))) if len(diff) > 1 else float("nan")
 
 
 def editability(editor, ids: Sequence[str], n_trials: int, shift: float = 0.1, surface_distance: float = 0.15,

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from experiments.ablations import ABLATIONS, ablation_configs, already_ablated, run_ablations, write_ablation_table
@@ -75,6 +77,9 @@ def test_one_ablation_runs_on_tiny_sharing_stages(tiny):
     assert md.is_file() and "no_d" in md.read_text() and md.with_suffix(".json").is_file()
     metrics = json.loads((ablated / "metrics.json").read_text())
     assert metrics["ablation"] == "no_d" and "abl_handle_sensitivity" in metrics
+    # Both runs were evaluated with the same seed, so their edit draws pair up.
+    paired = table["rows"][1]["edit_draws_vs_full"]
+    assert paired is not None and all(math.isfinite(v) for v in paired)
 
 
 def test_ablation_table_names_the_missing_run(tmp_path):
@@ -91,3 +96,30 @@ def test_ablation_table_lists_what_was_not_run(tmp_path):
     assert "Not run: no_d (the full run already has losses.use_d=false)." in text and "| full |" in text
     assert json.loads(Path(table["path"]).with_suffix(".json").read_text())["not_run"] == {
         "no_d": "the full run already has losses.use_d=false"}
+
+
+def _run_with_draws(folder: Path, kept: list, seeds: list) -> Path:
+    (folder / "evaluate").mkdir(parents=True)
+    (folder / "metrics.json").write_text(json.dumps({"edit_kept_median": float(np.median(kept))}))
+    draws = [{"shape": f"s{i}", "seed": seed, "kept": k, "base_error": 0.0, "lost": 1 - k}
+             for i, (k, seed) in enumerate(zip(kept, seeds))]
+    (folder / "evaluate" / "details.json").write_text(json.dumps({"edit_draws": draws}))
+    return folder
+
+
+def test_ablation_table_pairs_each_run_with_the_full_one_draw_by_draw(tmp_path):
+    """Hand-computed: differences -0.1, -0.2, 0 -> mean -0.1, s.e. 0.1 / sqrt(3); other draws or none: n/a."""
+    full = _run_with_draws(tmp_path / "full", [0.5, 0.7, 0.9], [1, 2, 3])
+    ablated = _run_with_draws(tmp_path / "no_ind", [0.4, 0.5, 0.9], [1, 2, 3])
+    other_draws = _run_with_draws(tmp_path / "no_spen", [0.4, 0.5, 0.9], [1, 2, 4])
+    old = tmp_path / "no_residual"
+    old.mkdir()
+    (old / "metrics.json").write_text(json.dumps({"edit_kept_median": 0.6}))
+    table = write_ablation_table([("full", full), ("no_ind", ablated), ("no_spen", other_draws), ("no_residual", old)],
+                                 tmp_path / "out")
+    rows = {r["ablation"]: r for r in table["rows"]}
+    assert rows["no_ind"]["edit_draws_vs_full"] == pytest.approx([-0.1, 0.1 / np.sqrt(3)])
+    assert rows["full"]["edit_draws_vs_full"] is None and rows["no_spen"]["edit_draws_vs_full"] is None
+    assert rows["no_residual"]["edit_draws_vs_full"] is None and rows["no_ind"]["edit_unfiltered_draws_vs_full"] is None
+    text = Path(table["path"]).read_text()
+    assert "-0.1000 +- 0.0577" in text and "(reference)" in text and "n/a" in text

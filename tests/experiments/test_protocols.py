@@ -13,7 +13,7 @@ import trimesh
 from experiments.protocols import cov_mmd
 from experiments.protocols.ablation_measures import ablation_measures
 from experiments.protocols.latent_properties import (editability, handle_uniqueness, mean_gap, mirror_filter_off,
-                                                     noise_reprojection, uniqueness_editability)
+                                                     noise_reprojection, paired_difference, uniqueness_editability)
 from editing.measures import score_segmentation
 from experiments.protocols.segmentation_protocol import apply_remap, class_of, label_remap, segmentation_protocol
 from geometry.chamfer import chamfer_distance, chamfer_matrix
@@ -268,6 +268,26 @@ def test_boundary_shifts_find_the_collection_edge():
     # Random shifts at a corner are clipped in about half their coordinates: less kept than inside, but the
     # boundary gap reads the edge apart from that.
     assert out["uniqueness_kept_gap"] > 0
+
+
+def test_paired_difference_against_hand_computed_values():
+    a = [{"shape": "x", "seed": 1, "kept": 0.5}, {"shape": "y", "seed": 2, "kept": 0.9}]
+    b = [{"shape": "x", "seed": 1, "kept": 0.7}, {"shape": "y", "seed": 2, "kept": 0.8}]
+    mean, se = paired_difference(a, b)  # differences -0.2, +0.1: mean -0.05, sd 0.3 / sqrt(2), s.e. 0.15
+    assert mean == pytest.approx(-0.05) and se == pytest.approx(0.15)
+    with pytest.raises(ValueError, match="same non-empty"):
+        paired_difference(a, b[::-1])
+
+
+def test_editability_records_its_draws_for_pairing():
+    editor = _FilteredEditor(keep=0.1)
+    ids = [f"s{i}" for i in range(6)]
+    out = editability(editor, ids, n_trials=5, seed=3)
+    again = editability(editor, ids, n_trials=5, seed=3)
+    assert len(out["edit_draws"]) == 5 and len(out["edit_unfiltered_draws"]) == 5
+    assert np.median([d["kept"] for d in out["edit_draws"]]) == pytest.approx(out["edit_kept_median"])
+    assert paired_difference(out["edit_unfiltered_draws"], out["edit_draws"]) == pytest.approx((0.6, 0.0), abs=1e-9)
+    assert paired_difference(out["edit_draws"], again["edit_draws"]) == pytest.approx((0.0, 0.0))
 
 
 def test_mean_gap_against_hand_computed_values():
