@@ -77,6 +77,15 @@ def mean_gap(a: Sequence[float], b: Sequence[float]) -> tuple[float, float]:
     return float(a.mean() - b.mean()), se
 
 
+def mean_se(values: Sequence[float]) -> tuple[float, float]:
+    """Mean of paired differences (or any sample) and its standard error (unbiased; nan for fewer than 2 values,
+    both nan for none)."""
+    values = np.asarray(values, dtype=np.float64)
+    if len(values) == 0:
+        return float("nan"), float("nan")
+    return float(values.mean()), float(values.std(ddof=1) / np.sqrt(len(values))) if len(values) > 1 else float("nan")
+
+
 def uniqueness_editability(editor, ids: Sequence[str], group: int, n_shifts: int = 10, shift: float = 0.1,
                            seed: int = 0, pool: Optional[int] = None) -> dict:
     """Protocol 1b. Returns unique_/common_edit_lost_mean/median, the groups' uniqueness, the kept of the
@@ -137,11 +146,8 @@ def uniqueness_editability(editor, ids: Sequence[str], group: int, n_shifts: int
         out[f"{name}_outward_kept_mean"] = _finite_mean(outward)
         out[f"{name}_inward_kept_mean"] = _finite_mean(inward)
         difference = np.asarray(inward) - np.asarray(outward)
-        difference = difference[np.isfinite(difference)]
         # Paired over the group's shapes: positive when the outward shift is the one re-encoding reverts.
-        out[f"{name}_boundary_gap"] = float(difference.mean()) if len(difference) else float("nan")
-        out[f"{name}_boundary_gap_se"] = (float(difference.std(ddof=1) / np.sqrt(len(difference)))
-                                          if len(difference) > 1 else float("nan"))
+        out[f"{name}_boundary_gap"], out[f"{name}_boundary_gap_se"] = mean_se(difference[np.isfinite(difference)])
         kept_by_group[name] = kept
     out["uniqueness_kept_gap"], out["uniqueness_kept_gap_se"] = mean_gap(kept_by_group["common"], kept_by_group["unique"])
     if unfiltered_by_group:
@@ -200,8 +206,7 @@ def paired_difference(draws_a: Sequence[dict], draws_b: Sequence[dict], key: str
     (shape, seed) sequence (two runs evaluated with the same seed); ValueError when the draws differ."""
     if [(d["shape"], d["seed"]) for d in draws_a] != [(d["shape"], d["seed"]) for d in draws_b] or not draws_a:
         raise ValueError("paired_difference needs the same non-empty (shape, seed) draws on both sides")
-    diff = np.array([a[key] - b[key] for a, b in zip(draws_a, draws_b)], dtype=np.float64)
-    return float(diff.mean()), float(diff.std(ddof=1) / np.sqrt(len(diff))) if len(diff) > 1 else float("nan")
+    return mean_se([a[key] - b[key] for a, b in zip(draws_a, draws_b)])
 
 
 def editability(editor, ids: Sequence[str], n_trials: int, shift: float = 0.1, surface_distance: float = 0.15,
