@@ -143,11 +143,13 @@ def uniqueness_editability(editor, ids: Sequence[str], group: int, n_shifts: int
         out[f"{name}_edit_kept_mean"] = float(np.mean(kept))
         out[f"{name}_edit_kept_median"] = float(np.median(kept))
         out[f"{name}_uniqueness_mean"] = float(np.mean(uniq[members]))
-        out[f"{name}_outward_kept_mean"] = _finite_mean(outward)
-        out[f"{name}_inward_kept_mean"] = _finite_mean(inward)
-        difference = np.asarray(inward) - np.asarray(outward)
+        # NaN only for a shape at the mean handle set itself (no outward direction): left out of all three.
+        outward_a, inward_a = np.asarray(outward), np.asarray(inward)
+        probed = np.isfinite(outward_a)
+        out[f"{name}_outward_kept_mean"] = mean_se(outward_a[probed])[0]
+        out[f"{name}_inward_kept_mean"] = mean_se(inward_a[probed])[0]
         # Paired over the group's shapes: positive when the outward shift is the one re-encoding reverts.
-        out[f"{name}_boundary_gap"], out[f"{name}_boundary_gap_se"] = mean_se(difference[np.isfinite(difference)])
+        out[f"{name}_boundary_gap"], out[f"{name}_boundary_gap_se"] = mean_se(inward_a[probed] - outward_a[probed])
         kept_by_group[name] = kept
     out["uniqueness_kept_gap"], out["uniqueness_kept_gap_se"] = mean_gap(kept_by_group["common"], kept_by_group["unique"])
     if unfiltered_by_group:
@@ -163,11 +165,6 @@ def uniqueness_editability(editor, ids: Sequence[str], group: int, n_shifts: int
                               "boundary_shift": "along +-(h - the pool's mean handles), norm shift * sqrt(k)"},
     })
     return out
-
-
-def _finite_mean(values: Sequence[float]) -> float:
-    finite = [v for v in values if np.isfinite(v)]
-    return float(np.mean(finite)) if finite else float("nan")
 
 
 @contextmanager
