@@ -91,8 +91,15 @@ clean: ## Remove runs, caches and the virtual environment
 REPORT_RUNS ?= runs/airplanes
 REPORT_OUT ?= runs/report.md
 
-ablations-airplanes: $(STAMP) ## Full model + the paper's 4 ablations on airplanes (5 runs, stages 1-4 shared)
-	$(PY) -m experiments.cli ablations experiments/airplanes.yaml $(ARGS)
+# The paper ablates its complete loss: the cpu preset plus L_d (in its relative form, which keeps the style
+# alive), each run 1100 autoencoder steps whatever its speed, so the ablation that drops a costly loss does not
+# win steps. Stages 1-4 come from runs/airplanes when `make train-airplanes` made it; the no_d run is the cpu
+# preset's own loss at the same steps.
+ABLATION_STUDY ?= name=airplanes-all_losses shared_run=runs/airplanes losses.use_d=true losses.d_relative=true \
+	losses.lambda_d=1 autoencoder.max_steps=1100 autoencoder.max_minutes=null autoencoder.milestones_time_fraction=null
+
+ablations-airplanes: $(STAMP) ## The complete loss + the paper's 4 ablations on airplanes (5 runs, stages 1-4 shared)
+	$(PY) -m experiments.cli ablations experiments/airplanes.yaml $(ABLATION_STUDY) $(ARGS)
 
 sweep-airplanes: $(STAMP) ## Small lambda sweep on airplanes (4 trials, stages 1-4 shared; about an hour)
 	$(PY) -m experiments.cli sweep experiments/sweeps/airplanes_lambdas.yaml $(ARGS)

@@ -8,7 +8,8 @@
 
 A stage the run reused from its config's ``shared_run`` lives in that run's folder instead, and counts only
 when it finished there with the same config hash as this run's (and left its artifact): the runner reuses it
-on that condition, and the editing API reads it on the same one. Runs written before `stage_keys.json`
+on that condition, and the editing API reads it on the same one. A shared run may itself have reused the
+stage from its own ``shared_run``: the lookup follows that chain (`shared_runs`). Runs written before `stage_keys.json`
 existed carry no hashes of their own; their shared stages are read as they are.
 """
 
@@ -47,14 +48,30 @@ def is_done(state: Optional[dict], key: str) -> bool:
     return bool(state and state.get("status") == "done" and state.get("key") == key)
 
 
+def shared_runs(shared_run: Any) -> list[Path]:
+    """`shared_run` and, in turn, the run each one's config.yaml names as its own ``shared_run`` (an ablation
+    run shares the full run's stages, which the full run took from `make train-airplanes`' run), nearest
+    first, each run once; [] for None."""
+    chain: list[Path] = []
+    seen: set[Path] = set()
+    current = shared_run
+    while current:
+        path = Path(str(current))
+        if path.resolve() in seen:  # two runs naming each other
+            break
+        seen.add(path.resolve())
+        chain.append(path)
+        current = read_config_value(path, "shared_run")
+    return chain
+
+
 def shared_stage_dir(shared_run: Any, stage: str, key: str, artifact: Optional[str]) -> Optional[Path]:
-    """The folder of `stage` in the run `shared_run` when it finished there with config hash `key` and holds
-    `artifact` (None: the stage leaves none); else None."""
-    if not shared_run:
-        return None
-    folder = Path(str(shared_run)) / stage
-    if is_done(read_state(folder), key) and (artifact is None or (folder / artifact).is_file()):
-        return folder
+    """The folder of `stage` in the nearest run of `shared_runs(shared_run)` where it finished with config
+    hash `key` and holds `artifact` (None: the stage leaves none); else None."""
+    for run in shared_runs(shared_run):
+        folder = run / stage
+        if is_done(read_state(folder), key) and (artifact is None or (folder / artifact).is_file()):
+            return folder
     return None
 
 
@@ -90,8 +107,8 @@ def read_config_value(run_dir: Path, key: str, default: Any = None) -> Any:
 
 def stage_file(run_dir: Path, stage: str, name: str) -> Path:
     """Where a run's file `<stage>/<name>` is: in the run's own stage folder, else in the stage folder of
-    its config's ``shared_run`` when the run reused that stage; `run_dir/<stage>/<name>` (missing) when
-    neither has it.
+    the nearest run of its config's ``shared_run`` chain (`shared_runs`) that has it, the run having reused
+    that stage; `run_dir/<stage>/<name>` (missing) when none has it.
 
     Raises SharedStageMismatch (a ValueError) naming both hashes when the shared run's stage finished with a
     config hash other than the one this run records for it (the runner would not have reused it either).
@@ -100,10 +117,10 @@ def stage_file(run_dir: Path, stage: str, name: str) -> Path:
     own = run_dir / stage / name
     if own.is_file():
         return own
-    shared = read_config_value(run_dir, "shared_run")
-    if not shared or not (Path(str(shared)) / stage / name).is_file():
+    holders = [run for run in shared_runs(read_config_value(run_dir, "shared_run")) if (run / stage / name).is_file()]
+    if not holders:
         return own
-    folder = Path(str(shared)) / stage
+    folder = holders[0] / stage
     keys = read_keys(run_dir)
     if keys is not None and stage in keys:
         state = read_state(folder)

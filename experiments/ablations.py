@@ -12,6 +12,10 @@ The evaluation of each run includes the ablation measures (experiments/protocols
 `<runs_dir>/<name>-ablations/ablations.md` and `.json` tabulate them for the five runs. An ablation the full
 run already is (its switch already off in the config, e.g. L_d in the cpu preset) is not run again: the
 table says so under its rows.
+
+The paper's failures of no residual and no style penalty act through L_d, which the cpu preset leaves out,
+so `make ablations-airplanes` ablates the complete loss instead: the cpu preset with L_d switched on (relative
+form) and every run held to the same number of autoencoder steps (the Makefile's ABLATION_STUDY).
 """
 
 from __future__ import annotations

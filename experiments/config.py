@@ -137,6 +137,7 @@ class EvaluationConfig:
     ablation_shapes: int = 4  # ablation measures: shapes probed (0: off)
     ablation_step: float = 0.02  # ablation measures: finite-difference latent step
     ablation_directions: int = 1  # ablation measures: random directions per handle
+    ablation_topology_shapes: int = 8  # ablation measures: shapes whose mesh topology is checked under small handle steps (0: off)
     saved_reconstructions: int = 4  # reconstructions written as PLY for the report
 
 

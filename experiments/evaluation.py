@@ -320,7 +320,8 @@ def ablation_metrics(editor, cfg: DictConfig, ids: list[str], seed: int = 0) -> 
     if int(ev.ablation_shapes) <= 0:
         return {}
     return ablation_measures(editor, ids, int(ev.ablation_shapes), step=float(ev.ablation_step),
-                             directions=int(ev.ablation_directions), seed=seed)
+                             directions=int(ev.ablation_directions), seed=seed,
+                             topology_shapes=int(ev.ablation_topology_shapes))
 
 
 def save_ground_truth_meshes(cfg: DictConfig, ids: list[str], out_dir: Path, resolution: int = 96) -> None:
@@ -678,8 +679,11 @@ def format_summary(metrics: dict, run_dir: Path) -> str:
     if "abl_handle_sensitivity" in metrics:
         lines.append(f"latent probes: dSDF/step handles {f('abl_handle_sensitivity')} (CV {f('abl_handle_sensitivity_cv')}), "
                      f"style {f('abl_style_sensitivity')} | edit output change {f('abl_edit_output_change', '{:.4f}')}, "
-                     f"shortfall {f('abl_edit_shortfall', '{:.1%}')} | swap errors: handles {f('abl_swap_handle_error')}, "
-                     f"style {f('abl_swap_style_error')}")
+                     f"shortfall {f('abl_edit_shortfall', '{:.1%}')}, change away / at the moved handles "
+                     f"{f('abl_edit_collateral')} | swap errors: handles {f('abl_swap_handle_error')}, "
+                     f"style {f('abl_swap_style_error')}, handles' share of the change {f('abl_swap_handle_share')} | "
+                     f"single steps: dSDF/step p95 / median {f('abl_handle_sensitivity_p95_median')}, "
+                     f"topology changed {f('abl_topology_changes', '{:.1%}')}")
     lines += [
         f"demo edit: handle {metrics.get('edit_handle')} moved {f('edit_handle_moved')}, mirrored handle ratio "
         f"{f('edit_mirror_ratio')}, surface next to it (mean {f('edit_surface_distance')} away) moved "

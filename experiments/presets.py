@@ -74,6 +74,7 @@ _STAGES = {
                        "cov_variations": 2, "cov_b": 3, "cov_mesh_resolution": 24, "cov_rescale_points": 2000,
                        "cov_rescale_pairs": 1, "uniqueness_group": 2, "uniqueness_shifts": 2,
                        "segmentation_points": 128, "ablation_shapes": 2, "ablation_directions": 1,
+                       "ablation_topology_shapes": 1,
                        "saved_reconstructions": 2},
         "trainer": {"log_every_n_steps": 1, "enable_progress_bar": False},
         "logger": {"mode": "disabled"},

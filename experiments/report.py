@@ -80,8 +80,12 @@ REPORT_METRICS: list[tuple[str, str, str]] = [
     ("abl_style_sensitivity", "dSDF per unit style step", "f"),
     ("abl_edit_output_change", "output change of a 0.1 handle edit", "f"),
     ("abl_edit_shortfall", "edit shortfall", "%"),
+    ("abl_edit_collateral", "edit change away from / at the moved handles", "f"),
+    ("abl_handle_sensitivity_p95_median", "dSDF per single step: p95 / median", "f"),
+    ("abl_topology_changes", "topology changes per small handle step", "%"),
     ("abl_swap_handle_error", "swap: handle error (relative)", "f"),
     ("abl_swap_style_error", "swap: style error (relative)", "f"),
+    ("abl_swap_handle_share", "swap: handles' share of the change", "f"),
     ("evaluation_seconds", "evaluation time (s)", "f0"),
 ]
 

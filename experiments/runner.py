@@ -213,8 +213,8 @@ def plan_stages(cfg: DictConfig, stages: Optional[list[str]] = None) -> list[Sta
         plan: StagePlan
         if done and not missing and not runs_again:
             plan = StagePlan(stage, "skip", "finished with this config")
-        elif _shared_stage(cfg, stage, keys[stage]) is not None:
-            plan = StagePlan(stage, "reuse", f"finished with this config in the shared run {cfg.shared_run}",
+        elif (shared := _shared_stage(cfg, stage, keys[stage])) is not None:
+            plan = StagePlan(stage, "reuse", f"finished with this config in the shared run {shared.parent}",
                              fresh=done)  # a stale copy of its own gives way to the shared one
         elif missing:
             plan = StagePlan(stage, "run", f"missing artifact {stage}/{artifact}", fresh=True)

@@ -6,17 +6,33 @@ All SDF changes are mean absolute differences of the decoded SDF at the editor's
   finite differences |SDF(h_j + eps d) - SDF(h)| / eps over `directions` random unit directions d; the mean
   over handles (`abl_handle_sensitivity`), its spread across handles (coefficient of variation
   `abl_handle_sensitivity_cv`, and max/min ratio), and the same for a style step of norm eps
-  (`abl_style_sensitivity`).
+  (`abl_style_sensitivity`). How unevenly small steps change the output: the 95th percentile of the single
+  steps' dSDF/step over their median (`abl_handle_sensitivity_p95_median`; 1: every small step changes the
+  output alike).
+- Topology changes from small handle steps (no Lipschitz loss: "small handle shifts causing genus changes"):
+  the share of single-handle steps of eps whose marching-cubes mesh differs from the unstepped one in its
+  number of connected pieces or their Euler number, pieces of under `MIN_PIECE_SHARE` of the area left out
+  (`abl_topology_changes`; `topology_shapes` shapes x `TOPOLOGY_STEPS` steps at `TOPOLOGY_RESOLUTION`^3).
 - How much a handle edit changes the output (no style penalty: handle edits change nothing): a random
   handle is moved 0.1 in a random direction with `ShapeEditor.edit` (projection rounds, style fixed);
   `abl_edit_output_change` = mean |SDF change|, `abl_edit_output_per_unit` = that / the handle's achieved
-  displacement, `abl_edit_shortfall` = 1 - achieved displacement along the request / 0.1.
+  displacement, `abl_edit_shortfall` = 1 - achieved displacement along the request / 0.1. Where the edit
+  changes the surface (no residual: "a handle change may force unwanted change in the output"): the
+  positions within `NEAR_SURFACE` of the unedited surface are split by their nearest unedited handle into
+  the cells of the handles the edit moved (by at least `MOVED_SHARE` of the edited handle's motion: the
+  edited one and whatever followed it, e.g. its mirror) and the others; `abl_edit_change_near` /
+  `abl_edit_change_far` = mean |SDF change| in each, per unit of the edited handle's motion, and
+  `abl_edit_collateral` = far / near of their means over the shapes (0: the edit changes only the moved
+  handles' parts; 1: every part alike).
 - Fraction of an edit lost (no independence loss: edits snap back): `ShapeEditor.edit_lost` with shifts
   U[-0.1, 0.1] (`abl_edit_lost`).
 - Handle/style swap consistency (no residual / no independence): for pairs (a, b) the swapped latent
   (h_a, s_b) is decoded and re-encoded to (h', s'); `abl_swap_handle_error` = mean_j ||h'_j - h_a,j|| /
   mean_j ||h_a,j - h_b,j|| (0: handles kept), `abl_swap_style_error` = ||s' - s_b|| / ||s_a - s_b|| (0: style
-  kept). Both directions of every pair.
+  kept). Both directions of every pair. How much of a pair's difference the handles carry (no style
+  penalty: "encoding everything in the style vector"): `abl_swap_handle_share` = mean |D(h_b, s_a) - D(h_a,
+  s_a)| / (that + mean |D(h_a, s_b) - D(h_a, s_a)|), swapping the handles against swapping the style (1: the
+  handles carry the whole difference, 0: the style does).
 """
 
 from __future__ import annotations
@@ -30,6 +46,11 @@ import torch
 from editing.api import Latent
 
 EDIT_DISTANCE = 0.1
+NEAR_SURFACE = 0.05  # |SDF| of the unedited shape below which a position counts as on its surface
+MOVED_SHARE = 0.25  # a handle an edit moved at least this share of the edited handle's motion counts as moved
+TOPOLOGY_STEPS = 4  # single-handle steps per shape for the topology measure
+TOPOLOGY_RESOLUTION = 64  # marching-cubes grid points per axis for the topology measure
+MIN_PIECE_SHARE = 0.01  # share of a mesh's area below which a connected piece is a speck, not part of the shape
 
 
 def _unit(rng: np.random.Generator, n: int, dim: int) -> np.ndarray:
@@ -44,7 +65,7 @@ def latent_sensitivity(editor, ids: Sequence[str], step: float = 0.02, direction
     rng = np.random.default_rng(seed)
     pos = editor.encode_positions
     per_handle: list[list[float]] = []
-    style_values = []
+    style_values, single_steps = [], []
     for shape_id in ids:
         latent = editor.encode(shape_id)
         base = editor.decode_sdf(latent, pos)
@@ -57,6 +78,7 @@ def latent_sensitivity(editor, ids: Sequence[str], step: float = 0.02, direction
                 h[j] += torch.from_numpy(step * d).float()
                 vals.append(np.abs(editor.decode_sdf(Latent(h, latent.style), pos) - base).mean() / step)
             row.append(float(np.mean(vals)))
+            single_steps.extend(vals)
         per_handle.append(row)
         for d in _unit(rng, directions, latent.style.shape[0]):
             s = latent.style + torch.from_numpy(step * d).float()
@@ -67,15 +89,66 @@ def latent_sensitivity(editor, ids: Sequence[str], step: float = 0.02, direction
         "abl_handle_sensitivity_cv": float(handle_means.std() / max(handle_means.mean(), 1e-12)),
         "abl_handle_sensitivity_max_min": float(handle_means.max() / max(handle_means.min(), 1e-12)),
         "abl_style_sensitivity": float(np.mean(style_values)),
+        "abl_handle_sensitivity_p95_median": float(np.percentile(single_steps, 95) / max(np.median(single_steps), 1e-12)),
         "abl_handle_sensitivity_per_handle": handle_means.tolist(),
     }
+
+
+def mesh_topology(mesh, min_area_share: float = MIN_PIECE_SHARE) -> tuple[int, int]:
+    """(connected pieces, their summed Euler number) of a trimesh.Trimesh, counting only the pieces with at
+    least `min_area_share` of the mesh's area: marching cubes leaves specks of a few triangles that come and
+    go with any change of the grid values, and would otherwise count as topology changes. (0, 0) for an
+    empty mesh."""
+    if len(mesh.faces) == 0:
+        return 0, 0
+    pieces = mesh.split(only_watertight=False)
+    total = sum(piece.area for piece in pieces)
+    kept = [piece for piece in pieces if piece.area >= min_area_share * total]
+    return len(kept), sum(int(piece.euler_number) for piece in kept)
+
+
+def topology_changes(editor, ids: Sequence[str], step: float = 0.02, steps: int = TOPOLOGY_STEPS,
+                     resolution: int = TOPOLOGY_RESOLUTION, seed: int = 0) -> dict:
+    """Share of single-handle latent steps of norm `step` (random handle, random direction) that change the
+    decoded mesh's topology (`mesh_topology`), over `steps` steps on each shape of `ids`."""
+    if step <= 0 or steps < 1:
+        raise ValueError(f"step must be > 0 and steps >= 1, got {step}, {steps}")
+    rng = np.random.default_rng(seed + 2)
+    changed = []
+    for shape_id in ids:
+        latent = editor.encode(shape_id)
+        base = mesh_topology(editor.decode_mesh(latent, resolution=resolution))
+        for _ in range(int(steps)):
+            h = latent.handles.clone()
+            h[int(rng.integers(len(h)))] += torch.from_numpy(step * _unit(rng, 1, 3)[0]).float()
+            changed.append(mesh_topology(editor.decode_mesh(Latent(h, latent.style), resolution=resolution)) != base)
+    return {"abl_topology_changes": float(np.mean(changed)) if changed else float("nan"),
+            "abl_topology_steps": len(changed)}
+
+
+def change_near_and_far(positions: np.ndarray, base_sdf: np.ndarray, edited_sdf: np.ndarray, handles: np.ndarray,
+                        moved: np.ndarray, band: float = NEAR_SURFACE) -> tuple[float, float]:
+    """Mean |SDF change| of an edit on the surface in the moved handles' cells and in the others'.
+
+    positions (N, 3), base_sdf / edited_sdf (N,) before and after the edit, handles (k, 3) before it, moved
+    (k,) bool: which handles the edit moved. The positions with |base_sdf| < band belong to the cell of their
+    nearest handle. Returns (near, far); nan for a set without positions.
+    """
+    on_surface = np.abs(base_sdf) < band
+    nearest = np.argmin(np.linalg.norm(positions[:, None, :] - handles[None], axis=-1), axis=1)
+    in_moved = on_surface & np.asarray(moved, dtype=bool)[nearest]
+    in_other = on_surface & ~in_moved
+    change = np.abs(edited_sdf - base_sdf)
+    near = float(change[in_moved].mean()) if in_moved.any() else float("nan")
+    far = float(change[in_other].mean()) if in_other.any() else float("nan")
+    return near, far
 
 
 def edit_effect(editor, ids: Sequence[str], seed: int = 0) -> dict:
     """Output change of a 0.1 handle edit (with projection) and how much of the request is achieved."""
     rng = np.random.default_rng(seed + 1)
     pos = editor.encode_positions
-    changes, per_unit, shortfall = [], [], []
+    changes, per_unit, shortfall, near_per_unit, far_per_unit = [], [], [], [], []
     for shape_id in ids:
         latent = editor.encode(shape_id)
         h = latent.handles.numpy().astype(np.float64)
@@ -84,26 +157,41 @@ def edit_effect(editor, ids: Sequence[str], seed: int = 0) -> dict:
         target = np.clip(h[j] + EDIT_DISTANCE * d, -1.1, 1.1)
         result = editor.edit(latent, {j: target})
         new = result.latent.handles.numpy().astype(np.float64)
-        change = float(np.abs(editor.decode_sdf(result.latent, pos) - editor.decode_sdf(latent, pos)).mean())
+        base_sdf, edited_sdf = editor.decode_sdf(latent, pos), editor.decode_sdf(result.latent, pos)
+        change = float(np.abs(edited_sdf - base_sdf).mean())
         moved = float(np.linalg.norm(new[j] - h[j]))
+        if moved > 1e-9:
+            near, far = change_near_and_far(pos, base_sdf, edited_sdf, h,
+                                            np.linalg.norm(new - h, axis=1) >= MOVED_SHARE * moved)
+            near_per_unit.append(near / moved)
+            far_per_unit.append(far / moved)
         requested = float(np.linalg.norm(target - h[j]))
         changes.append(change)
         per_unit.append(change / moved if moved > 1e-9 else float("nan"))
         shortfall.append(1.0 - float(np.dot(new[j] - h[j], target - h[j])) / max(requested ** 2, 1e-12))
+    near_mean = float(np.nanmean(near_per_unit)) if np.isfinite(near_per_unit).any() else float("nan")
+    far_mean = float(np.nanmean(far_per_unit)) if np.isfinite(far_per_unit).any() else float("nan")
     return {
         "abl_edit_output_change": float(np.mean(changes)),
         "abl_edit_output_per_unit": float(np.nanmean(per_unit)) if np.isfinite(per_unit).any() else float("nan"),
         "abl_edit_shortfall": float(np.mean(shortfall)),
+        "abl_edit_change_near": near_mean, "abl_edit_change_far": far_mean,
+        "abl_edit_collateral": far_mean / near_mean if near_mean > 0 else float("nan"),
     }
 
 
 def swap_consistency(editor, ids: Sequence[str]) -> dict:
     """Re-encode style-swapped pairs: are the handles and the style kept?"""
     ids = list(ids)
-    handle_err, style_err, handle_abs, style_abs = [], [], [], []
+    handle_err, style_err, handle_abs, style_abs, handle_share = [], [], [], [], []
+    pos = editor.encode_positions
     for a, b in zip(ids[:-1:2], ids[1::2]):
         la, lb = editor.encode(a), editor.encode(b)
         for x, y in ((la, lb), (lb, la)):
+            own = editor.decode_sdf(x, pos)
+            by_handles = float(np.abs(editor.decode_sdf(Latent(y.handles, x.style), pos) - own).mean())
+            by_style = float(np.abs(editor.decode_sdf(Latent(x.handles, y.style), pos) - own).mean())
+            handle_share.append(by_handles / max(by_handles + by_style, 1e-12))
             re = editor.reencode(Latent(x.handles, y.style))
             gap_h = float(torch.linalg.norm(x.handles - y.handles, dim=-1).mean())
             gap_s = float(torch.linalg.norm(x.style - y.style))
@@ -116,12 +204,13 @@ def swap_consistency(editor, ids: Sequence[str]) -> dict:
     # The relative errors are ill-conditioned for near-identical pairs: the absolute ones are kept beside.
     return {"abl_swap_handle_error": float(np.mean(handle_err)), "abl_swap_style_error": float(np.mean(style_err)),
             "abl_swap_handle_error_abs": float(np.mean(handle_abs)), "abl_swap_style_error_abs": float(np.mean(style_abs)),
-            "abl_swap_pairs": len(handle_err) // 2}
+            "abl_swap_handle_share": float(np.mean(handle_share)), "abl_swap_pairs": len(handle_err) // 2}
 
 
 def ablation_measures(editor, ids: Sequence[str], n_shapes: int, step: float = 0.02, directions: int = 2,
-                      edit_trials: int = 4, seed: int = 0) -> dict:
-    """Every measure above on the first n_shapes ids (held-out shapes); returns flat `abl_*` metrics."""
+                      edit_trials: int = 4, seed: int = 0, topology_shapes: int = 8) -> dict:
+    """Every measure above on the first n_shapes ids (held-out shapes; the topology measure on the first
+    topology_shapes of them, 0: off); returns flat `abl_*` metrics."""
     ids = list(ids)[: int(n_shapes)]
     if not ids:
         return {}
@@ -132,9 +221,14 @@ def ablation_measures(editor, ids: Sequence[str], n_shapes: int, step: float = 0
     lost = [editor.edit_lost(s, shift=EDIT_DISTANCE, seed=seed + i, n_trials=int(edit_trials)) for i, s in enumerate(ids)]
     out["abl_edit_lost"] = float(np.mean(lost))
     out.update(swap_consistency(editor, ids))
+    if topology_shapes > 0:
+        out.update(topology_changes(editor, ids[: int(topology_shapes)], step=step, seed=seed))
     out["ablation_seconds"] = time.perf_counter() - t0
     out["ablation_params"] = {"shapes": len(ids), "step": float(step), "directions": int(directions),
-                              "edit_distance": EDIT_DISTANCE, "edit_trials": int(edit_trials), "seed": int(seed)}
+                              "edit_distance": EDIT_DISTANCE, "edit_trials": int(edit_trials), "seed": int(seed),
+                              "topology_shapes": min(int(topology_shapes), len(ids)), "topology_steps": TOPOLOGY_STEPS,
+                              "topology_resolution": TOPOLOGY_RESOLUTION, "min_piece_share": MIN_PIECE_SHARE,
+                              "near_surface": NEAR_SURFACE, "moved_share": MOVED_SHARE}
     return out
 
 
@@ -151,12 +245,16 @@ ABLATION_COLUMNS = [
     ("abl_handle_sensitivity", "dSDF/step (handles)", "-"),
     ("abl_handle_sensitivity_cv", "spread across handles (CV)", "lower"),
     ("abl_style_sensitivity", "dSDF/step (style)", "-"),
+    ("abl_handle_sensitivity_p95_median", "dSDF/step p95 / median", "lower"),
+    ("abl_topology_changes", "topology changes per small step", "lower"),
     ("abl_edit_output_change", "edit output change", "higher"),
     ("abl_edit_output_per_unit", "edit change / handle move", "-"),
     ("abl_edit_shortfall", "edit shortfall", "lower"),
+    ("abl_edit_collateral", "edit change away / at the moved handles", "lower"),
     ("abl_edit_lost", "edit lost (0.1 shifts)", "lower"),
     ("abl_swap_handle_error", "swap: handle error", "lower"),
     ("abl_swap_style_error", "swap: style error", "lower"),
+    ("abl_swap_handle_share", "swap: handles' share of the change", "higher"),
     ("cov_percent", "COV %", "higher"),
     ("mmd_x100", "MMD x100 (4096)", "lower"),
     ("segmentation_accuracy", "seg. accuracy", "higher"),

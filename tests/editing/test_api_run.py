@@ -11,7 +11,7 @@ import trimesh
 
 from editing.api import EditResult, Latent, ShapeEditor
 from editing.measures import score_segmentation
-from editing.run_folder import SharedStageMismatch, shared_stage_dir, stage_file, write_run_record
+from editing.run_folder import SharedStageMismatch, shared_runs, shared_stage_dir, stage_file, write_run_record
 
 
 def test_from_run_loads_module_and_collection(tiny_editor) -> None:
@@ -203,6 +203,23 @@ def test_from_run_reads_a_shared_stage_with_the_same_config_hash(tiny_run, tmp_p
     assert shared_stage_dir(shared, "prepare", "k-shared", "collection.json") == shared / "prepare"
     assert stage_file(run, "prepare", "collection.json") == shared / "prepare" / "collection.json"
     assert len(ShapeEditor.from_run(run).collection.shape_ids) == 6
+
+
+def test_shared_stages_are_found_along_the_chain_of_shared_runs(tiny_run, tmp_path) -> None:
+    # An ablation run shares the full run's stages, which the full run itself reused from another run.
+    shared, full = _shared_layout(tiny_run, tmp_path, recorded_key="k-shared")
+    ablation = tmp_path / "ablation-no_x"
+    (ablation / "autoencoder").mkdir(parents=True)
+    (ablation / "autoencoder" / "autoencoder.ckpt").write_bytes((full / "autoencoder" / "autoencoder.ckpt").read_bytes())
+    write_run_record(ablation, f"shared_run: {full}\n", {"prepare": "k-shared", "autoencoder": "k-ablation"})
+    assert shared_runs(ablation) == [ablation, full, shared]
+    assert shared_stage_dir(ablation, "prepare", "k-shared", "collection.json") == shared / "prepare"
+    assert shared_stage_dir(ablation, "prepare", "k-other", "collection.json") is None
+    assert stage_file(ablation, "prepare", "collection.json") == shared / "prepare" / "collection.json"
+    assert len(ShapeEditor.from_run(ablation).collection.shape_ids) == 6
+    # Two runs naming each other end the chain instead of looping.
+    write_run_record(shared, f"shared_run: {ablation}\n", {"prepare": "k-shared"})
+    assert shared_runs(ablation) == [ablation, full, shared]
 
 
 def test_refine_fits_the_latent_to_the_shapes_samples(tiny_editor) -> None:

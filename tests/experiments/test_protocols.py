@@ -11,12 +11,15 @@ import torch
 import trimesh
 
 from experiments.protocols import cov_mmd
-from experiments.protocols.ablation_measures import ablation_measures
+from experiments.protocols.ablation_measures import (ablation_measures, change_near_and_far, mesh_topology,
+                                                     swap_consistency, topology_changes)
 from experiments.protocols.latent_properties import (editability, handle_uniqueness, mean_gap, mirror_filter_off,
                                                      noise_reprojection, paired_difference, uniqueness_editability)
 from editing.measures import score_segmentation
 from experiments.protocols.segmentation_protocol import apply_remap, class_of, label_remap, segmentation_protocol
+from editing.api import Latent
 from geometry.chamfer import chamfer_distance, chamfer_matrix
+from geometry.marching_cubes import extract_mesh
 from tests.experiments._analysis_run import tiny_analysis_run
 
 
@@ -366,13 +369,103 @@ def test_segmentation_protocol_on_tiny_run(tiny):
 def test_ablation_measures_on_tiny_run(tiny):
     _, editor = tiny
     ids = list(editor.collection.shape_ids)[:2]
-    out = ablation_measures(editor, ids, n_shapes=2, directions=1, edit_trials=1)
+    out = ablation_measures(editor, ids, n_shapes=2, directions=1, edit_trials=1, topology_shapes=1)
     for key in ("abl_handle_sensitivity", "abl_handle_sensitivity_cv", "abl_style_sensitivity", "abl_edit_output_change",
-                "abl_edit_shortfall", "abl_edit_lost", "abl_swap_handle_error", "abl_swap_style_error"):
+                "abl_edit_shortfall", "abl_edit_lost", "abl_swap_handle_error", "abl_swap_style_error",
+                "abl_handle_sensitivity_p95_median", "abl_topology_changes", "abl_swap_handle_share"):
         assert math.isfinite(out[key]), key
+    assert out["abl_handle_sensitivity_p95_median"] >= 1.0 and 0.0 <= out["abl_swap_handle_share"] <= 1.0
+    assert out["abl_topology_steps"] == 4
     assert out["abl_handle_sensitivity"] > 0
     assert len(out["abl_handle_sensitivity_per_handle"]) == editor.n_handles
     assert out["abl_swap_pairs"] == 1
+
+
+def _spheres(centres, radii):
+    centres, radii = np.asarray(centres, dtype=float), np.broadcast_to(np.asarray(radii, dtype=float), (len(centres),))
+    return lambda p: np.min(np.linalg.norm(p[:, None] - centres[None], axis=-1) - radii[None], axis=1)
+
+
+def test_mesh_topology_of_sphere_torus_and_two_spheres():
+    torus = lambda p: np.sqrt((np.linalg.norm(p[:, :2], axis=1) - 0.5) ** 2 + p[:, 2] ** 2) - 0.2  # noqa: E731
+    assert mesh_topology(extract_mesh(_spheres([[0, 0, 0]], 0.5), resolution=40, bound=1.0)) == (1, 2)
+    assert mesh_topology(extract_mesh(torus, resolution=40, bound=1.0)) == (1, 0)
+    assert mesh_topology(extract_mesh(_spheres([[0.5, 0, 0], [-0.5, 0, 0]], 0.3), resolution=40, bound=1.0)) == (2, 4)
+    assert mesh_topology(trimesh.Trimesh()) == (0, 0)
+    # A speck beside the shape (0.64% of the area) is not a piece of it.
+    speck = extract_mesh(_spheres([[0, 0, 0], [0.7, 0.7, 0.7]], [0.5, 0.04]), resolution=80, bound=1.0)
+    assert len(speck.split(only_watertight=False)) == 2 and mesh_topology(speck) == (1, 2)
+    assert mesh_topology(speck, min_area_share=0.0) == (2, 4)
+
+
+class _SplittingEditor:
+    """Decodes one sphere while handle 0 stays within `reach` of the origin, two once it leaves."""
+
+    def __init__(self, reach):
+        self.reach = reach
+
+    def encode(self, shape_id):
+        return Latent(torch.zeros(3, 3), torch.zeros(4))
+
+    def decode_mesh(self, latent, resolution=64):
+        apart = float(torch.linalg.norm(latent.handles[0])) > self.reach
+        sdf = _spheres([[0.5, 0, 0], [-0.5, 0, 0]], 0.3) if apart else _spheres([[0, 0, 0]], 0.5)
+        return extract_mesh(sdf, resolution=24, bound=1.0)
+
+
+def test_topology_changes_count_the_steps_that_split_the_shape():
+    # A step of 0.02 on a random one of 3 handles: only steps on handle 0 leave a reach of 0.01.
+    out = topology_changes(_SplittingEditor(0.01), ["a", "b", "c"], step=0.02, steps=8, seed=3)
+    rng = np.random.default_rng(3 + 2)
+    on_handle_0 = []
+    for _ in range(3):
+        for _ in range(8):
+            on_handle_0.append(int(rng.integers(3)) == 0)
+            rng.normal(size=(1, 3))
+    assert out["abl_topology_steps"] == 24 and out["abl_topology_changes"] == pytest.approx(np.mean(on_handle_0))
+    assert 0 < out["abl_topology_changes"] < 1
+    assert topology_changes(_SplittingEditor(1.0), ["a"], step=0.02, steps=4)["abl_topology_changes"] == 0.0
+    with pytest.raises(ValueError, match="step"):
+        topology_changes(_SplittingEditor(1.0), ["a"], step=0.0)
+
+
+def test_edit_change_near_and_far_against_hand_computed_values():
+    # Handles at x = -1 and x = +1; four positions, the one at x = 0.1 off the surface (|sdf| >= band).
+    positions = np.array([[-0.9, 0, 0], [-0.5, 0, 0], [0.5, 0, 0], [0.1, 0, 0]])
+    base = np.array([0.0, 0.01, -0.02, 0.2])
+    edited = base + np.array([0.3, 0.1, 0.04, 5.0])
+    handles = np.array([[-1.0, 0, 0], [1.0, 0, 0]])
+    near, far = change_near_and_far(positions, base, edited, handles, np.array([True, False]), band=0.05)
+    assert near == pytest.approx(0.2) and far == pytest.approx(0.04)
+    near, far = change_near_and_far(positions, base, edited, handles, np.array([True, True]), band=0.05)
+    assert near == pytest.approx((0.3 + 0.1 + 0.04) / 3) and math.isnan(far)
+
+
+class _LinearDecoderEditor:
+    """decode_sdf = a sum(h) + b sum(s) everywhere; re-encoding is the identity."""
+
+    encode_positions = np.zeros((5, 3))
+
+    def __init__(self, latents, a, b):
+        self.latents, self.a, self.b = latents, a, b
+
+    def encode(self, shape_id):
+        return self.latents[shape_id]
+
+    def decode_sdf(self, latent, pos):
+        return np.full(len(pos), self.a * float(latent.handles.sum()) + self.b * float(latent.style.sum()))
+
+    def reencode(self, latent):
+        return latent
+
+
+def test_swap_handle_share_against_hand_computed_values():
+    latents = {"a": Latent(torch.zeros(2, 3), torch.zeros(4)),
+               "b": Latent(torch.full((2, 3), 0.5), torch.ones(4))}  # sum(h) differs by 3, sum(s) by 4
+    out = swap_consistency(_LinearDecoderEditor(latents, a=2.0, b=0.5), ["a", "b"])
+    assert out["abl_swap_handle_share"] == pytest.approx(6.0 / (6.0 + 2.0))  # |2 x 3| against |0.5 x 4|
+    assert out["abl_swap_handle_error"] == 0.0 and out["abl_swap_style_error"] == 0.0
+    assert swap_consistency(_LinearDecoderEditor(latents, a=0.0, b=0.5), ["a", "b"])["abl_swap_handle_share"] == 0.0
 
 
 # ------------------------------------------------------------------------------------------ evaluate stage

@@ -262,7 +262,8 @@ def test_changed_late_config_reruns_only_that_stage_and_later(tiny_run, tmp_path
 
 
 def test_stage_keys_of_fixed_configs_are_unchanged():
-    """The config hashes that name finished stages: a change here makes every existing run folder train again.
+    """The config hashes that name finished stages: a change here makes every existing run folder train again
+    (an evaluate-only change: evaluate again; the last one, `evaluation.ablation_topology_shapes`).
     (Pinned values; the tiny and paper presets of airplanes.yaml, and chairs with two switched options and the
     paper's lambda_ind and L_ind style weight, which chairs.yaml changes.)"""
     from experiments.runner import stage_keys
@@ -270,14 +271,14 @@ def test_stage_keys_of_fixed_configs_are_unchanged():
     pinned = {
         ("airplanes.yaml", "preset=tiny"): {
             "prepare": "3238c82283ec4bbe", "canonicalizer": "50db64056db8fb2d", "handles": "dc09a57ae873b65f",
-            "handle_encoder": "f64d773686553457", "autoencoder": "78cf5bb65272953f", "evaluate": "15d7c7f38b75b74b"},
+            "handle_encoder": "f64d773686553457", "autoencoder": "78cf5bb65272953f", "evaluate": "3a261dae74e45537"},
         ("airplanes.yaml", "preset=paper"): {
             "prepare": "fb925210af60e424", "canonicalizer": "e61f58769a65f280", "handles": "9710aef314bbd76b",
-            "handle_encoder": "2daac0d889f0acdc", "autoencoder": "fc422e0ef4ac442f", "evaluate": "a60f22ced976a768"},
+            "handle_encoder": "2daac0d889f0acdc", "autoencoder": "fc422e0ef4ac442f", "evaluate": "7452a4dd23220482"},
         ("chairs.yaml", "preset=paper network.handle_encoder_frame=surface_centroid losses.use_d=false losses.lambda_ind=100 "
                         "losses.ind_style_weight=1"): {
             "prepare": "96401b787175a577", "canonicalizer": "beb2f5bfb19d2617", "handles": "9d85b903de2b3958",
-            "handle_encoder": "4398dd26c2462531", "autoencoder": "a96cbbf947d9b1bc", "evaluate": "71e39ccd2838719e"},
+            "handle_encoder": "4398dd26c2462531", "autoencoder": "a96cbbf947d9b1bc", "evaluate": "a0372bc037b60c34"},
     }
     for (yaml, overrides), keys in pinned.items():
         got = stage_keys(load_config(ROOT / "experiments" / yaml, overrides.split()))
