@@ -9,8 +9,8 @@
 A stage the run reused from its config's ``shared_run`` lives in that run's folder instead, and counts only
 when it finished there with the same config hash as this run's (and left its artifact): the runner reuses it
 on that condition, and the editing API reads it on the same one. A shared run may itself have reused the
-stage from its own ``shared_run``: the lookup follows that chain (`shared_runs`). Runs written before `stage_keys.json`
-existed carry no hashes of their own; their shared stages are read as they are.
+stage from its own ``shared_run``: the lookup follows that chain (`shared_runs`). Runs written before
+`stage_keys.json` existed carry no hashes of their own; their shared stages are read as they are.
 """
 
 from __future__ import annotations
@@ -117,21 +117,24 @@ def stage_file(run_dir: Path, stage: str, name: str) -> Path:
     own = run_dir / stage / name
     if own.is_file():
         return own
-    holders = [run for run in shared_runs(read_config_value(run_dir, "shared_run")) if (run / stage / name).is_file()]
+    chain = shared_runs(read_config_value(run_dir, "shared_run"))
+    holders = [run / stage for run in chain if (run / stage / name).is_file()]
     if not holders:
         return own
-    folder = holders[0] / stage
     keys = read_keys(run_dir)
-    if keys is not None and stage in keys:
-        state = read_state(folder)
-        if not is_done(state, keys[stage]):
-            found = state.get("key") if state else None
-            raise SharedStageMismatch(
-                f"run {run_dir} records config hash {keys[stage]} for stage {stage}, but {folder / STATE_FILE} "
-                f"{'has hash ' + str(found) if found else 'does not say it finished'}: the shared run's {stage} was "
-                f"made with another config; rerun `shape-edit train` for {run_dir} to train its own {stage}"
-            )
-    return folder / name
+    if keys is None or stage not in keys:
+        return holders[0] / name
+    for folder in holders:  # the nearest one made with this run's config, as the runner reused it
+        if is_done(read_state(folder), keys[stage]):
+            return folder / name
+    folder = holders[0]
+    state = read_state(folder)
+    found = state.get("key") if state else None
+    raise SharedStageMismatch(
+        f"run {run_dir} records config hash {keys[stage]} for stage {stage}, but {folder / STATE_FILE} "
+        f"{'has hash ' + str(found) if found else 'does not say it finished'}: the shared run's {stage} was "
+        f"made with another config; rerun `shape-edit train` for {run_dir} to train its own {stage}"
+    )
 
 
 def collection_root(run_dir: Path, collection_json: Path) -> Path:

@@ -217,6 +217,15 @@ def test_shared_stages_are_found_along_the_chain_of_shared_runs(tiny_run, tmp_pa
     assert shared_stage_dir(ablation, "prepare", "k-other", "collection.json") is None
     assert stage_file(ablation, "prepare", "collection.json") == shared / "prepare" / "collection.json"
     assert len(ShapeEditor.from_run(ablation).collection.shape_ids) == 6
+    # A nearer run holding the stage made with another config gives way to the farther one made with this one.
+    (full / "prepare").mkdir()
+    (full / "prepare" / "collection.json").write_bytes((shared / "prepare" / "collection.json").read_bytes())
+    (full / "prepare" / "stage.json").write_text(json.dumps({"key": "k-full-own", "status": "done"}))
+    assert shared_stage_dir(ablation, "prepare", "k-shared", "collection.json") == shared / "prepare"
+    assert stage_file(ablation, "prepare", "collection.json") == shared / "prepare" / "collection.json"
+    write_run_record(ablation, f"shared_run: {full}\n", {"prepare": "k-neither", "autoencoder": "k-ablation"})
+    with pytest.raises(SharedStageMismatch, match=r"k-neither.*k-full-own"):
+        stage_file(ablation, "prepare", "collection.json")
     # Two runs naming each other end the chain instead of looping.
     write_run_record(shared, f"shared_run: {ablation}\n", {"prepare": "k-shared"})
     assert shared_runs(ablation) == [ablation, full, shared]
