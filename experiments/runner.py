@@ -249,12 +249,23 @@ def plan_stages(cfg: DictConfig, stages: Optional[list[str]] = None) -> list[Sta
     return plans
 
 
+def missing_shared_run(cfg: DictConfig) -> Optional[str]:
+    """The note for a `shared_run` that is not a folder (e.g. an ablation study started before
+    `make train-airplanes`): every stage is then made in this run, which the user should know; else None."""
+    if cfg.shared_run and not Path(str(cfg.shared_run)).is_dir():
+        return (f"shared_run {cfg.shared_run} is not a run folder: nothing is reused, "
+                f"this run makes its own stages")
+    return None
+
+
 def format_plan(cfg: DictConfig, plans: list[StagePlan]) -> str:
     """The dry run's report: one line per stage with its action and reason."""
     run_dir = Path(cfg.runs_dir) / cfg.name
     width = max(len(p.stage) for p in plans)
     lines = [f"dry run of {run_dir} (nothing is run or written):"]
     lines += [f"  {p.stage:<{width}}  {p.action:<12}  {p.reason}" for p in plans]
+    if (note := missing_shared_run(cfg)) is not None:
+        lines.append(f"  note: {note}")
     return "\n".join(lines)
 
 
@@ -267,6 +278,8 @@ def run_experiment(cfg: DictConfig, stages: Optional[list[str]] = None, console=
     rank_zero = is_rank_zero()
     started = time.time()
     plans = {plan.stage: plan for plan in plan_stages(cfg, stages)}
+    if rank_zero and (note := missing_shared_run(cfg)) is not None:
+        console.print(f"[yellow]{note}[/yellow]")
     if rank_zero:
         # Stages that run again because an earlier one does (or their artifact is gone) are cleared before
         # any work: their checkpoints came from the old artifacts.

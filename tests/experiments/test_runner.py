@@ -129,7 +129,8 @@ def test_evaluation_metrics_go_to_a_wandb_table(tiny_run):
         assert values[key] == pytest.approx(metrics[key], nan_ok=True), key  # an untrained tiny run may be empty
 
 
-def _dry_run(overrides, capsys, stages=None) -> dict[str, tuple[str, str]]:
+def _dry_run(overrides, capsys, stages=None, notes=None) -> dict[str, tuple[str, str]]:
+    """{stage: (action, reason)} of a dry run; its note lines go to `notes` (a list) where given."""
     from experiments.cli import main
 
     argv = ["train", str(AIRPLANES), *overrides, "--dry-run"] + (["--stages", stages] if stages else [])
@@ -138,6 +139,9 @@ def _dry_run(overrides, capsys, stages=None) -> dict[str, tuple[str, str]]:
     assert lines[0].startswith("dry run of ")
     rows = {}
     for line in lines[1:]:
+        if notes is not None and line.startswith("  note: "):
+            notes.append(line[len("  note: "):])
+            continue
         match = re.fullmatch(r"\s+(\S+)\s+(skip|reuse|resume|run|not selected)\s+(.*)", line)
         assert match, line
         rows[match[1]] = (match[2], match[3])
@@ -156,6 +160,18 @@ def test_dry_run_of_a_finished_run_skips_everything_and_writes_nothing(tiny_run,
     assert list(rows) == list(STAGES)
     assert all(action == "skip" and reason == "finished with this config" for action, reason in rows.values())
     assert _tree(run) == before
+
+
+def test_dry_run_notes_a_shared_run_that_is_not_there(tiny_run, tmp_path, capsys):
+    tmp, cfg, _, _ = tiny_run
+    notes: list[str] = []
+    absent = tmp_path / "not-trained-yet"
+    rows = _dry_run(tiny_overrides(tmp, shared_run=str(absent)), capsys, notes=notes)
+    assert all(action == "skip" for action, _ in rows.values())  # its own stages are there, the note stays
+    assert notes == [f"shared_run {absent} is not a run folder: nothing is reused, this run makes its own stages"]
+    notes.clear()
+    _dry_run(tiny_overrides(tmp, shared_run=str(Path(cfg.runs_dir) / cfg.name)), capsys, notes=notes)
+    assert notes == []
 
 
 def test_dry_run_names_a_changed_early_section(tiny_run, capsys):
