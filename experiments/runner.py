@@ -254,7 +254,7 @@ def missing_shared_run(cfg: DictConfig) -> Optional[str]:
     `make train-airplanes`): every stage is then made in this run, which the user should know; else None."""
     if cfg.shared_run and not Path(str(cfg.shared_run)).is_dir():
         return (f"shared_run {cfg.shared_run} is not a run folder: nothing is reused, "
-                f"this run makes its own stages")
+                "this run makes its own stages")
     return None
 
 
@@ -278,9 +278,9 @@ def run_experiment(cfg: DictConfig, stages: Optional[list[str]] = None, console=
     rank_zero = is_rank_zero()
     started = time.time()
     plans = {plan.stage: plan for plan in plan_stages(cfg, stages)}
-    if rank_zero and (note := missing_shared_run(cfg)) is not None:
-        console.print(f"[yellow]{note}[/yellow]")
     if rank_zero:
+        if (note := missing_shared_run(cfg)) is not None:
+            console.print(f"[yellow]{note}[/yellow]")
         # Stages that run again because an earlier one does (or their artifact is gone) are cleared before
         # any work: their checkpoints came from the old artifacts.
         for plan in plans.values():
