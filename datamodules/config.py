@@ -22,6 +22,8 @@ class DataConfig:
         family: procedural family: airplanes, chairs, tables or cars (ignored for mesh folders).
         n_shapes: number of procedural shapes.
         seed: seeds the procedural shapes, the shared uniform positions and every per-shape sample.
+        rare_share: procedural: share of the shapes drawn from the family's rare designs instead (airplanes:
+            delta wings, forward-swept wings, gliders), a tail of unique shapes; the others stay as with 0.
         root: mesh folder (source="mesh_folder"); a ShapeNet synset folder or any folder of meshes.
         max_meshes: take at most this many meshes of the folder in sorted order (0 = all).
         up_axis: the meshes' up axis, converted to our z-up; "auto" = "y" for ShapeNet layouts, else "z".
@@ -50,6 +52,8 @@ class DataConfig:
     family: str = "airplanes"
     n_shapes: int = 64
     seed: int = 0
+    # Keyed only when set, so stages trained before the field existed keep their stage keys.
+    rare_share: float = field(default=0.0, metadata={"keyed_when_set": True})
     root: Optional[str] = None
     max_meshes: int = 0
     up_axis: str = "auto"
@@ -85,6 +89,10 @@ class DataConfig:
                 raise ValueError(f"data.{name} must be >= 1, got {getattr(self, name)!r}")
         if self.source == "procedural" and int(self.n_shapes) < 1:
             raise ValueError(f"data.n_shapes must be >= 1, got {self.n_shapes!r}")
+        if not 0.0 <= float(self.rare_share) <= 1.0:
+            raise ValueError(f"data.rare_share must be in [0, 1], got {self.rare_share!r}")
+        if self.source == "mesh_folder" and float(self.rare_share):
+            raise ValueError(f"data.rare_share is for procedural shapes; a mesh folder's shapes are its own, got {self.rare_share!r}")
         if int(self.max_meshes) < 0:
             raise ValueError(f"data.max_meshes must be >= 0 (0 = all), got {self.max_meshes!r}")
         if int(self.workers) < 0:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import difflib
 import hashlib
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -63,6 +63,17 @@ class GeometrySettings:
     ground_z: float
     sign_type: str = "fast_winding_number"
     remove_internal_faces: bool = True
+    # Keyed only when set (as the config's late fields in the stage keys), so collections made before it keep their cache.
+    rare_share: float = field(default=0.0, metadata={"keyed_when_set": True})  # procedural: share of rare designs (`procedural.make_shape`)
+
+
+def _settings_identity(settings: GeometrySettings) -> dict[str, Any]:
+    """The settings as they enter a cache's identity: the fields marked `keyed_when_set` only off their default."""
+    values = asdict(settings)
+    for f in fields(settings):
+        if f.metadata.get("keyed_when_set") and values[f.name] == f.default:
+            del values[f.name]
+    return values
 
 
 @dataclass
@@ -132,12 +143,16 @@ def resolve_source(cfg: DataConfig) -> CollectionSource:
         family = _resolve_family(cfg.family)
         family_z = float(procedural.family_ground_z(family))
         ground_z = family_z if cfg.ground_z is None else float(cfg.ground_z)
-        settings = GeometrySettings(seed=int(cfg.seed), up_axis="z", ground_z=ground_z)
+        try:  # here, before any shape is built: in prepare's workers it would fail every shape alone
+            procedural.check_rare_share(family, cfg.rare_share)
+        except ValueError as exc:
+            raise ValueError(f"data.rare_share: {exc}") from None
+        settings = GeometrySettings(seed=int(cfg.seed), up_axis="z", ground_z=ground_z, rare_share=float(cfg.rare_share))
         items = [
             SourceItem(shape_id=f"{family}_{i:05d}", kind="procedural", index=i, family=family)
             for i in range(int(cfg.n_shapes))
         ]
-        identity = {"source": "procedural", "family": family, "n_shapes": int(cfg.n_shapes), **asdict(settings)}
+        identity = {"source": "procedural", "family": family, "n_shapes": int(cfg.n_shapes), **_settings_identity(settings)}
         return CollectionSource(
             family, items, settings, list(procedural.family_label_names(family)), {**identity, **counts}
         )
@@ -165,7 +180,7 @@ def resolve_source(cfg: DataConfig) -> CollectionSource:
         "root": resolved_root,
         "layout": entries[0].layout,
         "max_meshes": int(cfg.max_meshes),
-        **asdict(settings),
+        **_settings_identity(settings),
         **counts,
     }
     return CollectionSource(root.resolve().name or "meshes", items, settings, None, identity, resolved_root,
@@ -174,7 +189,7 @@ def resolve_source(cfg: DataConfig) -> CollectionSource:
 
 def _procedural_geometry(item: SourceItem, settings: GeometrySettings) -> ShapeGeometry:
     procedural = _procedural()
-    shape = procedural.make_shape(item.family, item.index, settings.seed)
+    shape = procedural.make_shape(item.family, item.index, settings.seed, settings.rare_share)
     shift = np.array([0.0, 0.0, settings.ground_z - float(procedural.family_ground_z(item.family))])
 
     def signed_distance(points: np.ndarray) -> np.ndarray:

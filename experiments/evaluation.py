@@ -287,7 +287,7 @@ def uniqueness_metrics(editor, collection, cfg: DictConfig, seed: int = 0) -> di
         return {}
     return uniqueness_editability(editor, list(collection.shape_ids), int(ev.uniqueness_group),
                                   n_shifts=int(ev.uniqueness_shifts), shift=float(ev.uniqueness_shift), seed=seed,
-                                  pool=ev.uniqueness_pool)
+                                  pool=ev.uniqueness_pool, paired_draws=bool(ev.uniqueness_paired_draws))
 
 
 def cov_mmd_metrics(editor, collection, cfg: DictConfig, seed: int = 0) -> dict:

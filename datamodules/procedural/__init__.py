@@ -2,6 +2,8 @@
 
 ``make_shape(family, index, seed)`` builds shape ``index`` of a collection deterministically from
 ``(seed, family, index)``; a collection of any size is ``[make_shape(f, i, seed) for i in range(n)]``.
+``rare_share`` swaps a share of them for a family's rare designs (airplanes: delta wings, forward-swept
+wings, gliders), a tail of unique shapes such as real collections have.
 Every shape is a union of labelled convex primitives with an exact SDF, normalised to the paper's
 frame (centred in x/y, largest bbox side 2, lowest point on ``family_ground_z(family)``), z up,
 mirror-symmetric about x = 0; airplanes fly and cars drive toward +y, chairs face -y.
@@ -16,14 +18,19 @@ import numpy as np
 from datamodules.procedural import airplanes, cars, chairs, tables
 from datamodules.procedural.base import Family, Part, ProceduralShape
 
-__all__ = ["FAMILIES", "Family", "Part", "ProceduralShape", "family_ground_z", "family_label_names", "make_shape"]
+__all__ = ["FAMILIES", "Family", "Part", "ProceduralShape", "check_rare_share", "family_ground_z", "family_label_names",
+           "make_shape"]
 
 FAMILIES: dict[str, Family] = {
-    "airplanes": Family("airplanes", airplanes.LABEL_NAMES, airplanes.GROUND_Z, airplanes.build_airplane, airplanes.SEGMENTATION_PARTS),
+    "airplanes": Family("airplanes", airplanes.LABEL_NAMES, airplanes.GROUND_Z, airplanes.build_airplane, airplanes.SEGMENTATION_PARTS,
+                        airplanes.RARE_DESIGNS),
     "chairs": Family("chairs", chairs.LABEL_NAMES, chairs.GROUND_Z, chairs.build_chair, chairs.SEGMENTATION_PARTS),
     "tables": Family("tables", tables.LABEL_NAMES, tables.GROUND_Z, tables.build_table, tables.SEGMENTATION_PARTS),
     "cars": Family("cars", cars.LABEL_NAMES, cars.GROUND_Z, cars.build_car, cars.SEGMENTATION_PARTS),
 }
+
+
+_RARE_STREAM = 0x52415245  # "RARE": the entropy word of the per-index draw of a rare design
 
 
 def _family(family: str) -> Family:
@@ -43,11 +50,31 @@ def family_ground_z(family: str) -> float:
     return float(_family(family).ground_z)
 
 
-def make_shape(family: str, index: int, seed: int) -> ProceduralShape:
-    """Shape ``index`` of the seeded collection of ``family`` (deterministic in ``(family, index, seed)``)."""
+def check_rare_share(family: str, rare_share: float) -> None:
+    """Raise ValueError unless ``rare_share`` is in [0, 1] and, when set, ``family`` has rare designs."""
+    if not 0.0 <= float(rare_share) <= 1.0:
+        raise ValueError(f"procedural rare_share must be in [0, 1], got {rare_share!r}")
+    designed = [name for name, fam in FAMILIES.items() if fam.rare_designs]
+    if rare_share and family not in designed:
+        raise ValueError(f"procedural family {family!r} has no rare designs (families with some: {designed}); "
+                         f"rare_share must be 0, got {rare_share!r}")
+
+
+def make_shape(family: str, index: int, seed: int, rare_share: float = 0.0) -> ProceduralShape:
+    """Shape ``index`` of the seeded collection of ``family`` (deterministic in ``(family, index, seed,
+    rare_share)``). With ``rare_share`` > 0 that share of the indices (drawn per index) is one of the family's
+    rare designs instead, in equal parts; every other shape is the same as with ``rare_share`` 0."""
     fam = _family(family)
     for name, value in (("index", index), ("seed", seed)):
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
             raise ValueError(f"procedural {name} must be a non-negative integer, got {value!r}")
-    rng = np.random.default_rng(np.random.SeedSequence([int(seed), zlib.crc32(fam.name.encode()), int(index)]))
-    return fam.make(rng, extra_params={"family": fam.name, "index": int(index), "seed": int(seed)})
+    check_rare_share(fam.name, rare_share)
+    key = [int(seed), zlib.crc32(fam.name.encode()), int(index)]
+    design = None
+    if rare_share:
+        # A stream of its own: the common shapes' geometry does not depend on rare_share.
+        pick = np.random.default_rng(np.random.SeedSequence(key + [_RARE_STREAM]))
+        if pick.random() < float(rare_share):
+            design = fam.rare_designs[int(pick.integers(len(fam.rare_designs)))]
+    rng = np.random.default_rng(np.random.SeedSequence(key))
+    return fam.make(rng, extra_params={"family": fam.name, "index": int(index), "seed": int(seed)}, design=design)

@@ -8,6 +8,11 @@ tail size, sweep and taper, stabiliser dihedral, engine radius/length/span posit
 Discrete choices: engine count (0, 2, 4), engine placement (under the wings or on the rear fuselage,
 the latter with two engines only), tail type (conventional or T-tail; rear-mounted engines imply a
 T-tail, as on real business jets).
+
+Rare designs (``build_airplane(rng, design)``, drawn for `data.rare_share` of a collection): tailless
+delta wings without engines, forward-swept wings, and gliders (a very long, narrow, unswept wing on a short
+fuselage, no engines, T-tail). They lie far from the common airplanes and from each other, the tail of unique
+shapes a real collection has (the paper's star destroyers).
 """
 
 from __future__ import annotations
@@ -24,6 +29,24 @@ LABEL_NAMES = ["body", "wing", "tail", "engine"]
 GROUND_Z = -0.5
 #: The paper's parts of the class (BAE-Net's table): the engines merge into the wing (or the body).
 SEGMENTATION_PARTS: tuple[str, ...] = ("body", "wing", "tail")
+
+
+#: ``build_airplane``'s designs besides the common one.
+RARE_DESIGNS: tuple[str, ...] = ("delta", "forward_swept", "glider")
+
+# Ranges of the parameters a design changes: (lo, hi); lengths in raw units, fractions of the fuselage length,
+# angles in degrees. Every design draws the same sequence of numbers, so the common airplanes stay as they were.
+_COMMON_RANGES: dict[str, tuple[float, float]] = {
+    "length": (1.7, 2.3), "span": (1.4, 2.4), "radius": (0.042, 0.065), "wing_chord": (0.12, 0.22), "wing_taper": (0.25, 0.8),
+    "wing_sweep": (0.0, 38.0), "wing_pos": (0.38, 0.55),
+}
+_RARE_RANGES: dict[str, dict[str, tuple[float, float]]] = {
+    "delta": {"span": (1.2, 1.6), "wing_chord": (0.5, 0.6), "wing_taper": (0.04, 0.12), "wing_sweep": (52.0, 58.0),
+              "wing_pos": (0.55, 0.6)},
+    "forward_swept": {"wing_sweep": (-30.0, -18.0), "wing_pos": (0.5, 0.58), "wing_taper": (0.35, 0.6)},
+    "glider": {"length": (1.5, 1.8), "span": (2.9, 3.4), "radius": (0.065, 0.08), "wing_chord": (0.07, 0.1), "wing_taper": (0.3, 0.5),
+               "wing_sweep": (0.0, 4.0), "wing_pos": (0.36, 0.44)},
+}
 
 
 def _u(rng: np.random.Generator, lo: float, hi: float) -> float:
@@ -72,8 +95,11 @@ def add_lifting_pair(
     return station
 
 
-def build_airplane(rng: np.random.Generator) -> tuple[list[Part], dict[str, Any]]:
-    """Sample one airplane -> (raw parts, params)."""
+def build_airplane(rng: np.random.Generator, design: str = "common") -> tuple[list[Part], dict[str, Any]]:
+    """Sample one airplane of ``design`` ("common" or one of ``RARE_DESIGNS``) -> (raw parts, params)."""
+    if design != "common" and design not in RARE_DESIGNS:
+        raise ValueError(f"unknown airplane design {design!r}; choose 'common' or one of {list(RARE_DESIGNS)}")
+    ranges = {**_COMMON_RANGES, **_RARE_RANGES.get(design, {})}
     parts = PartList(LABEL_NAMES)
     engine_count = int(rng.choice([0, 2, 4], p=[0.2, 0.5, 0.3]))
     placement = "none"
@@ -82,20 +108,23 @@ def build_airplane(rng: np.random.Generator) -> tuple[list[Part], dict[str, Any]
     elif engine_count == 4:
         placement = "under_wing"
     tail_type = "t_tail" if placement == "rear_fuselage" else str(rng.choice(["conventional", "t_tail"], p=[0.7, 0.3]))
+    if design in ("delta", "glider"):  # a delta's engine sits in its fuselage; a glider has none
+        engine_count, placement = 0, "none"
+        tail_type = "none" if design == "delta" else "t_tail"
 
-    length = _u(rng, 1.7, 2.3)
-    span = _u(rng, 1.4, 2.4)
+    length = _u(rng, *ranges["length"])
+    span = _u(rng, *ranges["span"])
     extent = max(length, span)  # ~ the largest bbox side: thicknesses below are in normalised units * extent / 2
-    r_f = length * _u(rng, 0.042, 0.065)
+    r_f = length * _u(rng, *ranges["radius"])
     nose_len = r_f * _u(rng, 1.2, 3.0)
     tail_frac = _u(rng, 0.2, 0.3)
     tail_rise = _u(rng, 0.2, 0.8)
     tail_taper = _u(rng, 0.3, 0.45)
-    wing_chord = length * _u(rng, 0.12, 0.22)  # root chord
-    wing_taper = _u(rng, 0.25, 0.8)
-    wing_sweep = math.radians(_u(rng, 0.0, 38.0))
+    wing_chord = length * _u(rng, *ranges["wing_chord"])  # root chord
+    wing_taper = _u(rng, *ranges["wing_taper"])
+    wing_sweep = math.radians(_u(rng, *ranges["wing_sweep"]))
     wing_dihedral = math.radians(_u(rng, -3.0, 7.0))
-    wing_pos = _u(rng, 0.38, 0.55)  # root mid-chord, as a fraction of the length behind the nose
+    wing_pos = _u(rng, *ranges["wing_pos"])  # root mid-chord, as a fraction of the length behind the nose
     wing_height = _u(rng, -0.6, 0.6)  # fraction of the fuselage radius (low- to high-wing)
     wing_t = 0.5 * extent * _u(rng, 0.045, 0.06)
     tail_size = _u(rng, 0.75, 1.2)
@@ -142,7 +171,7 @@ def build_airplane(rng: np.random.Generator) -> tuple[list[Part], dict[str, Any]
     parts.add("tail", Prism(fin_poly, 0.1 * tail_t, fin_root, fin_rot, 0.4 * tail_t))
     fin_tip = fin_root + np.array([0.0, tip_le - 0.5 * tip_chord, fin_h])
 
-    # horizontal stabilisers: on the tail cone, or on top of the fin (T-tail)
+    # horizontal stabilisers: on the tail cone, or on top of the fin (T-tail); a tailless delta has none
     stab_half = min(tail_size * length * _u(rng, 0.1, 0.15), 0.38 * half_span)
     if tail_type == "t_tail":
         stab_chord = max(tip_chord * _u(rng, 1.0, 1.3), 0.6 * fin_chord)
@@ -152,9 +181,10 @@ def build_airplane(rng: np.random.Generator) -> tuple[list[Part], dict[str, Any]
         stab_root, stab_r = tail_axis(_u(rng, 0.55, 0.75))
         stab_root = stab_root + np.array([0.0, 0.0, 0.1 * stab_r])
     stab_sweep = tail_sweep * _u(rng, 0.6, 1.0)
-    add_lifting_pair(
-        parts, "tail", stab_root, stab_half, stab_chord, tail_taper_ratio, stab_sweep, stab_dihedral, tail_t
-    )
+    if tail_type != "none":
+        add_lifting_pair(
+            parts, "tail", stab_root, stab_half, stab_chord, tail_taper_ratio, stab_sweep, stab_dihedral, tail_t
+        )
 
     params: dict[str, Any] = {
         "fuselage_length": length,
@@ -178,6 +208,7 @@ def build_airplane(rng: np.random.Generator) -> tuple[list[Part], dict[str, Any]
         "engine_count": engine_count,
         "engine_placement": placement,
         "tail_type": tail_type,
+        "design": design,
     }
 
     # engines: nacelle + pylon, the pylon reaching into both the nacelle and the wing / fuselage

@@ -234,11 +234,20 @@ class Family:
     name: str
     label_names: list[str]
     ground_z: float
-    build: Callable[[np.random.Generator], tuple[list[Part], dict[str, Any]]] = field(repr=False)
+    build: Callable[..., tuple[list[Part], dict[str, Any]]] = field(repr=False)
     segmentation_parts: tuple[str, ...] = ()
+    #: Designs ``build(rng, design)`` also makes, each far from the common ones (`data.rare_share`).
+    rare_designs: tuple[str, ...] = ()
 
-    def make(self, rng: np.random.Generator, extra_params: dict[str, Any] | None = None) -> ProceduralShape:
-        parts, params = self.build(rng)
+    def make(self, rng: np.random.Generator, extra_params: dict[str, Any] | None = None,
+             design: str | None = None) -> ProceduralShape:
+        """One shape; ``design`` names one of ``rare_designs`` (None: the common design)."""
+        if design is None:
+            parts, params = self.build(rng)
+        elif design in self.rare_designs:
+            parts, params = self.build(rng, design)
+        else:
+            raise ValueError(f"{self.name} has no design {design!r}; its rare designs are {list(self.rare_designs)}")
         if extra_params:
             params = {**extra_params, **params}
         return ProceduralShape(self.name, self.label_names, parts, params, self.ground_z)

@@ -87,8 +87,10 @@ def mean_se(values: Sequence[float]) -> tuple[float, float]:
 
 
 def uniqueness_editability(editor, ids: Sequence[str], group: int, n_shifts: int = 10, shift: float = 0.1,
-                           seed: int = 0, pool: Optional[int] = None) -> dict:
-    """Protocol 1b. Returns unique_/common_edit_lost_mean/median, the groups' uniqueness, the kept of the
+                           seed: int = 0, pool: Optional[int] = None, paired_draws: bool = False) -> dict:
+    """Protocol 1b. ``paired_draws``: every shape gets the same ``n_shifts`` shifts (False: its own), so the
+    groups differ by the model alone, not by their draws' share of the asymmetric part a mirror filter takes
+    out. Returns unique_/common_edit_lost_mean/median, the groups' uniqueness, the kept of the
     outward and the inward shift (`*_outward_kept_mean`, `*_inward_kept_mean`, their paired difference
     `*_boundary_gap` / `_se`), params and rows; with a mirror filter in the handle encoder also each group's
     edit kept without it (`*_edit_kept_unfiltered_median`, `uniqueness_kept_gap_unfiltered` / `_se`)."""
@@ -122,7 +124,8 @@ def uniqueness_editability(editor, ids: Sequence[str], group: int, n_shifts: int
                 out_kept = in_kept = float("nan")
             outward.append(out_kept)
             inward.append(in_kept)
-            retention = lambda: editor.edit_retention(latents[int(i)], shift=float(shift), seed=int(seed) * 7919 + int(i),
+            draw_seed = int(seed) * 7919 + (0 if paired_draws else int(i))
+            retention = lambda: editor.edit_retention(latents[int(i)], shift=float(shift), seed=draw_seed,
                                                       n_trials=int(n_shifts))
             r = retention()
             lost.append(r.lost)
@@ -161,7 +164,7 @@ def uniqueness_editability(editor, ids: Sequence[str], group: int, n_shifts: int
         "uniqueness_rows": rows,
         "uniqueness_seconds": time.perf_counter() - t0,
         "uniqueness_params": {"group": group, "shifts": int(n_shifts), "shift": float(shift), "pool": len(ids),
-                              "seed": int(seed), "uniqueness": "L2 distance of flattened handles to the nearest other shape",
+                              "seed": int(seed), "paired_draws": bool(paired_draws), "uniqueness": "L2 distance of flattened handles to the nearest other shape",
                               "boundary_shift": "along +-(h - the pool's mean handles), norm shift * sqrt(k)"},
     })
     return out

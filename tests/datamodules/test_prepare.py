@@ -196,6 +196,23 @@ def test_procedural_collection_labels_ground_and_determinism(tmp_path):
         prepare_collection(DataConfig(family="spaceships"), progress=False)
 
 
+def test_rare_share_gets_its_own_cache_and_keeps_the_old_one():
+    base = DataConfig(family="airplanes", n_shapes=40, seed=7)
+    identity = resolve_source(base).identity
+    assert "rare_share" not in identity  # collections made before the option keep their settings hash
+    tail = resolve_source(DataConfig(**{**base.__dict__, "rare_share": 0.25}))
+    assert tail.identity == {**identity, "rare_share": 0.25}
+    assert tail.settings.rare_share == 0.25
+    designs = [load_geometry(item, tail.settings).info["params"]["design"] for item in tail.items[:12]]
+    assert set(designs) - {"common"} and "common" in designs
+    with pytest.raises(ValueError, match="'chairs' has no rare designs"):
+        resolve_source(DataConfig(family="chairs", rare_share=0.1))
+    with pytest.raises(ValueError, match=r"data.rare_share must be in \[0, 1\], got 1.2"):
+        DataConfig(rare_share=1.2).validate()
+    with pytest.raises(ValueError, match="rare_share is for procedural shapes"):
+        DataConfig(source="mesh_folder", root="x", rare_share=0.1).validate()
+
+
 def test_data_config_is_an_omegaconf_structured_config():
     from omegaconf import OmegaConf
     from omegaconf.errors import ValidationError

@@ -15,12 +15,19 @@ from skimage.measure import marching_cubes
 from datamodules.procedural import FAMILIES, ProceduralShape, family_ground_z, family_label_names, make_shape
 
 FAMILY_NAMES = ["airplanes", "chairs", "tables", "cars"]
+RARE = "airplanes:rare"  # the airplanes' rare designs (`rare_share`), checked like a family of their own
 SEED = 7
+
+
+def _family(case: str) -> str:
+    return case.split(":")[0]
 
 
 @pytest.fixture(scope="module")
 def shapes() -> dict[str, list[ProceduralShape]]:
-    return {f: [make_shape(f, i, SEED) for i in range(40)] for f in FAMILY_NAMES}
+    out = {f: [make_shape(f, i, SEED) for i in range(40)] for f in FAMILY_NAMES}
+    out[RARE] = [make_shape("airplanes", i, SEED, rare_share=1.0) for i in range(12)]
+    return out
 
 
 def test_family_api():
@@ -58,24 +65,24 @@ def test_deterministic_and_varied(family, shapes):
     assert len(varied) >= 2, discrete
 
 
-@pytest.mark.parametrize("family", FAMILY_NAMES)
+@pytest.mark.parametrize("family", FAMILY_NAMES + [RARE])
 def test_normalisation_exact_bbox_and_from_samples(family, shapes):
     for shape in shapes[family][:6]:
         lo, hi = shape.bbox
         assert (hi - lo).max() == pytest.approx(2.0, abs=1e-9)
-        assert lo[2] == pytest.approx(family_ground_z(family), abs=1e-9)
+        assert lo[2] == pytest.approx(family_ground_z(_family(family)), abs=1e-9)
         np.testing.assert_allclose((lo + hi)[:2], 0.0, atol=1e-9)
         pts, _, _ = shape.sample_surface(20000, seed=1)
         slo, shi = pts.min(axis=0), pts.max(axis=0)
         assert (shi - slo).max() == pytest.approx(2.0, abs=1e-2)
-        assert slo[2] == pytest.approx(family_ground_z(family), abs=1e-2)
+        assert slo[2] == pytest.approx(family_ground_z(_family(family)), abs=1e-2)
         np.testing.assert_allclose((slo + shi)[:2], 0.0, atol=1e-2)
         # nothing of the shape lies below the ground plane: the SDF is positive just beneath it
-        below = np.column_stack([pts[:, 0], pts[:, 1], np.full(len(pts), family_ground_z(family) - 1e-3)])
+        below = np.column_stack([pts[:, 0], pts[:, 1], np.full(len(pts), family_ground_z(_family(family)) - 1e-3)])
         assert shape.sdf(below).min() > 0
 
 
-@pytest.mark.parametrize("family", FAMILY_NAMES)
+@pytest.mark.parametrize("family", FAMILY_NAMES + [RARE])
 def test_surface_samples_exact_with_unit_normals_and_labels(family, shapes):
     for shape in shapes[family][:4]:
         pts, normals, labels = shape.sample_surface(4096, seed=3)
@@ -120,7 +127,7 @@ def test_optional_parts_appear_exactly_when_chosen(shapes):
         assert (arm in shape.sample_surface(2048, seed=0)[2]) == shape.params["armrests"]
 
 
-@pytest.mark.parametrize("family", FAMILY_NAMES)
+@pytest.mark.parametrize("family", FAMILY_NAMES + [RARE])
 def test_mirror_symmetric_about_x0(family, shapes):
     p = np.random.default_rng(1).uniform(-1.1, 1.1, (8192, 3))
     m = p * [-1.0, 1.0, 1.0]
@@ -129,7 +136,7 @@ def test_mirror_symmetric_about_x0(family, shapes):
         assert np.array_equal(shape.labels(p), shape.labels(m))
 
 
-@pytest.mark.parametrize("family", FAMILY_NAMES)
+@pytest.mark.parametrize("family", FAMILY_NAMES + [RARE])
 def test_thinnest_feature_resolvable(family, shapes):
     assert min(s.min_feature_size for s in shapes[family]) >= 0.03
 
@@ -150,7 +157,7 @@ def _overlap_components(shape: ProceduralShape, n: int = 1500) -> int:
     return connected_components(graph, directed=False)[0]
 
 
-@pytest.mark.parametrize("family", FAMILY_NAMES)
+@pytest.mark.parametrize("family", FAMILY_NAMES + [RARE])
 def test_no_floating_parts_overlap_graph(family, shapes):
     for shape in shapes[family]:
         assert _overlap_components(shape) == 1, shape.params
@@ -170,7 +177,7 @@ def _mesh(shape: ProceduralShape, spacing: float = 2.2 / 95) -> trimesh.Trimesh:
     return mesh
 
 
-@pytest.mark.parametrize("family", FAMILY_NAMES)
+@pytest.mark.parametrize("family", FAMILY_NAMES + [RARE])
 def test_marching_cubes_mesh_is_one_piece_and_matches_samples(family, shapes):
     for shape in shapes[family][:3]:
         mesh = _mesh(shape)
@@ -184,6 +191,30 @@ def test_marching_cubes_mesh_is_one_piece_and_matches_samples(family, shapes):
         assert d_ab.mean() + d_ba.mean() < 0.02
         # mesh vertices sit on the zero level set up to the grid's interpolation error
         assert np.abs(shape.sdf(mesh.vertices.astype(np.float32))).max() < 0.5 * 2.2 / 95
+
+
+def test_rare_designs_replace_a_share_and_leave_the_rest_alone(shapes):
+    p = np.random.default_rng(0).uniform(-1.1, 1.1, (2048, 3)).astype(np.float32)
+    mixed = [make_shape("airplanes", i, SEED, rare_share=0.25) for i in range(40)]
+    designs = [s.params["design"] for s in mixed]
+    assert 4 <= sum(d != "common" for d in designs) <= 18  # Binomial(40, 0.25): mean 10, sd 2.7
+    for common, shape in zip(shapes["airplanes"], mixed):
+        if shape.params["design"] == "common":  # the share's own draw leaves the common shapes' geometry as it was
+            assert shape.params == common.params and np.array_equal(shape.sdf(p), common.sdf(p))
+    assert {s.params["design"] for s in shapes[RARE]} == {"delta", "forward_swept", "glider"}
+    for shape in shapes[RARE]:
+        design, params = shape.params["design"], shape.params
+        if design == "delta":  # tailless: no stabiliser, no engine; a long root chord and a steep sweep
+            assert params["engine_count"] == 0 and params["tail_type"] == "none" and params["wing_sweep_deg"] > 50
+        elif design == "forward_swept":
+            assert params["wing_sweep_deg"] < -15
+        else:  # glider: the wing spans far more than the fuselage is long
+            assert params["wing_span"] > 1.6 * params["fuselage_length"] and params["engine_count"] == 0
+    assert make_shape("airplanes", 3, SEED, rare_share=1.0).params == shapes[RARE][3].params
+    with pytest.raises(ValueError, match="rare_share must be in"):
+        make_shape("airplanes", 0, SEED, rare_share=1.5)
+    with pytest.raises(ValueError, match="'chairs' has no rare designs"):
+        make_shape("chairs", 0, SEED, rare_share=0.1)
 
 
 def test_mesh_helper_returns_closed_surface():

@@ -218,6 +218,12 @@ def test_unfiltered_measures_switch_the_mirror_filter_off_and_back():
     assert [r["edit_kept_unfiltered"] - r["edit_kept"] for r in rows] == pytest.approx([0.6] * 4)
     assert unique["uniqueness_kept_gap_unfiltered"] == pytest.approx(unique["uniqueness_kept_gap"])
     assert unique["unique_edit_kept_unfiltered_median"] == pytest.approx(unique["unique_edit_kept_median"] + 0.6)
+    # Each shape its own draws (this editor's kept moves with the seed), or every shape the same ones.
+    assert len({r["edit_kept"] for r in rows}) > 1
+    paired = uniqueness_editability(editor, ids, group=2, n_shifts=2, seed=0, paired_draws=True)
+    assert len({r["edit_kept"] for r in paired["uniqueness_rows"]}) == 1
+    assert paired["uniqueness_kept_gap"] == 0.0 and paired["uniqueness_params"]["paired_draws"] is True
+    assert unique["uniqueness_params"]["paired_draws"] is False
     plain = _FilteredEditor(keep=None)
     assert not any("unfiltered" in k for k in editability(plain, ids, n_trials=2, seed=0))
     assert "uniqueness_kept_gap_unfiltered" not in uniqueness_editability(plain, ids, group=2, n_shifts=1)

@@ -330,9 +330,11 @@ def test_late_fields_key_their_stage_only_when_set():
                             ("network.encode_fit_steps=5", "autoencoder"),
                             ("autoencoder.ema_decay=0.99", "autoencoder"),
                             ("autoencoder.refresh_batch_norm=true", "autoencoder"),
-                            ("handle_encoder.ema_start_step=10", "handle_encoder")):
+                            ("handle_encoder.ema_start_step=10", "handle_encoder"),
+                            ("data.rare_share=0.1", "prepare")):
         changed = stage_keys(load_config(AIRPLANES, ["preset=tiny", override]))
         assert [s for s in STAGES if base[s] != changed[s]][0] == first, override
     same = stage_keys(load_config(AIRPLANES, ["preset=tiny", "network.handle_refine_rounds=0", "network.encode_fit_steps=0",
-                                              "autoencoder.ema_decay=null", "autoencoder.ema_start_step=0"]))
+                                              "autoencoder.ema_decay=null", "autoencoder.ema_start_step=0",
+                                              "data.rare_share=0"]))
     assert same == base
