@@ -23,7 +23,8 @@ class DataConfig:
         n_shapes: number of procedural shapes.
         seed: seeds the procedural shapes, the shared uniform positions and every per-shape sample.
         rare_share: procedural: share of the shapes drawn from the family's rare designs instead (airplanes:
-            delta wings, forward-swept wings, gliders), a tail of unique shapes; the others stay as with 0.
+            one-offs, each with three wing or fuselage parameters beyond the common ranges), a tail of unique
+            shapes; the others stay as with 0.
         root: mesh folder (source="mesh_folder"); a ShapeNet synset folder or any folder of meshes.
         max_meshes: take at most this many meshes of the folder in sorted order (0 = all).
         up_axis: the meshes' up axis, converted to our z-up; "auto" = "y" for ShapeNet layouts, else "z".

@@ -125,6 +125,7 @@ class EvaluationConfig:
     uniqueness_shift: float = 0.1  # 1b: shift U[-s, s] per handle coordinate (paper 0.1)
     uniqueness_pool: Optional[int] = None  # 1b: shapes ranked by uniqueness (None: the whole collection)
     uniqueness_paired_draws: bool = field(default=False, metadata={"keyed_when_set": True})  # 1b: the same shifts for every shape, so the groups differ by the model, not by their draws (False: each shape its own, the paper)
+    uniqueness_plain_projection: bool = field(default=False, metadata={"keyed_when_set": True})  # 1b: also through the paper's projection, decode and encode only (the re-projection's handle fit off)
     cov_a: int = 4  # 2: shapes in A (paper 500); 0 disables COV/MMD
     cov_variations: int = 20  # 2: variations per A shape (paper 20)
     cov_rounds: int = 4  # 2: projection rounds per variation (paper 4)

@@ -287,7 +287,8 @@ def uniqueness_metrics(editor, collection, cfg: DictConfig, seed: int = 0) -> di
         return {}
     return uniqueness_editability(editor, list(collection.shape_ids), int(ev.uniqueness_group),
                                   n_shifts=int(ev.uniqueness_shifts), shift=float(ev.uniqueness_shift), seed=seed,
-                                  pool=ev.uniqueness_pool, paired_draws=bool(ev.uniqueness_paired_draws))
+                                  pool=ev.uniqueness_pool, paired_draws=bool(ev.uniqueness_paired_draws),
+                                  plain_projection=bool(ev.uniqueness_plain_projection))
 
 
 def cov_mmd_metrics(editor, collection, cfg: DictConfig, seed: int = 0) -> dict:
@@ -662,6 +663,12 @@ def format_summary(metrics: dict, run_dir: Path) -> str:
                      + (f" | without the mirror filter: edit kept {f('unique_edit_kept_unfiltered_median')} / "
                         f"{f('common_edit_kept_unfiltered_median')}, gap {f('uniqueness_kept_gap_unfiltered', '{:+.3f}')} +- "
                         f"{f('uniqueness_kept_gap_unfiltered_se', '{:.3f}')}" if "uniqueness_kept_gap_unfiltered" in metrics else ""))
+    if "uniqueness_kept_gap_plain" in metrics:
+        lines.append(f"... through the paper's projection (decode and encode, no handle fit): edit kept most unique "
+                     f"{f('unique_edit_kept_plain_median')}, least unique {f('common_edit_kept_plain_median')} (medians), gap "
+                     f"{f('uniqueness_kept_gap_plain', '{:+.3f}')} +- {f('uniqueness_kept_gap_plain_se', '{:.3f}')}; edit lost "
+                     f"{f('unique_edit_lost_plain_mean', '{:.1%}')} / {f('common_edit_lost_plain_mean', '{:.1%}')} (means; paper, "
+                     f"chairs: 75% / 58%)")
     if "unique_boundary_gap" in metrics:
         lines.append(f"collection boundary: a shift away from / toward the mean handles kept {f('unique_outward_kept_mean')} / "
                      f"{f('unique_inward_kept_mean')} by the most unique shapes (paired gap {f('unique_boundary_gap', '{:+.3f}')} +- "

@@ -53,8 +53,11 @@ _STAGES = {
                         "milestones_time_fraction": 0.5, "refresh_batch_norm": True},
         "callbacks": {"mesh_every_n_epochs": 50, "mesh_resolution": 80, "projection_every_n_epochs": 25,
                       "segmentation_shifts": 64, "n_segmentation_shapes": 2},
+        # Protocol 1b with 32 shapes per group (8 have a standard error as large as every gap measured), every
+        # shape the same shifts, and the paper's projection beside ours (README, "A tail of unique airplanes").
         "evaluation": {"n_shapes": 16, "mesh_resolution": 128, "n_noise_trials": 50, "n_edit_trials": 32,
-                       "segmentation_shifts": 256, "segmentation_shapes": 4},
+                       "segmentation_shifts": 256, "segmentation_shapes": 4, "uniqueness_group": 32,
+                       "uniqueness_paired_draws": True, "uniqueness_plain_projection": True},
         # bf16 where the CPU has it in hardware (AMX: ~1.7x the fp32 steps); an AVX2-only CPU emulates bf16
         # products 100-300x slower than fp32 and trains in fp32.
         "trainer": {"precision": "auto", "num_threads": 2},

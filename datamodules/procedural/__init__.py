@@ -2,8 +2,8 @@
 
 ``make_shape(family, index, seed)`` builds shape ``index`` of a collection deterministically from
 ``(seed, family, index)``; a collection of any size is ``[make_shape(f, i, seed) for i in range(n)]``.
-``rare_share`` swaps a share of them for a family's rare designs (airplanes: delta wings, forward-swept
-wings, gliders), a tail of unique shapes such as real collections have.
+``rare_share`` swaps a share of them for a family's rare designs (airplanes: one-offs, each with three
+wing or fuselage parameters beyond the common ranges), a tail of unique shapes such as real collections have.
 Every shape is a union of labelled convex primitives with an exact SDF, normalised to the paper's
 frame (centred in x/y, largest bbox side 2, lowest point on ``family_ground_z(family)``), z up,
 mirror-symmetric about x = 0; airplanes fly and cars drive toward +y, chairs face -y.

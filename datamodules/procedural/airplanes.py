@@ -9,10 +9,10 @@ Discrete choices: engine count (0, 2, 4), engine placement (under the wings or o
 the latter with two engines only), tail type (conventional or T-tail; rear-mounted engines imply a
 T-tail, as on real business jets).
 
-Rare designs (``build_airplane(rng, design)``, drawn for `data.rare_share` of a collection): tailless
-delta wings without engines, forward-swept wings, and gliders (a very long, narrow, unswept wing on a short
-fuselage, no engines, T-tail). They lie far from the common airplanes and from each other, the tail of unique
-shapes a real collection has (the paper's star destroyers).
+Rare airplanes (``build_airplane(rng, "one_off")``, drawn for `data.rare_share` of a collection): each takes
+three of its wing and fuselage parameters from beyond the common ranges, below or above (a tiny or a glider's
+span, a forward or a delta's sweep, a huge or a slender chord, ...), so no two of them are alike: the tail of
+unique shapes a real collection has (the paper's star destroyers).
 """
 
 from __future__ import annotations
@@ -32,21 +32,29 @@ SEGMENTATION_PARTS: tuple[str, ...] = ("body", "wing", "tail")
 
 
 #: ``build_airplane``'s designs besides the common one.
-RARE_DESIGNS: tuple[str, ...] = ("delta", "forward_swept", "glider")
+RARE_DESIGNS: tuple[str, ...] = ("one_off",)
 
-# Ranges of the parameters a design changes: (lo, hi); lengths in raw units, fractions of the fuselage length,
-# angles in degrees. Every design draws the same sequence of numbers, so the common airplanes stay as they were.
+# Ranges of the parameters a one-off may take to an extreme: (lo, hi); lengths in raw units, fractions of the
+# fuselage length, angles in degrees. Every design draws the same sequence of numbers from them, so the common
+# airplanes stay as they were whatever the rare ones do.
 _COMMON_RANGES: dict[str, tuple[float, float]] = {
     "length": (1.7, 2.3), "span": (1.4, 2.4), "radius": (0.042, 0.065), "wing_chord": (0.12, 0.22), "wing_taper": (0.25, 0.8),
-    "wing_sweep": (0.0, 38.0), "wing_pos": (0.38, 0.55),
+    "wing_sweep": (0.0, 38.0), "wing_pos": (0.38, 0.55), "wing_dihedral": (-3.0, 7.0),
 }
-_RARE_RANGES: dict[str, dict[str, tuple[float, float]]] = {
-    "delta": {"span": (1.2, 1.6), "wing_chord": (0.5, 0.6), "wing_taper": (0.04, 0.12), "wing_sweep": (52.0, 58.0),
-              "wing_pos": (0.55, 0.6)},
-    "forward_swept": {"wing_sweep": (-30.0, -18.0), "wing_pos": (0.5, 0.58), "wing_taper": (0.35, 0.6)},
-    "glider": {"length": (1.5, 1.8), "span": (2.9, 3.4), "radius": (0.065, 0.08), "wing_chord": (0.07, 0.1), "wing_taper": (0.3, 0.5),
-               "wing_sweep": (0.0, 4.0), "wing_pos": (0.36, 0.44)},
+#: Below and above each common range: a one-off draws ``_ONE_OFF_EXTREMES`` of these, each from one side.
+_EXTREME_RANGES: dict[str, tuple[tuple[float, float], tuple[float, float]]] = {
+    "length": ((1.3, 1.55), (2.45, 2.8)),
+    "span": ((0.9, 1.25), (2.6, 3.5)),
+    "radius": ((0.03, 0.037), (0.072, 0.09)),
+    "wing_chord": ((0.06, 0.1), (0.26, 0.5)),
+    "wing_taper": ((0.03, 0.18), (0.9, 1.0)),
+    "wing_sweep": ((-30.0, -10.0), (45.0, 58.0)),
+    "wing_pos": ((0.28, 0.34), (0.58, 0.64)),
+    "wing_dihedral": ((-10.0, -5.0), (10.0, 16.0)),
 }
+_ONE_OFF_EXTREMES = 3
+#: The common airplanes' thinnest fuselage radius over the largest side (0.042 * 1.7 / 2.4).
+_MIN_FUSELAGE_RADIUS = 0.0297
 
 
 def _u(rng: np.random.Generator, lo: float, hi: float) -> float:
@@ -95,11 +103,38 @@ def add_lifting_pair(
     return station
 
 
+def _one_off_fits(params: dict[str, Any]) -> bool:
+    """Whether the wing tips stay behind the nose and at most 10% of the length behind the tail, and the fuselage
+    stays as thick, relative to the airplane's largest side, as the common ones' thinnest (marching cubes and the
+    samples resolve it)."""
+    length, half_span = params["fuselage_length"], 0.5 * params["wing_span"]
+    chord, sweep = params["wing_root_chord"], math.radians(params["wing_sweep_deg"])
+    tip_leading = 0.5 * length - params["wing_position"] * length + 0.5 * chord - half_span * math.tan(sweep)
+    tip_trailing = tip_leading - params["wing_taper"] * chord
+    thickness = params["fuselage_radius"] / max(length, 2.0 * half_span)
+    return tip_leading < 0.5 * length - 0.05 and tip_trailing > -0.6 * length and thickness >= _MIN_FUSELAGE_RADIUS
+
+
 def build_airplane(rng: np.random.Generator, design: str = "common") -> tuple[list[Part], dict[str, Any]]:
     """Sample one airplane of ``design`` ("common" or one of ``RARE_DESIGNS``) -> (raw parts, params)."""
-    if design != "common" and design not in RARE_DESIGNS:
+    if design == "common":
+        return _build_airplane(rng, _COMMON_RANGES, design)
+    if design not in RARE_DESIGNS:
         raise ValueError(f"unknown airplane design {design!r}; choose 'common' or one of {list(RARE_DESIGNS)}")
-    ranges = {**_COMMON_RANGES, **_RARE_RANGES.get(design, {})}
+    names = list(_EXTREME_RANGES)
+    for _ in range(100):  # redraw the combinations that would make an implausible or unresolvable airplane
+        picked = [names[i] for i in rng.choice(len(names), _ONE_OFF_EXTREMES, replace=False)]
+        sides = rng.integers(2, size=len(picked))
+        ranges = {**_COMMON_RANGES, **{n: _EXTREME_RANGES[n][int(side)] for n, side in zip(picked, sides)}}
+        parts, params = _build_airplane(rng, ranges, design)
+        if _one_off_fits(params):
+            params["extremes"] = [f"{n} {'high' if side else 'low'}" for n, side in zip(picked, sides)]
+            return parts, params
+    raise RuntimeError("no fitting one-off airplane in 100 draws")  # pragma: no cover
+
+
+def _build_airplane(rng: np.random.Generator, ranges: dict[str, tuple[float, float]],
+                    design: str) -> tuple[list[Part], dict[str, Any]]:
     parts = PartList(LABEL_NAMES)
     engine_count = int(rng.choice([0, 2, 4], p=[0.2, 0.5, 0.3]))
     placement = "none"
@@ -108,9 +143,6 @@ def build_airplane(rng: np.random.Generator, design: str = "common") -> tuple[li
     elif engine_count == 4:
         placement = "under_wing"
     tail_type = "t_tail" if placement == "rear_fuselage" else str(rng.choice(["conventional", "t_tail"], p=[0.7, 0.3]))
-    if design in ("delta", "glider"):  # a delta's engine sits in its fuselage; a glider has none
-        engine_count, placement = 0, "none"
-        tail_type = "none" if design == "delta" else "t_tail"
 
     length = _u(rng, *ranges["length"])
     span = _u(rng, *ranges["span"])
@@ -123,7 +155,7 @@ def build_airplane(rng: np.random.Generator, design: str = "common") -> tuple[li
     wing_chord = length * _u(rng, *ranges["wing_chord"])  # root chord
     wing_taper = _u(rng, *ranges["wing_taper"])
     wing_sweep = math.radians(_u(rng, *ranges["wing_sweep"]))
-    wing_dihedral = math.radians(_u(rng, -3.0, 7.0))
+    wing_dihedral = math.radians(_u(rng, *ranges["wing_dihedral"]))
     wing_pos = _u(rng, *ranges["wing_pos"])  # root mid-chord, as a fraction of the length behind the nose
     wing_height = _u(rng, -0.6, 0.6)  # fraction of the fuselage radius (low- to high-wing)
     wing_t = 0.5 * extent * _u(rng, 0.045, 0.06)
@@ -171,7 +203,7 @@ def build_airplane(rng: np.random.Generator, design: str = "common") -> tuple[li
     parts.add("tail", Prism(fin_poly, 0.1 * tail_t, fin_root, fin_rot, 0.4 * tail_t))
     fin_tip = fin_root + np.array([0.0, tip_le - 0.5 * tip_chord, fin_h])
 
-    # horizontal stabilisers: on the tail cone, or on top of the fin (T-tail); a tailless delta has none
+    # horizontal stabilisers: on the tail cone, or on top of the fin (T-tail)
     stab_half = min(tail_size * length * _u(rng, 0.1, 0.15), 0.38 * half_span)
     if tail_type == "t_tail":
         stab_chord = max(tip_chord * _u(rng, 1.0, 1.3), 0.6 * fin_chord)
@@ -181,10 +213,9 @@ def build_airplane(rng: np.random.Generator, design: str = "common") -> tuple[li
         stab_root, stab_r = tail_axis(_u(rng, 0.55, 0.75))
         stab_root = stab_root + np.array([0.0, 0.0, 0.1 * stab_r])
     stab_sweep = tail_sweep * _u(rng, 0.6, 1.0)
-    if tail_type != "none":
-        add_lifting_pair(
-            parts, "tail", stab_root, stab_half, stab_chord, tail_taper_ratio, stab_sweep, stab_dihedral, tail_t
-        )
+    add_lifting_pair(
+        parts, "tail", stab_root, stab_half, stab_chord, tail_taper_ratio, stab_sweep, stab_dihedral, tail_t
+    )
 
     params: dict[str, Any] = {
         "fuselage_length": length,

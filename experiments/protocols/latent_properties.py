@@ -87,10 +87,13 @@ def mean_se(values: Sequence[float]) -> tuple[float, float]:
 
 
 def uniqueness_editability(editor, ids: Sequence[str], group: int, n_shifts: int = 10, shift: float = 0.1,
-                           seed: int = 0, pool: Optional[int] = None, paired_draws: bool = False) -> dict:
+                           seed: int = 0, pool: Optional[int] = None, paired_draws: bool = False,
+                           plain_projection: bool = False) -> dict:
     """Protocol 1b. ``paired_draws``: every shape gets the same ``n_shifts`` shifts (False: its own), so the
     groups differ by the model alone, not by their draws' share of the asymmetric part a mirror filter takes
-    out. Returns unique_/common_edit_lost_mean/median, the groups' uniqueness, the kept of the
+    out. ``plain_projection``: with a re-projection that fits the handles (`network.encode_fit_steps`), also
+    each group's edit kept and lost through the paper's projection, decode and encode only (`*_plain_*`,
+    `uniqueness_kept_gap_plain` / `_se`). Returns unique_/common_edit_lost_mean/median, the groups' uniqueness, the kept of the
     outward and the inward shift (`*_outward_kept_mean`, `*_inward_kept_mean`, their paired difference
     `*_boundary_gap` / `_se`), params and rows; with a mirror filter in the handle encoder also each group's
     edit kept without it (`*_edit_kept_unfiltered_median`, `uniqueness_kept_gap_unfiltered` / `_se`)."""
@@ -112,8 +115,9 @@ def uniqueness_editability(editor, ids: Sequence[str], group: int, n_shifts: int
     rows = []
     kept_by_group = {}
     unfiltered_by_group = {}
+    plain_by_group = {}
     for name, members in groups.items():
-        lost, kept, unfiltered, outward, inward = [], [], [], [], []
+        lost, kept, unfiltered, outward, inward, plain_kept, plain_lost = [], [], [], [], [], [], []
         for rank, i in enumerate(members):
             radial = handles[int(i)] - centre
             length = float(np.linalg.norm(radial))
@@ -137,7 +141,19 @@ def uniqueness_editability(editor, ids: Sequence[str], group: int, n_shifts: int
                 if filtered:
                     row["edit_kept_unfiltered"] = retention().kept
                     unfiltered.append(row["edit_kept_unfiltered"])
+            if plain_projection:
+                with projection_fit_off(editor) as fitted:
+                    if fitted:
+                        plain = retention()
+                        row["edit_kept_plain"], row["edit_lost_plain"] = plain.kept, plain.lost
+                        plain_kept.append(plain.kept)
+                        plain_lost.append(plain.lost)
             rows.append(row)
+        if plain_kept:
+            out[f"{name}_edit_kept_plain_median"] = float(np.median(plain_kept))
+            out[f"{name}_edit_lost_plain_mean"] = float(np.mean(plain_lost))
+            out[f"{name}_edit_lost_plain_median"] = float(np.median(plain_lost))
+            plain_by_group[name] = plain_kept
         if unfiltered:
             out[f"{name}_edit_kept_unfiltered_median"] = float(np.median(unfiltered))
             unfiltered_by_group[name] = unfiltered
@@ -158,13 +174,17 @@ def uniqueness_editability(editor, ids: Sequence[str], group: int, n_shifts: int
     if unfiltered_by_group:
         out["uniqueness_kept_gap_unfiltered"], out["uniqueness_kept_gap_unfiltered_se"] = mean_gap(
             unfiltered_by_group["common"], unfiltered_by_group["unique"])
+    if plain_by_group:
+        out["uniqueness_kept_gap_plain"], out["uniqueness_kept_gap_plain_se"] = mean_gap(
+            plain_by_group["common"], plain_by_group["unique"])
     out.update({
         "uniqueness_group": group,
         "uniqueness_shifts": int(n_shifts),
         "uniqueness_rows": rows,
         "uniqueness_seconds": time.perf_counter() - t0,
         "uniqueness_params": {"group": group, "shifts": int(n_shifts), "shift": float(shift), "pool": len(ids),
-                              "seed": int(seed), "paired_draws": bool(paired_draws), "uniqueness": "L2 distance of flattened handles to the nearest other shape",
+                              "seed": int(seed), "paired_draws": bool(paired_draws),
+                              "plain_projection": bool(plain_projection), "uniqueness": "L2 distance of flattened handles to the nearest other shape",
                               "boundary_shift": "along +-(h - the pool's mean handles), norm shift * sqrt(k)"},
     })
     return out
@@ -183,6 +203,21 @@ def mirror_filter_off(editor) -> Iterator[bool]:
     finally:
         if keep is not None:
             encoder.mirror_keep = keep
+
+
+@contextmanager
+def projection_fit_off(editor) -> Iterator[bool]:
+    """Inside: the editor's re-projection without its handle fit (`network.encode_fit_steps` 0), the paper's
+    decode and encode. Yields whether there was a fit to switch off."""
+    net_cfg = getattr(editor.module, "net_cfg", None)
+    steps = int(getattr(net_cfg, "encode_fit_steps", 0) or 0)
+    if steps:
+        net_cfg.encode_fit_steps = 0
+    try:
+        yield steps > 0
+    finally:
+        if steps:
+            net_cfg.encode_fit_steps = steps
 
 
 def _retention_draws(editor, ids: Sequence[str], n_trials: int, shift: float, seed: int) -> dict:

@@ -13,6 +13,7 @@ from scipy.spatial import cKDTree
 from skimage.measure import marching_cubes
 
 from datamodules.procedural import FAMILIES, ProceduralShape, family_ground_z, family_label_names, make_shape
+from datamodules.procedural.airplanes import _COMMON_RANGES, _EXTREME_RANGES, _one_off_fits
 
 FAMILY_NAMES = ["airplanes", "chairs", "tables", "cars"]
 RARE = "airplanes:rare"  # the airplanes' rare designs (`rare_share`), checked like a family of their own
@@ -201,15 +202,23 @@ def test_rare_designs_replace_a_share_and_leave_the_rest_alone(shapes):
     for common, shape in zip(shapes["airplanes"], mixed):
         if shape.params["design"] == "common":  # the share's own draw leaves the common shapes' geometry as it was
             assert shape.params == common.params and np.array_equal(shape.sdf(p), common.sdf(p))
-    assert {s.params["design"] for s in shapes[RARE]} == {"delta", "forward_swept", "glider"}
+    assert {s.params["design"] for s in shapes[RARE]} == {"one_off"}
+    # where each drawn parameter lands: [lo, hi] of the common range or of the extreme it was given
+    measured = {"length": lambda p: p["fuselage_length"], "span": lambda p: p["wing_span"],
+                "radius": lambda p: p["fuselage_radius"] / p["fuselage_length"],
+                "wing_chord": lambda p: p["wing_root_chord"] / p["fuselage_length"], "wing_taper": lambda p: p["wing_taper"],
+                "wing_sweep": lambda p: p["wing_sweep_deg"], "wing_pos": lambda p: p["wing_position"],
+                "wing_dihedral": lambda p: p["wing_dihedral_deg"]}
+    combos = set()
     for shape in shapes[RARE]:
-        design, params = shape.params["design"], shape.params
-        if design == "delta":  # tailless: no stabiliser, no engine; a long root chord and a steep sweep
-            assert params["engine_count"] == 0 and params["tail_type"] == "none" and params["wing_sweep_deg"] > 50
-        elif design == "forward_swept":
-            assert params["wing_sweep_deg"] < -15
-        else:  # glider: the wing spans far more than the fuselage is long
-            assert params["wing_span"] > 1.6 * params["fuselage_length"] and params["engine_count"] == 0
+        params, extremes = shape.params, dict(e.split() for e in shape.params["extremes"])
+        assert len(extremes) == 3
+        combos.add(tuple(sorted(shape.params["extremes"])))
+        for name, value in measured.items():
+            lo, hi = (_EXTREME_RANGES[name][extremes[name] == "high"] if name in extremes else _COMMON_RANGES[name])
+            assert lo - 1e-9 <= value(params) <= hi + 1e-9, (name, extremes, value(params))
+        assert _one_off_fits(params)
+    assert len(combos) >= 10  # one-offs: hardly two alike among 12
     assert make_shape("airplanes", 3, SEED, rare_share=1.0).params == shapes[RARE][3].params
     with pytest.raises(ValueError, match="rare_share must be in"):
         make_shape("airplanes", 0, SEED, rare_share=1.5)

@@ -14,7 +14,8 @@ from experiments.protocols import cov_mmd
 from experiments.protocols.ablation_measures import (ablation_measures, change_near_and_far, mesh_topology,
                                                      swap_consistency, topology_changes)
 from experiments.protocols.latent_properties import (editability, handle_uniqueness, mean_gap, mirror_filter_off,
-                                                     noise_reprojection, paired_difference, uniqueness_editability)
+                                                     noise_reprojection, paired_difference, projection_fit_off,
+                                                     uniqueness_editability)
 from editing.measures import score_segmentation
 from experiments.protocols.segmentation_protocol import apply_remap, class_of, label_remap, segmentation_protocol
 from editing.api import Latent
@@ -227,6 +228,35 @@ def test_unfiltered_measures_switch_the_mirror_filter_off_and_back():
     plain = _FilteredEditor(keep=None)
     assert not any("unfiltered" in k for k in editability(plain, ids, n_trials=2, seed=0))
     assert "uniqueness_kept_gap_unfiltered" not in uniqueness_editability(plain, ids, group=2, n_shifts=1)
+
+
+def test_plain_projection_switches_the_handle_fit_off_and_back():
+    from types import SimpleNamespace
+
+    ids = [f"s{i}" for i in range(6)]
+    editor = _FilteredEditor(keep=None)
+    editor.module.net_cfg = SimpleNamespace(encode_fit_steps=20)
+    fitted_calls = []
+
+    def edit_retention(shape, shift, seed, n_trials=1):  # the fit keeps 0.9 of a shift, decode-encode alone 0.5 or 0.3
+        fitted = editor.module.net_cfg.encode_fit_steps > 0
+        fitted_calls.append(fitted)
+        kept = 0.9 if fitted else (0.3 if float(shape.handles[0, 0]) >= 16 else 0.5)  # s4, s5: the most unique
+        return SimpleNamespace(kept=kept, base_error=0.1, lost=1.0 - kept)
+
+    editor.edit_retention = edit_retention
+    with projection_fit_off(editor) as fitted:
+        assert fitted and editor.module.net_cfg.encode_fit_steps == 0
+    assert editor.module.net_cfg.encode_fit_steps == 20
+    out = uniqueness_editability(editor, ids, group=2, n_shifts=2, seed=0, plain_projection=True)
+    assert editor.module.net_cfg.encode_fit_steps == 20 and fitted_calls.count(False) == 4
+    assert out["uniqueness_kept_gap"] == pytest.approx(0.0)
+    assert out["uniqueness_kept_gap_plain"] == pytest.approx(0.2) and out["uniqueness_kept_gap_plain_se"] == pytest.approx(0.0)
+    assert out["unique_edit_lost_plain_mean"] == pytest.approx(0.7) and out["common_edit_lost_plain_mean"] == pytest.approx(0.5)
+    assert out["uniqueness_params"]["plain_projection"] is True
+    assert "uniqueness_kept_gap_plain" not in uniqueness_editability(editor, ids, group=2, n_shifts=2)
+    editor.module.net_cfg.encode_fit_steps = 0  # no fit: nothing to compare
+    assert "uniqueness_kept_gap_plain" not in uniqueness_editability(editor, ids, group=2, n_shifts=2, plain_projection=True)
 
 
 class _ClippingEditor:

@@ -280,15 +280,15 @@ def test_changed_late_config_reruns_only_that_stage_and_later(tiny_run, tmp_path
 def test_stage_keys_of_fixed_configs_are_unchanged():
     """The config hashes that name finished stages: a change here makes every existing run folder train again
     (an evaluate-only change: evaluate again; the last one, `evaluation.ablation_topology_shapes`).
-    (Pinned values; the tiny and paper presets of airplanes.yaml, and chairs with two switched options and the
+    (Pinned values; the tiny and paper presets of airplanes.yaml without its tail of one-offs, and chairs with two switched options and the
     paper's lambda_ind and L_ind style weight, which chairs.yaml changes.)"""
     from experiments.runner import stage_keys
 
     pinned = {
-        ("airplanes.yaml", "preset=tiny"): {
+        ("airplanes.yaml", "preset=tiny data.rare_share=0"): {
             "prepare": "3238c82283ec4bbe", "canonicalizer": "50db64056db8fb2d", "handles": "dc09a57ae873b65f",
             "handle_encoder": "f64d773686553457", "autoencoder": "78cf5bb65272953f", "evaluate": "3a261dae74e45537"},
-        ("airplanes.yaml", "preset=paper"): {
+        ("airplanes.yaml", "preset=paper data.rare_share=0"): {
             "prepare": "fb925210af60e424", "canonicalizer": "e61f58769a65f280", "handles": "9710aef314bbd76b",
             "handle_encoder": "2daac0d889f0acdc", "autoencoder": "fc422e0ef4ac442f", "evaluate": "7452a4dd23220482"},
         ("chairs.yaml", "preset=paper network.handle_encoder_frame=surface_centroid losses.use_d=false losses.lambda_ind=100 "
@@ -324,17 +324,20 @@ def test_late_fields_key_their_stage_only_when_set():
     hold) and key their stage once set."""
     from experiments.runner import stage_keys
 
-    base = stage_keys(load_config(AIRPLANES, ["preset=tiny"]))
+    base = stage_keys(load_config(AIRPLANES, ["preset=tiny", "data.rare_share=0"]))
     for override, first in (("network.handle_refine_rounds=1", "handle_encoder"),
                             ("handle_encoder.augment.paired=true", "handle_encoder"),
                             ("network.encode_fit_steps=5", "autoencoder"),
                             ("autoencoder.ema_decay=0.99", "autoencoder"),
                             ("autoencoder.refresh_batch_norm=true", "autoencoder"),
                             ("handle_encoder.ema_start_step=10", "handle_encoder"),
-                            ("data.rare_share=0.1", "prepare")):
-        changed = stage_keys(load_config(AIRPLANES, ["preset=tiny", override]))
+                            ("data.rare_share=0.1", "prepare"),
+                            ("evaluation.uniqueness_paired_draws=true", "evaluate"),
+                            ("evaluation.uniqueness_plain_projection=true", "evaluate")):
+        changed = stage_keys(load_config(AIRPLANES, ["preset=tiny", "data.rare_share=0", override]))
         assert [s for s in STAGES if base[s] != changed[s]][0] == first, override
     same = stage_keys(load_config(AIRPLANES, ["preset=tiny", "network.handle_refine_rounds=0", "network.encode_fit_steps=0",
                                               "autoencoder.ema_decay=null", "autoencoder.ema_start_step=0",
-                                              "data.rare_share=0"]))
+                                              "data.rare_share=0", "evaluation.uniqueness_paired_draws=false",
+                                              "evaluation.uniqueness_plain_projection=false"]))
     assert same == base
