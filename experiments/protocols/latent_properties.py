@@ -28,8 +28,8 @@
 from __future__ import annotations
 
 import time
-from contextlib import contextmanager
-from typing import Iterator, Optional, Sequence
+from contextlib import AbstractContextManager, contextmanager
+from typing import Any, Iterator, Optional, Sequence
 
 import numpy as np
 
@@ -191,33 +191,30 @@ def uniqueness_editability(editor, ids: Sequence[str], group: int, n_shifts: int
 
 
 @contextmanager
-def mirror_filter_off(editor) -> Iterator[bool]:
+def _switched_off(owner, name: str, off: Any) -> Iterator[bool]:
+    """Inside: ``owner.name`` set to ``off`` where it holds something else (not None); back afterwards. Yields
+    whether there was something to switch off."""
+    value = getattr(owner, name, None)
+    switched = value is not None and value != off
+    if switched:
+        setattr(owner, name, off)
+    try:
+        yield switched
+    finally:
+        if switched:
+            setattr(owner, name, value)
+
+
+def mirror_filter_off(editor) -> AbstractContextManager[bool]:
     """Inside: the editor's handle encoder without its mirror filter (`HandleEncoderNet.mirror_keep` None), so
     a re-encoding reports what the encoder reads. Yields whether there was a filter to switch off."""
-    encoder = getattr(editor.module, "handle_encoder", None)
-    keep = getattr(encoder, "mirror_keep", None)
-    if keep is not None:
-        encoder.mirror_keep = None
-    try:
-        yield keep is not None
-    finally:
-        if keep is not None:
-            encoder.mirror_keep = keep
+    return _switched_off(getattr(editor.module, "handle_encoder", None), "mirror_keep", None)
 
 
-@contextmanager
-def projection_fit_off(editor) -> Iterator[bool]:
+def projection_fit_off(editor) -> AbstractContextManager[bool]:
     """Inside: the editor's re-projection without its handle fit (`network.encode_fit_steps` 0), the paper's
     decode and encode. Yields whether there was a fit to switch off."""
-    net_cfg = getattr(editor.module, "net_cfg", None)
-    steps = int(getattr(net_cfg, "encode_fit_steps", 0) or 0)
-    if steps:
-        net_cfg.encode_fit_steps = 0
-    try:
-        yield steps > 0
-    finally:
-        if steps:
-            net_cfg.encode_fit_steps = steps
+    return _switched_off(getattr(editor.module, "net_cfg", None), "encode_fit_steps", 0)
 
 
 def _retention_draws(editor, ids: Sequence[str], n_trials: int, shift: float, seed: int) -> dict:
