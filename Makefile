@@ -56,10 +56,11 @@ prepare-airplanes: $(STAMP) ## Prepare the procedural airplane samples (cache on
 train-airplanes: $(STAMP) ## Whole pipeline on procedural airplanes, cpu preset (ARGS="key=value ...")
 	$(PY) -m experiments.cli train experiments/airplanes.yaml $(ARGS)
 
-# Chairs' thin legs grow with autoencoder steps (AMD: leg IoU 0.46 / 0.48 / 0.52 at 979 / 1195 / 1760 steps, README
-# runs J / L / L20), so the cpu run gives the autoencoder 20 minutes instead of 13 (the YAML stays preset-neutral).
-train-chairs: $(STAMP) ## Whole pipeline on procedural chairs (autoencoder 20 minutes)
-	$(PY) -m experiments.cli train experiments/chairs.yaml autoencoder.max_minutes=20 $(ARGS)
+# Chairs' thin legs grow with autoencoder steps (AMD: leg IoU 0.48 / 0.50 at 1496 / 1969 steps on one set of stages
+# 1-4, README "make train-chairs"), so the cpu run gives the autoencoder 26 minutes instead of 13 (the YAML stays
+# preset-neutral).
+train-chairs: $(STAMP) ## Whole pipeline on procedural chairs (autoencoder 26 minutes)
+	$(PY) -m experiments.cli train experiments/chairs.yaml autoencoder.max_minutes=26 $(ARGS)
 
 train-tables: $(STAMP) ## Whole pipeline on procedural tables
 	$(PY) -m experiments.cli train experiments/tables.yaml $(ARGS)
