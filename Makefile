@@ -88,7 +88,7 @@ clean: ## Remove runs, caches and the virtual environment
 	rm -rf runs data_cache $(VENV) $(BENCH_SITE)
 
 # ---- analysis: ablations, sweeps, report (experiments/ablations.py, experiments/sweep.py, experiments/report.py)
-.PHONY: ablations-airplanes sweep-airplanes report
+.PHONY: ablations-airplanes ablations-paper-decoder sweep-airplanes report
 REPORT_RUNS ?= runs/airplanes
 REPORT_OUT ?= runs/report.md
 
@@ -101,6 +101,16 @@ ABLATION_STUDY ?= name=airplanes-all_losses shared_run=runs/airplanes losses.use
 
 ablations-airplanes: $(STAMP) ## The complete loss + the paper's 4 ablations on airplanes (5 runs, stages 1-4 shared)
 	$(PY) -m experiments.cli ablations experiments/airplanes.yaml $(ABLATION_STUDY) $(ARGS)
+
+# The same study on the paper's decoder (the MLP reads the handles, no warp), where the named failures can show:
+# 800 steps per run, the lr drop and the weight average from step 600, protocol 1b left out (README).
+ABLATION_PAPER_DECODER ?= name=airplanes-paper_decoder shared_run=runs/airplanes losses.use_d=true \
+	losses.d_relative=true losses.lambda_d=1 autoencoder.max_steps=800 autoencoder.max_minutes=null \
+	autoencoder.milestones_time_fraction=null autoencoder.optim.lr_drop_epoch=600 autoencoder.ema_start_step=600 \
+	network.decoder_handle_warp=false network.decoder_handle_input=true evaluation.uniqueness_group=0
+
+ablations-paper-decoder: $(STAMP) ## The ablation study on the paper's decoder (5 runs of 800 steps, stages 1-4 shared)
+	$(PY) -m experiments.cli ablations experiments/airplanes.yaml $(ABLATION_PAPER_DECODER) $(ARGS)
 
 sweep-airplanes: $(STAMP) ## Small lambda sweep on airplanes (4 trials, stages 1-4 shared; about an hour)
 	$(PY) -m experiments.cli sweep experiments/sweeps/airplanes_lambdas.yaml $(ARGS)
