@@ -96,17 +96,18 @@ REPORT_OUT ?= runs/report.md
 # alive), each run 1100 autoencoder steps whatever its speed, so the ablation that drops a costly loss does not
 # win steps. Stages 1-4 come from runs/airplanes when `make train-airplanes` made it; the no_d run is the cpu
 # preset's own loss at the same steps.
-ABLATION_STUDY ?= name=airplanes-all_losses shared_run=runs/airplanes losses.use_d=true losses.d_relative=true \
-	losses.lambda_d=1 autoencoder.max_steps=1100 autoencoder.max_minutes=null autoencoder.milestones_time_fraction=null
+COMPLETE_LOSS ?= losses.use_d=true losses.d_relative=true losses.lambda_d=1
+ABLATION_STUDY ?= name=airplanes-all_losses shared_run=runs/airplanes $(COMPLETE_LOSS) \
+	autoencoder.max_steps=1100 autoencoder.max_minutes=null autoencoder.milestones_time_fraction=null
 
 ablations-airplanes: $(STAMP) ## The complete loss + the paper's 4 ablations on airplanes (5 runs, stages 1-4 shared)
 	$(PY) -m experiments.cli ablations experiments/airplanes.yaml $(ABLATION_STUDY) $(ARGS)
 
 # The same study on the paper's decoder (the MLP reads the handles, no warp), where the named failures can show:
 # 800 steps per run, the lr drop and the weight average from step 600, protocol 1b left out (README).
-ABLATION_PAPER_DECODER ?= name=airplanes-paper_decoder shared_run=runs/airplanes losses.use_d=true \
-	losses.d_relative=true losses.lambda_d=1 autoencoder.max_steps=800 autoencoder.max_minutes=null \
-	autoencoder.milestones_time_fraction=null autoencoder.optim.lr_drop_epoch=600 autoencoder.ema_start_step=600 \
+ABLATION_PAPER_DECODER ?= name=airplanes-paper_decoder shared_run=runs/airplanes $(COMPLETE_LOSS) \
+	autoencoder.max_steps=800 autoencoder.max_minutes=null autoencoder.milestones_time_fraction=null \
+	autoencoder.optim.lr_drop_epoch=600 autoencoder.ema_start_step=600 \
 	network.decoder_handle_warp=false network.decoder_handle_input=true evaluation.uniqueness_group=0
 
 ablations-paper-decoder: $(STAMP) ## The ablation study on the paper's decoder (5 runs of 800 steps, stages 1-4 shared)
