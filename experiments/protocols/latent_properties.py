@@ -113,11 +113,16 @@ def uniqueness_editability(editor, ids: Sequence[str], group: int, n_shifts: int
     centre = handles.mean(axis=0)  # (k, 3)
     out: dict = {}
     rows = []
-    kept_by_group = {}
-    unfiltered_by_group = {}
-    plain_by_group = {}
+    # The same shifts again through other re-projections: name -> (the switch, whether to report its lost too).
+    variants = {"unfiltered": (mirror_filter_off, False)}
+    if plain_projection:
+        variants["plain"] = (projection_fit_off, True)
+    kept_by_group: dict[str, list[float]] = {}
+    variant_kept_by_group: dict[str, dict[str, list[float]]] = {v: {} for v in variants}
     for name, members in groups.items():
-        lost, kept, unfiltered, outward, inward, plain_kept, plain_lost = [], [], [], [], [], [], []
+        lost, kept, outward, inward = [], [], [], []
+        variant_kept: dict[str, list[float]] = {v: [] for v in variants}
+        variant_lost: dict[str, list[float]] = {v: [] for v in variants}
         for rank, i in enumerate(members):
             radial = handles[int(i)] - centre
             length = float(np.linalg.norm(radial))
@@ -137,26 +142,23 @@ def uniqueness_editability(editor, ids: Sequence[str], group: int, n_shifts: int
             row = {"group": name, "rank": rank, "shape": ids[int(i)], "uniqueness": float(uniq[i]),
                    "edit_lost": r.lost, "edit_kept": r.kept, "edit_base_error": r.base_error,
                    "outward_kept": out_kept, "inward_kept": in_kept}
-            with mirror_filter_off(editor) as filtered:
-                if filtered:
-                    row["edit_kept_unfiltered"] = retention().kept
-                    unfiltered.append(row["edit_kept_unfiltered"])
-            if plain_projection:
-                with projection_fit_off(editor) as fitted:
-                    if fitted:
-                        plain = retention()
-                        row["edit_kept_plain"], row["edit_lost_plain"] = plain.kept, plain.lost
-                        plain_kept.append(plain.kept)
-                        plain_lost.append(plain.lost)
+            for variant, (switch_off, with_lost) in variants.items():
+                with switch_off(editor) as switched:
+                    if switched:
+                        other = retention()
+                        row[f"edit_kept_{variant}"] = other.kept
+                        variant_kept[variant].append(other.kept)
+                        if with_lost:
+                            row[f"edit_lost_{variant}"] = other.lost
+                            variant_lost[variant].append(other.lost)
             rows.append(row)
-        if plain_kept:
-            out[f"{name}_edit_kept_plain_median"] = float(np.median(plain_kept))
-            out[f"{name}_edit_lost_plain_mean"] = float(np.mean(plain_lost))
-            out[f"{name}_edit_lost_plain_median"] = float(np.median(plain_lost))
-            plain_by_group[name] = plain_kept
-        if unfiltered:
-            out[f"{name}_edit_kept_unfiltered_median"] = float(np.median(unfiltered))
-            unfiltered_by_group[name] = unfiltered
+        for variant, (_, with_lost) in variants.items():
+            if variant_kept[variant]:
+                out[f"{name}_edit_kept_{variant}_median"] = float(np.median(variant_kept[variant]))
+                if with_lost:
+                    out[f"{name}_edit_lost_{variant}_mean"] = float(np.mean(variant_lost[variant]))
+                    out[f"{name}_edit_lost_{variant}_median"] = float(np.median(variant_lost[variant]))
+                variant_kept_by_group[variant][name] = variant_kept[variant]
         out[f"{name}_edit_lost_mean"] = float(np.mean(lost))
         out[f"{name}_edit_lost_median"] = float(np.median(lost))
         out[f"{name}_edit_kept_mean"] = float(np.mean(kept))
@@ -171,12 +173,10 @@ def uniqueness_editability(editor, ids: Sequence[str], group: int, n_shifts: int
         out[f"{name}_boundary_gap"], out[f"{name}_boundary_gap_se"] = mean_se(inward_a[probed] - outward_a[probed])
         kept_by_group[name] = kept
     out["uniqueness_kept_gap"], out["uniqueness_kept_gap_se"] = mean_gap(kept_by_group["common"], kept_by_group["unique"])
-    if unfiltered_by_group:
-        out["uniqueness_kept_gap_unfiltered"], out["uniqueness_kept_gap_unfiltered_se"] = mean_gap(
-            unfiltered_by_group["common"], unfiltered_by_group["unique"])
-    if plain_by_group:
-        out["uniqueness_kept_gap_plain"], out["uniqueness_kept_gap_plain_se"] = mean_gap(
-            plain_by_group["common"], plain_by_group["unique"])
+    for variant, by_group in variant_kept_by_group.items():
+        if by_group:
+            out[f"uniqueness_kept_gap_{variant}"], out[f"uniqueness_kept_gap_{variant}_se"] = mean_gap(
+                by_group["common"], by_group["unique"])
     out.update({
         "uniqueness_group": group,
         "uniqueness_shifts": int(n_shifts),
