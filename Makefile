@@ -96,9 +96,15 @@ REPORT_OUT ?= runs/report.md
 # alive), each run 1100 autoencoder steps whatever its speed, so the ablation that drops a costly loss does not
 # win steps. Stages 1-4 come from runs/airplanes when `make train-airplanes` made it; the no_d run is the cpu
 # preset's own loss at the same steps.
+# Each named failure's test gets the draws to tell it from the spread: 128 random shifts re-encoded, 16 x 16
+# small handle steps checked for topology changes, 16 shapes swapped in pairs, all paired with the complete loss's.
+# The studies' tables were measured with the re-projection's 20-step handle fit (the cpu preset's before it took
+# 10): kept, so `make ablations-*` reproduces and reuses them.
+ABLATION_DRAWS ?= evaluation.n_edit_trials=128 evaluation.ablation_topology_shapes=16 \
+	evaluation.ablation_topology_steps=16 evaluation.ablation_swap_shapes=16 network.encode_fit_steps=20
 COMPLETE_LOSS ?= losses.use_d=true losses.d_relative=true losses.lambda_d=1
 ABLATION_STUDY ?= name=airplanes-all_losses shared_run=runs/airplanes $(COMPLETE_LOSS) \
-	autoencoder.max_steps=1100 autoencoder.max_minutes=null autoencoder.milestones_time_fraction=null
+	autoencoder.max_steps=1100 autoencoder.max_minutes=null autoencoder.milestones_time_fraction=null $(ABLATION_DRAWS)
 
 ablations-airplanes: $(STAMP) ## The complete loss + the paper's 4 ablations on airplanes (5 runs, stages 1-4 shared)
 	$(PY) -m experiments.cli ablations experiments/airplanes.yaml $(ABLATION_STUDY) $(ARGS)
@@ -108,7 +114,7 @@ ablations-airplanes: $(STAMP) ## The complete loss + the paper's 4 ablations on 
 ABLATION_PAPER_DECODER ?= name=airplanes-paper_decoder shared_run=runs/airplanes $(COMPLETE_LOSS) \
 	autoencoder.max_steps=800 autoencoder.max_minutes=null autoencoder.milestones_time_fraction=null \
 	autoencoder.optim.lr_drop_epoch=600 autoencoder.ema_start_step=600 \
-	network.decoder_handle_warp=false network.decoder_handle_input=true evaluation.uniqueness_group=0
+	network.decoder_handle_warp=false network.decoder_handle_input=true evaluation.uniqueness_group=0 $(ABLATION_DRAWS)
 
 ablations-paper-decoder: $(STAMP) ## The ablation study on the paper's decoder (5 runs of 800 steps, stages 1-4 shared)
 	$(PY) -m experiments.cli ablations experiments/airplanes.yaml $(ABLATION_PAPER_DECODER) $(ARGS)

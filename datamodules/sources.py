@@ -129,6 +129,16 @@ def _resolve_family(family: str) -> str:
     raise ValueError(f"unknown procedural family {family!r}: valid families are {', '.join(names)}{hint}")
 
 
+def generator_identity(source: str, family: str) -> dict[str, int]:
+    """``{"generator_version": v}`` for a procedural collection (`data.source`, `data.family`) whose generator is
+    past version 1, else ``{}``: what a cache's identity and the prepare stage's key add for the generator
+    (`Family.version`)."""
+    if source != "procedural":
+        return {}
+    version = _procedural().family_version(_resolve_family(family))
+    return {"generator_version": version} if version != 1 else {}
+
+
 def resolve_source(cfg: DataConfig) -> CollectionSource:
     """Items and settings for a config; fails fast on a missing folder or an empty collection.
 
@@ -152,7 +162,8 @@ def resolve_source(cfg: DataConfig) -> CollectionSource:
             SourceItem(shape_id=f"{family}_{i:05d}", kind="procedural", index=i, family=family)
             for i in range(int(cfg.n_shapes))
         ]
-        identity = {"source": "procedural", "family": family, "n_shapes": int(cfg.n_shapes), **_settings_identity(settings)}
+        identity = {"source": "procedural", "family": family, "n_shapes": int(cfg.n_shapes), **_settings_identity(settings),
+                    **generator_identity(cfg.source, family)}
         return CollectionSource(
             family, items, settings, list(procedural.family_label_names(family)), {**identity, **counts}
         )

@@ -120,11 +120,15 @@ def _load_metrics(run_dir: Path) -> dict:
     return json.loads(path.read_text())
 
 
-#: Per-draw editability (`edit_draws` in each run's evaluate/details.json), compared with the full run draw by
-#: draw: every run of a study is evaluated with the same seed, so the draws (shape, shift) are the same.
+#: Per-draw measures in each run's evaluate/details.json, compared with the full run draw by draw: every run of a
+#: study is evaluated with the same seed, so the draws (shape, shift; shape, step; pair) are the same.
+#: (details key, value in each draw, column title)
 PAIRED_COLUMNS = [
-    ("edit_draws", "edit kept - full, paired over the draws (+- s.e.)"),
-    ("edit_unfiltered_draws", "the same without the mirror filter"),
+    ("edit_draws", "kept", "edit kept - full, paired over the draws (+- s.e.)"),
+    ("edit_unfiltered_draws", "kept", "the same without the mirror filter"),
+    ("topology_draws", "changed", "topology changes - full, paired over the steps"),
+    ("locality_draws", "far_share", "small step's change away from its handle - full, paired over the steps"),
+    ("swap_draws", "handle_share", "handles' share of a swap - full, paired over the swaps"),
 ]
 
 
@@ -133,17 +137,17 @@ def _load_draws(run_dir: Path) -> dict:
     if not path.is_file():
         return {}
     details = json.loads(path.read_text())
-    return {key: details[key] for key, _ in PAIRED_COLUMNS if key in details}
+    return {key: details[key] for key, _, _ in PAIRED_COLUMNS if key in details}
 
 
-def _paired_vs_full(draws: dict, name: str, key: str) -> Optional[list[float]]:
-    """[mean, s.e.] of this run's edit kept minus the full run's over the same draws; None where either run
+def _paired_vs_full(draws: dict, name: str, key: str, value: str) -> Optional[list[float]]:
+    """[mean, s.e.] of this run's draws minus the full run's over the same draws; None where either run
     lacks them (evaluated before they were recorded) or they are not the same draws."""
     full, own = draws.get("full", {}).get(key), draws.get(name, {}).get(key)
     if name == "full" or not full or not own:
         return None
     try:
-        return list(paired_difference(own, full, "kept"))
+        return list(paired_difference(own, full, value))
     except ValueError:
         return None
 
@@ -173,14 +177,14 @@ def write_ablation_table(runs: Sequence[tuple[str, Path]], out_dir: Path, not_ru
         rows.append({"ablation": name, "run": str(run_dir), **{key: metrics.get(key) for key, _, _ in ABLATION_COLUMNS}})
     draws = {name: _load_draws(run_dir) for name, run_dir in runs}
     for row in rows:
-        for key, _ in PAIRED_COLUMNS:
-            row[f"{key}_vs_full"] = _paired_vs_full(draws, row["ablation"], key)
+        for key, value, _ in PAIRED_COLUMNS:
+            row[f"{key}_vs_full"] = _paired_vs_full(draws, row["ablation"], key, value)
     header = (["ablation"] + [f"{title} ({better})" if better != "-" else title for _, title, better in ABLATION_COLUMNS]
-              + [title for _, title in PAIRED_COLUMNS])
+              + [title for _, _, title in PAIRED_COLUMNS])
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for row in rows:
         cells = [row["ablation"]] + [_cell(row[k]) for k, _, _ in ABLATION_COLUMNS]
-        cells += [_paired_cell(row[f"{key}_vs_full"], row["ablation"]) for key, _ in PAIRED_COLUMNS]
+        cells += [_paired_cell(row[f"{key}_vs_full"], row["ablation"]) for key, _, _ in PAIRED_COLUMNS]
         lines.append("| " + " | ".join(cells) + " |")
     markdown = "\n".join([
         "# Ablations",

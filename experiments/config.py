@@ -139,7 +139,9 @@ class EvaluationConfig:
     ablation_shapes: int = 4  # ablation measures: shapes probed (0: off)
     ablation_step: float = 0.02  # ablation measures: finite-difference latent step
     ablation_directions: int = 1  # ablation measures: random directions per handle
-    ablation_topology_shapes: int = 8  # ablation measures: shapes whose mesh topology is checked under small handle steps (0: off)
+    ablation_topology_shapes: int = 8  # ablation measures: held-out shapes whose mesh topology is checked under small handle steps (0: off)
+    ablation_topology_steps: int = field(default=4, metadata={"keyed_when_set": True})  # ablation measures: small handle steps per shape of that check
+    ablation_swap_shapes: Optional[int] = field(default=None, metadata={"keyed_when_set": True})  # ablation measures: held-out shapes paired for the handle/style swaps (None: ablation_shapes)
     saved_reconstructions: int = 4  # reconstructions written as PLY for the report
 
 

@@ -322,7 +322,8 @@ def ablation_metrics(editor, cfg: DictConfig, ids: list[str], seed: int = 0) -> 
         return {}
     return ablation_measures(editor, ids, int(ev.ablation_shapes), step=float(ev.ablation_step),
                              directions=int(ev.ablation_directions), seed=seed,
-                             topology_shapes=int(ev.ablation_topology_shapes))
+                             topology_shapes=int(ev.ablation_topology_shapes), topology_steps=int(ev.ablation_topology_steps),
+                             swap_shapes=None if ev.ablation_swap_shapes is None else int(ev.ablation_swap_shapes))
 
 
 def save_ground_truth_meshes(cfg: DictConfig, ids: list[str], out_dir: Path, resolution: int = 96) -> None:
@@ -490,7 +491,8 @@ PROTOCOLS: tuple[Protocol, ...] = (
     Protocol("segmentation", lambda c: segmentation_metrics(c.editor, c.collection, c.cfg, c.held_out, seed=c.seed),
              params={"segmentation_params": "segmentation"}, details=("segmentation_per_shape",)),
     Protocol("ablation_measures", lambda c: ablation_metrics(c.editor, c.cfg, c.held_out, seed=c.seed),
-             params={"ablation_params": "ablation_measures"}, details=("abl_handle_sensitivity_per_handle",)),
+             params={"ablation_params": "ablation_measures"},
+             details=("abl_handle_sensitivity_per_handle", "topology_draws", "locality_draws", "swap_draws")),
     Protocol("demo_edit", lambda c: demo_edit(c.editor, c.cfg, c.held[0], c.out_dir)),
     Protocol("demo_transfer", lambda c: demo_transfer(c.editor, c.cfg, c.held[0], c.held[1], c.out_dir),
              when=lambda c: len(c.held) > 1),

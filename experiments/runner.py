@@ -27,6 +27,7 @@ from omegaconf import DictConfig, OmegaConf
 from rich.console import Console
 from rich.table import Table
 
+from datamodules.sources import generator_identity
 from editing.run_folder import is_done, read_state, shared_stage_dir, write_run_record
 from experiments.config import flatten, to_yaml
 from experiments.evaluation import format_summary
@@ -75,8 +76,12 @@ def _select_for_hash(cfg: DictConfig, key: str) -> Any:
 
 
 def stage_sections(cfg: DictConfig, stage: str) -> dict[str, Any]:
-    """The resolved values of a stage's own config sections (what its key hashes beside the earlier keys)."""
-    return {k: _select_for_hash(cfg, k) for k in STAGE_SPECS[stage].sections}
+    """The resolved values of a stage's own config sections (what its key hashes beside the earlier keys); the
+    prepare stage also hashes the procedural generator's version past 1 (`generator_identity`)."""
+    sections = {k: _select_for_hash(cfg, k) for k in STAGE_SPECS[stage].sections}
+    if stage == "prepare":
+        sections.update(generator_identity(str(cfg.data.source), str(cfg.data.family)))
+    return sections
 
 
 def stage_keys(cfg: DictConfig) -> dict[str, str]:

@@ -5,7 +5,9 @@ depends on and the artifact it leaves. A new stage is a function here (or in its
 
 from __future__ import annotations
 
+import csv
 import datetime
+import io
 import os
 import re
 from dataclasses import dataclass
@@ -33,7 +35,7 @@ from experiments.evaluation import evaluate_run
 from experiments.handles import canonical_handles
 from experiments.protocols.handle_geometry import collection_extent_metrics
 from experiments.run_context import RunContext, is_rank_zero
-from geometry.io import atomic_save_npz, atomic_write_json
+from geometry.io import atomic_save_npz, atomic_write_bytes, atomic_write_json
 from geometry.registration import refine_correspondences, snap_to_surface
 from lightning_modules.canonicalizer_module import CanonicalizerModule
 from lightning_modules.handle_encoder_module import HandleEncoderModule
@@ -209,15 +211,66 @@ def trainer_precision(precision: str, accelerator: str, stage: str) -> str:
     return resolved
 
 
+CSV_HISTORY = "metrics-before-resume.csv"  # rows a resumed stage logged before its checkpoint, while it runs on
+
+
+def _read_csv_rows(path: Path) -> tuple[list[str], list[dict]]:
+    if not path.is_file():
+        return [], []
+    with open(path, newline="") as fh:
+        reader = csv.DictReader(fh)
+        return list(reader.fieldnames or []), list(reader)
+
+
+def _write_csv_rows(path: Path, fieldnames: list[str], rows: list[dict]) -> None:
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=fieldnames, restval="")
+    writer.writeheader()
+    writer.writerows(rows)
+    atomic_write_bytes(path, buffer.getvalue().encode())
+
+
+def _rows_before(rows: list[dict], step: int) -> list[dict]:
+    return [r for r in rows if r.get("step") not in (None, "") and float(r["step"]) < step]
+
+
+def stash_csv_history(csv_dir: Path, resumed_from_step: int) -> None:
+    """Before a resumed fit: Lightning's CSVLogger deletes `metrics.csv` when it starts, so the rows logged before
+    the step the fit resumes from go to `CSV_HISTORY` (with those of earlier interruptions; rows logged after
+    that step are replayed by the resumed fit and dropped)."""
+    old_fields, old = _read_csv_rows(csv_dir / CSV_HISTORY)
+    new_fields, new = _read_csv_rows(csv_dir / "metrics.csv")
+    if not new:
+        return
+    fields = old_fields + [f for f in new_fields if f not in old_fields]
+    _write_csv_rows(csv_dir / CSV_HISTORY, fields, _rows_before(old + new, resumed_from_step))
+
+
+def restore_csv_history(csv_dir: Path) -> None:
+    """After a resumed fit: the stashed rows go back in front of the new `metrics.csv`, so the stage's log holds
+    its whole learning curve as if it had run straight."""
+    old_fields, old = _read_csv_rows(csv_dir / CSV_HISTORY)
+    if not old_fields:
+        return
+    new_fields, new = _read_csv_rows(csv_dir / "metrics.csv")
+    first = min((float(r["step"]) for r in new if r.get("step") not in (None, "")), default=float("inf"))
+    fields = old_fields + [f for f in new_fields if f not in old_fields]
+    _write_csv_rows(csv_dir / "metrics.csv", fields, _rows_before(old, first) + new)
+    (csv_dir / CSV_HISTORY).unlink()
+
+
 def fit_stage(ctx: RunContext, stage: str, module, datamodule, extra_callbacks: list | None = None) -> dict:
     """Fit (or resume) a stage and save `<stage>/<stage>.ckpt`; returns the last logged metrics."""
-    loggers = make_loggers(ctx, stage)
-    trainer = make_trainer(ctx, stage, loggers, extra_callbacks)
     last = ctx.stage_dir(stage) / "checkpoints" / LAST_CKPT
+    csv_dir = ctx.stage_dir(stage) / "csv"
     resumed_from_step = 0
     if last.is_file():
         resumed_from_step = int(torch.load(last, map_location="cpu", weights_only=False).get("global_step", 0))
         print(f"{stage}: resuming from {last} (step {resumed_from_step})")
+        if is_rank_zero():
+            stash_csv_history(csv_dir, resumed_from_step)
+    loggers = make_loggers(ctx, stage)
+    trainer = make_trainer(ctx, stage, loggers, extra_callbacks)
     try:
         trainer.fit(module, datamodule=datamodule, ckpt_path=str(last) if last.is_file() else None)
         metrics = _scalars(trainer.callback_metrics)
@@ -241,6 +294,8 @@ def fit_stage(ctx: RunContext, stage: str, module, datamodule, extra_callbacks: 
         finish_loggers(loggers)
     if trainer.interrupted:
         raise KeyboardInterrupt(f"stage {stage} interrupted; rerun the same command to resume from {last}")
+    if is_rank_zero():
+        restore_csv_history(csv_dir)
     return metrics
 
 

@@ -370,7 +370,12 @@ PRESETS: dict[str, dict] = {
             # loss over the first 50 steps, edit kept +0.02 in both airplane pairs measured, and chairs without
             # the stray surface pieces that carried their Chamfer (README, "Initialising the decoder").
             decoder_init="geometric",
-            encode_fit_steps=20,
+            # The re-projection's handle fit stops halfway to convergence: from the encoder's answer, 10 steps
+            # keep most of a shift the decoder can draw (edit kept 0.65 / 0.66, airplanes / chairs, on the same
+            # weights as 20 steps' 0.71 / 0.74) and leave part of the encoder's pull toward its collection, which
+            # 20 steps fit away: the most unique shapes keep less than the least unique, +0.014 +- 0.007 /
+            # +0.013 +- 0.006 (20 steps +0.001 / +0.005; README, "A tail of unique airplanes").
+            encode_fit_steps=10,
             style_pool_batch_norm=True,
             encode_fit_given_style=True,
         )),

@@ -19,7 +19,7 @@ from datamodules.procedural import airplanes, cars, chairs, tables
 from datamodules.procedural.base import Family, Part, ProceduralShape
 
 __all__ = ["FAMILIES", "Family", "Part", "ProceduralShape", "check_rare_share", "family_ground_z", "family_label_names",
-           "make_shape"]
+           "family_version", "make_shape"]
 
 FAMILIES: dict[str, Family] = {
     "airplanes": Family("airplanes", airplanes.LABEL_NAMES, airplanes.GROUND_Z, airplanes.build_airplane, airplanes.SEGMENTATION_PARTS,
@@ -38,6 +38,11 @@ def _family(family: str) -> Family:
         return FAMILIES[family]
     except (KeyError, TypeError):
         raise ValueError(f"unknown procedural family {family!r}; choose one of {sorted(FAMILIES)}") from None
+
+
+def family_version(family: str) -> int:
+    """The generator version of ``family`` (`Family.version`)."""
+    return int(_family(family).version)
 
 
 def family_label_names(family: str) -> list[str]:

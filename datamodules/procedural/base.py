@@ -238,6 +238,9 @@ class Family:
     segmentation_parts: tuple[str, ...] = ()
     #: Designs ``build(rng, design)`` also makes, each far from the common ones (`data.rare_share`).
     rare_designs: tuple[str, ...] = ()
+    #: The generator's version: raise it with every change that changes the family's shapes, so the caches and
+    #: the stage keys an older generator made go stale. Version 1 enters neither (they predate the field).
+    version: int = 1
 
     def make(self, rng: np.random.Generator, extra_params: dict[str, Any] | None = None,
              design: str | None = None) -> ProceduralShape:

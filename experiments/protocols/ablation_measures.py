@@ -12,7 +12,11 @@ All SDF changes are mean absolute differences of the decoded SDF at the editor's
 - Topology changes from small handle steps (no Lipschitz loss: "small handle shifts causing genus changes"):
   the share of single-handle steps of eps whose marching-cubes mesh differs from the unstepped one in its
   number of connected pieces or their Euler number, pieces of under `MIN_PIECE_SHARE` of the area left out
-  (`abl_topology_changes`; `topology_shapes` shapes x `TOPOLOGY_STEPS` steps at `TOPOLOGY_RESOLUTION`^3).
+  (`abl_topology_changes`; `topology_shapes` shapes x `topology_steps` steps at `TOPOLOGY_RESOLUTION`^3; each
+  step's outcome in `topology_draws`, the same steps in every run evaluated with the same seed).
+- Where a small handle step changes the surface (no residual: "a handle change may force unwanted change in
+  the output"): the same steps as the topology measure, decoded without projection; the share of the surface
+  change that lands in the other handles' cells (`abl_step_far_share`, per step in `locality_draws`).
 - How much a handle edit changes the output (no style penalty: handle edits change nothing): a random
   handle is moved 0.1 in a random direction with `ShapeEditor.edit` (projection rounds, style fixed);
   `abl_edit_output_change` = mean |SDF change|, `abl_edit_output_per_unit` = that / the handle's achieved
@@ -32,7 +36,8 @@ All SDF changes are mean absolute differences of the decoded SDF at the editor's
   kept). Both directions of every pair. How much of a pair's difference the handles carry (no style
   penalty: "encoding everything in the style vector"): `abl_swap_handle_share` = mean |D(h_b, s_a) - D(h_a,
   s_a)| / (that + mean |D(h_a, s_b) - D(h_a, s_a)|), swapping the handles against swapping the style (1: the
-  handles carry the whole difference, 0: the style does).
+  handles carry the whole difference, 0: the style does). Each direction of each pair in `swap_draws` (shape,
+  seed = its partner), over the first `swap_shapes` held-out shapes.
 """
 
 from __future__ import annotations
@@ -48,7 +53,6 @@ from editing.api import Latent
 EDIT_DISTANCE = 0.1
 NEAR_SURFACE = 0.05  # |SDF| of the unedited shape below which a position counts as on its surface
 MOVED_SHARE = 0.25  # a handle an edit moved at least this share of the edited handle's motion counts as moved
-TOPOLOGY_STEPS = 4  # single-handle steps per shape for the topology measure
 TOPOLOGY_RESOLUTION = 64  # marching-cubes grid points per axis for the topology measure
 MIN_PIECE_SHARE = 0.01  # share of a mesh's area below which a connected piece is a speck, not part of the shape
 
@@ -107,23 +111,59 @@ def mesh_topology(mesh, min_area_share: float = MIN_PIECE_SHARE) -> tuple[int, i
     return len(kept), sum(int(piece.euler_number) for piece in kept)
 
 
-def topology_changes(editor, ids: Sequence[str], step: float = 0.02, steps: int = TOPOLOGY_STEPS,
+def _single_handle_steps(rng: np.random.Generator, latent: Latent, step: float, steps: int):
+    """`steps` latents, each `latent` with one random handle moved `step` in a random direction: yields
+    (index, moved handle, latent)."""
+    for i in range(int(steps)):
+        h = latent.handles.clone()
+        j = int(rng.integers(len(h)))
+        h[j] += torch.from_numpy(step * _unit(rng, 1, 3)[0]).float()
+        yield i, j, Latent(h, latent.style)
+
+
+def topology_changes(editor, ids: Sequence[str], step: float = 0.02, steps: int = 4,
                      resolution: int = TOPOLOGY_RESOLUTION, seed: int = 0) -> dict:
     """Share of single-handle latent steps of norm `step` (random handle, random direction) that change the
-    decoded mesh's topology (`mesh_topology`), over `steps` steps on each shape of `ids`."""
+    decoded mesh's topology (`mesh_topology`), over `steps` steps on each shape of `ids`; `topology_draws`:
+    one row per step (shape, seed = the step's index on it, changed 0/1)."""
     if step <= 0 or steps < 1:
         raise ValueError(f"step must be > 0 and steps >= 1, got {step}, {steps}")
     rng = np.random.default_rng(seed + 2)
-    changed = []
+    draws = []
     for shape_id in ids:
         latent = editor.encode(shape_id)
         base = mesh_topology(editor.decode_mesh(latent, resolution=resolution))
-        for _ in range(int(steps)):
-            h = latent.handles.clone()
-            h[int(rng.integers(len(h)))] += torch.from_numpy(step * _unit(rng, 1, 3)[0]).float()
-            changed.append(mesh_topology(editor.decode_mesh(Latent(h, latent.style), resolution=resolution)) != base)
-    return {"abl_topology_changes": float(np.mean(changed)) if changed else float("nan"),
-            "abl_topology_steps": len(changed)}
+        for i, _, stepped in _single_handle_steps(rng, latent, step, steps):
+            changed = mesh_topology(editor.decode_mesh(stepped, resolution=resolution)) != base
+            draws.append({"shape": shape_id, "seed": i, "changed": float(changed)})
+    return {"abl_topology_changes": float(np.mean([d["changed"] for d in draws])) if draws else float("nan"),
+            "abl_topology_steps": len(draws), "topology_draws": draws}
+
+
+def step_locality(editor, ids: Sequence[str], step: float = 0.02, steps: int = 4, seed: int = 0) -> dict:
+    """Where the same single-handle steps as `topology_changes` (same seed: the same steps) change the decoded
+    surface, without any projection: the positions within `NEAR_SURFACE` of the unstepped surface are split
+    into the moved handle's cell and the other handles' (`change_near_and_far`); per step the share of the
+    change that lands in the other cells, far / (near + far) per position (0: only next to the moved handle;
+    (k - 1) / k: everywhere alike; nan where either set of positions is empty or nothing changed).
+    `abl_step_far_share` is its mean; `locality_draws` one row per step."""
+    if step <= 0 or steps < 1:
+        raise ValueError(f"step must be > 0 and steps >= 1, got {step}, {steps}")
+    rng = np.random.default_rng(seed + 2)
+    pos = editor.encode_positions
+    draws = []
+    for shape_id in ids:
+        latent = editor.encode(shape_id)
+        base = editor.decode_sdf(latent, pos)
+        handles = latent.handles.numpy().astype(np.float64)
+        for i, j, stepped in _single_handle_steps(rng, latent, step, steps):
+            near, far = change_near_and_far(pos, base, editor.decode_sdf(stepped, pos), handles,
+                                            np.arange(len(handles)) == j)
+            defined = np.isfinite(near) and np.isfinite(far) and near + far > 0
+            draws.append({"shape": shape_id, "seed": i, "far_share": float(far / (near + far)) if defined else float("nan")})
+    shares = np.array([d["far_share"] for d in draws])
+    return {"abl_step_far_share": float(np.nanmean(shares)) if np.isfinite(shares).any() else float("nan"),
+            "locality_draws": draws}
 
 
 def change_near_and_far(positions: np.ndarray, base_sdf: np.ndarray, edited_sdf: np.ndarray, handles: np.ndarray,
@@ -183,11 +223,11 @@ def edit_effect(editor, ids: Sequence[str], seed: int = 0) -> dict:
 def swap_consistency(editor, ids: Sequence[str]) -> dict:
     """Re-encode style-swapped pairs: are the handles and the style kept?"""
     ids = list(ids)
-    handle_err, style_err, handle_abs, style_abs, handle_share = [], [], [], [], []
+    handle_err, style_err, handle_abs, style_abs, handle_share, draws = [], [], [], [], [], []
     pos = editor.encode_positions
     for a, b in zip(ids[:-1:2], ids[1::2]):
         la, lb = editor.encode(a), editor.encode(b)
-        for x, y in ((la, lb), (lb, la)):
+        for (x, y), (x_id, y_id) in zip(((la, lb), (lb, la)), ((a, b), (b, a))):
             own = editor.decode_sdf(x, pos)
             by_handles = float(np.abs(editor.decode_sdf(Latent(y.handles, x.style), pos) - own).mean())
             by_style = float(np.abs(editor.decode_sdf(Latent(x.handles, y.style), pos) - own).mean())
@@ -199,34 +239,44 @@ def swap_consistency(editor, ids: Sequence[str]) -> dict:
             style_abs.append(float(torch.linalg.norm(re.style - y.style)))
             handle_err.append(handle_abs[-1] / max(gap_h, 1e-12))
             style_err.append(style_abs[-1] / max(gap_s, 1e-12))
+            draws.append({"shape": x_id, "seed": y_id, "handle_share": handle_share[-1],
+                          "handle_error": handle_err[-1], "style_error": style_err[-1]})
     if not handle_err:
         return {}
     # The relative errors are ill-conditioned for near-identical pairs: the absolute ones are kept beside.
     return {"abl_swap_handle_error": float(np.mean(handle_err)), "abl_swap_style_error": float(np.mean(style_err)),
             "abl_swap_handle_error_abs": float(np.mean(handle_abs)), "abl_swap_style_error_abs": float(np.mean(style_abs)),
-            "abl_swap_handle_share": float(np.mean(handle_share)), "abl_swap_pairs": len(handle_err) // 2}
+            "abl_swap_handle_share": float(np.mean(handle_share)), "abl_swap_pairs": len(handle_err) // 2,
+            "swap_draws": draws}
 
 
 def ablation_measures(editor, ids: Sequence[str], n_shapes: int, step: float = 0.02, directions: int = 2,
-                      edit_trials: int = 4, seed: int = 0, topology_shapes: int = 8) -> dict:
-    """Every measure above on the first n_shapes ids (held-out shapes; the topology measure on the first
-    topology_shapes of them, 0: off); returns flat `abl_*` metrics."""
-    ids = list(ids)[: int(n_shapes)]
-    if not ids:
+                      edit_trials: int = 4, seed: int = 0, topology_shapes: int = 8, topology_steps: int = 4,
+                      swap_shapes: int | None = None) -> dict:
+    """Every measure above on held-out `ids`: the sensitivity, edit and edit-lost measures on the first n_shapes,
+    the topology measure on the first topology_shapes (x topology_steps steps each; 0: off), the swaps on the
+    first swap_shapes (None: n_shapes), each count on its own so the two tests of a named failure can take
+    more shapes than the costlier measures; returns flat `abl_*` metrics (with the per-draw lists)."""
+    ids = list(ids)
+    probed = ids[: int(n_shapes)]
+    if not probed:
         return {}
+    swap_ids = ids[: int(n_shapes if swap_shapes is None else swap_shapes)]
     t0 = time.perf_counter()
     out: dict = {}
-    out.update(latent_sensitivity(editor, ids, step=step, directions=directions, seed=seed))
-    out.update(edit_effect(editor, ids, seed=seed))
-    lost = [editor.edit_lost(s, shift=EDIT_DISTANCE, seed=seed + i, n_trials=int(edit_trials)) for i, s in enumerate(ids)]
+    out.update(latent_sensitivity(editor, probed, step=step, directions=directions, seed=seed))
+    out.update(edit_effect(editor, probed, seed=seed))
+    lost = [editor.edit_lost(s, shift=EDIT_DISTANCE, seed=seed + i, n_trials=int(edit_trials)) for i, s in enumerate(probed)]
     out["abl_edit_lost"] = float(np.mean(lost))
-    out.update(swap_consistency(editor, ids))
+    out.update(swap_consistency(editor, swap_ids))
     if topology_shapes > 0:
-        out.update(topology_changes(editor, ids[: int(topology_shapes)], step=step, seed=seed))
+        out.update(topology_changes(editor, ids[: int(topology_shapes)], step=step, steps=int(topology_steps), seed=seed))
+        out.update(step_locality(editor, ids[: int(topology_shapes)], step=step, steps=int(topology_steps), seed=seed))
     out["ablation_seconds"] = time.perf_counter() - t0
-    out["ablation_params"] = {"shapes": len(ids), "step": float(step), "directions": int(directions),
+    out["ablation_params"] = {"shapes": len(probed), "step": float(step), "directions": int(directions),
                               "edit_distance": EDIT_DISTANCE, "edit_trials": int(edit_trials), "seed": int(seed),
-                              "topology_shapes": min(int(topology_shapes), len(ids)), "topology_steps": TOPOLOGY_STEPS,
+                              "swap_shapes": len(swap_ids),
+                              "topology_shapes": min(int(topology_shapes), len(ids)), "topology_steps": int(topology_steps),
                               "topology_resolution": TOPOLOGY_RESOLUTION, "min_piece_share": MIN_PIECE_SHARE,
                               "near_surface": NEAR_SURFACE, "moved_share": MOVED_SHARE}
     return out
@@ -247,6 +297,7 @@ ABLATION_COLUMNS = [
     ("abl_style_sensitivity", "dSDF/step (style)", "-"),
     ("abl_handle_sensitivity_p95_median", "dSDF/step p95 / median", "lower"),
     ("abl_topology_changes", "topology changes per small step", "lower"),
+    ("abl_step_far_share", "small step's change away from its handle", "lower"),
     ("abl_edit_output_change", "edit output change", "higher"),
     ("abl_edit_output_per_unit", "edit change / handle move", "-"),
     ("abl_edit_shortfall", "edit shortfall", "lower"),

@@ -234,11 +234,13 @@ def _retention_draws(editor, ids: Sequence[str], n_trials: int, shift: float, se
 
 
 def paired_difference(draws_a: Sequence[dict], draws_b: Sequence[dict], key: str = "kept") -> tuple[float, float]:
-    """Mean over the draws of a[key] - b[key] and its standard error, for two lists of `edit_draws` of the same
-    (shape, seed) sequence (two runs evaluated with the same seed); ValueError when the draws differ."""
+    """Mean over the draws of a[key] - b[key] and its standard error, for two lists of `edit_draws` (or other
+    per-draw rows) of the same (shape, seed) sequence (two runs evaluated with the same seed), over the draws
+    where both values are finite; ValueError when the draws differ."""
     if [(d["shape"], d["seed"]) for d in draws_a] != [(d["shape"], d["seed"]) for d in draws_b] or not draws_a:
         raise ValueError("paired_difference needs the same non-empty (shape, seed) draws on both sides")
-    return mean_se([a[key] - b[key] for a, b in zip(draws_a, draws_b)])
+    differences = np.array([a[key] - b[key] for a, b in zip(draws_a, draws_b)], dtype=np.float64)
+    return mean_se(differences[np.isfinite(differences)])
 
 
 def editability(editor, ids: Sequence[str], n_trials: int, shift: float = 0.1, surface_distance: float = 0.15,

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -224,3 +225,24 @@ def test_data_config_is_an_omegaconf_structured_config():
         OmegaConf.merge(OmegaConf.structured(DataConfig), OmegaConf.from_dotlist(["n_shapes=many"]))
     with pytest.raises(ValueError, match="val_fraction"):
         DataConfig(val_fraction=0.6, test_fraction=0.5).validate()
+
+
+def test_a_new_generator_version_gets_its_own_cache_and_stage_keys(monkeypatch):
+    """A generator past version 1 changes the cache's folder and the prepare stage's key (so every later
+    stage's); version 1 leaves both as they were before versions existed."""
+    import dataclasses
+
+    import datamodules.procedural as procedural
+    from experiments.config import load_config
+    from experiments.runner import stage_keys
+
+    chairs_yaml = Path(__file__).resolve().parents[2] / "experiments" / "chairs.yaml"
+    cfg = DataConfig(family="chairs", n_shapes=40, seed=7)
+    before, keys_before = resolve_source(cfg).identity, stage_keys(load_config(chairs_yaml, []))
+    assert "generator_version" not in before
+    monkeypatch.setitem(procedural.FAMILIES, "chairs", dataclasses.replace(procedural.FAMILIES["chairs"], version=2))
+    after = resolve_source(cfg).identity
+    assert after == {**before, "generator_version": 2}
+    keys_after = stage_keys(load_config(chairs_yaml, []))
+    assert all(keys_after[stage] != keys_before[stage] for stage in keys_before)
+    assert resolve_source(DataConfig(family="airplanes", n_shapes=40, seed=7)).identity.get("generator_version") is None

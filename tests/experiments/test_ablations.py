@@ -98,19 +98,22 @@ def test_ablation_table_lists_what_was_not_run(tmp_path):
         "no_d": "the full run already has losses.use_d=false"}
 
 
-def _run_with_draws(folder: Path, kept: list, seeds: list) -> Path:
+def _run_with_draws(folder: Path, kept: list, seeds: list, changed: list | None = None) -> Path:
     (folder / "evaluate").mkdir(parents=True)
     (folder / "metrics.json").write_text(json.dumps({"edit_kept_median": float(np.median(kept))}))
     draws = [{"shape": f"s{i}", "seed": seed, "kept": k, "base_error": 0.0, "lost": 1 - k}
              for i, (k, seed) in enumerate(zip(kept, seeds))]
-    (folder / "evaluate" / "details.json").write_text(json.dumps({"edit_draws": draws}))
+    details = {"edit_draws": draws}
+    if changed is not None:
+        details["topology_draws"] = [{"shape": "s0", "seed": i, "changed": c} for i, c in enumerate(changed)]
+    (folder / "evaluate" / "details.json").write_text(json.dumps(details))
     return folder
 
 
 def test_ablation_table_pairs_each_run_with_the_full_one_draw_by_draw(tmp_path):
     """Hand-computed: differences -0.1, -0.2, 0 -> mean -0.1, s.e. 0.1 / sqrt(3); other draws or none: n/a."""
-    full = _run_with_draws(tmp_path / "full", [0.5, 0.7, 0.9], [1, 2, 3])
-    ablated = _run_with_draws(tmp_path / "no_ind", [0.4, 0.5, 0.9], [1, 2, 3])
+    full = _run_with_draws(tmp_path / "full", [0.5, 0.7, 0.9], [1, 2, 3], changed=[0.0, 0.0, 1.0, 0.0])
+    ablated = _run_with_draws(tmp_path / "no_ind", [0.4, 0.5, 0.9], [1, 2, 3], changed=[1.0, 0.0, 1.0, 1.0])
     other_draws = _run_with_draws(tmp_path / "no_spen", [0.4, 0.5, 0.9], [1, 2, 4])
     old = tmp_path / "no_residual"
     old.mkdir()
@@ -119,6 +122,9 @@ def test_ablation_table_pairs_each_run_with_the_full_one_draw_by_draw(tmp_path):
                                  tmp_path / "out")
     rows = {r["ablation"]: r for r in table["rows"]}
     assert rows["no_ind"]["edit_draws_vs_full"] == pytest.approx([-0.1, 0.1 / np.sqrt(3)])
+    # Topology steps: differences 1, 0, 0, 1 -> mean 0.5, sd sqrt(1/3), s.e. sqrt(1/3) / 2.
+    assert rows["no_ind"]["topology_draws_vs_full"] == pytest.approx([0.5, np.sqrt(1 / 3) / 2])
+    assert rows["no_spen"]["topology_draws_vs_full"] is None and rows["no_ind"]["swap_draws_vs_full"] is None
     assert rows["full"]["edit_draws_vs_full"] is None and rows["no_spen"]["edit_draws_vs_full"] is None
     assert rows["no_residual"]["edit_draws_vs_full"] is None and rows["no_ind"]["edit_unfiltered_draws_vs_full"] is None
     text = Path(table["path"]).read_text()

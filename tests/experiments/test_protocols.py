@@ -12,7 +12,7 @@ import trimesh
 
 from experiments.protocols import cov_mmd
 from experiments.protocols.ablation_measures import (ablation_measures, change_near_and_far, mesh_topology,
-                                                     swap_consistency, topology_changes)
+                                                     step_locality, swap_consistency, topology_changes)
 from experiments.protocols.latent_properties import (editability, handle_uniqueness, mean_gap, mirror_filter_off,
                                                      noise_reprojection, paired_difference, projection_fit_off,
                                                      uniqueness_editability)
@@ -314,6 +314,10 @@ def test_paired_difference_against_hand_computed_values():
     b = [{"shape": "x", "seed": 1, "kept": 0.7}, {"shape": "y", "seed": 2, "kept": 0.8}]
     mean, se = paired_difference(a, b)  # differences -0.2, +0.1: mean -0.05, sd 0.3 / sqrt(2), s.e. 0.15
     assert mean == pytest.approx(-0.05) and se == pytest.approx(0.15)
+    # A draw without a value on either side (nan) is left out of the pairs.
+    c = [*a, {"shape": "z", "seed": 3, "kept": float("nan")}]
+    d = [*b, {"shape": "z", "seed": 3, "kept": 0.4}]
+    assert paired_difference(c, d) == pytest.approx((-0.05, 0.15))
     with pytest.raises(ValueError, match="same non-empty"):
         paired_difference(a, b[::-1])
 
@@ -405,13 +409,18 @@ def test_segmentation_protocol_on_tiny_run(tiny):
 def test_ablation_measures_on_tiny_run(tiny):
     _, editor = tiny
     ids = list(editor.collection.shape_ids)[:2]
-    out = ablation_measures(editor, ids, n_shapes=2, directions=1, edit_trials=1, topology_shapes=1)
+    # Each count on its own: the costlier measures on 1 shape, the swaps and the topology steps on both.
+    out = ablation_measures(editor, ids, n_shapes=1, directions=1, edit_trials=1, topology_shapes=2, topology_steps=2,
+                            swap_shapes=2)
     for key in ("abl_handle_sensitivity", "abl_handle_sensitivity_cv", "abl_style_sensitivity", "abl_edit_output_change",
                 "abl_edit_shortfall", "abl_edit_lost", "abl_swap_handle_error", "abl_swap_style_error",
                 "abl_handle_sensitivity_p95_median", "abl_topology_changes", "abl_swap_handle_share"):
         assert math.isfinite(out[key]), key
     assert out["abl_handle_sensitivity_p95_median"] >= 1.0 and 0.0 <= out["abl_swap_handle_share"] <= 1.0
-    assert out["abl_topology_steps"] == 4
+    assert out["abl_topology_steps"] == 4 and [(d["shape"], d["seed"]) for d in out["topology_draws"]] == [
+        (ids[0], 0), (ids[0], 1), (ids[1], 0), (ids[1], 1)]
+    assert out["ablation_params"]["shapes"] == 1 and out["ablation_params"]["swap_shapes"] == 2
+    assert len(out["locality_draws"]) == 4 and 0.0 <= out["abl_step_far_share"] <= 1.0
     assert out["abl_handle_sensitivity"] > 0
     assert len(out["abl_handle_sensitivity_per_handle"]) == editor.n_handles
     assert out["abl_swap_pairs"] == 1
@@ -459,10 +468,41 @@ def test_topology_changes_count_the_steps_that_split_the_shape():
             on_handle_0.append(int(rng.integers(3)) == 0)
             rng.normal(size=(1, 3))
     assert out["abl_topology_steps"] == 24 and out["abl_topology_changes"] == pytest.approx(np.mean(on_handle_0))
+    assert [d["changed"] for d in out["topology_draws"]] == [float(x) for x in on_handle_0]
+    assert [(d["shape"], d["seed"]) for d in out["topology_draws"][7:9]] == [("a", 7), ("b", 0)]
     assert 0 < out["abl_topology_changes"] < 1
     assert topology_changes(_SplittingEditor(1.0), ["a"], step=0.02, steps=4)["abl_topology_changes"] == 0.0
     with pytest.raises(ValueError, match="step"):
         topology_changes(_SplittingEditor(1.0), ["a"], step=0.0)
+
+
+class _CellDecoderEditor:
+    """Two handles at x = -0.5 and 0.5; decode_sdf = 0.01 + the summed coordinates of a handle's offset from
+    its start, in that handle's cell only (local) or everywhere (not local)."""
+
+    start = torch.tensor([[-0.5, 0.0, 0.0], [0.5, 0.0, 0.0]])
+    encode_positions = np.random.default_rng(0).uniform(-1, 1, size=(200, 3))
+
+    def __init__(self, local):
+        self.local = local
+
+    def encode(self, shape_id):
+        return Latent(self.start.clone(), torch.zeros(4))
+
+    def decode_sdf(self, latent, pos):
+        offsets = (latent.handles - self.start).sum(dim=1).numpy().astype(np.float64)  # (2,)
+        cell = np.argmin(np.linalg.norm(pos[:, None] - self.start.numpy()[None], axis=-1), axis=1)
+        return 0.01 + (offsets[cell] if self.local else np.full(len(pos), offsets.sum()))
+
+
+def test_step_locality_of_a_local_and_a_global_decoder():
+    local = step_locality(_CellDecoderEditor(local=True), ["a", "b"], step=0.02, steps=5, seed=1)
+    spread = step_locality(_CellDecoderEditor(local=False), ["a", "b"], step=0.02, steps=5, seed=1)
+    assert local["abl_step_far_share"] == pytest.approx(0.0)  # the change stays in the moved handle's cell
+    assert spread["abl_step_far_share"] == pytest.approx(0.5)  # the same change in both cells
+    assert [(d["shape"], d["seed"]) for d in local["locality_draws"]] == [(s, i) for s in "ab" for i in range(5)]
+    with pytest.raises(ValueError, match="steps"):
+        step_locality(_CellDecoderEditor(local=True), ["a"], steps=0)
 
 
 def test_edit_change_near_and_far_against_hand_computed_values():
@@ -501,6 +541,8 @@ def test_swap_handle_share_against_hand_computed_values():
     out = swap_consistency(_LinearDecoderEditor(latents, a=2.0, b=0.5), ["a", "b"])
     assert out["abl_swap_handle_share"] == pytest.approx(6.0 / (6.0 + 2.0))  # |2 x 3| against |0.5 x 4|
     assert out["abl_swap_handle_error"] == 0.0 and out["abl_swap_style_error"] == 0.0
+    assert [(d["shape"], d["seed"]) for d in out["swap_draws"]] == [("a", "b"), ("b", "a")]
+    assert [d["handle_share"] for d in out["swap_draws"]] == pytest.approx([0.75, 0.75])
     assert swap_consistency(_LinearDecoderEditor(latents, a=0.0, b=0.5), ["a", "b"])["abl_swap_handle_share"] == 0.0
 
 

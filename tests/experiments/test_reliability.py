@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import csv
 import json
 import os
 import signal
@@ -469,3 +470,38 @@ def test_two_concurrent_prepare_commands_share_one_cache(make_mesh_folder, tmp_p
     assert [Path(f).name for f, _ in collection.failures] == ["broken.obj"]
     assert not list(collection.root.rglob("*.tmp"))
     assert prepare_collection(cfg, progress=False).n_prepared_now == 0
+
+
+# ------------------------------------------------------------------------------------------ CSV history
+def _csv(path: Path, fields: list[str], rows: list[dict]) -> None:
+    with open(path, "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=fields)
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+def _steps(path: Path) -> list[int]:
+    with open(path, newline="") as fh:
+        return [int(r["step"]) for r in csv.DictReader(fh)]
+
+
+def test_a_resumed_stage_keeps_its_csv_history_across_two_interruptions(tmp_path):
+    """Lightning's CSVLogger deletes metrics.csv when a resumed fit starts; the rows before the checkpoint's
+    step survive two interruptions and come back in front of the resumed fit's, replayed steps dropped."""
+    from experiments.stages import CSV_HISTORY, restore_csv_history, stash_csv_history
+
+    _csv(tmp_path / "metrics.csv", ["epoch", "step", "train/loss"], [{"epoch": 0, "step": s, "train/loss": s} for s in range(10)])
+    stash_csv_history(tmp_path, resumed_from_step=6)  # the first attempt got to step 9, its checkpoint is at 6
+    assert _steps(tmp_path / CSV_HISTORY) == [0, 1, 2, 3, 4, 5]
+    _csv(tmp_path / "metrics.csv", ["epoch", "step", "train/loss"], [{"epoch": 1, "step": s, "train/loss": s} for s in range(6, 10)])
+    stash_csv_history(tmp_path, resumed_from_step=8)  # the second attempt got to step 9 again, checkpoint at 8
+    assert _steps(tmp_path / CSV_HISTORY) == list(range(8))
+    _csv(tmp_path / "metrics.csv", ["epoch", "step", "train/loss", "val/loss"],
+         [{"epoch": 2, "step": s, "train/loss": s, "val/loss": 2 * s} for s in range(8, 12)])
+    restore_csv_history(tmp_path)
+    assert _steps(tmp_path / "metrics.csv") == list(range(12)) and not (tmp_path / CSV_HISTORY).exists()
+    with open(tmp_path / "metrics.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert rows[0]["val/loss"] == "" and rows[-1]["val/loss"] == "22"
+    restore_csv_history(tmp_path)  # a straight fit (nothing stashed) leaves its log alone
+    assert _steps(tmp_path / "metrics.csv") == list(range(12))
