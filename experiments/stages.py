@@ -230,8 +230,13 @@ def _write_csv_rows(path: Path, fieldnames: list[str], rows: list[dict]) -> None
     atomic_write_bytes(path, buffer.getvalue().encode())
 
 
-def _rows_before(rows: list[dict], step: int) -> list[dict]:
-    return [r for r in rows if r.get("step") not in (None, "") and float(r["step"]) < step]
+def _row_step(row: dict) -> Optional[float]:
+    """A CSV row's step, None for a row without one."""
+    return None if row.get("step") in (None, "") else float(row["step"])
+
+
+def _rows_before(rows: list[dict], step: float) -> list[dict]:
+    return [r for r in rows if _row_step(r) is not None and _row_step(r) < step]
 
 
 def stash_csv_history(csv_dir: Path, resumed_from_step: int) -> None:
@@ -253,7 +258,7 @@ def restore_csv_history(csv_dir: Path) -> None:
     if not old_fields:
         return
     new_fields, new = _read_csv_rows(csv_dir / "metrics.csv")
-    first = min((float(r["step"]) for r in new if r.get("step") not in (None, "")), default=float("inf"))
+    first = min((s for s in map(_row_step, new) if s is not None), default=float("inf"))
     fields = old_fields + [f for f in new_fields if f not in old_fields]
     _write_csv_rows(csv_dir / "metrics.csv", fields, _rows_before(old, first) + new)
     (csv_dir / CSV_HISTORY).unlink()

@@ -111,14 +111,22 @@ def mesh_topology(mesh, min_area_share: float = MIN_PIECE_SHARE) -> tuple[int, i
     return len(kept), sum(int(piece.euler_number) for piece in kept)
 
 
-def _single_handle_steps(rng: np.random.Generator, latent: Latent, step: float, steps: int):
-    """`steps` latents, each `latent` with one random handle moved `step` in a random direction: yields
-    (index, moved handle, latent)."""
-    for i in range(int(steps)):
-        h = latent.handles.clone()
-        j = int(rng.integers(len(h)))
-        h[j] += torch.from_numpy(step * _unit(rng, 1, 3)[0]).float()
-        yield i, j, Latent(h, latent.style)
+def _single_handle_steps(editor, ids: Sequence[str], step: float, steps: int, seed: int):
+    """Per shape of `ids`: (id, its encoding, [(index, moved handle, stepped latent)] of `steps` steps), each
+    step the encoding with one random handle moved `step` in a random direction; the same steps for the same
+    seed, so every measure over them sees the same draws."""
+    if step <= 0 or steps < 1:
+        raise ValueError(f"step must be > 0 and steps >= 1, got {step}, {steps}")
+    rng = np.random.default_rng(seed + 2)
+    for shape_id in ids:
+        latent = editor.encode(shape_id)
+        stepped = []
+        for i in range(int(steps)):
+            h = latent.handles.clone()
+            j = int(rng.integers(len(h)))
+            h[j] += torch.from_numpy(step * _unit(rng, 1, 3)[0]).float()
+            stepped.append((i, j, Latent(h, latent.style)))
+        yield shape_id, latent, stepped
 
 
 def topology_changes(editor, ids: Sequence[str], step: float = 0.02, steps: int = 4,
@@ -126,14 +134,10 @@ def topology_changes(editor, ids: Sequence[str], step: float = 0.02, steps: int 
     """Share of single-handle latent steps of norm `step` (random handle, random direction) that change the
     decoded mesh's topology (`mesh_topology`), over `steps` steps on each shape of `ids`; `topology_draws`:
     one row per step (shape, seed = the step's index on it, changed 0/1)."""
-    if step <= 0 or steps < 1:
-        raise ValueError(f"step must be > 0 and steps >= 1, got {step}, {steps}")
-    rng = np.random.default_rng(seed + 2)
     draws = []
-    for shape_id in ids:
-        latent = editor.encode(shape_id)
+    for shape_id, latent, stepped_latents in _single_handle_steps(editor, ids, step, steps, seed):
         base = mesh_topology(editor.decode_mesh(latent, resolution=resolution))
-        for i, _, stepped in _single_handle_steps(rng, latent, step, steps):
+        for i, _, stepped in stepped_latents:
             changed = mesh_topology(editor.decode_mesh(stepped, resolution=resolution)) != base
             draws.append({"shape": shape_id, "seed": i, "changed": float(changed)})
     return {"abl_topology_changes": float(np.mean([d["changed"] for d in draws])) if draws else float("nan"),
@@ -147,16 +151,12 @@ def step_locality(editor, ids: Sequence[str], step: float = 0.02, steps: int = 4
     change that lands in the other cells, far / (near + far) per position (0: only next to the moved handle;
     (k - 1) / k: everywhere alike; nan where either set of positions is empty or nothing changed).
     `abl_step_far_share` is its mean; `locality_draws` one row per step."""
-    if step <= 0 or steps < 1:
-        raise ValueError(f"step must be > 0 and steps >= 1, got {step}, {steps}")
-    rng = np.random.default_rng(seed + 2)
     pos = editor.encode_positions
     draws = []
-    for shape_id in ids:
-        latent = editor.encode(shape_id)
+    for shape_id, latent, stepped_latents in _single_handle_steps(editor, ids, step, steps, seed):
         base = editor.decode_sdf(latent, pos)
         handles = latent.handles.numpy().astype(np.float64)
-        for i, j, stepped in _single_handle_steps(rng, latent, step, steps):
+        for i, j, stepped in stepped_latents:
             near, far = change_near_and_far(pos, base, editor.decode_sdf(stepped, pos), handles,
                                             np.arange(len(handles)) == j)
             defined = np.isfinite(near) and np.isfinite(far) and near + far > 0
