@@ -97,11 +97,13 @@ REPORT_OUT ?= runs/report.md
 # win steps. Stages 1-4 come from runs/airplanes when `make train-airplanes` made it; the no_d run is the cpu
 # preset's own loss at the same steps.
 # Each named failure's test gets the draws to tell it from the spread: 128 random shifts re-encoded, 16 x 16
-# small handle steps checked for topology changes, 16 shapes swapped in pairs, all paired with the complete loss's.
+# small handle steps checked for topology changes, 16 shapes swapped in pairs, the 45 held-out shapes warped with
+# their handles 4 times each (does the style stay?), all paired with the complete loss's.
 # The studies' tables were measured with the re-projection's 20-step handle fit (the cpu preset's before it took
 # 10): kept, so `make ablations-*` reproduces and reuses them.
 ABLATION_DRAWS ?= evaluation.n_edit_trials=128 evaluation.ablation_topology_shapes=16 \
-	evaluation.ablation_topology_steps=16 evaluation.ablation_swap_shapes=16 network.encode_fit_steps=20
+	evaluation.ablation_topology_steps=16 evaluation.ablation_swap_shapes=16 evaluation.ablation_style_shapes=45 \
+	network.encode_fit_steps=20
 COMPLETE_LOSS ?= losses.use_d=true losses.d_relative=true losses.lambda_d=1
 ABLATION_STUDY ?= name=airplanes-all_losses shared_run=runs/airplanes $(COMPLETE_LOSS) \
 	autoencoder.max_steps=1100 autoencoder.max_minutes=null autoencoder.milestones_time_fraction=null $(ABLATION_DRAWS)

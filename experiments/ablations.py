@@ -129,6 +129,8 @@ PAIRED_COLUMNS = [
     ("topology_draws", "changed", "topology changes - full, paired over the steps"),
     ("locality_draws", "far_share", "small step's change away from its handle - full, paired over the steps"),
     ("swap_draws", "handle_share", "handles' share of a swap - full, paired over the swaps"),
+    ("style_draws", "style_shift", "style shift under a handle warp - full, paired over the warps"),
+    ("style_draws", "style_share", "style's share of a warped shape's change - full, paired over the warps"),
 ]
 
 

@@ -142,6 +142,7 @@ class EvaluationConfig:
     ablation_topology_shapes: int = 8  # ablation measures: held-out shapes whose mesh topology is checked under small handle steps (0: off)
     ablation_topology_steps: int = field(default=4, metadata={"keyed_when_set": True})  # ablation measures: small handle steps per shape of that check
     ablation_swap_shapes: Optional[int] = field(default=None, metadata={"keyed_when_set": True})  # ablation measures: held-out shapes paired for the handle/style swaps (None: ablation_shapes)
+    ablation_style_shapes: Optional[int] = field(default=None, metadata={"keyed_when_set": True})  # ablation measures: held-out shapes warped with their handles (4 warps each) for the style's shift (None: ablation_shapes; 0: off)
     saved_reconstructions: int = 4  # reconstructions written as PLY for the report
 
 

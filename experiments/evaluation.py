@@ -320,10 +320,13 @@ def ablation_metrics(editor, cfg: DictConfig, ids: list[str], seed: int = 0) -> 
     ev = cfg.evaluation
     if int(ev.ablation_shapes) <= 0:
         return {}
+    geometry = geometry_loader(cfg)
     return ablation_measures(editor, ids, int(ev.ablation_shapes), step=float(ev.ablation_step),
                              directions=int(ev.ablation_directions), seed=seed,
                              topology_shapes=int(ev.ablation_topology_shapes), topology_steps=int(ev.ablation_topology_steps),
-                             swap_shapes=None if ev.ablation_swap_shapes is None else int(ev.ablation_swap_shapes))
+                             swap_shapes=None if ev.ablation_swap_shapes is None else int(ev.ablation_swap_shapes),
+                             signed_distance_of=lambda shape_id: geometry(shape_id).signed_distance,
+                             style_shapes=None if ev.ablation_style_shapes is None else int(ev.ablation_style_shapes))
 
 
 def save_ground_truth_meshes(cfg: DictConfig, ids: list[str], out_dir: Path, resolution: int = 96) -> None:
@@ -492,7 +495,8 @@ PROTOCOLS: tuple[Protocol, ...] = (
              params={"segmentation_params": "segmentation"}, details=("segmentation_per_shape",)),
     Protocol("ablation_measures", lambda c: ablation_metrics(c.editor, c.cfg, c.held_out, seed=c.seed),
              params={"ablation_params": "ablation_measures"},
-             details=("abl_handle_sensitivity_per_handle", "topology_draws", "locality_draws", "swap_draws")),
+             details=("abl_handle_sensitivity_per_handle", "topology_draws", "locality_draws", "swap_draws",
+                      "style_draws")),
     Protocol("demo_edit", lambda c: demo_edit(c.editor, c.cfg, c.held[0], c.out_dir)),
     Protocol("demo_transfer", lambda c: demo_transfer(c.editor, c.cfg, c.held[0], c.held[1], c.out_dir),
              when=lambda c: len(c.held) > 1),
@@ -692,7 +696,9 @@ def format_summary(metrics: dict, run_dir: Path) -> str:
                      f"{f('abl_edit_collateral')} | swap errors: handles {f('abl_swap_handle_error')}, "
                      f"style {f('abl_swap_style_error')}, handles' share of the change {f('abl_swap_handle_share')} | "
                      f"single steps: dSDF/step p95 / median {f('abl_handle_sensitivity_p95_median')}, "
-                     f"topology changed {f('abl_topology_changes', '{:.1%}')}")
+                     f"topology changed {f('abl_topology_changes', '{:.1%}')}, away from its handle "
+                     f"{f('abl_step_far_share')} | handle warps: style shift {f('abl_warp_style_shift')} of the shapes' "
+                     f"style distance, the style's share of the change {f('abl_warp_style_share')}")
     lines += [
         f"demo edit: handle {metrics.get('edit_handle')} moved {f('edit_handle_moved')}, mirrored handle ratio "
         f"{f('edit_mirror_ratio')}, surface next to it (mean {f('edit_surface_distance')} away) moved "

@@ -28,6 +28,16 @@ All SDF changes are mean absolute differences of the decoded SDF at the editor's
   `abl_edit_change_far` = mean |SDF change| in each, per unit of the edited handle's motion, and
   `abl_edit_collateral` = far / near of their means over the shapes (0: the edit changes only the moved
   handles' parts; 1: every part alike).
+- Does the style stay when only the handles change (no residual: "the residual absorbs these differences in
+  a way that does not harm the generalisation of the style vector", where the paper's example is a chair
+  scaled wider): each shape's exact SDF is encoded, warped with its own encoded handles (every handle moved
+  by u ~ U[-0.1, 0.1]^3, `handle_geometry.warped_clouds`) and encoded again, `STYLE_WARPS` times.
+  `abl_warp_style_shift` = mean ||s_warped - s|| / the median style distance between the probed shapes (0:
+  the style ignores a change the handles explain; 1: it moves as far as to another shape's style);
+  `abl_warp_style_share` = the style's share of the re-encoded warped shape's decoded change on the warped
+  surface, |D(h_w, s_w) - D(h_w, s)| against |D(h_w, s) - D(h, s)| (0: the handles make all of it; what the
+  style's shift costs the output, "unwanted change in the output"). Each warp in `style_draws` (shape,
+  seed = the warp's index).
 - Fraction of an edit lost (no independence loss: edits snap back): `ShapeEditor.edit_lost` with shifts
   U[-0.1, 0.1] (`abl_edit_lost`).
 - Handle/style swap consistency (no residual / no independence): for pairs (a, b) the swapped latent
@@ -43,18 +53,20 @@ All SDF changes are mean absolute differences of the decoded SDF at the editor's
 from __future__ import annotations
 
 import time
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 import torch
 
 from editing.api import Latent
+from experiments.protocols.handle_geometry import WARP_SIGMA, sdf_cloud, warped_clouds
 
 EDIT_DISTANCE = 0.1
 NEAR_SURFACE = 0.05  # |SDF| of the unedited shape below which a position counts as on its surface
 MOVED_SHARE = 0.25  # a handle an edit moved at least this share of the edited handle's motion counts as moved
 TOPOLOGY_RESOLUTION = 64  # marching-cubes grid points per axis for the topology measure
 MIN_PIECE_SHARE = 0.01  # share of a mesh's area below which a connected piece is a speck, not part of the shape
+STYLE_WARPS = 4  # handle warps per shape of the style-invariance measure
 
 
 def _unit(rng: np.random.Generator, n: int, dim: int) -> np.ndarray:
@@ -250,13 +262,57 @@ def swap_consistency(editor, ids: Sequence[str]) -> dict:
             "swap_draws": draws}
 
 
+def style_under_handle_warps(editor, signed_distance_of: Callable[[str], Callable[[np.ndarray], np.ndarray]],
+                             ids: Sequence[str], shift: float = EDIT_DISTANCE, warps: int = STYLE_WARPS,
+                             sigma: float = WARP_SIGMA, seed: int = 0) -> dict:
+    """The style's shift and its share of the output change when a shape is warped with its handles (module
+    docstring); signed_distance_of(shape_id) -> the exact SDF `(N, 3) -> (N,)`. {} for fewer than 2 shapes
+    (no style distance to scale by)."""
+    ids = list(ids)
+    if shift <= 0 or warps < 1:
+        raise ValueError(f"shift must be > 0 and warps >= 1, got {shift}, {warps}")
+    if len(ids) < 2:
+        return {}
+    rng = np.random.default_rng(seed + 3)
+    pos = np.asarray(editor.encode_positions, dtype=np.float64)
+    sdfs = [signed_distance_of(shape_id) for shape_id in ids]
+    latents = editor.encode_many([sdf_cloud(pos, sdf(pos)) for sdf in sdfs])
+    styles = np.stack([lat.style.numpy().astype(np.float64) for lat in latents])
+    gaps = np.linalg.norm(styles[:, None] - styles[None], axis=-1)[np.triu_indices(len(ids), 1)]
+    scale = float(np.median(gaps))
+    draws = []
+    for shape_id, sdf, latent, style in zip(ids, sdfs, latents, styles):
+        h = latent.handles.numpy().astype(np.float64)
+        clouds = warped_clouds(sdf, pos, h, rng.uniform(-shift, shift, size=(int(warps), *h.shape)), sigma)
+        own = editor.decode_sdf(latent, pos)
+        for i, (cloud, warped) in enumerate(zip(clouds, editor.encode_many(clouds))):
+            on_surface = np.abs(cloud[:, 3]) < NEAR_SURFACE
+            kept_style = editor.decode_sdf(Latent(warped.handles, latent.style), pos)
+            by_style = np.abs(editor.decode_sdf(warped, pos) - kept_style)[on_surface].sum()
+            by_handles = np.abs(kept_style - own)[on_surface].sum()
+            shifted = float(np.linalg.norm(warped.style.numpy().astype(np.float64) - style))
+            draws.append({"shape": shape_id, "seed": i, "style_shift": shifted / scale if scale > 0 else float("nan"),
+                          "style_share": float(by_style / (by_style + by_handles)) if by_style + by_handles > 0 else float("nan")})
+
+    def mean(key: str) -> float:
+        values = np.array([d[key] for d in draws])
+        return float(np.nanmean(values)) if np.isfinite(values).any() else float("nan")
+
+    return {"abl_warp_style_shift": mean("style_shift"), "abl_warp_style_share": mean("style_share"),
+            "abl_style_distance": scale, "style_draws": draws}
+
+
 def ablation_measures(editor, ids: Sequence[str], n_shapes: int, step: float = 0.02, directions: int = 2,
                       edit_trials: int = 4, seed: int = 0, topology_shapes: int = 8, topology_steps: int = 4,
-                      swap_shapes: int | None = None) -> dict:
+                      swap_shapes: int | None = None,
+                      signed_distance_of: Callable[[str], Callable[[np.ndarray], np.ndarray]] | None = None,
+                      style_shapes: int | None = None) -> dict:
     """Every measure above on held-out `ids`: the sensitivity, edit and edit-lost measures on the first n_shapes,
     the topology measure on the first topology_shapes (x topology_steps steps each; 0: off), the swaps on the
-    first swap_shapes (None: n_shapes), each count on its own so the two tests of a named failure can take
-    more shapes than the costlier measures; returns flat `abl_*` metrics (with the per-draw lists)."""
+    first swap_shapes (None: n_shapes), the style under handle warps on the first style_shapes (None: n_shapes;
+    0 or no `signed_distance_of`, the exact SDF of a shape id: off), each count on its own so the two tests of a
+    named failure can take more shapes than the costlier measures; returns flat `abl_*` metrics (with the
+    per-draw lists)."""
     ids = list(ids)
     probed = ids[: int(n_shapes)]
     if not probed:
@@ -272,10 +328,15 @@ def ablation_measures(editor, ids: Sequence[str], n_shapes: int, step: float = 0
     if topology_shapes > 0:
         out.update(topology_changes(editor, ids[: int(topology_shapes)], step=step, steps=int(topology_steps), seed=seed))
         out.update(step_locality(editor, ids[: int(topology_shapes)], step=step, steps=int(topology_steps), seed=seed))
+    style_ids = ids[: int(n_shapes if style_shapes is None else style_shapes)]
+    if signed_distance_of is not None and style_ids:
+        out.update(style_under_handle_warps(editor, signed_distance_of, style_ids, seed=seed))
     out["ablation_seconds"] = time.perf_counter() - t0
     out["ablation_params"] = {"shapes": len(probed), "step": float(step), "directions": int(directions),
                               "edit_distance": EDIT_DISTANCE, "edit_trials": int(edit_trials), "seed": int(seed),
                               "swap_shapes": len(swap_ids),
+                              "style_shapes": len(style_ids) if signed_distance_of is not None else 0,
+                              "style_warps": STYLE_WARPS, "warp_sigma": WARP_SIGMA,
                               "topology_shapes": min(int(topology_shapes), len(ids)), "topology_steps": int(topology_steps),
                               "topology_resolution": TOPOLOGY_RESOLUTION, "min_piece_share": MIN_PIECE_SHARE,
                               "near_surface": NEAR_SURFACE, "moved_share": MOVED_SHARE}
@@ -303,6 +364,8 @@ ABLATION_COLUMNS = [
     ("abl_edit_shortfall", "edit shortfall", "lower"),
     ("abl_edit_collateral", "edit change away / at the moved handles", "lower"),
     ("abl_edit_lost", "edit lost (0.1 shifts)", "lower"),
+    ("abl_warp_style_shift", "style shift under a handle warp (of the shapes' style distance)", "lower"),
+    ("abl_warp_style_share", "warped shape: style's share of the change", "lower"),
     ("abl_swap_handle_error", "swap: handle error", "lower"),
     ("abl_swap_style_error", "swap: style error", "lower"),
     ("abl_swap_handle_share", "swap: handles' share of the change", "higher"),

@@ -36,6 +36,7 @@ from geometry.marching_cubes import extract_mesh
 from geometry.mesh_sdf import mesh_signed_distance
 
 AXES = "xyz"
+WARP_SIGMA = 0.15  # width of the per-handle warps (the cpu preset's decoder warp and handle-encoder augmentation)
 
 
 def extent_fit(handles: np.ndarray, surface_points: Sequence[np.ndarray], axis: int = 0) -> dict:
@@ -123,14 +124,27 @@ def collection_extent_metrics(prefix: str, handles: np.ndarray, collection, shap
     return out
 
 
-def _cloud(positions: np.ndarray, sdf: np.ndarray) -> np.ndarray:
+def sdf_cloud(positions: np.ndarray, sdf: np.ndarray) -> np.ndarray:
+    """positions `(n, 3)` and their signed distances `(n,)` -> the cloud `(n, 4)` an editor encodes."""
     return np.concatenate([positions, np.asarray(sdf, dtype=np.float32)[:, None]], axis=1)
+
+
+def warped_clouds(sdf: Callable[[np.ndarray], np.ndarray], positions: np.ndarray, handles, shifts,
+                  sigma: float = WARP_SIGMA) -> list[np.ndarray]:
+    """The shape of `sdf` warped with its handles, once per set of handle moves: handles `(k, 3)`, shifts
+    `(T, k, 3)` -> T clouds `(n, 4)` at positions `(n, 3)`; a warped shape's SDF at p is the shape's at the
+    warp's preimage of p (`geometry.warp`, width `sigma`)."""
+    h = torch.as_tensor(handles, dtype=torch.float32)
+    u = torch.as_tensor(shifts, dtype=torch.float32)
+    points = torch.from_numpy(np.asarray(positions, dtype=np.float32)).expand(len(u), -1, -1)
+    preimage = invert_warp(points, h.expand(len(u), -1, -1), u, sigma).numpy().astype(np.float64)
+    return [sdf_cloud(positions, sdf(q)) for q in preimage]
 
 
 def handle_encoder_response(editor, signed_distance_of: Callable[[str], Callable[[np.ndarray], np.ndarray]],
                             ids: Sequence[str], translation: float = 0.08, stretch: float = 0.15,
                             mesh_resolution: int = 96, bound: float = 1.1, warp_shift: float = 0.1,
-                            warp_sigma: float = 0.15, warp_trials: int = 4, seed: int = 0) -> dict:
+                            warp_sigma: float = WARP_SIGMA, warp_trials: int = 4, seed: int = 0) -> dict:
     """Translation and stretch responses of the editor's handle encoder (see the module docstring).
 
     signed_distance_of(shape_id) -> an exact SDF callable `(N, 3) -> (N,)` of the ground-truth shape.
@@ -142,27 +156,24 @@ def handle_encoder_response(editor, signed_distance_of: Callable[[str], Callable
     gen = torch.Generator().manual_seed(int(seed))
     for shape_id in ids:
         sdf = signed_distance_of(shape_id)
-        clouds = [_cloud(pos, sdf(pos))]
+        clouds = [sdf_cloud(pos, sdf(pos))]
         shifts = translation * np.eye(3)
-        clouds += [_cloud(pos, sdf(pos - t)) for t in shifts]
+        clouds += [sdf_cloud(pos, sdf(pos - t)) for t in shifts]
         mesh = extract_mesh(lambda p: np.asarray(sdf(p), dtype=np.float32), resolution=int(mesh_resolution), bound=bound)
         v, f = np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces)
         fits = len(f) > 0 and np.abs(v[:, 0]).max() * (1.0 + stretch) < bound
         if fits:
-            clouds.append(_cloud(pos, mesh_signed_distance(v, f, pos)))
-            clouds.append(_cloud(pos, mesh_signed_distance(v * np.array([1.0 + stretch, 1.0, 1.0]), f, pos)))
+            clouds.append(sdf_cloud(pos, mesh_signed_distance(v, f, pos)))
+            clouds.append(sdf_cloud(pos, mesh_signed_distance(v * np.array([1.0 + stretch, 1.0, 1.0]), f, pos)))
         latents = editor.encode_many(clouds)
         h = [lat.handles.numpy().astype(np.float64) for lat in latents]
         trans += [float(((h[1 + a] - h[0]) @ shifts[a]).mean() / translation**2) for a in range(3)]
         if warp_trials > 0:
-            h0 = torch.from_numpy(h[0]).float()
-            u = (torch.rand(int(warp_trials), *h0.shape, generator=gen) * 2 - 1) * warp_shift  # (T, k, 3)
-            points = torch.from_numpy(pos).float().expand(len(u), -1, -1)
-            preimage = invert_warp(points, h0.expand(len(u), -1, -1), u, warp_sigma).numpy().astype(np.float64)
-            warped = editor.encode_many([_cloud(pos, sdf(q)) for q in preimage])
+            u = ((torch.rand(int(warp_trials), *h[0].shape, generator=gen) * 2 - 1) * warp_shift).numpy()  # (T, k, 3)
+            warped = editor.encode_many(warped_clouds(sdf, pos, h[0], u, warp_sigma))
             moved = np.stack([lat.handles.numpy().astype(np.float64) for lat in warped]) - h[0]
-            read_num.append(float((moved * u.numpy()).sum()))
-            read_den.append(float((u.numpy() ** 2).sum()))
+            read_num.append(float((moved * u).sum()))
+            read_den.append(float((u ** 2).sum()))
         if fits:
             h_mesh, h_long = h[4], h[5]
             outer = np.argsort(-np.abs(h_mesh[:, 0]))[:2]

@@ -12,6 +12,7 @@ import trimesh
 
 from experiments.protocols import cov_mmd
 from experiments.protocols.ablation_measures import (ablation_measures, change_near_and_far, mesh_topology,
+                                                     style_under_handle_warps,
                                                      step_locality, swap_consistency, topology_changes)
 from experiments.protocols.latent_properties import (editability, handle_uniqueness, mean_gap, mirror_filter_off,
                                                      noise_reprojection, paired_difference, projection_fit_off,
@@ -544,6 +545,61 @@ def test_swap_handle_share_against_hand_computed_values():
     assert [(d["shape"], d["seed"]) for d in out["swap_draws"]] == [("a", "b"), ("b", "a")]
     assert [d["handle_share"] for d in out["swap_draws"]] == pytest.approx([0.75, 0.75])
     assert swap_consistency(_LinearDecoderEditor(latents, a=0.0, b=0.5), ["a", "b"])["abl_swap_handle_share"] == 0.0
+
+
+def _balls(radius: float, centre: float):
+    """SDF (N, 3) -> (N,) of two balls of `radius` at x = +-centre."""
+    def sdf(points):
+        p = np.asarray(points, dtype=np.float64)
+        return np.minimum(np.linalg.norm(p - [centre, 0, 0], axis=1), np.linalg.norm(p + [centre, 0, 0], axis=1)) - radius
+    return sdf
+
+
+class _BallsEditor:
+    """Reads a two-ball cloud exactly: per side of x = 0, the ball through its near-surface samples (|p - c| =
+    sdf + r is linear in (r, c, r^2 - |c|^2) once squared). Handles: the two centres; style: the two radii
+    (invariant: a warp about the handles moves each ball rigidly), or the radii plus the centres' x (follows
+    the handles). decode_sdf: balls at the handles with radii style - (that x, when the style follows)."""
+
+    def __init__(self, style_follows_handles: bool):
+        g = np.linspace(-1.1, 1.1, 32)
+        self.encode_positions = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
+        self.follows = style_follows_handles
+
+    def encode_many(self, clouds):
+        out = []
+        for c in clouds:
+            centres, radii = [], []
+            for side in (1.0, -1.0):
+                rows = c[(side * c[:, 0] > 0) & (np.abs(c[:, 3]) < 0.1)].astype(np.float64)
+                p, d = rows[:, :3], rows[:, 3]
+                solution = np.linalg.lstsq(np.column_stack([2 * d, 2 * p, np.ones(len(p))]),
+                                           (p**2).sum(1) - d**2, rcond=None)[0]
+                radii.append(solution[0])
+                centres.append(solution[1:4])
+            h = np.stack(centres)
+            style = np.array(radii) + (h[:, 0] if self.follows else 0.0)
+            out.append(Latent(torch.tensor(h, dtype=torch.float32), torch.tensor(style, dtype=torch.float32)))
+        return out
+
+    def decode_sdf(self, latent, pos):
+        h, style = latent.handles.numpy().astype(np.float64), latent.style.numpy().astype(np.float64)
+        radii = style - (h[:, 0] if self.follows else 0.0)
+        return (np.linalg.norm(np.asarray(pos)[:, None] - h[None], axis=-1) - radii[None]).min(axis=1)
+
+
+def test_style_under_handle_warps_of_an_invariant_and_a_handle_reading_style():
+    shapes = {"small": _balls(0.2, 0.6), "large": _balls(0.3, 0.65)}
+    still = style_under_handle_warps(_BallsEditor(False), shapes.get, list(shapes), warps=3, seed=1)
+    # Balls 1.2 apart, warps of width 0.15: each ball moves rigidly with its handle and keeps its radius.
+    assert still["abl_warp_style_shift"] == pytest.approx(0.0, abs=1e-3)
+    assert still["abl_warp_style_share"] == pytest.approx(0.0, abs=1e-3)  # the style adds nothing to the change
+    assert [(d["shape"], d["seed"]) for d in still["style_draws"]] == [(s, i) for s in shapes for i in range(3)]
+    moving = style_under_handle_warps(_BallsEditor(True), shapes.get, list(shapes), warps=3, seed=1)
+    assert moving["abl_warp_style_shift"] > 0.2 and 0.0 < moving["abl_warp_style_share"] < 1.0
+    assert style_under_handle_warps(_BallsEditor(False), shapes.get, ["small"]) == {}  # no style distance to scale by
+    with pytest.raises(ValueError, match="warps"):
+        style_under_handle_warps(_BallsEditor(False), shapes.get, list(shapes), warps=0)
 
 
 # ------------------------------------------------------------------------------------------ evaluate stage
