@@ -144,9 +144,9 @@ def part_iou(decoded_sdf, true_sdf, surface_points: np.ndarray, surface_labels: 
 
 
 def reconstruction_metrics(editor, collection, cfg: DictConfig, test_ids: list[str], train_ids: list[str],
-                           mesh_dir: Path | None = None) -> dict:
+                           mesh_dir: Path | None = None, geometry=None) -> dict:
     """Held-out reconstruction Chamfer and Hausdorff beside the sampling floor and the retrieval baseline
-    (all x100).
+    (all x100); geometry: a `geometry_loader` to share (None: a new one).
 
     With mesh_dir, the first `evaluation.saved_reconstructions` reconstructions are written there as
     `recon_<id>.ply` (for the report's render grid). With `evaluation.refine_steps > 0` every shape is
@@ -155,7 +155,7 @@ def reconstruction_metrics(editor, collection, cfg: DictConfig, test_ids: list[s
     """
     ev = cfg.evaluation
     n_points = int(ev.surface_points)
-    geometry = geometry_loader(cfg)
+    geometry = geometry or geometry_loader(cfg)
     label_names = list(collection.label_names or [])
     sampler = surface_sampler(cfg, geometry)
     train_sdf = np.stack([collection.load(i)["uniform_sdf"] for i in train_ids])
@@ -256,7 +256,7 @@ def style_spread_metrics(styles: np.ndarray) -> dict:
     return {"style_spread": float(style_spread(styles_t)), "style_norm": float(vector_penalty(styles_t))}
 
 
-def handle_metrics(editor, cfg: DictConfig, run_dir: Path, collection, ids: list[str]) -> dict:
+def handle_metrics(editor, cfg: DictConfig, run_dir: Path, collection, ids: list[str], geometry=None) -> dict:
     """Do the handles follow the geometry (experiments/protocols/handle_geometry.py): the canonical handles
     of every shape and the encoded handles of the held-out shapes against the shapes' half extents, and
     the handle encoder's response to translated and stretched exact SDFs."""
@@ -274,7 +274,7 @@ def handle_metrics(editor, cfg: DictConfig, run_dir: Path, collection, ids: list
         out.update(style_spread_metrics(np.stack([lat.style.numpy() for lat in latents])))
     n = int(ev.encoder_response_shapes)
     if n > 0:
-        geometry = geometry_loader(cfg)
+        geometry = geometry or geometry_loader(cfg)
         out.update(handle_encoder_response(editor, lambda i: geometry(i).signed_distance, ids[:n],
                                            mesh_resolution=int(ev.mesh_resolution)))
     return out
@@ -291,14 +291,14 @@ def uniqueness_metrics(editor, collection, cfg: DictConfig, seed: int = 0) -> di
                                   plain_projection=bool(ev.uniqueness_plain_projection))
 
 
-def cov_mmd_metrics(editor, collection, cfg: DictConfig, seed: int = 0) -> dict:
+def cov_mmd_metrics(editor, collection, cfg: DictConfig, seed: int = 0, geometry=None) -> dict:
     """Protocol 2 (COV/MMD of variations, with the no-edit and ground-truth baselines on the same split)."""
     ev = cfg.evaluation
     ids = list(collection.shape_ids)
     n_a = min(int(ev.cov_a), len(ids) - 1)
     if n_a <= 0:
         return {}
-    return cov_mmd_protocol(editor, ids, surface_sampler(cfg), n_a=n_a, n_variations=int(ev.cov_variations),
+    return cov_mmd_protocol(editor, ids, surface_sampler(cfg, geometry), n_a=n_a, n_variations=int(ev.cov_variations),
                             n_b=ev.cov_b, n_points=int(ev.cov_points), rounds=int(ev.cov_rounds),
                             mesh_resolution=int(ev.cov_mesh_resolution), mesh_level=float(ev.mesh_level),
                             rescale_points=int(ev.cov_rescale_points), rescale_pairs=int(ev.cov_rescale_pairs), seed=seed)
@@ -315,12 +315,12 @@ def segmentation_metrics(editor, collection, cfg: DictConfig, ids: list[str], se
                                  engine_to=str(ev.segmentation_engine_to), seed=seed)
 
 
-def ablation_metrics(editor, cfg: DictConfig, ids: list[str], seed: int = 0) -> dict:
+def ablation_metrics(editor, cfg: DictConfig, ids: list[str], seed: int = 0, geometry=None) -> dict:
     """The ablation measures (experiments/protocols/ablation_measures.py) on held-out shapes."""
     ev = cfg.evaluation
     if int(ev.ablation_shapes) <= 0:
         return {}
-    geometry = geometry_loader(cfg)
+    geometry = geometry or geometry_loader(cfg)
     return ablation_measures(editor, ids, int(ev.ablation_shapes), step=float(ev.ablation_step),
                              directions=int(ev.ablation_directions), seed=seed,
                              topology_shapes=int(ev.ablation_topology_shapes), topology_steps=int(ev.ablation_topology_steps),
@@ -458,6 +458,7 @@ class EvaluationContext:
     held_out: list[str]
     held: list[str]
     seed: int
+    geometry: Any  # `geometry_loader(cfg)`: each shape's exact geometry loaded once for every protocol
 
 
 @dataclass(frozen=True)
@@ -481,19 +482,19 @@ class Protocol:
 #: with a function of an EvaluationContext (its sizes as `evaluation.*` fields) and one entry here.
 PROTOCOLS: tuple[Protocol, ...] = (
     Protocol("reconstruction", lambda c: reconstruction_metrics(c.editor, c.collection, c.cfg, c.held, c.train_ids,
-                                                                mesh_dir=c.out_dir / "meshes"), details=("per_shape",)),
+                                                                mesh_dir=c.out_dir / "meshes", geometry=c.geometry), details=("per_shape",)),
     Protocol("latent", lambda c: latent_metrics(c.editor, c.cfg, c.held, seed=c.seed),
              params={"noise_params": "noise_reprojection", "editability_params": "editability"},
              details=("noise_left_values", "editability_rows", "edit_draws", "edit_unfiltered_draws")),
-    Protocol("handles", lambda c: handle_metrics(c.editor, c.cfg, c.run_dir, c.collection, c.held),
+    Protocol("handles", lambda c: handle_metrics(c.editor, c.cfg, c.run_dir, c.collection, c.held, geometry=c.geometry),
              params={"encoder_response_params": "handle_encoder_response"}),
     Protocol("uniqueness", lambda c: uniqueness_metrics(c.editor, c.collection, c.cfg, seed=c.seed),
              params={"uniqueness_params": "uniqueness_editability"}, details=("uniqueness_rows",)),
-    Protocol("cov_mmd", lambda c: cov_mmd_metrics(c.editor, c.collection, c.cfg, seed=c.seed),
+    Protocol("cov_mmd", lambda c: cov_mmd_metrics(c.editor, c.collection, c.cfg, seed=c.seed, geometry=c.geometry),
              params={"cov_params": "cov_mmd"}, details=("cov_rescale_pairs_x100",)),
     Protocol("segmentation", lambda c: segmentation_metrics(c.editor, c.collection, c.cfg, c.held_out, seed=c.seed),
              params={"segmentation_params": "segmentation"}, details=("segmentation_per_shape",)),
-    Protocol("ablation_measures", lambda c: ablation_metrics(c.editor, c.cfg, c.held_out, seed=c.seed),
+    Protocol("ablation_measures", lambda c: ablation_metrics(c.editor, c.cfg, c.held_out, seed=c.seed, geometry=c.geometry),
              params={"ablation_params": "ablation_measures"},
              details=("abl_handle_sensitivity_per_handle", "topology_draws", "locality_draws", "swap_draws",
                       "style_draws")),
@@ -522,7 +523,8 @@ def evaluate_run(run_dir: Path, cfg: DictConfig) -> dict[str, Any]:
     held_out = test_ids or val_ids
     held = held_out[: int(cfg.evaluation.n_shapes)]
     ctx = EvaluationContext(editor=editor, collection=collection, cfg=cfg, run_dir=run_dir, out_dir=out_dir,
-                            train_ids=train_ids, held_out=held_out, held=held, seed=int(cfg.seed))
+                            train_ids=train_ids, held_out=held_out, held=held, seed=int(cfg.seed),
+                            geometry=geometry_loader(cfg))
     t0 = time.perf_counter()
     metrics: dict[str, Any] = {}
     timings: dict[str, float] = {}
