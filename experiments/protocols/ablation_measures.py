@@ -69,6 +69,12 @@ MIN_PIECE_SHARE = 0.01  # share of a mesh's area below which a connected piece i
 STYLE_WARPS = 4  # handle warps per shape of the style-invariance measure
 
 
+def _finite_mean(values) -> float:
+    """Mean of the finite values; nan when there are none (no warning)."""
+    values = np.asarray(values, dtype=np.float64)
+    return float(np.nanmean(values)) if np.isfinite(values).any() else float("nan")
+
+
 def _unit(rng: np.random.Generator, n: int, dim: int) -> np.ndarray:
     v = rng.normal(size=(n, dim))
     return v / np.linalg.norm(v, axis=1, keepdims=True)
@@ -173,9 +179,7 @@ def step_locality(editor, ids: Sequence[str], step: float = 0.02, steps: int = 4
                                             np.arange(len(handles)) == j)
             defined = np.isfinite(near) and np.isfinite(far) and near + far > 0
             draws.append({"shape": shape_id, "seed": i, "far_share": float(far / (near + far)) if defined else float("nan")})
-    shares = np.array([d["far_share"] for d in draws])
-    return {"abl_step_far_share": float(np.nanmean(shares)) if np.isfinite(shares).any() else float("nan"),
-            "locality_draws": draws}
+    return {"abl_step_far_share": _finite_mean([d["far_share"] for d in draws]), "locality_draws": draws}
 
 
 def change_near_and_far(positions: np.ndarray, base_sdf: np.ndarray, edited_sdf: np.ndarray, handles: np.ndarray,
@@ -221,11 +225,10 @@ def edit_effect(editor, ids: Sequence[str], seed: int = 0) -> dict:
         changes.append(change)
         per_unit.append(change / moved if moved > 1e-9 else float("nan"))
         shortfall.append(1.0 - float(np.dot(new[j] - h[j], target - h[j])) / max(requested ** 2, 1e-12))
-    near_mean = float(np.nanmean(near_per_unit)) if np.isfinite(near_per_unit).any() else float("nan")
-    far_mean = float(np.nanmean(far_per_unit)) if np.isfinite(far_per_unit).any() else float("nan")
+    near_mean, far_mean = _finite_mean(near_per_unit), _finite_mean(far_per_unit)
     return {
         "abl_edit_output_change": float(np.mean(changes)),
-        "abl_edit_output_per_unit": float(np.nanmean(per_unit)) if np.isfinite(per_unit).any() else float("nan"),
+        "abl_edit_output_per_unit": _finite_mean(per_unit),
         "abl_edit_shortfall": float(np.mean(shortfall)),
         "abl_edit_change_near": near_mean, "abl_edit_change_far": far_mean,
         "abl_edit_collateral": far_mean / near_mean if near_mean > 0 else float("nan"),
@@ -293,12 +296,8 @@ def style_under_handle_warps(editor, signed_distance_of: Callable[[str], Callabl
             shifted = float(np.linalg.norm(warped.style.numpy().astype(np.float64) - style))
             draws.append({"shape": shape_id, "seed": i, "style_shift": shifted / scale if scale > 0 else float("nan"),
                           "style_share": float(by_style / (by_style + by_handles)) if by_style + by_handles > 0 else float("nan")})
-
-    def mean(key: str) -> float:
-        values = np.array([d[key] for d in draws])
-        return float(np.nanmean(values)) if np.isfinite(values).any() else float("nan")
-
-    return {"abl_warp_style_shift": mean("style_shift"), "abl_warp_style_share": mean("style_share"),
+    return {"abl_warp_style_shift": _finite_mean([d["style_shift"] for d in draws]),
+            "abl_warp_style_share": _finite_mean([d["style_share"] for d in draws]),
             "abl_style_distance": scale, "style_draws": draws}
 
 
