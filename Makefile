@@ -93,8 +93,9 @@ REPORT_RUNS ?= runs/airplanes
 REPORT_OUT ?= runs/report.md
 
 # The paper ablates its complete loss: the cpu preset plus L_d (in its relative form, which keeps the style
-# alive), each run 1100 autoencoder steps whatever its speed, so the ablation that drops a costly loss does not
-# win steps. Stages 1-4 come from runs/airplanes when `make train-airplanes` made it; the no_d run is the cpu
+# alive) weighted as L_ind, as the paper weights them alike (at a tenth of that, L_d is ~1% of the loss and the
+# failures it drives, no residual's and no style penalty's, do not show: README), each run 1100 autoencoder
+# steps whatever its speed, so the ablation that drops a costly loss does not win steps. Stages 1-4 come from runs/airplanes when `make train-airplanes` made it; the no_d run is the cpu
 # preset's own loss at the same steps.
 # Each named failure's test gets the draws to tell it from the spread: 128 random shifts re-encoded, 16 x 16
 # small handle steps checked for topology changes, 16 shapes swapped in pairs, the 45 held-out shapes warped with
@@ -104,7 +105,8 @@ REPORT_OUT ?= runs/report.md
 ABLATION_DRAWS ?= evaluation.n_edit_trials=128 evaluation.ablation_topology_shapes=16 \
 	evaluation.ablation_topology_steps=16 evaluation.ablation_swap_shapes=16 evaluation.ablation_style_shapes=45 \
 	network.encode_fit_steps=20
-COMPLETE_LOSS ?= losses.use_d=true losses.d_relative=true losses.lambda_d=1
+RELATIVE_L_D = losses.use_d=true losses.d_relative=true
+COMPLETE_LOSS ?= $(RELATIVE_L_D) losses.lambda_d=10
 ABLATION_STUDY ?= name=airplanes-all_losses shared_run=runs/airplanes $(COMPLETE_LOSS) \
 	autoencoder.max_steps=1100 autoencoder.max_minutes=null autoencoder.milestones_time_fraction=null $(ABLATION_DRAWS)
 
@@ -112,8 +114,9 @@ ablations-airplanes: $(STAMP) ## The complete loss + the paper's 4 ablations on 
 	$(PY) -m experiments.cli ablations experiments/airplanes.yaml $(ABLATION_STUDY) $(ARGS)
 
 # The same study on the paper's decoder (the MLP reads the handles, no warp), where the named failures can show:
-# 800 steps per run, the lr drop and the weight average from step 600, protocol 1b left out (README).
-ABLATION_PAPER_DECODER ?= name=airplanes-paper_decoder shared_run=runs/airplanes $(COMPLETE_LOSS) \
+# 800 steps per run, the lr drop and the weight average from step 600, protocol 1b left out, L_d at 1 as its
+# README table was measured.
+ABLATION_PAPER_DECODER ?= name=airplanes-paper_decoder shared_run=runs/airplanes $(RELATIVE_L_D) losses.lambda_d=1 \
 	autoencoder.max_steps=800 autoencoder.max_minutes=null autoencoder.milestones_time_fraction=null \
 	autoencoder.optim.lr_drop_epoch=600 autoencoder.ema_start_step=600 \
 	network.decoder_handle_warp=false network.decoder_handle_input=true evaluation.uniqueness_group=0 $(ABLATION_DRAWS)

@@ -15,7 +15,8 @@ table says so under its rows.
 
 The paper's failures of no residual and no style penalty act through L_d, which the cpu preset leaves out,
 so `make ablations-airplanes` ablates the complete loss instead: the cpu preset with L_d switched on (relative
-form) and every run held to the same number of autoencoder steps (the Makefile's ABLATION_STUDY).
+form, weighted as L_ind) and every run held to the same number of autoencoder steps (the Makefile's
+ABLATION_STUDY).
 """
 
 from __future__ import annotations
