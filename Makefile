@@ -95,8 +95,9 @@ REPORT_OUT ?= runs/report.md
 # The paper ablates its complete loss: the cpu preset plus L_d (in its relative form, which keeps the style
 # alive) weighted as L_ind, as the paper weights them alike (at a tenth of that, L_d is ~1% of the loss and the
 # failures it drives, no residual's and no style penalty's, do not show: README), each run 1100 autoencoder
-# steps whatever its speed, so the ablation that drops a costly loss does not win steps. Stages 1-4 come from runs/airplanes when `make train-airplanes` made it; the no_d run is the cpu
-# preset's own loss at the same steps.
+# steps whatever its speed, so the ablation that drops a costly loss does not win steps. Stages 1-4 come from
+# runs/airplanes when `make train-airplanes` made it; the no_d run is the cpu preset's own loss at the same
+# steps.
 # Each named failure's test gets the draws to tell it from the spread: 128 random shifts re-encoded, 16 x 16
 # small handle steps checked for topology changes, 16 shapes swapped in pairs, the 45 held-out shapes warped with
 # their handles 4 times each (does the style stay?), all paired with the complete loss's.

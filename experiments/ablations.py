@@ -143,7 +143,7 @@ def _load_draws(run_dir: Path) -> dict:
     return {key: details[key] for key, _, _ in PAIRED_COLUMNS if key in details}
 
 
-def paired_column(key: str, value: str) -> str:
+def _paired_column(key: str, value: str) -> str:
     """A table row's key for the paired column of `value` in the `key` draws (one set of draws, e.g. the warps'
     `style_draws`, can feed several columns)."""
     return f"{key}_{value}_vs_full"
@@ -187,13 +187,13 @@ def write_ablation_table(runs: Sequence[tuple[str, Path]], out_dir: Path, not_ru
     draws = {name: _load_draws(run_dir) for name, run_dir in runs}
     for row in rows:
         for key, value, _ in PAIRED_COLUMNS:
-            row[paired_column(key, value)] = _paired_vs_full(draws, row["ablation"], key, value)
+            row[_paired_column(key, value)] = _paired_vs_full(draws, row["ablation"], key, value)
     header = (["ablation"] + [f"{title} ({better})" if better != "-" else title for _, title, better in ABLATION_COLUMNS]
               + [title for _, _, title in PAIRED_COLUMNS])
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for row in rows:
         cells = [row["ablation"]] + [_cell(row[k]) for k, _, _ in ABLATION_COLUMNS]
-        cells += [_paired_cell(row[paired_column(key, value)], row["ablation"]) for key, value, _ in PAIRED_COLUMNS]
+        cells += [_paired_cell(row[_paired_column(key, value)], row["ablation"]) for key, value, _ in PAIRED_COLUMNS]
         lines.append("| " + " | ".join(cells) + " |")
     markdown = "\n".join([
         "# Ablations",
