@@ -10,6 +10,7 @@ import datetime
 import io
 import os
 import re
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Optional
@@ -35,6 +36,7 @@ from experiments.evaluation import evaluate_run
 from experiments.handles import canonical_handles
 from experiments.protocols.handle_geometry import collection_extent_metrics
 from experiments.run_context import RunContext, is_rank_zero
+from experiments.stage_times import StageProfiler, describe, stage_times
 from geometry.io import atomic_save_npz, atomic_write_bytes, atomic_write_json
 from geometry.registration import refine_correspondences, snap_to_surface
 from lightning_modules.canonicalizer_module import CanonicalizerModule
@@ -191,6 +193,7 @@ def make_trainer(ctx: RunContext, stage: str, loggers: list, extra_callbacks: li
         logger=loggers,
         callbacks=callbacks,
         num_sanity_val_steps=0,
+        profiler=StageProfiler(),  # where the stage's time goes: `<stage>/stage_times.json`
     )
 
 
@@ -276,11 +279,14 @@ def fit_stage(ctx: RunContext, stage: str, module, datamodule, extra_callbacks: 
             stash_csv_history(csv_dir, resumed_from_step)
     loggers = make_loggers(ctx, stage)
     trainer = make_trainer(ctx, stage, loggers, extra_callbacks)
+    profiler = trainer.profiler
+    started = time.perf_counter()
     try:
         trainer.fit(module, datamodule=datamodule, ckpt_path=str(last) if last.is_file() else None)
         metrics = _scalars(trainer.callback_metrics)
         if not trainer.interrupted:
-            trainer.validate(module, datamodule=datamodule, verbose=False)
+            with profiler.measure("final validation"):
+                trainer.validate(module, datamodule=datamodule, verbose=False)
             metrics.update(_scalars(trainer.callback_metrics))
         final = ctx.stage_dir(stage) / f"{stage}.ckpt"
         tmp = final.with_suffix(".ckpt.tmp")
@@ -290,6 +296,11 @@ def fit_stage(ctx: RunContext, stage: str, module, datamodule, extra_callbacks: 
         metrics["resumed_from_step"] = resumed_from_step
         if trainer.is_global_zero:
             os.replace(tmp, final)
+            times = stage_times(profiler.seconds, profiler.calls, time.perf_counter() - started,
+                                trainer.global_step - resumed_from_step)
+            atomic_write_json(ctx.stage_dir(stage) / "stage_times.json", times)
+            metrics["fixed_share"] = times["fixed_share"]
+            print(describe(times, stage))
             logged = log_stage_artifact(ctx, stage, loggers, final, metrics)
             if logged:
                 print(f"{stage}: checkpoint logged to wandb as artifact {logged}")

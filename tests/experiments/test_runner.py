@@ -341,3 +341,18 @@ def test_late_fields_key_their_stage_only_when_set():
                                               "data.rare_share=0", "evaluation.uniqueness_paired_draws=false",
                                               "evaluation.uniqueness_plain_projection=false"]))
     assert same == base
+
+
+def test_every_trained_stage_writes_where_its_time_went(tiny_run):
+    _, cfg, _, _ = tiny_run
+    run = Path(cfg.runs_dir) / cfg.name
+    for stage in ("canonicalizer", "handle_encoder", "autoencoder"):
+        times = json.loads((run / stage / "stage_times.json").read_text())
+        state = json.loads((run / stage / "stage.json").read_text())
+        parts = times["parts"]
+        assert parts["training steps"]["calls"] == times["steps"] > 0, stage
+        assert times["steps"] == state["metrics"]["steps"], stage
+        assert sum(p["seconds"] for p in parts.values()) == pytest.approx(times["wall_seconds"], abs=0.01), stage
+        assert parts["final validation"]["calls"] == 1 and parts["checkpoint writes"]["calls"] >= 1, stage
+        assert 0 < times["fixed_share"] < 1 and state["metrics"]["fixed_share"] == times["fixed_share"], stage
+    assert json.loads((run / "autoencoder" / "stage_times.json").read_text())["parts"]["MeshExport"]["calls"] >= 1
