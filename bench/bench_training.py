@@ -3,10 +3,12 @@ three code paths of the same computation side by side, the counted FLOP rate aga
 measured bf16 matmul rate, and (--profile) the time of each part of a cpu-preset bf16 step. On a CPU without
 AVX512-BF16 or AMX (bf16 emulated, 100-300x slower than fp32) the bf16 runs are skipped and fp32 is what counts.
 
-Paths: `reference` (the plain decoder path, autograd's amax in every PointNet pool, the handle warp's blend
-weights from the `(N, k, 3)` difference array), `default` (what training runs: the plain decoder path,
-`max_over_points` in the pools, the blend weights as one product) and `fused` (the fused decoder path as
-well; off in training, see `SDFDecoder.fused_training`).
+Paths (`PATHS`), each one change on the one before where it can be: `reference` (every layer through
+autograd: the plain decoder path, `nn.Sequential` PointNet layers, autograd's amax in every pool, the
+handle warp's blend weights from the `(N, k, 3)` difference array); `autograd layers` (`max_over_points`
+in the pools and the blend weights as one product, the layers still through autograd); `fused decoder`
+(the decoder MLP's forward and backward written out, `SDFDecoder.fused_training`); `fused encoders` (the
+PointNet layers' instead, `PointNetEmbedding.fused_layers`); `default` (what training runs).
 
     python bench/bench_training.py [--batch 16] [--uniform 2048] [--near 2048] [--steps 8] [--paper-steps 1] [--quick]
                                    [--profile] [--compile]
@@ -91,18 +93,30 @@ def counted_gflop(preset: str, batch: int, n_uniform: int, n_near: int) -> float
     return 2.0 * macs / 1e9
 
 
-PATHS = ("reference", "default", "fused")
 FAST_BLEND_WEIGHTS = warp.blend_weights
+#: path -> (SDFDecoder.fused_training, PointNetEmbedding.fused_layers, PointNetEmbedding.fused_max_backward,
+#: the blend weights as one product); the module docstring says what each is.
+PATHS = {
+    "reference": (False, False, False, False),
+    "autograd layers": (False, False, True, True),
+    "fused decoder": (True, False, True, True),
+    "fused encoders": (False, True, True, True),
+    "default": (SDFDecoder.fused_training, PointNetEmbedding.fused_layers, PointNetEmbedding.fused_max_backward, True),
+}
+
+
+def use_path(path: str) -> None:
+    """Switch the code paths of `PATHS[path]` on (`use_path("default")` restores what training runs)."""
+    decoder, layers, pool, blend = PATHS[path]
+    SDFDecoder.fused_training, PointNetEmbedding.fused_layers, PointNetEmbedding.fused_max_backward = decoder, layers, pool
+    warp.blend_weights = FAST_BLEND_WEIGHTS if blend else warp.blend_weights_reference
 
 
 def bench(preset: str, batch: dict, bf16: bool, steps: int, warmup: int, path: str = "default",
           compiled: bool = False) -> dict:
     """path: one of PATHS (module docstring). compiled: `torch.compile` (inductor, static shapes) of the
     whole `compute_losses`; the first (warm-up) step then includes the compile time, reported as `first`."""
-    default_path, default_pool = SDFDecoder.fused_training, PointNetEmbedding.fused_max_backward
-    SDFDecoder.fused_training = path == "fused"
-    PointNetEmbedding.fused_max_backward = path != "reference"
-    warp.blend_weights = warp.blend_weights_reference if path == "reference" else FAST_BLEND_WEIGHTS
+    use_path(path)
     torch.manual_seed(0)
     cfg = PRESETS[preset]
     module = StyleAutoencoderModule(network=cfg["network"], losses=cfg["losses"], optim=cfg["autoencoder"]["optim"])
@@ -123,8 +137,7 @@ def bench(preset: str, batch: dict, bf16: bool, steps: int, warmup: int, path: s
         elif i == 0:
             first = time.perf_counter() - w0
         losses.append(float(total.detach()))
-    SDFDecoder.fused_training, PointNetEmbedding.fused_max_backward = default_path, default_pool
-    warp.blend_weights = FAST_BLEND_WEIGHTS
+    use_path("default")
     return {"wall": median(walls), "wall_best": min(walls), "cpu": median(cpus), "loss_first": losses[0], "first": first,
             "finite": bool(np.isfinite(losses).all()),
             "loss_last": losses[-1], "ind_points": cfg["losses"].get("ind_points")}
@@ -234,20 +247,20 @@ def main() -> None:
             plain_runs[(preset, bf16)] = runs["default"]
             for name, r in runs.items():
                 rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
-                print(f"  {preset:5s} {mode:13s} {name:9s}: {r['wall']:.3f} s/step (best {r['wall_best']:.3f}, CPU {r['cpu']:.3f} "
+                print(f"  {preset:5s} {mode:13s} {name:15s}: {r['wall']:.3f} s/step (best {r['wall_best']:.3f}, CPU {r['cpu']:.3f} "
                       f"s/step over {steps} steps), {1 / r['wall']:.2f} steps/s, {points / r['wall']:,.0f} points/s, "
                       f"{flop / r['wall']:.0f} counted GFLOP/s = {flop / r['wall'] / rate:.0%} of the {mode[:4]} matmul rate, "
                       f"loss {r['loss_first']:.3f} -> {r['loss_last']:.3f}, L_ind points/pair {r['ind_points'] or args.uniform}, "
                       f"peak RSS {rss:.1f} GiB", flush=True)
             ref = runs["reference"]["wall"]
-            best = min(runs["default"]["wall"], runs["fused"]["wall"])
             goal = bf16 == native and preset == "cpu"
-            for name in ("default", "fused"):
+            for name in list(PATHS)[1:]:
                 fast = runs[name]["wall"]
                 table.add(f"{preset} {mode} steps/s reference -> {name}", f"{1 / ref:.2f} -> {1 / fast:.2f} ({ref / fast:.2f}x)",
-                          "2x" if goal else "", ref / fast >= 2 if goal else None)
-            table.add(f"{preset} {mode} counted FLOP rate / matmul rate (faster path)", f"{flop / best / rate:.0%} ({flop:.1f} GFLOP/step)",
-                      ">= 50%" if goal else "", flop / best / rate >= 0.5 if goal else None)
+                          "2x" if goal and name == "default" else "", ref / fast >= 2 if goal and name == "default" else None)
+            fast = runs["default"]["wall"]
+            table.add(f"{preset} {mode} counted FLOP rate / matmul rate (default)", f"{flop / fast / rate:.0%} ({flop:.1f} GFLOP/step)",
+                      ">= 50%" if goal else "", flop / fast / rate >= 0.5 if goal else None)
     if args.compile:
         for bf16 in precisions:
             mode = "bf16-autocast" if bf16 else "fp32"

@@ -7,12 +7,14 @@ from typing import Any
 import numpy as np
 
 from callbacks.base import PeriodicEditorCallback
-from editing.measures import score_segmentation
+from editing.measures import labelled_subset, score_segmentation
 
 
-def segment_and_score(editor, shape_id: str, truth: np.ndarray, n_shifts: int, seed: int = 0) -> dict | None:
+def segment_and_score(editor, shape_id: str, truth: np.ndarray, n_shifts: int, seed: int = 0,
+                      points: np.ndarray | None = None) -> dict | None:
     """Segment one shape into as many parts as its labels show and score it (None if < 2 parts present).
 
+    truth: the labels `(M,)` of `points (M, 3)` (default: the shape's surface points, `editor.default_points`).
     Labels present are renumbered 0..n-1 for the Hungarian mapping; `per_label_iou` maps each original label
     back to its IoU.
     """
@@ -23,7 +25,7 @@ def segment_and_score(editor, shape_id: str, truth: np.ndarray, n_shifts: int, s
     ranks = np.full(int(present.max()) + 1, -1, dtype=np.int64)
     ranks[present] = np.arange(len(present))
     dense_truth = np.where(truth >= 0, ranks[np.clip(truth, 0, None)], -1)
-    pred = editor.segment(shape_id, len(present), n_shifts=n_shifts, seed=seed)
+    pred = editor.segment(shape_id, len(present), points=points, n_shifts=n_shifts, seed=seed)
     score = score_segmentation(pred, dense_truth, len(present))
     score["per_label_iou"] = {int(label): float(score["per_part_iou"][j]) for j, label in enumerate(present)}
     return score
@@ -33,22 +35,27 @@ class SegmentationMetrics(PeriodicEditorCallback):
     """Point accuracy and mean IoU after Hungarian mapping on labelled validation shapes, each shape segmented
     into the parts it shows (`val/seg_present_accuracy`, `val/seg_present_miou`), plus IoU per class.
 
-    `every_n_epochs=0` runs it only at the end of training (it is the most expensive callback).
+    `every_n_epochs=0` runs it only at the end of training (it is the most expensive callback). n_points: the
+    labelled surface points segmented per shape, drawn with `seed` (0: every one; the spectral clustering's
+    cost grows faster than the count).
     """
 
     name = "segmentation"
 
     def __init__(self, collection_root: str, every_n_epochs: int = 0, n_shapes: int = 3, n_shifts: int = 128,
-                 seed: int = 0) -> None:
+                 seed: int = 0, n_points: int = 1024) -> None:
         super().__init__(collection_root, every_n_epochs, n_shapes)
-        self.n_shifts, self.seed = int(n_shifts), int(seed)
+        self.n_shifts, self.seed, self.n_points = int(n_shifts), int(seed), int(n_points)
 
     def measure(self, trainer, pl_module, editor, shape_ids: list[str], final: bool) -> dict[str, Any]:
         names = list(self.collection.label_names or [])
         accs, ious, per_class = [], [], {n: [] for n in names}
+        rng = np.random.default_rng(self.seed)
         for shape_id in shape_ids:
-            truth = self.collection.load(shape_id)["surface_labels"]
-            score = segment_and_score(editor, shape_id, truth, self.n_shifts, self.seed)
+            data = self.collection.load(shape_id)
+            pick = labelled_subset(data["surface_labels"], self.n_points, rng)
+            points = np.asarray(data["surface_points"], dtype=np.float32)[pick]
+            score = segment_and_score(editor, shape_id, data["surface_labels"][pick], self.n_shifts, self.seed, points)
             if score is None:
                 continue
             accs.append(score["accuracy"])

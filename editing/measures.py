@@ -197,6 +197,16 @@ def _outermost_crossing(t: np.ndarray, sdf: np.ndarray) -> float:
     return float(t[i] + (t[i + 1] - t[i]) * (a / (a - b) if a != b else 0.5))
 
 
+def labelled_subset(labels: np.ndarray, n_points: int, rng: np.random.Generator) -> np.ndarray:
+    """Sorted indices of up to `n_points` of the labelled points (label >= 0) of `labels (M,)`, drawn without
+    replacement by `rng` (which draws even when they are all taken, so later draws do not depend on it);
+    every labelled point, with no draw, when `n_points` is 0."""
+    known = np.flatnonzero(np.asarray(labels) >= 0)
+    if n_points <= 0:
+        return known
+    return np.sort(rng.choice(known, size=min(int(n_points), len(known)), replace=False))
+
+
 def score_segmentation(pred: np.ndarray, truth: np.ndarray, n_parts: int) -> dict:
     """Score a segmentation against part labels after Hungarian mapping of predicted to true labels.
 

@@ -96,6 +96,7 @@ class CallbacksConfig:
     segmentation_every_n_epochs: int = 0  # segmentation metrics frequency (0: only at the end)
     n_segmentation_shapes: int = 3  # labelled validation shapes scored
     segmentation_shifts: int = 128  # handle shifts per segmentation (paper: 1024)
+    segmentation_points: int = field(default=1024, metadata={"keyed_when_set": True})  # labelled surface points segmented per shape, drawn with the callback's seed (0: every one); the evaluation's count
 
 
 @dataclass

@@ -60,6 +60,7 @@ class StageProfiler(Profiler):
         super().__init__()
         self.seconds: dict[str, float] = defaultdict(float)
         self.calls: dict[str, int] = defaultdict(int)
+        self.actions: dict[str, float] = defaultdict(float)  # the same seconds by Lightning's action name
         self._open: list[tuple[str, Optional[str], float]] = []  # (action, its part, start)
 
     def start(self, action_name: str, part: Optional[str] = None) -> None:
@@ -73,8 +74,10 @@ class StageProfiler(Profiler):
                 _, part, started = self._open[i]
                 del self._open[i:]
                 if part is not None and not any(p is not None for _, p, _ in self._open):
-                    self.seconds[part] += time.perf_counter() - started
+                    seconds = time.perf_counter() - started
+                    self.seconds[part] += seconds
                     self.calls[part] += 1
+                    self.actions[action_name] += seconds
                 return
 
     def summary(self) -> str:
@@ -90,13 +93,15 @@ class StageProfiler(Profiler):
             self.stop(part)
 
 
-def stage_times(seconds: dict[str, float], calls: dict[str, int], wall_seconds: float, steps: int) -> dict:
+def stage_times(seconds: dict[str, float], calls: dict[str, int], wall_seconds: float, steps: int,
+                actions: dict[str, float] | None = None) -> dict:
     """The stage's time budget, for `<stage>/stage_times.json`.
 
-    seconds / calls: per part (`StageProfiler`); wall_seconds: the whole stage (>= the parts' sum, the
+    seconds / calls: per part (`StageProfiler`); actions: the same seconds by action name (the 12 largest
+    are kept, to tell which hook a part's time went to); wall_seconds: the whole stage (>= the parts' sum, the
     remainder is Lightning's loop, logging and progress bar); steps: optimiser steps taken in it.
     Returns wall and step seconds, the fixed costs (everything but `STEP_PARTS`) in seconds and as a
-    share of the stage, each part's seconds and calls, and seconds per step.
+    share of the stage, each part's seconds and calls, seconds per step and the largest actions.
     """
     if wall_seconds <= 0:
         raise ValueError(f"stage_times: wall_seconds must be > 0, got {wall_seconds}")
@@ -107,7 +112,8 @@ def stage_times(seconds: dict[str, float], calls: dict[str, int], wall_seconds: 
     parts = {p: {"seconds": round(s, 3), "calls": int(calls.get(p, 0))} for p, s in sorted(spent.items(), key=lambda kv: -kv[1])}
     return {"wall_seconds": round(wall_seconds, 3), "steps": int(steps), "step_seconds": round(step_seconds, 3),
             "seconds_per_step": round(seconds.get("training steps", 0.0) / steps, 4) if steps else None,
-            "fixed_seconds": round(fixed, 3), "fixed_share": round(fixed / wall_seconds, 4), "parts": parts}
+            "fixed_seconds": round(fixed, 3), "fixed_share": round(fixed / wall_seconds, 4), "parts": parts,
+            "largest_actions": {a: round(t, 3) for a, t in sorted((actions or {}).items(), key=lambda kv: -kv[1])[:12]}}
 
 
 def describe(times: dict, stage: str) -> str:

@@ -297,7 +297,7 @@ def fit_stage(ctx: RunContext, stage: str, module, datamodule, extra_callbacks: 
         if trainer.is_global_zero:
             os.replace(tmp, final)
             times = stage_times(profiler.seconds, profiler.calls, time.perf_counter() - started,
-                                trainer.global_step - resumed_from_step)
+                                trainer.global_step - resumed_from_step, profiler.actions)
             atomic_write_json(ctx.stage_dir(stage) / "stage_times.json", times)
             metrics["fixed_share"] = times["fixed_share"]
             print(describe(times, stage))
@@ -433,7 +433,8 @@ def autoencoder_callbacks(ctx: RunContext) -> list:
     ]
     if collection.label_names:
         cbs.append(SegmentationMetrics(collection_root=str(collection.root), every_n_epochs=int(c.segmentation_every_n_epochs),
-                                       n_shapes=int(c.n_segmentation_shapes), n_shifts=int(c.segmentation_shifts)))
+                                       n_shapes=int(c.n_segmentation_shapes), n_shifts=int(c.segmentation_shifts),
+                                       n_points=int(c.segmentation_points)))
     return cbs
 
 

@@ -17,7 +17,7 @@ from typing import Optional, Sequence
 import numpy as np
 
 from datamodules.procedural import FAMILIES
-from editing.measures import score_segmentation
+from editing.measures import labelled_subset, score_segmentation
 
 #: The paper's part names per class (Table 2 / BAE-Net), as the procedural families declare them
 #: (`Family.segmentation_parts`; class = family name without the plural s); label names map onto them.
@@ -86,10 +86,9 @@ def segmentation_protocol(editor, collection, ids: Sequence[str], *, n_shapes: i
     for shape_id in list(ids)[: int(n_shapes)]:
         data = collection.load(shape_id)
         truth_all = apply_remap(data["surface_labels"], mapping)
-        known = np.flatnonzero(truth_all >= 0)
-        if len(known) < max(2, n_parts):
+        if np.count_nonzero(truth_all >= 0) < max(2, n_parts):
             continue
-        pick = np.sort(rng.choice(known, size=min(int(n_points), len(known)), replace=False))
+        pick = labelled_subset(truth_all, int(n_points), rng)
         points = np.asarray(data["surface_points"], dtype=np.float32)[pick]
         truth = truth_all[pick]
         pred = editor.segment(shape_id, n_parts, points=points, n_shifts=int(n_shifts), seed=seed)

@@ -7,8 +7,10 @@ import math
 import torch
 import torch.nn.functional as F
 from torch import nn
+from torch.autograd.function import once_differentiable
 
 from geometry.warp import grid_gaussians, handle_warp
+from lightning_modules.components.pointnet import autocast_inputs
 
 
 @dataclass
@@ -24,6 +26,76 @@ class DecoderCache:
     skips: dict[int, torch.Tensor]
     handles: torch.Tensor | None = None
     local: torch.Tensor | None = None
+
+
+class _FusedMLP(torch.autograd.Function):
+    """The decoder MLP's forward and backward in few passes over its `(M, width)` activations, M = B x N.
+
+    Forward: the point features' columns of layer 0 and of every skip layer are ONE `(M, D) @ (D, width (1 +
+    skips))` product `T`, the per-shape cache rows added in place; every hidden layer is one `addmm` (a skip
+    layer's onto its block of `T`), activations in place. Only the post-activations are kept: LeakyReLU with a
+    positive slope keeps the sign, so each one also tells its own derivative.
+    Backward: the output layer's rank-one product as a broadcast multiply; each activation's derivative
+    written where its gradient goes (in place, or into its block of `dT`); `dT` gives the point features',
+    the shared weights' and the cache rows' gradients in one product and one sum each.
+
+    Takes its inputs in one dtype (`autocast_inputs` casts them as autocast would cast `F.linear`'s).
+    Inputs: xyz features `(B, N, D)`, rows `(B, width (1 + skips))`, xyz_weight `(D, width (1 + skips))`,
+    output weight `(1, width)` and bias `(1,)`, the negative slope, the skip layers, then per hidden layer
+    1..depth-1 its `(width, width)` weight and its bias (None at a skip layer: its bias is in `rows`).
+    """
+
+    @staticmethod
+    def forward(ctx, feats, rows, xyz_weight, out_weight, out_bias, slope, skips, *hidden):
+        b, n, d = feats.shape
+        width = out_weight.shape[1]
+        x = feats.reshape(b * n, d)
+        terms = torch.mm(x, xyz_weight)
+        terms.view(b, n, -1).add_(rows.unsqueeze(1))
+        h = F.leaky_relu_(terms[:, :width], slope)
+        kept, block = [h], 1
+        for i in range(1, len(hidden) // 2 + 1):
+            weight, bias = hidden[2 * i - 2], hidden[2 * i - 1]
+            if i in skips:
+                h = torch.addmm(terms[:, block * width:(block + 1) * width], h, weight.t())
+                block += 1
+            else:
+                h = torch.addmm(bias, h, weight.t())
+            kept.append(F.leaky_relu_(h, slope))
+        out = torch.addmm(out_bias, h, out_weight.t())
+        ctx.save_for_backward(x, xyz_weight, out_weight, *kept, *hidden[0::2])
+        ctx.meta = (b, n, slope, tuple(skips), [bias is not None for bias in hidden[1::2]])
+        return out.view(b, n)
+
+    @staticmethod
+    @once_differentiable
+    def backward(ctx, grad):
+        b, n, slope, skips, has_bias = ctx.meta
+        x, xyz_weight, out_weight, *rest = ctx.saved_tensors
+        depth = len(has_bias) + 1
+        kept, weights = rest[:depth], rest[depth:]
+        width = out_weight.shape[1]
+        g_out = grad.reshape(b * n, 1).to(kept[-1].dtype)
+        d_out_weight = torch.mm(g_out.t(), kept[-1])
+        d_out_bias = g_out.sum(0)
+        d_terms = torch.empty(b * n, xyz_weight.shape[1], dtype=kept[0].dtype, device=x.device)
+        blocks = {0: 0, **{s: j + 1 for j, s in enumerate(skips)}}
+        g = g_out * out_weight
+        d_hidden: list = [None] * (2 * (depth - 1))
+        for i in range(depth - 1, -1, -1):
+            # d/dpre leaky_relu from its output (the slope is positive): into dT's block or over g itself.
+            target = d_terms[:, blocks[i] * width:(blocks[i] + 1) * width] if i in blocks else g
+            g_pre = torch.ops.aten.leaky_relu_backward.grad_input(g, kept[i], slope, True, grad_input=target)
+            if i == 0:
+                break
+            d_hidden[2 * i - 2] = torch.mm(g_pre.t(), kept[i - 1])
+            if has_bias[i - 1]:
+                d_hidden[2 * i - 1] = g_pre.sum(0)
+            g = torch.mm(g_pre, weights[i - 1])
+        d_feats = torch.mm(d_terms, xyz_weight.t()).view(b, n, -1) if ctx.needs_input_grad[0] else None
+        d_xyz_weight = torch.mm(x.t(), d_terms) if ctx.needs_input_grad[2] else None
+        d_rows = d_terms.view(b, n, -1).sum(1) if ctx.needs_input_grad[1] else None
+        return (d_feats, d_rows, d_xyz_weight, d_out_weight, d_out_bias, None, None, *d_hidden)
 
 
 #: SDFDecoder initialisations (`NetworkConfig.decoder_init`).
@@ -70,10 +142,11 @@ class SDFDecoder(nn.Module):
     #: small enough for the allocator to reuse heap memory: larger arrays are fresh mmaps whose page
     #: faults, not the GEMMs, then dominate (65,536 points at width 512 ran 1.7x slower than 4,096).
     inference_chunk_points: int = 4096
-    #: Autograd path: `_forward_fused` (True) or the reference `_forward_plain` (bench/bench_training.py
-    #: measures both; a test checks they agree in values and gradients). Off: with the cpu preset's
-    #: warp and matched L_ind the fused path measured 0.90x the plain one in bf16 and 0.81x in fp32.
-    fused_training: bool = False
+    #: Autograd path: `_forward_fused` (True, the MLP's backward written out) or the reference `_forward_plain`
+    #: (bench/bench_training.py measures both; a test checks they agree in values and gradients). On the
+    #: AMD machine (fp32) the written-out path kept the paper preset's step at 4.7 GiB peak against 6.1 and
+    #: ran at the same speed (README, "Training speed").
+    fused_training: bool = True
 
     def __init__(self, latent_dim: int, width: int, depth: int, skip_layers: list[int] | tuple[int, ...] = (4,),
                  negative_slope: float = 0.01, n_warp_handles: int = 0, warp_sigma: float = 0.3,
@@ -239,25 +312,21 @@ class SDFDecoder(nn.Module):
         return self.output(h).squeeze(-1)
 
     def _forward_fused(self, cache: DecoderCache, xyz: torch.Tensor) -> torch.Tensor:
-        """The training path: the same function as `_forward_plain` with fewer passes over `(B, N, width)`
-        arrays. Layer 0 and the xyz columns of every skip layer are one batched GEMM whose `baddbmm` input
-        rows are the per-shape caches; a skip layer accumulates its hidden-column GEMM onto its block, and
-        activations run in place (neither GEMM keeps its output for the backward pass)."""
-        b, W, L = xyz.shape[0], self.width, self.code_dim
+        """The training path: the same function as `_forward_plain`, its forward and backward written out
+        (`_FusedMLP`) so that fewer passes go over the `(B, N, width)` arrays."""
+        W, L = self.width, self.code_dim
         xyz_weight = torch.cat([self.layers[0].weight[:, L:]] + [self.layers[s].weight[:, W + L:] for s in self.skip_layers]).t()
-        rows = torch.cat([cache.first] + [cache.skips[s] for s in self.skip_layers], dim=1).unsqueeze(1)
-        terms = torch.baddbmm(rows, xyz, xyz_weight.to(rows.dtype).expand(b, -1, -1))  # (B, N, W (1 + skips))
-        h = F.leaky_relu(terms[..., :W], self.negative_slope)
-        block = 1
+        rows = torch.cat([cache.first] + [cache.skips[s] for s in self.skip_layers], dim=1)
+        hidden = []
         for i in range(1, self.depth):
             layer = self.layers[i]
-            if i in cache.skips:
-                pre = torch.baddbmm(terms[..., block * W:(block + 1) * W], h, layer.weight[:, :W].t().expand(b, -1, -1))
-                block += 1
-            else:
-                pre = F.linear(h, layer.weight, layer.bias)
-            h = F.leaky_relu(pre, self.negative_slope, inplace=True)
-        return F.linear(h, self.output.weight, self.output.bias).squeeze(-1)
+            skip = i in self.skip_layers
+            hidden += [layer.weight[:, :W] if skip else layer.weight, None if skip else layer.bias]
+        xyz, rows, xyz_weight, out_weight, out_bias, *hidden = autocast_inputs(
+            xyz, rows, xyz_weight, self.output.weight, self.output.bias, *hidden)
+        with torch.autocast(xyz.device.type, enabled=False):
+            return _FusedMLP.apply(xyz, rows, xyz_weight, out_weight, out_bias, self.negative_slope,
+                                   tuple(self.skip_layers), *hidden)
 
     def _forward_inference(self, cache: DecoderCache, xyz: torch.Tensor) -> torch.Tensor:
         """cache (B shapes), xyz `(B, N, 3)` -> `(B, N)`, gradients off: shape by shape, in chunks of

@@ -56,6 +56,7 @@ def test_nested_actions_count_once_in_their_outermost_part(monkeypatch):
         prof.stop("[Strategy]SingleDeviceStrategy.validation_step")
     assert dict(prof.seconds) == {"training steps": 7.5, "checkpoint writes": 0.25, "final validation": 1.0}
     assert dict(prof.calls) == {"training steps": 3, "checkpoint writes": 1, "final validation": 1}
+    assert prof.actions["[Callback]ModelCheckpoint{}.on_train_epoch_end"] == 0.25 and "save_checkpoint" not in prof.actions
 
 
 def test_an_action_left_open_by_an_exception_does_not_block_its_parent(monkeypatch):
@@ -75,11 +76,12 @@ def test_an_action_left_open_by_an_exception_does_not_block_its_parent(monkeypat
 def test_stage_times_splits_the_wall_time():
     seconds = {"training steps": 90.0, "data loading": 2.0, "MeshExport": 4.0, "checkpoint writes": 1.0}
     calls = {"training steps": 45, "data loading": 45, "MeshExport": 1, "checkpoint writes": 3}
-    times = stage_times(seconds, calls, wall_seconds=100.0, steps=45)
+    times = stage_times(seconds, calls, wall_seconds=100.0, steps=45, actions={"run_training_batch": 90.0, "b": 1.0, "a": 4.0})
     assert times["step_seconds"] == 92.0 and times["fixed_seconds"] == 8.0 and times["fixed_share"] == 0.08
     assert times["seconds_per_step"] == 2.0
     assert times["parts"]["loop, logging and progress bar"]["seconds"] == 3.0  # 100 - 97 profiled
     assert list(times["parts"])[:2] == ["training steps", "MeshExport"]  # largest first
     assert sum(p["seconds"] for p in times["parts"].values()) == pytest.approx(100.0)
+    assert list(times["largest_actions"]) == ["run_training_batch", "a", "b"]
     with pytest.raises(ValueError, match="wall_seconds"):
         stage_times(seconds, calls, wall_seconds=0.0, steps=1)

@@ -44,6 +44,31 @@ def test_max_over_points_matches_amax_in_values_and_gradients_with_ties(dtype):
     assert torch.allclose(ours_grad[0, [4, 9, 20], 2].float(), grad[0, 2].float() / 3, rtol=1e-2)
 
 
+@pytest.mark.parametrize("frozen", [False, True])
+def test_pointnet_fused_layers_match_the_sequential_layers_in_values_and_gradients(frozen, monkeypatch):
+    """Trained (weights, biases and input gradients) and frozen (the input's alone, as L_ind re-encodes
+    through the frozen handle encoder), in fp32 and under bf16 autocast."""
+    torch.manual_seed(0)
+    emb = PointNetEmbedding(4, [16, 32, 24])
+    emb.requires_grad_(not frozen)
+    x = torch.randn(3, 50, 4)
+    runs = {}
+    for fused in (True, False):
+        monkeypatch.setattr(PointNetEmbedding, "fused_layers", fused)
+        for bf16 in (False, True):
+            emb.zero_grad()
+            points = x.clone().requires_grad_()
+            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+                out = emb(points)
+            (out.float() * torch.linspace(-1, 1, out.shape[-1])).sum().backward()
+            grads = [p.grad for p in emb.parameters()]
+            assert all(g is None for g in grads) if frozen else all(g.dtype == torch.float32 for g in grads)
+            runs[fused, bf16] = [out.detach().float(), points.grad] + ([] if frozen else grads)
+    for bf16, tol in ((False, 1e-6), (True, 0.02)):
+        for ours, ref in zip(runs[True, bf16], runs[False, bf16]):
+            assert torch.allclose(ours.float(), ref.float(), atol=tol * ref.abs().max().item()), bf16
+
+
 def test_pointnet_is_permutation_invariant():
     emb = PointNetEmbedding(3, [8, 16])
     x = torch.randn(2, 40, 3)
@@ -133,6 +158,36 @@ def test_decoder_fused_training_path_matches_the_plain_path_in_values_and_gradie
     assert torch.allclose(f_xyz, p_xyz, atol=1e-6)
     assert all(torch.allclose(a, b, atol=1e-5) for a, b in zip(f_par, p_par))
     assert torch.allclose(f_bf16, p_bf16, atol=0.02 * p_out.abs().max().item())
+
+
+def test_fused_path_of_the_cpu_preset_decoder_matches_the_plain_path_in_values_and_gradients():
+    """The preset's decoder (handle warp with a learned width, Fourier features, handles not read by the MLP):
+    every parameter's gradient, the warp width's included (it flows back through the point features),
+    and the latent's, in fp32 and under bf16 autocast."""
+    torch.manual_seed(0)
+    dec = SDFDecoder.from_config(network_config(PRESETS["cpu"]["network"]))
+    dec.reference_handles.normal_(0.0, 0.3)
+    lat = torch.randn(4, dec.latent_dim) * 0.3
+    xyz = torch.rand(4, 96, 3) * 2 - 1
+    runs = {}
+    for fused in (True, False):
+        for bf16 in (False, True):
+            dec.fused_training = fused
+            dec.zero_grad()
+            code = lat.clone().requires_grad_()
+            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+                out = dec(code, xyz)
+            assert out.dtype == (torch.bfloat16 if bf16 else torch.float32)
+            (out.float() * torch.linspace(-1, 1, 96)).sum().backward()
+            runs[fused, bf16] = (out.detach().float(), code.grad.clone(), {k: p.grad.clone() for k, p in dec.named_parameters()})
+    for bf16, tol in ((False, 1e-5), (True, 0.03)):
+        (f_out, f_lat, f_par), (p_out, p_lat, p_par) = runs[True, bf16], runs[False, bf16]
+        scale = lambda t: tol * max(t.abs().max().item(), 1e-12)  # noqa: E731
+        assert torch.allclose(f_out, p_out, atol=scale(p_out)), bf16
+        assert torch.allclose(f_lat, p_lat, atol=scale(p_lat)), bf16
+        assert p_par["log_warp_sigma"].abs().item() > 0
+        for name in p_par:
+            assert torch.allclose(f_par[name], p_par[name], atol=scale(p_par[name])), (bf16, name)
 
 
 def test_decoder_fourier_features_are_exact_and_every_path_agrees():

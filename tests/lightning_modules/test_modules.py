@@ -434,7 +434,7 @@ def test_handle_fit_recovers_moved_handles_of_a_warp_only_decoder():
     reference = grid[:k]
     module.decoder.reference_handles.copy_(reference)
     balls = lambda _cache, xyz: (torch.cdist(xyz, reference[None].expand(len(xyz), -1, -1)) - 0.25).amin(dim=-1)
-    module.decoder._forward_plain = balls
+    module.decoder._forward_plain = module.decoder._forward_fused = balls
     module.decoder._forward_inference = lambda cache, xyz: balls(cache, module.decoder.warp(xyz, cache.handles))
     xyz = torch.rand(1, 4096, 3) * 2.2 - 1.1
     with torch.no_grad():
