@@ -16,6 +16,9 @@ file against its manifest checksum.
 from __future__ import annotations
 
 import hashlib
+import json
+import zipfile
+from pathlib import Path
 
 import lightning as L
 import numpy as np
@@ -26,6 +29,7 @@ from datamodules.augment import HandleAugmentation, principal_projection
 from datamodules.cache import PreparedCollection, open_collection
 from datamodules.config import ENCODE_SUBSETS, AugmentConfig, DataConfig
 from datamodules.handles_file import load_handles
+from geometry.io import atomic_save_arrays
 from geometry.sampling import farthest_point_sampling
 
 __all__ = ["ShapeDataModule", "ShapeDataset", "split_indices", "load_collection_arrays"]
@@ -60,8 +64,54 @@ def split_indices(
     return train, val, test
 
 
+#: Sub-folder of a prepared collection holding its shapes' arrays stacked, uncompressed (`load_collection_arrays`).
+STACKED_DIR = "stacked"
+_STACKED_CHECKSUM = "_sha256"
+
+
+def _stacked_path(collection: PreparedCollection) -> Path:
+    """Where the stacked copy of exactly these shape files lives: named by their ids and checksums."""
+    shapes = collection.manifest["shapes"]
+    listing = json.dumps([[s, shapes[s].get("sha256")] for s in collection.shape_ids])
+    return collection.root / STACKED_DIR / f"{hashlib.sha256(listing.encode()).hexdigest()[:16]}.npz"
+
+
+def _arrays_digest(arrays: dict[str, np.ndarray]) -> np.ndarray:
+    digest = hashlib.sha256()
+    for key in sorted(arrays):
+        digest.update(key.encode())
+        digest.update(np.ascontiguousarray(arrays[key]).data)
+    return np.frombuffer(digest.digest(), dtype=np.uint8)
+
+
+def _read_stacked(path: Path) -> dict[str, np.ndarray] | None:
+    """The stacked arrays at `path`, None when the file is missing, unreadable or fails its checksum."""
+    try:
+        with np.load(path, allow_pickle=False) as npz:
+            arrays = {key: npz[key] for key in npz.files}
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile):
+        return None
+    expected = arrays.pop(_STACKED_CHECKSUM, None)
+    return arrays if expected is not None and np.array_equal(expected, _arrays_digest(arrays)) else None
+
+
+def _write_stacked(path: Path, arrays: dict[str, np.ndarray]) -> None:
+    """Write the stacked copy (atomically) and drop copies of other shape files; a full disk only costs speed."""
+    try:
+        atomic_save_arrays(path, {**arrays, _STACKED_CHECKSUM: _arrays_digest(arrays)}, compressed=False)
+        for other in path.parent.glob("*.npz"):
+            if other != path:
+                other.unlink(missing_ok=True)
+    except OSError as exc:
+        print(f"note: could not write the stacked copy {path} ({exc}); the collection loads shape by shape")
+
+
 def load_collection_arrays(collection: PreparedCollection) -> dict[str, np.ndarray]:
     """Stack every shape of a collection: ``uniform_sdf (S, Nu)``, ``near_points (S, Ng, 3)``, ... (checksums verified).
+
+    The first call writes the stack, uncompressed with its own checksum, to `<root>/stacked/`; later calls
+    for the same shape files check their checksums and read it back (airplanes, 448 shapes: 7 s shape by
+    shape, inflating each file).
 
     Raises:
         ValueError: a file is corrupt (checksum) or shapes disagree in their sample counts.
@@ -76,6 +126,12 @@ def load_collection_arrays(collection: PreparedCollection) -> dict[str, np.ndarr
             f"{collection.root}: {total / 1e9:.1f} GB of samples is more than this in-memory datamodule holds "
             f"({_MEMORY_LIMIT_BYTES / 1e9:.0f} GB); prepare fewer samples per shape or fewer shapes"
         )
+    path = _stacked_path(collection)
+    # The shape files are still checked (a hash, no inflating): a corrupt one fails as it would without the copy.
+    if path.is_file() and all(collection.verify(s) for s in collection.shape_ids):
+        stacked_copy = _read_stacked(path)
+        if stacked_copy is not None:
+            return stacked_copy
     first = collection.load(collection.shape_ids[0])
     stacked = {key: np.empty((len(collection.shape_ids), *value.shape), value.dtype) for key, value in first.items()}
     for i, shape_id in enumerate(collection.shape_ids):
@@ -87,6 +143,7 @@ def load_collection_arrays(collection: PreparedCollection) -> dict[str, np.ndarr
                     f"{None if key not in arrays else arrays[key].shape}, expected {out.shape[1:]}"
                 )
             out[i] = arrays[key]
+    _write_stacked(path, stacked)
     return stacked
 
 

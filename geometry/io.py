@@ -90,6 +90,11 @@ def atomic_save_npz(path: str | os.PathLike[str], **arrays: Any) -> Path:
 
     Object arrays are refused so that the file loads with ``np.load(path)`` (``allow_pickle=False``).
     """
+    return atomic_save_arrays(path, arrays, compressed=True)
+
+
+def atomic_save_arrays(path: str | os.PathLike[str], arrays: dict[str, Any], compressed: bool) -> Path:
+    """`atomic_save_npz` with the choice of compression (an uncompressed ``.npz`` loads without inflating)."""
     if not arrays:
         raise ValueError(f"atomic_save_npz({str(path)!r}): no arrays given")
     converted: dict[str, np.ndarray] = {}
@@ -100,8 +105,8 @@ def atomic_save_npz(path: str | os.PathLike[str], **arrays: Any) -> Path:
         converted[key] = array
     # Serialise in memory first so a failing array never produces a temp file at all.
     buffer = io.BytesIO()
-    np.savez_compressed(buffer, **converted)
-    return atomic_write_bytes(path, buffer.getvalue())
+    (np.savez_compressed if compressed else np.savez)(buffer, **converted)
+    return atomic_write_bytes(path, buffer.getbuffer())
 
 
 def _json_default(obj: Any) -> Any:

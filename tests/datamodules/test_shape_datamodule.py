@@ -12,7 +12,8 @@ import trimesh
 from datamodules.cache import open_collection
 from datamodules.config import DataConfig
 from datamodules.prepare import prepare_collection
-from datamodules.shape_datamodule import ShapeDataModule, fixed_uniform_subset, split_indices
+from datamodules.shape_datamodule import (STACKED_DIR, ShapeDataModule, fixed_uniform_subset, load_collection_arrays,
+                                          split_indices)
 from geometry.sampling import uniform_positions
 
 N_SHAPES = 10
@@ -209,3 +210,38 @@ def test_corrupt_file_fails_setup(collection, tmp_path):
     path.write_bytes(path.read_bytes()[:-10])
     with pytest.raises(ValueError, match="checksum mismatch"):
         _dm(copy)
+
+
+def test_stacked_copy_loads_the_same_arrays_and_is_rebuilt_when_damaged_or_stale(collection, tmp_path):
+    copy = open_collection(shutil.copytree(collection.root, tmp_path / "copy"))
+    shutil.rmtree(copy.root / STACKED_DIR, ignore_errors=True)
+    first = load_collection_arrays(copy)  # shape by shape; writes the copy
+    (stacked,) = (copy.root / STACKED_DIR).glob("*.npz")
+    assert set(first) >= {"uniform_sdf", "near_points", "surface_points", "surface_labels"}
+    again = load_collection_arrays(copy)
+    assert all(np.array_equal(first[k], again[k]) and first[k].dtype == again[k].dtype for k in first)
+    assert set(again) == set(first)
+    # A damaged copy (a flipped byte past the zip header) fails its checksum: read shape by shape, rewritten.
+    data = bytearray(stacked.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    stacked.write_bytes(bytes(data))
+    repaired = load_collection_arrays(copy)
+    assert all(np.array_equal(first[k], repaired[k]) for k in first)
+    assert load_collection_arrays(copy).keys() == first.keys() and stacked.read_bytes() != bytes(data)
+    # Fewer shapes: a copy of its own; the stale one goes.
+    fewer = open_collection(copy.root)
+    fewer.shape_ids = fewer.shape_ids[:-1]
+    arrays = load_collection_arrays(fewer)
+    assert arrays["uniform_sdf"].shape[0] == len(first["uniform_sdf"]) - 1
+    assert [p.name for p in (copy.root / STACKED_DIR).glob("*.npz")] != [stacked.name]
+    assert len(list((copy.root / STACKED_DIR).glob("*.npz"))) == 1
+
+
+def test_a_corrupt_shape_file_fails_even_with_a_stacked_copy(collection, tmp_path):
+    copy = open_collection(shutil.copytree(collection.root, tmp_path / "copy"))
+    load_collection_arrays(copy)
+    assert list((copy.root / STACKED_DIR).glob("*.npz"))
+    path = copy.shape_path(copy.shape_ids[0])
+    path.write_bytes(path.read_bytes()[:-10])
+    with pytest.raises(ValueError, match="checksum mismatch"):
+        load_collection_arrays(copy)
