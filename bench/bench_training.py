@@ -22,6 +22,12 @@ per shape.
 
 shapes/s = batch / step time; points/s counts the SDF samples of the batch (batch x (uniform +
 near)); the L_ind decode/re-encode runs on top (ind_points per pair, all uniform points when None).
+The paths take their steps in turn (step i of every path, then step i + 1), each with its own module built
+from the same seed, so a host whose speed drifts slows all of them alike; `kept for the backward pass` is
+the bytes of the distinct storages one forward pass saves for its backward pass (the activation memory).
+The FLOP rate's denominator is the median rate of a 2048^3 matmul (the step's precision) timed between the
+rounds, so it is the machine's speed at the time of the steps. The paper preset runs `reference` and
+`default` only (its step holds GiBs; all paths in one process crowd a 24 GiB machine).
 Step times are the median of the measured steps after a warm-up step; the process CPU time per step
 is printed too (on a shared machine wall time includes waiting for the cores). The allocator is tuned as
 the `shape-edit` CLI tunes it (large arrays stay on the heap instead of fresh mmaps).
@@ -112,35 +118,65 @@ def use_path(path: str) -> None:
     warp.blend_weights = FAST_BLEND_WEIGHTS if blend else warp.blend_weights_reference
 
 
-def bench(preset: str, batch: dict, bf16: bool, steps: int, warmup: int, path: str = "default",
-          compiled: bool = False) -> dict:
-    """path: one of PATHS (module docstring). compiled: `torch.compile` (inductor, static shapes) of the
-    whole `compute_losses`; the first (warm-up) step then includes the compile time, reported as `first`."""
-    use_path(path)
-    torch.manual_seed(0)
-    cfg = PRESETS[preset]
-    module = StyleAutoencoderModule(network=cfg["network"], losses=cfg["losses"], optim=cfg["autoencoder"]["optim"])
-    module.train()
-    opt = optimizer_of(module)
-    compute_losses = torch.compile(module.compute_losses, dynamic=False) if compiled else module.compute_losses
-    walls, cpus, losses, first = [], [], [], 0.0
-    for i in range(warmup + steps):
-        w0, c0 = time.perf_counter(), time.process_time()
-        opt.zero_grad(set_to_none=True)
+def saved_for_backward_bytes(compute_losses, batch: dict, bf16: bool) -> int:
+    """Bytes of the distinct storages one forward pass keeps for its backward pass (every tensor autograd or a
+    hand-written `autograd.Function` saves, views of one array counted once): the step's activation memory."""
+    storages: dict[int, int] = {}
+
+    def pack(t: torch.Tensor) -> torch.Tensor:
+        storage = t.untyped_storage()
+        storages[storage.data_ptr()] = storage.nbytes()
+        return t
+
+    with torch.autograd.graph.saved_tensors_hooks(pack, lambda t: t):
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
-            total, _, _ = compute_losses(batch)
-        total.backward()
-        opt.step()
+            compute_losses(batch)
+    return sum(storages.values())
+
+
+def bench(preset: str, batch: dict, bf16: bool, steps: int, warmup: int, paths: tuple[str, ...] = ("default",),
+          compiled: bool = False) -> dict[str, dict]:
+    """Steps of each of `paths` (PATHS, module docstring), taken in turn: step i of every path, then step i + 1,
+    so that a machine whose speed drifts (a shared host) slows every path alike. Each path has its own module
+    and optimiser, built from the same seed, and step i of every path draws from the same seed. compiled: `torch.compile` (inductor, static shapes) of the whole
+    `compute_losses`; the first (warm-up) step then includes the compile time, reported as `first`."""
+    cfg = PRESETS[preset]
+    runs = {}
+    for path in paths:
+        torch.manual_seed(0)
+        module = StyleAutoencoderModule(network=cfg["network"], losses=cfg["losses"], optim=cfg["autoencoder"]["optim"])
+        module.train()
+        compute = torch.compile(module.compute_losses, dynamic=False) if compiled else module.compute_losses
+        runs[path] = {"optimizer": optimizer_of(module), "compute": compute, "walls": [], "cpus": [], "losses": [], "first": 0.0}
+    probe = [torch.randn(2048, 2048).to(torch.bfloat16 if bf16 else torch.float32) for _ in range(2)]
+    rates = []  # the matmul rate between rounds: the FLOP rate's denominator at the time of the steps
+    for i in range(warmup + steps):
         if i >= warmup:
-            walls.append(time.perf_counter() - w0)
-            cpus.append(time.process_time() - c0)
-        elif i == 0:
-            first = time.perf_counter() - w0
-        losses.append(float(total.detach()))
+            t0 = time.perf_counter()
+            torch.matmul(*probe)
+            rates.append(2.0 * 2048**3 / (time.perf_counter() - t0) / 1e9)
+        for path, run in runs.items():
+            use_path(path)
+            torch.manual_seed(1 + i)  # step i draws the same L_ind points on every path
+            w0, c0 = time.perf_counter(), time.process_time()
+            run["optimizer"].zero_grad(set_to_none=True)
+            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+                total, _, _ = run["compute"](batch)
+            total.backward()
+            run["optimizer"].step()
+            if i >= warmup:
+                run["walls"].append(time.perf_counter() - w0)
+                run["cpus"].append(time.process_time() - c0)
+            elif i == 0:
+                run["first"] = time.perf_counter() - w0
+            run["losses"].append(float(total.detach()))
+    for path, run in runs.items():
+        use_path(path)
+        run["saved"] = saved_for_backward_bytes(run["compute"], batch, bf16)
     use_path("default")
-    return {"wall": median(walls), "wall_best": min(walls), "cpu": median(cpus), "loss_first": losses[0], "first": first,
-            "finite": bool(np.isfinite(losses).all()),
-            "loss_last": losses[-1], "ind_points": cfg["losses"].get("ind_points")}
+    return {path: {"saved_bytes": r["saved"], "matmul_rate": median(rates), "wall": median(r["walls"]), "wall_best": min(r["walls"]), "cpu": median(r["cpus"]),
+                   "loss_first": r["losses"][0], "first": r["first"], "finite": bool(np.isfinite(r["losses"]).all()),
+                   "loss_last": r["losses"][-1], "ind_points": cfg["losses"].get("ind_points")} for path, r in runs.items()}
 
 
 def profile_parts(preset: str, batch: dict, bf16: bool, repeats: int = 3) -> dict[str, float]:
@@ -242,8 +278,9 @@ def main() -> None:
         flop = counted_gflop(preset, args.batch, args.uniform, args.near)
         for bf16 in precisions:
             mode = "bf16-autocast" if bf16 else "fp32"
-            rate = bf16_rate if bf16 else fp32_rate
-            runs = {name: bench(preset, batch, bf16, steps, warmup=1, path=name) for name in PATHS}
+            # The paper preset's step holds GiBs: every path in one process would crowd a 24 GiB machine.
+            runs = bench(preset, batch, bf16, steps, warmup=1, paths=tuple(PATHS) if preset != "paper" else ("reference", "default"))
+            rate = runs["default"]["matmul_rate"]
             plain_runs[(preset, bf16)] = runs["default"]
             for name, r in runs.items():
                 rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
@@ -251,21 +288,23 @@ def main() -> None:
                       f"s/step over {steps} steps), {1 / r['wall']:.2f} steps/s, {points / r['wall']:,.0f} points/s, "
                       f"{flop / r['wall']:.0f} counted GFLOP/s = {flop / r['wall'] / rate:.0%} of the {mode[:4]} matmul rate, "
                       f"loss {r['loss_first']:.3f} -> {r['loss_last']:.3f}, L_ind points/pair {r['ind_points'] or args.uniform}, "
-                      f"peak RSS {rss:.1f} GiB", flush=True)
+                      f"kept for the backward pass {r['saved_bytes'] / 2**30:.2f} GiB, peak RSS {rss:.1f} GiB", flush=True)
             ref = runs["reference"]["wall"]
             goal = bf16 == native and preset == "cpu"
-            for name in list(PATHS)[1:]:
+            for name in list(runs)[1:]:
                 fast = runs[name]["wall"]
                 table.add(f"{preset} {mode} steps/s reference -> {name}", f"{1 / ref:.2f} -> {1 / fast:.2f} ({ref / fast:.2f}x)",
                           "2x" if goal and name == "default" else "", ref / fast >= 2 if goal and name == "default" else None)
+            table.add(f"{preset} {mode} kept for the backward pass reference -> default",
+                      f"{runs['reference']['saved_bytes'] / 2**30:.2f} -> {runs['default']['saved_bytes'] / 2**30:.2f} GiB")
             fast = runs["default"]["wall"]
             table.add(f"{preset} {mode} counted FLOP rate / matmul rate (default)", f"{flop / fast / rate:.0%} ({flop:.1f} GFLOP/step)",
                       ">= 50%" if goal else "", flop / fast / rate >= 0.5 if goal else None)
     if args.compile:
         for bf16 in precisions:
             mode = "bf16-autocast" if bf16 else "fp32"
-            plain = plain_runs.get(("cpu", bf16)) or bench("cpu", batch, bf16, args.steps, warmup=1)
-            compiled = bench("cpu", batch, bf16, args.steps, warmup=1, compiled=True)
+            plain = plain_runs.get(("cpu", bf16)) or bench("cpu", batch, bf16, args.steps, warmup=1)["default"]
+            compiled = bench("cpu", batch, bf16, args.steps, warmup=1, compiled=True)["default"]
             print(f"  cpu   {mode:13s} torch.compile: first step (compiling) {compiled['first']:.1f} s, then "
                   f"{1 / compiled['wall']:.2f} steps/s against {1 / plain['wall']:.2f} default; losses finite: {compiled['finite']}",
                   flush=True)
