@@ -1,6 +1,6 @@
 """Training throughput of the autoencoder stage (StyleAutoencoderModule), cpu and paper presets, fp32 and bf16:
-three code paths of the same computation side by side, the counted FLOP rate against the same run's
-measured bf16 matmul rate, and (--profile) the time of each part of a cpu-preset bf16 step. On a CPU without
+five code paths of the same computation side by side (`PATHS`), the memory each keeps for its backward
+pass, the counted FLOP rate against the matmul rate measured beside the steps, and (--profile) the time of each part of a cpu-preset bf16 step. On a CPU without
 AVX512-BF16 or AMX (bf16 emulated, 100-300x slower than fp32) the bf16 runs are skipped and fp32 is what counts.
 
 Paths (`PATHS`), each one change on the one before where it can be: `reference` (every layer through
@@ -138,8 +138,9 @@ def bench(preset: str, batch: dict, bf16: bool, steps: int, warmup: int, paths: 
           compiled: bool = False) -> dict[str, dict]:
     """Steps of each of `paths` (PATHS, module docstring), taken in turn: step i of every path, then step i + 1,
     so that a machine whose speed drifts (a shared host) slows every path alike. Each path has its own module
-    and optimiser, built from the same seed, and step i of every path draws from the same seed. compiled: `torch.compile` (inductor, static shapes) of the whole
-    `compute_losses`; the first (warm-up) step then includes the compile time, reported as `first`."""
+    and optimiser, built from the same seed, and step i of every path draws from the same seed. compiled:
+    `torch.compile` (inductor, static shapes) of the whole `compute_losses`; the first (warm-up) step then
+    includes the compile time, reported as `first`."""
     cfg = PRESETS[preset]
     runs = {}
     for path in paths:
@@ -174,8 +175,8 @@ def bench(preset: str, batch: dict, bf16: bool, steps: int, warmup: int, paths: 
         use_path(path)
         run["saved"] = saved_for_backward_bytes(run["compute"], batch, bf16)
     use_path("default")
-    return {path: {"saved_bytes": r["saved"], "matmul_rate": median(rates), "wall": median(r["walls"]), "wall_best": min(r["walls"]), "cpu": median(r["cpus"]),
-                   "loss_first": r["losses"][0], "first": r["first"], "finite": bool(np.isfinite(r["losses"]).all()),
+    return {path: {"saved_bytes": r["saved"], "matmul_rate": median(rates), "wall": median(r["walls"]),
+                   "wall_best": min(r["walls"]), "cpu": median(r["cpus"]), "loss_first": r["losses"][0], "first": r["first"], "finite": bool(np.isfinite(r["losses"]).all()),
                    "loss_last": r["losses"][-1], "ind_points": cfg["losses"].get("ind_points")} for path, r in runs.items()}
 
 

@@ -85,7 +85,7 @@ class StageProfiler(Profiler):
 
     @contextmanager
     def measure(self, part: str) -> Iterator[None]:
-        """Time work outside Lightning's own actions (the stage's final validation and checkpoint) as `part`."""
+        """Time work around Lightning's fit (the stage's final validation) as `part`; what it holds counts once."""
         self.start(part, part)
         try:
             yield

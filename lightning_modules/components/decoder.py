@@ -10,7 +10,7 @@ from torch import nn
 from torch.autograd.function import once_differentiable
 
 from geometry.warp import grid_gaussians, handle_warp
-from lightning_modules.components.pointnet import autocast_inputs
+from lightning_modules.components.autocast import autocast_inputs
 
 
 @dataclass

@@ -5,6 +5,8 @@ import torch.nn.functional as F
 from torch import nn
 from torch.autograd.function import once_differentiable
 
+from lightning_modules.components.autocast import autocast_inputs
+
 
 class _MaxOverPoints(torch.autograd.Function):
     """`x.amax(dim=1)` with the same gradient (shared evenly among tied maxima) in fewer passes over x:
@@ -25,17 +27,6 @@ class _MaxOverPoints(torch.autograd.Function):
         at_max = x == top.unsqueeze(1)
         count = at_max.sum(dim=1, keepdim=True, dtype=torch.int32)
         return torch.where(at_max, (grad.unsqueeze(1) / count).to(x.dtype), 0)
-
-
-def autocast_inputs(*tensors: torch.Tensor | None) -> list[torch.Tensor | None]:
-    """`tensors` in the dtype autocast gives a matrix product on their device (unchanged outside autocast),
-    cast by autograd-tracked copies so their gradients come back in the original dtypes: what a
-    hand-written `autograd.Function` needs to run under autocast as the layers it replaces would."""
-    device = next(t for t in tensors if t is not None).device.type
-    if not torch.is_autocast_enabled(device):
-        return list(tensors)
-    dtype = torch.get_autocast_dtype(device)
-    return [None if t is None else t.to(dtype) for t in tensors]
 
 
 class _LinearLeakyChain(torch.autograd.Function):
