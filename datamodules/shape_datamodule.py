@@ -198,6 +198,28 @@ class ShapeDataset(Dataset):
             item["handles"] = self.handles[index]
         return item
 
+    def __getitems__(self, positions: list[int]) -> list[dict[str, torch.Tensor]]:
+        """The items at `positions` (what the DataLoader asks for a batch). Fresh subsets are drawn for the
+        whole batch at once, each row a uniformly random subset without replacement (the top k of uniform
+        random keys), instead of one permutation of all samples per item and array; fixed subsets stay per
+        item, where they are a function of the seed and the shape."""
+        if self.fixed_seed is not None:
+            return [self[i] for i in positions]
+        index = torch.tensor([self.indices[i] for i in positions], dtype=torch.long)
+        rows, d = index[:, None], self.data
+        s = torch.rand(len(index), d["surface_points"].shape[1]).topk(self.surface_per_item, dim=1, sorted=False).indices
+        g = torch.rand(len(index), d["near_points"].shape[1]).topk(self.near_per_item, dim=1, sorted=False).indices
+        batch = {
+            "index": index,
+            "surface": d["surface_points"][rows, s],
+            "surface_normals": d["surface_normals"][rows, s],
+            "surface_labels": d["surface_labels"][rows, s].long(),
+            "near": torch.cat([d["near_points"][rows, g], d["near_sdf"][rows, g, None]], dim=-1),
+        }
+        if self.handles is not None:
+            batch["handles"] = self.handles[index]
+        return [{key: value[j] for key, value in batch.items()} for j in range(len(index))]
+
 
 _SUBSETS: dict[tuple, np.ndarray] = {}
 

@@ -245,3 +245,22 @@ def test_a_corrupt_shape_file_fails_even_with_a_stacked_copy(collection, tmp_pat
     path.write_bytes(path.read_bytes()[:-10])
     with pytest.raises(ValueError, match="checksum mismatch"):
         load_collection_arrays(copy)
+
+
+def test_a_training_batch_draws_each_items_subsets_without_replacement_from_its_own_shape(collection):
+    dm = _dm(collection, batch_size=4, near_per_item=200, surface_per_item=100)
+    dataset = dm.train_dataloader().dataset
+    items = dataset.__getitems__([0, 1, 2, 3])
+    assert [int(item["index"]) for item in items] == dm.train_indices[:4]
+    for item in items:
+        stored = collection.load(collection.shape_ids[int(item["index"])])
+        near_rows = {tuple(r) for r in np.concatenate([stored["near_points"], stored["near_sdf"][:, None]], axis=1)}
+        near = [tuple(r) for r in item["near"].numpy()]
+        assert len(set(near)) == 200 and set(near) <= near_rows  # distinct samples of this shape
+        surface = {tuple(r) for r in stored["surface_points"]}
+        drawn = [tuple(r) for r in item["surface"].numpy()]
+        assert len(set(drawn)) == 100 and set(drawn) <= surface
+        normal_of = {tuple(p): tuple(n) for p, n in zip(stored["surface_points"], stored["surface_normals"])}
+        assert all(normal_of[p] == tuple(n) for p, n in zip(drawn, item["surface_normals"].numpy()))
+    again = dataset.__getitems__([0, 1, 2, 3])
+    assert not torch.equal(items[0]["near"], again[0]["near"])  # fresh draws
