@@ -11,6 +11,9 @@ Layout::
                                 {"file": <folder>, "ignored": {suffix: [paths]}, "count", "reason"}
                                 when a mesh folder holds files no reader takes
         .lock                   inter-process lock file (filelock) serialising manifest updates
+        stacked/<key16>.npz     every shape's arrays stacked, uncompressed, with their sha256: written and read
+                                by `datamodules.shape_datamodule.load_collection_arrays` (key: the shape ids and
+                                file checksums it was made from); deleting it only costs the next setup time
 
 npz bytes are deterministic (fixed zip timestamps), so two processes preparing the same shape write
 identical files and the checksums recorded by either one stay valid.
