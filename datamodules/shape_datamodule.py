@@ -187,16 +187,7 @@ class ShapeDataset(Dataset):
         d = self.data
         s = self._subset(d["surface_points"].shape[1], self.surface_per_item, generator)
         g = self._subset(d["near_points"].shape[1], self.near_per_item, generator)
-        item = {
-            "index": torch.tensor(index, dtype=torch.long),
-            "surface": d["surface_points"][index, s],
-            "surface_normals": d["surface_normals"][index, s],
-            "surface_labels": d["surface_labels"][index, s].long(),
-            "near": torch.cat([d["near_points"][index, g], d["near_sdf"][index, g, None]], dim=-1),
-        }
-        if self.handles is not None:
-            item["handles"] = self.handles[index]
-        return item
+        return self._unstack(self._gather(torch.tensor([index], dtype=torch.long), s[None], g[None]))[0]
 
     def __getitems__(self, positions: list[int]) -> list[dict[str, torch.Tensor]]:
         """The items at `positions` (what the DataLoader asks for a batch). Fresh subsets are drawn for the
@@ -206,9 +197,15 @@ class ShapeDataset(Dataset):
         if self.fixed_seed is not None:
             return [self[i] for i in positions]
         index = torch.tensor([self.indices[i] for i in positions], dtype=torch.long)
-        rows, d = index[:, None], self.data
+        d = self.data
         s = torch.rand(len(index), d["surface_points"].shape[1]).topk(self.surface_per_item, dim=1, sorted=False).indices
         g = torch.rand(len(index), d["near_points"].shape[1]).topk(self.near_per_item, dim=1, sorted=False).indices
+        return self._unstack(self._gather(index, s, g))
+
+    def _gather(self, index: torch.Tensor, s: torch.Tensor, g: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Collection positions `index (B,)`, surface and near subsets `s (B, ks)`, `g (B, kg)` -> the items'
+        arrays stacked: surface `(B, ks, 3)`, near `(B, kg, 4)`, ..."""
+        rows, d = index[:, None], self.data
         batch = {
             "index": index,
             "surface": d["surface_points"][rows, s],
@@ -218,7 +215,11 @@ class ShapeDataset(Dataset):
         }
         if self.handles is not None:
             batch["handles"] = self.handles[index]
-        return [{key: value[j] for key, value in batch.items()} for j in range(len(index))]
+        return batch
+
+    @staticmethod
+    def _unstack(batch: dict[str, torch.Tensor]) -> list[dict[str, torch.Tensor]]:
+        return [{key: value[j] for key, value in batch.items()} for j in range(len(batch["index"]))]
 
 
 _SUBSETS: dict[tuple, np.ndarray] = {}
