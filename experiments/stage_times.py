@@ -14,6 +14,7 @@ import re
 import time
 from collections import defaultdict
 from contextlib import contextmanager
+from functools import lru_cache
 from typing import Iterator, Optional
 
 from lightning.pytorch.profilers import Profiler
@@ -24,6 +25,7 @@ STEP_PARTS = ("training steps", "data loading")
 _CALLBACK = re.compile(r"^\[Callback\]([A-Za-z_][A-Za-z0-9_]*)")
 
 
+@lru_cache(maxsize=None)  # a stage names a few dozen actions, asked for at every hook of every step
 def part_of(action: str) -> Optional[str]:
     """The part of a stage a Lightning profiler action belongs to, None for a container that only holds
     other actions (the epoch loop).

@@ -96,12 +96,12 @@ def atomic_save_npz(path: str | os.PathLike[str], **arrays: Any) -> Path:
 def atomic_save_arrays(path: str | os.PathLike[str], arrays: dict[str, Any], compressed: bool) -> Path:
     """`atomic_save_npz` with the choice of compression (an uncompressed ``.npz`` loads without inflating)."""
     if not arrays:
-        raise ValueError(f"atomic_save_npz({str(path)!r}): no arrays given")
+        raise ValueError(f"atomic_save_arrays({str(path)!r}): no arrays given")
     converted: dict[str, np.ndarray] = {}
     for key, value in arrays.items():
         array = np.asarray(value)
         if array.dtype == object:
-            raise ValueError(f"atomic_save_npz({str(path)!r}): array {key!r} has dtype object")
+            raise ValueError(f"atomic_save_arrays({str(path)!r}): array {key!r} has dtype object")
         converted[key] = array
     # Serialise in memory first so a failing array never produces a temp file at all.
     buffer = io.BytesIO()

@@ -311,11 +311,17 @@ class SDFDecoder(nn.Module):
             h = F.leaky_relu(pre, self.negative_slope)
         return self.output(h).squeeze(-1)
 
+    def _xyz_weight(self) -> torch.Tensor:
+        """`(xyz_dim, width (1 + skips))`: the point features' columns of layer 0 and of every skip layer, side by
+        side, so that one product gives what the points add to all of them."""
+        W, L = self.width, self.code_dim
+        return torch.cat([self.layers[0].weight[:, L:]] + [self.layers[s].weight[:, W + L:] for s in self.skip_layers]).t()
+
     def _forward_fused(self, cache: DecoderCache, xyz: torch.Tensor) -> torch.Tensor:
         """The training path: the same function as `_forward_plain`, its forward and backward written out
         (`_FusedMLP`) so that fewer passes go over the `(B, N, width)` arrays."""
-        W, L = self.width, self.code_dim
-        xyz_weight = torch.cat([self.layers[0].weight[:, L:]] + [self.layers[s].weight[:, W + L:] for s in self.skip_layers]).t()
+        W = self.width
+        xyz_weight = self._xyz_weight()
         rows = torch.cat([cache.first] + [cache.skips[s] for s in self.skip_layers], dim=1)
         hidden = []
         for i in range(1, self.depth):
@@ -339,9 +345,7 @@ class SDFDecoder(nn.Module):
         decoder 2.1-3.0x faster than the batched path on 2 cores (bench/bench_decoder.py, 65,536 points):
         the batched path's separate bias / cache adds and fresh activation tensors are memory-bound
         passes over `(N, width)` arrays."""
-        L, W = self.code_dim, self.width
-        xyz_weight = torch.cat([self.layers[0].weight[:, L:]]
-                               + [self.layers[s].weight[:, W + L:] for s in self.skip_layers]).t()
+        xyz_weight = self._xyz_weight()
         sdf = []
         for b in range(xyz.shape[0]):
             rows = torch.cat([cache.first[b]] + [cache.skips[s][b] for s in self.skip_layers])
