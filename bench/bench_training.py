@@ -1,7 +1,9 @@
 """Training throughput of the autoencoder stage (StyleAutoencoderModule), cpu and paper presets, fp32 and bf16:
 five code paths of the same computation side by side (`PATHS`), the memory each keeps for its backward
-pass, the counted FLOP rate against the matmul rate measured beside the steps, and (--profile) the time of each part of a cpu-preset bf16 step. On a CPU without
-AVX512-BF16 or AMX (bf16 emulated, 100-300x slower than fp32) the bf16 runs are skipped and fp32 is what counts.
+pass, the counted FLOP rate against the matmul rate measured beside the steps, and (--profile) the time of each part
+of a cpu-preset bf16 step and the share of it spent in matrix products (torch.profiler: what a rewrite that keeps
+the FLOPs can gain at most). On a CPU without AVX512-BF16 or AMX (bf16 emulated, 100-300x slower than fp32) the bf16
+runs are skipped and fp32 is what counts.
 
 Paths (`PATHS`), each one change on the one before where it can be: `reference` (every layer through
 autograd: the plain decoder path, `nn.Sequential` PointNet layers, autograd's amax in every pool, the
@@ -41,6 +43,7 @@ encoder's, which need input gradients only), latent columns and the per-shape he
 from __future__ import annotations
 
 import argparse
+import math
 import resource
 import time
 
@@ -240,7 +243,34 @@ def profile_parts(preset: str, batch: dict, bf16: bool, repeats: int = 3) -> dic
 
     parts = {"encoders": encoders, "decoder (L_rec)": decoder, "L_ind": independence, "L_d and penalties": cheap_terms,
              "optimizer": optimizer, "step": step}
-    return {name: median(time_all(fn, repeats=repeats, warmup=1)) for name, fn in parts.items()}
+    times = {name: median(time_all(fn, repeats=repeats, warmup=1)) for name, fn in parts.items()}
+    return times, matrix_products(step, repeats)
+
+
+#: The ops that are matrix products, and where their (M, K) and (K, N) operands sit among the op's inputs.
+_PRODUCT_OPERANDS = {"aten::mm": (0, 1), "aten::addmm": (1, 2), "aten::bmm": (0, 1), "aten::baddbmm": (1, 2)}
+
+
+def matrix_products(step, repeats: int) -> dict[str, float]:
+    """The matrix products of `repeats` steps under torch.profiler (the op shapes recorded): their share of
+    the steps' wall time (`share`), their FLOP (`gflop`, counted from the shapes, per step) and their
+    seconds (`seconds`, per step). The rest of the step (elementwise passes, reductions, copies, Python) is
+    what any rewrite that keeps the FLOPs could remove."""
+    from torch.profiler import ProfilerActivity, profile
+
+    with profile(activities=[ProfilerActivity.CPU], record_shapes=True) as prof:
+        t0 = time.perf_counter()
+        for _ in range(repeats):
+            step()
+        wall = time.perf_counter() - t0
+    seconds = flop = 0.0
+    for event in prof.key_averages(group_by_input_shape=True):
+        if event.key not in _PRODUCT_OPERANDS:
+            continue
+        a, b = (event.input_shapes[i] for i in _PRODUCT_OPERANDS[event.key])
+        flop += 2.0 * math.prod(a) * b[-1] * event.count
+        seconds += event.self_cpu_time_total / 1e6
+    return {"share": seconds / wall, "gflop": flop / repeats / 1e9, "seconds": seconds / repeats}
 
 
 def main() -> None:
@@ -314,10 +344,18 @@ def main() -> None:
                       f"{'' if compiled['finite'] else '; NaN losses'})")
     if args.profile:
         mode = "bf16" if native else "fp32"
-        parts = profile_parts("cpu", batch, bf16=native)
+        parts, products = profile_parts("cpu", batch, bf16=native)
         print(f"cpu preset {mode} step, parts timed alone (s):")
         for name, seconds in parts.items():
             table.add(f"cpu {mode} part: {name}", f"{seconds:.4f} s ({seconds / parts['step']:.0%} of the step)")
+        probe_rate = median([2.0 * 2048**3 / t / 1e9 for t in time_all(
+            lambda a=torch.randn(2048, 2048).to(torch.bfloat16 if native else torch.float32): torch.mm(a, a), repeats=3, warmup=1)])
+        product_rate = products["gflop"] / products["seconds"]
+        table.add(f"cpu {mode} matrix products' share of the step (torch.profiler)",
+                  f"{products['share']:.0%} ({products['gflop']:.1f} GFLOP/step at {product_rate:.0f} GFLOP/s, "
+                  f"{product_rate / probe_rate:.0%} of a 2048^3 matmul's {probe_rate:.0f})")
+        table.add(f"cpu {mode} the most a rewrite at these FLOPs gains (nothing but the products, at their rate)",
+                  f"{1 / products['share']:.2f}x")
     table.print()
 
 

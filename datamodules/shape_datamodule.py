@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import zipfile
 from pathlib import Path
 
@@ -32,7 +33,7 @@ from datamodules.handles_file import load_handles
 from geometry.io import atomic_save_arrays
 from geometry.sampling import farthest_point_sampling
 
-__all__ = ["ShapeDataModule", "ShapeDataset", "split_indices", "load_collection_arrays"]
+__all__ = ["ShapeDataModule", "ShapeDataset", "split_indices", "load_collection_arrays", "random_subsets"]
 
 _MEMORY_LIMIT_BYTES = 2 * 1024**3
 
@@ -67,6 +68,8 @@ def split_indices(
 #: Sub-folder of a prepared collection holding its shapes' arrays stacked, uncompressed (`load_collection_arrays`).
 STACKED_DIR = "stacked"
 _STACKED_CHECKSUM = "_sha256"
+#: Sub-folder of a prepared collection keeping its farthest-point encode subsets (`fixed_uniform_subset`).
+SUBSETS_DIR = "subsets"
 
 
 def _stacked_path(collection: PreparedCollection) -> Path:
@@ -151,7 +154,8 @@ class ShapeDataset(Dataset):
     """Items of one split. ``__getitem__`` returns per-item tensors; the uniform subset is cut in collate.
 
     Args:
-        data: the datamodule's in-memory tensors (keys of the cache files plus ``uniform_positions``).
+        data: the datamodule's in-memory tensors (the cache files' keys, with ``near (S, Ng, 4)`` in place of
+            ``near_points`` and ``near_sdf``, plus ``uniform_positions``).
         indices: collection positions of this split.
         near_per_item, surface_per_item: per-item subset sizes.
         fixed_seed: None = fresh random subsets (torch RNG); an int = the same subsets every epoch.
@@ -186,46 +190,83 @@ class ShapeDataset(Dataset):
             generator = torch.Generator().manual_seed(int(self.fixed_seed) * 1_000_003 + index)
         d = self.data
         s = self._subset(d["surface_points"].shape[1], self.surface_per_item, generator)
-        g = self._subset(d["near_points"].shape[1], self.near_per_item, generator)
-        return self._unstack(self._gather(torch.tensor([index], dtype=torch.long), s[None], g[None]))[0]
+        g = self._subset(d["near"].shape[1], self.near_per_item, generator)
+        batch = self._gather(torch.tensor([index], dtype=torch.long), s[None], g[None])
+        return {key: value[0] for key, value in batch.items()}
 
-    def __getitems__(self, positions: list[int]) -> list[dict[str, torch.Tensor]]:
+    def __getitems__(self, positions: list[int]) -> list[dict[str, torch.Tensor]] | dict[str, torch.Tensor]:
         """The items at `positions` (what the DataLoader asks for a batch). Fresh subsets are drawn for the
-        whole batch at once, each row a uniformly random subset without replacement (the top k of uniform
-        random keys), instead of one permutation of all samples per item and array; fixed subsets stay per
-        item, where they are a function of the seed and the shape."""
+        whole batch at once (`random_subsets`) and returned already stacked, `(B, ...)` per key, which
+        `UniformSubsetCollate` takes as they are; fixed subsets stay per item (a list of items), where they
+        are a function of the seed and the shape."""
         if self.fixed_seed is not None:
             return [self[i] for i in positions]
         index = torch.tensor([self.indices[i] for i in positions], dtype=torch.long)
         d = self.data
-        s = torch.rand(len(index), d["surface_points"].shape[1]).topk(self.surface_per_item, dim=1, sorted=False).indices
-        g = torch.rand(len(index), d["near_points"].shape[1]).topk(self.near_per_item, dim=1, sorted=False).indices
-        return self._unstack(self._gather(index, s, g))
+        s = random_subsets(len(index), d["surface_points"].shape[1], self.surface_per_item)
+        g = random_subsets(len(index), d["near"].shape[1], self.near_per_item)
+        return self._gather(index, s, g)
 
     def _gather(self, index: torch.Tensor, s: torch.Tensor, g: torch.Tensor) -> dict[str, torch.Tensor]:
         """Collection positions `index (B,)`, surface and near subsets `s (B, ks)`, `g (B, kg)` -> the items'
         arrays stacked: surface `(B, ks, 3)`, near `(B, kg, 4)`, ..."""
-        rows, d = index[:, None], self.data
+        d = self.data
         batch = {
             "index": index,
-            "surface": d["surface_points"][rows, s],
-            "surface_normals": d["surface_normals"][rows, s],
-            "surface_labels": d["surface_labels"][rows, s].long(),
-            "near": torch.cat([d["near_points"][rows, g], d["near_sdf"][rows, g, None]], dim=-1),
+            "surface": gather_rows(d["surface_points"], index, s),
+            "surface_normals": gather_rows(d["surface_normals"], index, s),
+            "surface_labels": gather_rows(d["surface_labels"], index, s),
+            "near": gather_rows(d["near"], index, g),
         }
         if self.handles is not None:
             batch["handles"] = self.handles[index]
         return batch
 
-    @staticmethod
-    def _unstack(batch: dict[str, torch.Tensor]) -> list[dict[str, torch.Tensor]]:
-        return [{key: value[j] for key, value in batch.items()} for j in range(len(batch["index"]))]
+
+def gather_rows(array: torch.Tensor, index: torch.Tensor, columns: torch.Tensor) -> torch.Tensor:
+    """array `(S, N, ...)`, shapes `index (B,)`, per-shape sample indices `columns (B, k)` -> `(B, k, ...)`,
+    `array[index[:, None], columns]` as one `index_select` over the flattened first two axes (advanced
+    indexing with two index tensors ran 2x slower on a batch's 65,536 near samples)."""
+    flat = (index[:, None] * array.shape[1] + columns).flatten()
+    return array.flatten(0, 1).index_select(0, flat).view(*columns.shape, *array.shape[2:])
+
+
+def random_subsets(rows: int, n_total: int, k: int) -> torch.Tensor:
+    """`(rows, k)` long indices into range(n_total): each row a uniformly random k-subset in random order
+    (sampling without replacement), from the torch RNG.
+
+    Each row draws a little more than the expected number of uniform indices it takes to meet k distinct ones
+    (n_total ln(n_total / (n_total - k))) and keeps its first k distinct ones in draw order: sequential
+    sampling that skips repeats, which is sampling without replacement. A value's first draw is found by a
+    scatter of draw positions (min) into an `(rows, n_total)` int32 table, a fill where a permutation or the
+    top k of n_total random keys sorts or selects over n_total per row (2048 of 32,768 near samples for 32
+    shapes: the top-k draw was 16.5-19 ms of a 28 ms canonicalizer batch). A row that met fewer than k
+    distinct indices (improbable: the margin is 4 standard deviations and more) and every row of a large k
+    (k > n_total / 8, where the table is no cheaper than the keys) take the top k of random keys instead."""
+    if not 0 <= k <= n_total:
+        raise ValueError(f"random_subsets: need 0 <= k <= n_total, got k={k}, n_total={n_total}")
+    if k > n_total // 8:  # sorted keys: the subset in random order
+        return torch.rand(rows, n_total).topk(k, dim=1).indices
+    n_draws = int(math.ceil(n_total * math.log(n_total / (n_total - k)) + 4 * math.sqrt(k) + 16))
+    draws = torch.randint(n_total, (rows, n_draws))
+    position = torch.arange(n_draws, dtype=torch.int32).expand(rows, -1)
+    first_draw = torch.full((rows, n_total), n_draws, dtype=torch.int32).scatter_reduce_(1, draws, position, "amin")
+    kept = first_draw.gather(1, draws) == position  # (rows, n_draws): a value's first draw
+    rank = kept.cumsum(dim=1)
+    # The first k kept draws go to their columns; every other draw to a spare column k, then cut off.
+    column = torch.where(kept & (rank <= k), rank - 1, k)
+    subsets = torch.empty(rows, k + 1, dtype=torch.long).scatter_(1, column, draws)[:, :k]
+    short = rank[:, -1] < k
+    if bool(short.any()):
+        subsets[short] = torch.rand(int(short.sum()), n_total).topk(k, dim=1).indices
+    return subsets
 
 
 _SUBSETS: dict[tuple, np.ndarray] = {}
 
 
-def fixed_uniform_subset(positions: np.ndarray, n: int, seed: int = 0, method: str = "farthest") -> np.ndarray:
+def fixed_uniform_subset(positions: np.ndarray, n: int, seed: int = 0, method: str = "farthest",
+                         cache_root: str | Path | None = None) -> np.ndarray:
     """Sorted row indices `(min(n, N),)` of the fixed subset of the shared uniform positions `(N, 3)` that
     validation, evaluation and `ShapeEditor` encode from.
 
@@ -240,20 +281,48 @@ def fixed_uniform_subset(positions: np.ndarray, n: int, seed: int = 0, method: s
 
     One subset for all of them: a PointNet max pool over one set of positions carries an offset common to
     every shape, which a training batch's norm removes (one subset per batch) but running statistics do
-    not; the batch-norm refresh (`fixed_train_dataloader`) computes the statistics at these positions."""
+    not; the batch-norm refresh (`fixed_train_dataloader`) computes the statistics at these positions.
+
+    Farthest-point sampling takes seconds (2048 of 32,768 positions: 2.6 s), paid once per process (an
+    in-memory memo) and, with `cache_root` (a prepared collection's folder), once per collection: the
+    subset is kept in `<cache_root>/subsets/` and read back when it is a valid subset of this size."""
     n_total = len(positions)
     n = min(int(n), n_total)
-    key = (hashlib.sha1(np.ascontiguousarray(positions, dtype=np.float32).tobytes()).hexdigest(), n, int(seed), method)
-    if key in _SUBSETS:  # every callback's editor asks again; farthest-point sampling takes seconds
+    digest = hashlib.sha1(np.ascontiguousarray(positions, dtype=np.float32).tobytes()).hexdigest()
+    key = (digest, n, int(seed), method)
+    if key in _SUBSETS:  # every callback's editor asks again
         return _SUBSETS[key].copy()
-    if method == "farthest":
-        chosen = farthest_point_sampling(np.asarray(positions, dtype=np.float64), n, start_index=int(seed) % n_total)
-    elif method == "random":
-        chosen = np.random.default_rng(int(seed)).choice(n_total, size=n, replace=False)
-    else:
+    if method not in ENCODE_SUBSETS:
         raise ValueError(f"encode_subset must be one of {ENCODE_SUBSETS}, got {method!r}")
-    _SUBSETS[key] = np.sort(chosen).astype(np.int64)
+    stored = None if cache_root is None or method != "farthest" else \
+        Path(cache_root) / SUBSETS_DIR / f"{method}-{n}-{int(seed)}-{digest[:16]}.npz"
+    chosen = _read_subset(stored, n, n_total) if stored is not None and stored.is_file() else None
+    if chosen is None:
+        if method == "farthest":
+            chosen = farthest_point_sampling(np.asarray(positions, dtype=np.float64), n, start_index=int(seed) % n_total)
+        else:
+            chosen = np.random.default_rng(int(seed)).choice(n_total, size=n, replace=False)
+        chosen = np.sort(chosen).astype(np.int64)
+        if stored is not None:
+            try:
+                atomic_save_arrays(stored, {"indices": chosen}, compressed=False)
+            except OSError as exc:
+                print(f"note: could not keep the encode subset in {stored} ({exc}); the next process samples it again")
+    _SUBSETS[key] = chosen
     return _SUBSETS[key].copy()
+
+
+def _read_subset(path: Path, n: int, n_total: int) -> np.ndarray | None:
+    """The sorted indices kept at `path`, or None when the file is unreadable or not n distinct sorted indices
+    into range(n_total) (it is then sampled and written again)."""
+    try:
+        with np.load(path) as stored:
+            indices = np.asarray(stored["indices"])
+    except (OSError, ValueError, KeyError, zipfile.BadZipFile):
+        return None
+    valid = (indices.shape == (n,) and indices.dtype == np.int64 and (n == 0 or (indices[0] >= 0 and indices[-1] < n_total))
+             and bool(np.all(np.diff(indices) > 0)))
+    return indices if valid else None
 
 
 class UniformSubsetCollate:
@@ -279,17 +348,19 @@ class UniformSubsetCollate:
         self.fixed = fixed
         self.augment = augment
 
-    def __call__(self, items: list[dict[str, torch.Tensor]]) -> dict[str, torch.Tensor]:
-        batch = {key: torch.stack([item[key] for item in items]) for key in items[0]}
-        subset = self.fixed if self.fixed is not None else torch.randperm(self.positions.shape[0])[: self.per_item]
+    def __call__(self, items: list[dict[str, torch.Tensor]] | dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        """items: a list of per-item dicts, or one dict of them stacked (`ShapeDataset.__getitems__`)."""
+        batch = dict(items) if isinstance(items, dict) else {key: torch.stack([item[key] for item in items]) for key in items[0]}
+        n_items = len(batch["index"])
+        subset = self.fixed if self.fixed is not None else random_subsets(1, self.positions.shape[0], self.per_item)[0]
         xyz = self.positions[subset]  # (Nu, 3)
-        sdf = self.sdf[batch["index"]][:, subset]  # (B, Nu)
-        batch["uniform"] = torch.cat([xyz.expand(len(items), -1, -1), sdf[..., None]], dim=-1)
+        sdf = gather_rows(self.sdf, batch["index"], subset.expand(n_items, -1))  # (B, Nu)
+        batch["uniform"] = torch.cat([xyz.expand(n_items, -1, -1), sdf[..., None]], dim=-1)
         if self.augment is not None and "handles" in batch:
             batch["uniform"], batch["handles"], source = self.augment(batch["index"], subset, batch["handles"])
             if self.augment.cfg.paired:
                 batch = {key: value if key in ("uniform", "handles") else value[source] for key, value in batch.items()}
-                batch["pair_index"] = self.augment.pair_index(len(items))
+                batch["pair_index"] = self.augment.pair_index(n_items)
         return batch
 
 
@@ -414,6 +485,8 @@ class ShapeDataModule(L.LightningDataModule):
                 )
         self.data = {key: torch.from_numpy(np.ascontiguousarray(value)) for key, value in arrays.items()}
         self.data["surface_labels"] = self.data["surface_labels"].long()
+        # One (S, Ng, 4) array: a batch gathers each near sample's position and distance in one read.
+        self.data["near"] = torch.cat([self.data.pop("near_points"), self.data.pop("near_sdf")[..., None]], dim=-1)
         self.data["uniform_positions"] = torch.from_numpy(
             np.ascontiguousarray(collection.uniform_positions, dtype=np.float32)
         )
@@ -427,7 +500,7 @@ class ShapeDataModule(L.LightningDataModule):
         self.val_ids = [collection.shape_ids[i] for i in val]
         self.test_ids = [collection.shape_ids[i] for i in test]
         self._fixed_uniform = torch.from_numpy(fixed_uniform_subset(
-            collection.uniform_positions, self.uniform_per_item, self.eval_seed, self.encode_subset))
+            collection.uniform_positions, self.uniform_per_item, self.eval_seed, self.encode_subset, collection.root))
         if self.augment_cfg is not None and self.handles is not None:
             projection = principal_projection(self.handles[train], self.augment_cfg.subspace_variance)
             augmentation = HandleAugmentation(self.augment_cfg, self.data["uniform_positions"], self.data["uniform_sdf"], projection)

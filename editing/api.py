@@ -78,7 +78,8 @@ class ShapeEditor:
         self.collection = collection
         self.uniform_positions = positions
         # The subset validation encodes from too: the style pool's norm statistics are computed at it.
-        self.encode_index = fixed_uniform_subset(positions, int(n_encode_points), encode_seed, encode_subset)
+        self.encode_index = fixed_uniform_subset(positions, int(n_encode_points), encode_seed, encode_subset,
+                                                 getattr(collection, "root", None))
         self.encode_positions = positions[self.encode_index]  # (n, 3)
         self._encode_positions_t: torch.Tensor | None = None
         self.inputs = ShapeInputs(collection, self.encode_positions, self.encode_index)

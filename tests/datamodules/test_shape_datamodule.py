@@ -12,8 +12,8 @@ import trimesh
 from datamodules.cache import open_collection
 from datamodules.config import DataConfig
 from datamodules.prepare import prepare_collection
-from datamodules.shape_datamodule import (STACKED_DIR, ShapeDataModule, fixed_uniform_subset, load_collection_arrays,
-                                          split_indices)
+from datamodules.shape_datamodule import (STACKED_DIR, SUBSETS_DIR, ShapeDataModule, fixed_uniform_subset, load_collection_arrays,
+                                          gather_rows, random_subsets, split_indices)
 from geometry.sampling import uniform_positions
 
 N_SHAPES = 10
@@ -158,6 +158,33 @@ def test_farthest_encode_subset_spreads_evenly_and_reads_a_translation():
         fixed_uniform_subset(positions, 8, method="grid")
 
 
+def test_the_farthest_subset_is_kept_with_the_collection_and_resampled_when_damaged(tmp_path, monkeypatch, capsys):
+    import datamodules.shape_datamodule as shape_datamodule
+
+    positions = uniform_positions(4096, seed=5)
+    sampled = fixed_uniform_subset(positions, 256, seed=1, method="farthest")
+    monkeypatch.setattr(shape_datamodule, "_SUBSETS", {})  # a new process
+    assert np.array_equal(fixed_uniform_subset(positions, 256, 1, "farthest", tmp_path), sampled)
+    (kept,) = (tmp_path / SUBSETS_DIR).glob("farthest-256-1-*.npz")
+    np.savez(kept, indices=np.arange(0, 512, 2, dtype=np.int64))  # another valid subset: read back as it is
+    monkeypatch.setattr(shape_datamodule, "_SUBSETS", {})
+    assert np.array_equal(fixed_uniform_subset(positions, 256, 1, "farthest", tmp_path), np.arange(0, 512, 2))
+    for damage in (b"not an npz", None):
+        if damage is None:
+            np.savez(kept, indices=np.arange(255, dtype=np.int64))  # the wrong size
+        else:
+            kept.write_bytes(damage)
+        monkeypatch.setattr(shape_datamodule, "_SUBSETS", {})
+        assert np.array_equal(fixed_uniform_subset(positions, 256, 1, "farthest", tmp_path), sampled)
+        with np.load(kept) as stored:
+            assert np.array_equal(stored["indices"], sampled)  # written again
+    blocked = tmp_path / "file"
+    blocked.write_text("a file where the folder would go")
+    monkeypatch.setattr(shape_datamodule, "_SUBSETS", {})
+    assert np.array_equal(fixed_uniform_subset(positions, 256, 1, "farthest", blocked), sampled)
+    assert "could not keep the encode subset" in capsys.readouterr().out
+
+
 def test_encode_subset_reaches_the_fixed_loaders(collection):
     positions = collection.uniform_positions
     for method in ("farthest", "random"):
@@ -250,7 +277,9 @@ def test_a_corrupt_shape_file_fails_even_with_a_stacked_copy(collection, tmp_pat
 def test_a_training_batch_draws_each_items_subsets_without_replacement_from_its_own_shape(collection):
     dm = _dm(collection, batch_size=4, near_per_item=200, surface_per_item=100)
     dataset = dm.train_dataloader().dataset
-    items = dataset.__getitems__([0, 1, 2, 3])
+    stacked = dataset.__getitems__([0, 1, 2, 3])
+    assert stacked["near"].shape == (4, 200, 4) and stacked["surface"].shape == (4, 100, 3)
+    items = [{key: value[j] for key, value in stacked.items()} for j in range(4)]
     assert [int(item["index"]) for item in items] == dm.train_indices[:4]
     for item in items:
         stored = collection.load(collection.shape_ids[int(item["index"])])
@@ -263,4 +292,49 @@ def test_a_training_batch_draws_each_items_subsets_without_replacement_from_its_
         normal_of = {tuple(p): tuple(n) for p, n in zip(stored["surface_points"], stored["surface_normals"])}
         assert all(normal_of[p] == tuple(n) for p, n in zip(drawn, item["surface_normals"].numpy()))
     again = dataset.__getitems__([0, 1, 2, 3])
-    assert not torch.equal(items[0]["near"], again[0]["near"])  # fresh draws
+    assert not torch.equal(stacked["near"], again["near"])  # fresh draws
+    batch = dm.train_dataloader().collate_fn(again)  # the collate takes the stacked items as they are
+    assert set(batch) == KEYS and torch.equal(batch["near"], again["near"])
+
+
+@pytest.mark.parametrize("n_total, k", [(4096, 512), (64, 6), (64, 40), (10, 10), (10, 0)])
+def test_random_subsets_are_distinct_indices_in_range(n_total, k):
+    torch.manual_seed(0)
+    subsets = random_subsets(300, n_total, k)
+    assert subsets.shape == (300, k) and subsets.dtype == torch.long
+    assert all(len(set(row.tolist())) == k for row in subsets)
+    assert k == 0 or (subsets.min() >= 0 and subsets.max() < n_total)
+
+
+@pytest.mark.parametrize("k", [6, 40])  # the first-draw table and the top-k keys
+def test_random_subsets_draw_every_index_and_order_alike(k):
+    """Sampling without replacement: every index in a row with probability k / n, and the first column (the
+    draw order) uniform too; counts over 20,000 rows within 5 standard deviations of the binomial's mean."""
+    torch.manual_seed(1)
+    rows, n_total = 20_000, 64
+    subsets = random_subsets(rows, n_total, k)
+    counts = torch.bincount(subsets.flatten(), minlength=n_total).double()
+    p = k / n_total
+    assert ((counts - rows * p).abs() / (rows * p * (1 - p)) ** 0.5).max() < 5
+    first = torch.bincount(subsets[:, 0], minlength=n_total).double()
+    assert ((first - rows / n_total).abs() / (rows / n_total * (1 - 1 / n_total)) ** 0.5).max() < 5
+
+
+def test_random_subsets_rows_short_of_distinct_draws_take_the_top_k_keys(monkeypatch):
+    real_randint = torch.randint
+    monkeypatch.setattr(torch, "randint", lambda high, size: torch.zeros(size, dtype=torch.long))  # one value only
+    subsets = random_subsets(5, 1000, 20)
+    monkeypatch.setattr(torch, "randint", real_randint)
+    assert all(len(set(row.tolist())) == 20 for row in subsets) and subsets.max() < 1000
+
+
+def test_gather_rows_is_indexing_by_shape_and_sample():
+    array = torch.arange(5 * 7 * 2).view(5, 7, 2)
+    index, columns = torch.tensor([3, 0, 3]), torch.tensor([[6, 0], [1, 2], [2, 6]])
+    assert torch.equal(gather_rows(array, index, columns), array[index[:, None], columns])
+    assert torch.equal(gather_rows(array[..., 0], index, columns), array[index[:, None], columns, 0])
+
+
+def test_random_subsets_reject_more_than_there_are():
+    with pytest.raises(ValueError, match="k=11, n_total=10"):
+        random_subsets(2, 10, 11)
