@@ -33,7 +33,7 @@ from datamodules.handles_file import load_handles
 from geometry.io import atomic_save_arrays
 from geometry.sampling import farthest_point_sampling
 
-__all__ = ["ShapeDataModule", "ShapeDataset", "split_indices", "load_collection_arrays", "random_subsets"]
+__all__ = ["ShapeDataModule", "ShapeDataset", "split_indices", "load_collection_arrays", "random_subsets", "gather_rows"]
 
 _MEMORY_LIMIT_BYTES = 2 * 1024**3
 
