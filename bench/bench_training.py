@@ -348,8 +348,7 @@ def main() -> None:
         print(f"cpu preset {mode} step, parts timed alone (s):")
         for name, seconds in parts.items():
             table.add(f"cpu {mode} part: {name}", f"{seconds:.4f} s ({seconds / parts['step']:.0%} of the step)")
-        probe_rate = median([2.0 * 2048**3 / t / 1e9 for t in time_all(
-            lambda a=torch.randn(2048, 2048).to(torch.bfloat16 if native else torch.float32): torch.mm(a, a), repeats=3, warmup=1)])
+        probe_rate, _ = measured_matmul_gflops(torch.bfloat16 if native else torch.float32, n=2048, repeats=3)
         product_rate = products["gflop"] / products["seconds"]
         table.add(f"cpu {mode} matrix products' share of the step (torch.profiler)",
                   f"{products['share']:.0%} ({products['gflop']:.1f} GFLOP/step at {product_rate:.0f} GFLOP/s, "

@@ -245,8 +245,11 @@ def random_subsets(rows: int, n_total: int, k: int) -> torch.Tensor:
     (k > n_total / 8, where the table is no cheaper than the keys) take the top k of random keys instead."""
     if not 0 <= k <= n_total:
         raise ValueError(f"random_subsets: need 0 <= k <= n_total, got k={k}, n_total={n_total}")
-    if k > n_total // 8:  # sorted keys: the subset in random order
-        return torch.rand(rows, n_total).topk(k, dim=1).indices
+    def top_k_keys(n_rows: int) -> torch.Tensor:  # sorted keys: the subset in random order
+        return torch.rand(n_rows, n_total).topk(k, dim=1).indices
+
+    if k > n_total // 8:
+        return top_k_keys(rows)
     n_draws = int(math.ceil(n_total * math.log(n_total / (n_total - k)) + 4 * math.sqrt(k) + 16))
     draws = torch.randint(n_total, (rows, n_draws))
     position = torch.arange(n_draws, dtype=torch.int32).expand(rows, -1)
@@ -258,7 +261,7 @@ def random_subsets(rows: int, n_total: int, k: int) -> torch.Tensor:
     subsets = torch.empty(rows, k + 1, dtype=torch.long).scatter_(1, column, draws)[:, :k]
     short = rank[:, -1] < k
     if bool(short.any()):
-        subsets[short] = torch.rand(int(short.sum()), n_total).topk(k, dim=1).indices
+        subsets[short] = top_k_keys(int(short.sum()))
     return subsets
 
 
