@@ -35,12 +35,13 @@ from common import (
     ResultTable,
     bf16_matmul_gflops,
     measured_matmul_gflops,
+    preset_config,
     print_header,
     theoretical_fp32_peak,
     time_best_cpu,
 )
 from lightning_modules.components.decoder import SDFDecoder
-from lightning_modules.config import PRESETS, network_config
+from lightning_modules.config import network_config
 
 
 def flop_per_point(dec: SDFDecoder) -> int:
@@ -54,7 +55,7 @@ def flop_per_point(dec: SDFDecoder) -> int:
 
 def build(preset: str, seed: int = 0) -> tuple[SDFDecoder, torch.Tensor]:
     torch.manual_seed(seed)
-    dec = SDFDecoder.from_config(network_config(PRESETS[preset]["network"])).eval()
+    dec = SDFDecoder.from_config(network_config(preset_config(preset)["network"])).eval()
     latent = 0.1 * torch.randn(1, dec.latent_dim)
     return dec, latent
 

@@ -35,14 +35,14 @@ import torch
 import trimesh
 from scipy.spatial import cKDTree
 
-from common import ResultTable, print_header
+from common import ResultTable, preset_config, print_header
 from datamodules.procedural import make_shape
 from geometry.chamfer import chamfer_distance
 from geometry import primitives
 from geometry.marching_cubes import coarse_stride, extract_mesh
 from geometry.sampling import near_surface_positions, sample_mesh_surface, uniform_positions
 from lightning_modules.components.decoder import SDFDecoder
-from lightning_modules.config import PRESETS, network_config
+from lightning_modules.config import network_config
 
 BOUND = 1.1
 BATCH = 65536
@@ -51,7 +51,7 @@ CACHE_DIR = Path("/tmp/latent_shape_edit_bench")
 
 # ----------------------------------------------------------------------------------------- decoders
 def preset_decoder(preset: str) -> SDFDecoder:
-    return SDFDecoder.from_config(network_config(PRESETS[preset]["network"]))
+    return SDFDecoder.from_config(network_config(preset_config(preset)["network"]))
 
 
 def geometric_init(dec: SDFDecoder, radius: float = 0.5) -> None:

@@ -50,14 +50,15 @@ import time
 import numpy as np
 import torch
 
-from common import ResultTable, bf16_matmul_gflops, measured_matmul_gflops, median, print_header, time_all
+from common import (ResultTable, bf16_matmul_gflops, measured_matmul_gflops, median, preset_config, print_header,
+                    time_all)
 from datamodules.procedural import make_shape
 from geometry import warp
 from geometry.sampling import near_surface_positions, uniform_positions
 from experiments.cli import tune_allocator
 from lightning_modules.components.decoder import SDFDecoder
 from lightning_modules.components.pointnet import PointNetEmbedding
-from lightning_modules.config import PRESETS, network_config
+from lightning_modules.config import network_config
 from lightning_modules.style_autoencoder_module import StyleAutoencoderModule
 
 
@@ -82,7 +83,7 @@ def optimizer_of(module: StyleAutoencoderModule) -> torch.optim.Optimizer:
 
 def counted_gflop(preset: str, batch: int, n_uniform: int, n_near: int) -> float:
     """Counted GFLOP of one training step (see the module docstring)."""
-    cfg = PRESETS[preset]
+    cfg = preset_config(preset)
     net = network_config(cfg["network"])
     w, depth, skips = net.decoder_width, net.decoder_depth, set(net.decoder_skip_layers)
     xyz = SDFDecoder.from_config(net).xyz_dim  # what the MLP reads of a point
@@ -144,7 +145,7 @@ def bench(preset: str, batch: dict, bf16: bool, steps: int, warmup: int, paths: 
     and optimiser, built from the same seed, and step i of every path draws from the same seed. compiled:
     `torch.compile` (inductor, static shapes) of the whole `compute_losses`; the first (warm-up) step then
     includes the compile time, reported as `first`."""
-    cfg = PRESETS[preset]
+    cfg = preset_config(preset)
     runs = {}
     for path in paths:
         torch.manual_seed(0)
@@ -193,7 +194,7 @@ def profile_parts(preset: str, batch: dict, bf16: bool, repeats: int = 3) -> dic
     timed with its own backward), so they are shares, not a partition.
     """
     torch.manual_seed(0)
-    cfg = PRESETS[preset]
+    cfg = preset_config(preset)
     module = StyleAutoencoderModule(network=cfg["network"], losses=cfg["losses"], optim=cfg["autoencoder"]["optim"])
     module.train()
     opt = optimizer_of(module)

@@ -25,6 +25,7 @@ REPO_ROOT = Path(__file__).resolve().parents[1]
 if str(REPO_ROOT) not in sys.path:  # scripts run as `python bench/x.py` from the repo root
     sys.path.insert(0, str(REPO_ROOT))
 
+from experiments.config import preset_config  # noqa: E402,F401  (the benchmarks build their networks from presets)
 from lightning_modules.training import has_native_bf16  # noqa: E402
 
 # AVX-512 FMA: 2 FMA ports x 16 fp32 lanes x 2 FLOP per FMA (Sapphire Rapids / Ice Lake server).

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Optional
 
 __all__ = ["AugmentConfig", "DataConfig", "SOURCES", "UP_AXES", "SIGN_TYPES", "ENCODE_SUBSETS"]
@@ -54,7 +54,7 @@ class DataConfig:
     n_shapes: int = 64
     seed: int = 0
     # Keyed only when set, so stages trained before the field existed keep their stage keys.
-    rare_share: float = field(default=0.0, metadata={"keyed_when_set": True})
+    rare_share: float = 0.0
     root: Optional[str] = None
     max_meshes: int = 0
     up_axis: str = "auto"
@@ -142,7 +142,7 @@ class AugmentConfig:
     off_manifold_keep: float = 1.0
     subspace_variance: float = 0.99
     sdf_noise: float = 0.0
-    paired: bool = field(default=False, metadata={"keyed_when_set": True})
+    paired: bool = False
 
     def validate(self) -> "AugmentConfig":
         """Raise ValueError naming the bad values; returns self."""

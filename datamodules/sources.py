@@ -10,7 +10,7 @@ from __future__ import annotations
 import difflib
 import hashlib
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -63,17 +63,12 @@ class GeometrySettings:
     ground_z: float
     sign_type: str = "fast_winding_number"
     remove_internal_faces: bool = True
-    # Keyed only when set (as the config's late fields in the stage keys), so collections made before it keep their cache.
-    rare_share: float = field(default=0.0, metadata={"keyed_when_set": True})  # procedural: share of rare designs (`procedural.make_shape`)
+    rare_share: float = 0.0  # procedural: share of rare designs (`procedural.make_shape`)
 
 
 def _settings_identity(settings: GeometrySettings) -> dict[str, Any]:
-    """The settings as they enter a cache's identity: the fields marked `keyed_when_set` only off their default."""
-    values = asdict(settings)
-    for f in fields(settings):
-        if f.metadata.get("keyed_when_set") and values[f.name] == f.default:
-            del values[f.name]
-    return values
+    """The settings as they enter a cache's identity."""
+    return asdict(settings)
 
 
 @dataclass

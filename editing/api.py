@@ -32,7 +32,8 @@ from datamodules.shape_datamodule import fixed_uniform_subset
 from editing import codec, measures
 from editing.codec import BOX_BOUND, MAX_POINTS_PER_PASS, Latent, inference, inference_mode, module_device, resolve_device
 from editing.measures import EditRetention, OutwardEdit, score_segmentation
-from editing.projection import EditResult, check_integer, check_positive, gradual_edit, step_toward, validate_moves
+from editing.projection import (EditResult, MirrorPlane, check_integer, check_positive, gradual_edit, mirror_plane_of,
+                                mirror_symmetric, step_toward, validate_moves)
 from editing.run_folder import collection_root, read_config_value, stage_file
 from editing.shape_inputs import MESH_SUFFIXES, ShapeInputs, ShapeLike
 from geometry.marching_cubes import extract_mesh
@@ -143,11 +144,9 @@ class ShapeEditor:
             self._encode_positions_t = torch.from_numpy(self.encode_positions).to(self.device)
         return self._encode_positions_t
 
-    def _encode_sdf(self, sdf: torch.Tensor, fit: bool = False,
-                    fit_style: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
-        """sdf (B, n) at the fixed positions -> handles (B, k, 3), style (B, S) on self.device (fit, fit_style:
-        see :func:`editing.codec.encode_sdf`)."""
-        return codec.encode_sdf(self.module, self._positions_t(), sdf, fit=fit, fit_style=fit_style)
+    def _encode_sdf(self, sdf: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """sdf (B, n) at the fixed positions -> handles (B, k, 3), style (B, S) on self.device."""
+        return codec.encode_sdf(self.module, self._positions_t(), sdf)
 
     def _encode_cloud(self, cloud: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """cloud (B, N, 4) -> handles (B, k, 3), style (B, S)."""
@@ -157,10 +156,27 @@ class ShapeEditor:
         """handles (B, k, 3), style (B, S), xyz (N, 3) shared by all latents -> sdf (B, N) on self.device."""
         return codec.decode_batch(self.module, handles, style, xyz)
 
-    def _project(self, handles: torch.Tensor, style: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """One decode/encode round: (B,k,3), (B,S) -> re-encoded handles (B,k,3), style (B,S)."""
+    def _project(self, handles: torch.Tensor, style: torch.Tensor, fit_steps: int = 0,
+                 mirror: MirrorPlane | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """One decode/encode round, the paper's projection: (B,k,3), (B,S) -> re-encoded handles (B,k,3), style
+        (B,S). The editor's inference-time options, off by default and in every measure: `fit_steps` > 0 fits
+        the re-encoded handles through the decoder with the given style (`codec.fit_handles`);
+        `mirror` makes them mirror symmetric about it (`projection.mirror_symmetric`)."""
         sdf = self._decode_batch(handles, style, self._positions_t())
-        return self._encode_sdf(sdf, fit=True, fit_style=style)
+        h, s = self._encode_sdf(sdf)
+        if fit_steps > 0:
+            h = codec.fit_handles(self.module, self._positions_t(), sdf, h, style, fit_steps)
+        if mirror is not None:
+            h = mirror_symmetric(h, mirror)
+        return h, s
+
+    @property
+    def surface_follows_by_construction(self) -> bool:
+        """Whether the decoder reads the handles only through its warp of the query points: a moved handle
+        then moves the surface near it because it moves the space, so `surface_follows_handle` holds by
+        construction and measures nothing learned."""
+        decoder = getattr(self.module, "decoder", None)
+        return bool(getattr(decoder, "n_warp_handles", 0)) and not getattr(decoder, "handle_input", True)
 
     @property
     def ground_z(self) -> float:
@@ -284,6 +300,8 @@ class ShapeEditor:
         min_progress: float = 0.03,
         pin: bool = False,
         on_round: Optional[Callable[[int, np.ndarray], None]] = None,
+        fit_steps: int = 0,
+        mirror: bool = False,
     ) -> EditResult:
         """Move handles toward targets with the paper's gradual projection (Section 3.4,
         :func:`editing.projection.gradual_edit`).
@@ -299,6 +317,12 @@ class ShapeEditor:
             re-encoding (only the other handles come from it): an edit the decoder barely shows is then
             not snapped back round by round. The paper's procedure is ``pin=False``.
         on_round(round, handles (k, 3)): called after every projection round (live feedback).
+        fit_steps: an option beyond the paper: each round's re-encoded handles are fitted through the decoder
+            for this many steps (`codec.fit_handles`), so the edit keeps what the decoder draws rather than
+            what the encoder reads (0: the paper's projection).
+        mirror: symmetric editing, an option beyond the paper: each round's handles are made mirror
+            symmetric (`projection.mirror_symmetric`, the pairs and the plane from the start's handles), so a one-sided
+            move is carried to the mirrored handle by construction rather than by what was learned.
         Raises ValueError on a bad index/target or parameter, naming the value and what is allowed.
         """
         check_positive("step", step)
@@ -311,8 +335,14 @@ class ShapeEditor:
             k = self.n_handles
         # Validated before encoding so that bad input fails before any expensive work (mesh SDF).
         targets = validate_moves(moves, k)
+        fit_steps = check_integer("fit_steps", fit_steps, minimum=0)
         latent = self.encode(shape_or_latent)
-        return gradual_edit(self._project, latent, targets, step=step, max_rounds=max_rounds,
+        plane = mirror_plane_of(latent.handles) if mirror else None
+
+        def project(h: torch.Tensor, s: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+            return self._project(h, s, fit_steps=fit_steps, mirror=plane)
+
+        return gradual_edit(project, latent, targets, step=step, max_rounds=max_rounds,
                             min_progress=min_progress, pin=pin, on_round=on_round)
 
     @inference
@@ -469,6 +499,14 @@ class ShapeEditor:
     def edit_retention(self, shape: ShapeLike, shift: float = 0.1, seed: int = 0, n_trials: int = 1) -> EditRetention:
         """:func:`editing.measures.edit_retention` of a shape."""
         return measures.edit_retention(self, shape, shift=shift, seed=seed, n_trials=n_trials)
+
+    def toward_shape_kept(self, shape: ShapeLike, other: ShapeLike, fraction: float = 0.3) -> float:
+        """:func:`editing.measures.toward_shape_kept` of a shape toward another."""
+        return measures.toward_shape_kept(self, shape, other, fraction=fraction)
+
+    def handle_noise_left(self, shape: ShapeLike, amplitude: float = 0.03, seed: int = 0, n_trials: int = 1) -> float:
+        """:func:`editing.measures.handle_noise_left` of a shape."""
+        return measures.handle_noise_left(self, shape, amplitude=amplitude, seed=seed, n_trials=n_trials)
 
     def directed_kept(self, shape: ShapeLike, shifts: Any) -> np.ndarray:
         """:func:`editing.measures.directed_kept` of a shape."""

@@ -1,8 +1,9 @@
 """Chunked encode and decode of a StyleAutoencoderModule at inference: the latent type, the device choice
 and the memory bounds every editing operation goes through.
 
-The module is duck-typed: ``encode(cloud (B, N, 4), fit=False, fit_style=None) -> {"handles": (B, k, 3), "style": (B, S), ...}``,
-``decoder_cache(handles (B, k, 3), style (B, S))`` and ``decode_cached(cache, xyz (B, N, 3)) -> (B, N)``.
+The module is duck-typed: ``encode(cloud (B, N, 4)) -> {"handles": (B, k, 3), "style": (B, S), ...}``,
+``decoder_cache(handles (B, k, 3), style (B, S))``, ``decode_cached(cache, xyz (B, N, 3)) -> (B, N)`` and, for
+the decoder fit of :func:`fit_handles`, ``fit_latent(samples, handles, style, steps, lr, fit_style)``.
 """
 
 from __future__ import annotations
@@ -21,6 +22,10 @@ BOX_BOUND = 1.1
 MAX_POINTS_PER_PASS = 262_144
 #: Points encoded per forward pass (latents x points): 16 clouds of 4096 points.
 MAX_ENCODE_POINTS_PER_PASS = 65_536
+#: The decoder fit of a re-projection (`fit_handles`): Adam's learning rate at the start (normalised units per step)
+#: and the samples nearest the surface it compares.
+FIT_LR = 0.01
+FIT_POINTS = 512
 #: Lightning accelerator names that mean "the current CUDA device".
 _CUDA_NAMES = ("gpu", "cuda")
 
@@ -113,12 +118,9 @@ def inference(method: Callable) -> Callable:
     return wrapper
 
 
-def encode_sdf(module: torch.nn.Module, positions: torch.Tensor, sdf: torch.Tensor,
-               fit: bool = False, fit_style: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
-    """sdf (B, n) at positions (n, 3) -> handles (B, k, 3), style (B, S) on the module's device.
-
-    fit: a re-projection's encoding (the module fits the handles to the samples when configured to;
-    ``StyleAutoencoderModule.encode``); fit_style (B, S): the style the sdf was decoded from, for that fit.
+def encode_sdf(module: torch.nn.Module, positions: torch.Tensor, sdf: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """sdf (B, n) at positions (n, 3) -> handles (B, k, 3), style (B, S) on the module's device (the trained
+    encoders).
 
     Latents go through the encoder in chunks of at most MAX_ENCODE_POINTS_PER_PASS points (PointNet keeps a
     (B, n, width) activation per layer).
@@ -131,12 +133,33 @@ def encode_sdf(module: torch.nn.Module, positions: torch.Tensor, sdf: torch.Tens
         handles, styles = [], []
         for b0 in range(0, sdf.shape[0], chunk):
             part = sdf[b0 : b0 + chunk]
-            cloud = torch.cat([pos.unsqueeze(0).expand(part.shape[0], -1, -1), part.unsqueeze(-1)], dim=-1)
-            given = None if fit_style is None else fit_style[b0 : b0 + chunk].to(device, torch.float32)
-            out = module.encode(cloud, fit=fit, fit_style=given)
+            out = module.encode(_cloud(pos, part))
             handles.append(out["handles"].float())
             styles.append(out["style"].float())
         return torch.cat(handles), torch.cat(styles)
+
+
+def _cloud(positions: torch.Tensor, sdf: torch.Tensor) -> torch.Tensor:
+    """positions (n, 3), sdf (B, n) -> the 4D clouds (B, n, 4) the encoders read."""
+    return torch.cat([positions.unsqueeze(0).expand(sdf.shape[0], -1, -1), sdf.unsqueeze(-1)], dim=-1)
+
+
+def fit_handles(module: torch.nn.Module, positions: torch.Tensor, sdf: torch.Tensor, handles: torch.Tensor,
+                style: torch.Tensor, steps: int, lr: float = FIT_LR, points: int = FIT_POINTS) -> torch.Tensor:
+    """An inference-time option beyond the paper's projection: handles (B, k, 3) moved for `steps` Adam steps so
+    that the decoder with `style` (B, S) fits the `points` samples of sdf (B, n) at positions (n, 3) nearest the
+    surface (`fit_latent`, the style held) -> fitted handles (B, k, 3) on the module's device. The fit's exact
+    answer for a decoded latent is the latent's own handles, so a re-projection with it keeps whatever the
+    decoder draws; measures of what the encoders learned never use it."""
+    with inference_mode(module):
+        device = module_device(module)
+        cloud = _cloud(positions.to(device, torch.float32), sdf.to(device, torch.float32))
+        if points < cloud.shape[1]:
+            near = cloud[..., 3].abs().topk(int(points), dim=1, largest=False).indices
+            cloud = torch.gather(cloud, 1, near.unsqueeze(-1).expand(-1, -1, 4))
+        fitted, _ = module.fit_latent(cloud, handles.to(device, torch.float32), style.to(device, torch.float32),
+                                      int(steps), float(lr), fit_style=False)
+        return fitted
 
 
 def encode_cloud(module: torch.nn.Module, cloud: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

@@ -184,6 +184,9 @@ class EditorApp:
             self.rounds = gui.add_slider("Rounds", int(b["max_rounds"][0]), int(b["max_rounds"][1]), 1, s.max_rounds)
             self.step = gui.add_number("Step", s.step, min=b["step"][0], max=b["step"][1], step=0.005)
             self.min_progress = gui.add_number("Min progress", s.min_progress, min=b["min_progress"][0], max=b["min_progress"][1], step=0.005)
+            # Inference-time options beyond the paper's projection (off: what the model learned).
+            self.mirror = gui.add_checkbox("Mirror (symmetric editing)", s.mirror)
+            self.fit_steps = gui.add_number("Decoder fit steps", s.fit_steps, min=b["fit_steps"][0], max=b["fit_steps"][1], step=1)
 
         with gui.add_folder("Meshing", expand_by_default=False):
             self.preview_res = gui.add_slider("Preview res", int(b["preview_resolution"][0]), int(b["preview_resolution"][1]), 4, s.preview_resolution)
@@ -269,6 +272,7 @@ class EditorApp:
 
         for handle, name in (
             (self.rounds, "max_rounds"), (self.step, "step"), (self.min_progress, "min_progress"),
+            (self.mirror, "mirror"), (self.fit_steps, "fit_steps"),
             (self.preview_res, "preview_resolution"), (self.final_res, "final_resolution"), (self.level, "level"),
             (self.n_parts, "n_parts"), (self.n_shifts, "n_shifts"),
         ):

@@ -60,8 +60,12 @@ SETTING_BOUNDS: dict[str, tuple[float, float]] = {
     "n_parts": (2, 12),
     "n_shifts": (1, 1024),
     "segment_points": (64, 4096),
+    "fit_steps": (0, 100),
+    "mirror": (0, 1),
 }
-_INT_SETTINGS = {"max_rounds", "preview_resolution", "final_resolution", "n_parts", "n_shifts", "segment_points"}
+_INT_SETTINGS = {"max_rounds", "preview_resolution", "final_resolution", "n_parts", "n_shifts", "segment_points", "fit_steps"}
+#: Settings that are switches (given as booleans, or 0 / 1 from the page).
+_BOOL_SETTINGS = {"mirror"}
 
 
 @dataclass
@@ -73,6 +77,9 @@ class EditorSettings:
     final_resolution: for "render final" and exports. level: the iso-level meshed.
     n_parts: segmentation part count; n_shifts: handle shifts per handle (paper 1024; fewer is faster);
     segment_points: mesh vertices the segmentation measures (labels spread to all vertices by nearest one).
+    fit_steps / mirror: the editor's inference-time options beyond the paper's projection (ShapeEditor.edit):
+    each round's handles fitted through the decoder, made mirror symmetric (symmetric editing). Off: what the
+    model learned.
     """
 
     step: float = 0.075
@@ -84,6 +91,8 @@ class EditorSettings:
     n_parts: int = 4
     n_shifts: int = 128
     segment_points: int = 1024
+    fit_steps: int = 0
+    mirror: bool = False
 
     def validated(self) -> "EditorSettings":
         """A copy with every field checked (ValueError naming the field and its allowed range)."""
@@ -99,10 +108,14 @@ def _finite_number(name: str, value: Any) -> float:
     return v
 
 
-def check_setting(name: str, value: Any) -> float | int:
-    """Validate one setting value -> int or float; ValueError naming the setting and the allowed range."""
+def check_setting(name: str, value: Any) -> float | int | bool:
+    """Validate one setting value -> int, float or bool; ValueError naming the setting and the allowed range."""
     if name not in SETTING_BOUNDS:
         raise ValueError(f"unknown setting {name!r}; settings are {sorted(SETTING_BOUNDS)}")
+    if name in _BOOL_SETTINGS:
+        if isinstance(value, (bool, np.bool_)) or (isinstance(value, (int, float)) and value in (0, 1)):
+            return bool(value)
+        raise ValueError(f"{name} must be true or false, got {value!r}")
     lo, hi = SETTING_BOUNDS[name]
     v = _finite_number(name, value)
     if name in _INT_SETTINGS:
@@ -434,7 +447,8 @@ class EditorSession:
             s = self.settings
             t = time.perf_counter()
             result = self.editor.edit(current.latent, clean, step=s.step, max_rounds=s.max_rounds,
-                                      min_progress=s.min_progress, on_round=on_round)
+                                      min_progress=s.min_progress, on_round=on_round, fit_steps=s.fit_steps,
+                                      mirror=s.mirror)
             t_edit = time.perf_counter() - t
             mesh = self._mesh_of(result.latent)
             self.timings = Timings(edit=t_edit, mesh=self.timings.mesh)
@@ -565,6 +579,7 @@ class EditorSession:
                 shape=np.array(self.shape_name or ""),
                 step=np.float32(s.step), max_rounds=np.int64(s.max_rounds),
                 min_progress=np.float32(s.min_progress), level=np.float32(s.level),
+                fit_steps=np.int64(s.fit_steps), mirror=np.bool_(s.mirror),
             )
             return path
 

@@ -2,7 +2,11 @@
 the evaluation protocols (experiments/protocols/) and the training callbacks (callbacks/) report them.
 
 Each function takes a :class:`editing.api.ShapeEditor` first and runs under its inference mode; the editor
-exposes them as methods of the same names.
+exposes them as methods of the same names. Every latent measure goes through the paper's projection P(h, s) =
+encode(decode(h, s)) with the trained encoders only; the editor's inference-time options (a decoder fit, symmetric
+editing) enter only :func:`outward_edit`, when asked for, and are reported apart. The paper's projection is
+two-sided, so the measures come in pairs: a plausible edit is kept (:func:`toward_shape_kept`), implausible
+change is removed (:func:`handle_noise_left`, :func:`noise_left`).
 """
 
 from __future__ import annotations
@@ -91,6 +95,27 @@ def edit_retention(editor: Any, shape: Any, shift: float = 0.1, seed: int = 0, n
 
 
 @inference
+def toward_shape_kept(editor: Any, shape: Any, other: Any, fraction: float = 0.3) -> float:
+    """Share of a plausible edit kept by one projection: every handle of `shape` moved `fraction` of the way to
+    `other`'s handles (u = fraction (h_other - h), the style kept), <P(h + u) - P(h), u> / ||u||^2 (1: kept,
+    0: reverted; the identity projection gives 1, a constant one 0)."""
+    check_positive("fraction", fraction)
+    start, goal = editor.encode(shape), editor.encode(other)
+    u = float(fraction) * (goal.handles - start.handles)
+    if float((u * u).sum()) == 0:
+        raise ValueError("toward_shape_kept: the two shapes have the same handles, so there is no move")
+    return float(directed_kept(editor, start, u[None].numpy())[0])
+
+
+def handle_noise_left(editor: Any, shape: Any, amplitude: float = 0.03, seed: int = 0, n_trials: int = 1) -> float:
+    """Share of small independent handle noise u ~ U[-amplitude, amplitude]^(k x 3) left after one projection,
+    sum <P(h + u) - P(h), u> / sum ||u||^2 over n_trials draws (:func:`edit_retention`'s kept at this shift): an
+    implausible change the projection should remove (a linear projection of rank r in 3k dimensions leaves
+    r / 3k of isotropic noise)."""
+    return edit_retention(editor, shape, shift=amplitude, seed=seed, n_trials=n_trials).kept
+
+
+@inference
 def directed_kept(editor: Any, shape: Any, shifts: Any) -> np.ndarray:
     """:func:`edit_retention`'s kept for given handle shifts, one number per shift: shifts `(T, k, 3)`
     (e.g. away from and toward the collection's mean handles) -> `(T,)` with
@@ -154,8 +179,9 @@ def surface_follows_handle(editor: Any, shape: Any, distance: float = 0.15, samp
 @inference
 def outward_edit(editor: Any, shape: Any, offset: float = 0.2, pin: bool = False, **edit_kwargs: Any) -> OutwardEdit:
     """The full edit: ShapeEditor.edit moves the outermost handle (largest |x|, a wing tip on airplanes)
-    ``offset`` outward along x; then the start and the result are re-encoded in one batch (so the
-    re-encoding's own bias cancels) and
+    ``offset`` outward along x with the paper's gradual rounds (edit_kwargs: the editor's options, e.g.
+    ``fit_steps`` or ``mirror``; none: what was learned); then the start and the result are re-encoded in one
+    batch through the paper's projection (so the re-encoding's own bias cancels) and
         kept         = <P(h_end)_j - P(h_0)_j, r> / ||r||^2     (r: the requested move of handle j)
         mirror_ratio = <P(h_end)_m - P(h_0)_m, M r> / <P(h_end)_j - P(h_0)_j, r>
     where m is the handle nearest to j's mirror image M h_j (M: x -> -x; the collections are mirror

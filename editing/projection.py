@@ -1,6 +1,7 @@
 """The paper's editing algorithm (Section 3.4): handles move toward their targets a bounded step per round,
 and every round projects the moved latent back onto the learned manifold (decode, re-encode). Also the
-argument checks every editing operation shares.
+argument checks every editing operation shares, and symmetric editing (`mirror_symmetric`), an inference-time
+option of the editor beyond the paper, which learns propagation instead of writing it.
 """
 
 from __future__ import annotations
@@ -69,6 +70,38 @@ def validate_moves(moves: Mapping[Any, Any], n_handles: int, page_numbers: bool 
             raise ValueError(f"target for handle {idx} is {t.tolist()}: outside the allowed box [-{BOX_BOUND}, {BOX_BOUND}]^3")
         out[idx] = (float(t[0]), float(t[1]), float(t[2]))
     return out
+
+
+@dataclass(frozen=True)
+class MirrorPlane:
+    """Symmetric editing's mirror: each handle's partner `(k,)` and the plane x = `x`."""
+
+    partner: torch.Tensor
+    x: float
+
+
+def mirror_plane_of(handles: torch.Tensor) -> MirrorPlane:
+    """The mirror of handles (k, 3): each handle's partner is the handle nearest to its image in the plane
+    x = mean x (itself when the pairing is not mutual or it lies on the plane), and the plane is the median of
+    the midpoints (x_j + x_m(j)) / 2, which a single odd handle does not move."""
+    ref = torch.as_tensor(handles, dtype=torch.float64).reshape(-1, 3)
+    mirrored = ref.clone()
+    mirrored[:, 0] = 2 * ref[:, 0].mean() - ref[:, 0]
+    partner = torch.cdist(mirrored, ref).argmin(dim=1)
+    own = torch.arange(len(ref))
+    partner = torch.where(partner[partner] == own, partner, own)
+    return MirrorPlane(partner, float((0.5 * (ref[:, 0] + ref[partner, 0])).median()))
+
+
+def mirror_symmetric(handles: torch.Tensor, mirror: MirrorPlane) -> torch.Tensor:
+    """handles (B, k, 3) -> their mirror-symmetric part (B, k, 3) about the plane x = c (`mirror_plane_of` of the
+    start of an edit, held through it): with d_j = h_j - c e_x, M the reflection x -> -x and m(j) the partner
+    of j, the result is c e_x + (d_j + M d_m(j)) / 2."""
+    centre = torch.zeros(3, dtype=handles.dtype, device=handles.device)
+    centre[0] = mirror.x
+    d = handles - centre
+    reflect = torch.tensor([-1.0, 1.0, 1.0], dtype=handles.dtype, device=handles.device)
+    return centre + 0.5 * (d + d[:, mirror.partner.to(handles.device)] * reflect)
 
 
 @dataclass

@@ -13,10 +13,8 @@ The evaluation of each run includes the ablation measures (experiments/protocols
 run already is (its switch already off in the config, e.g. L_d in the cpu preset) is not run again: the
 table says so under its rows.
 
-The paper's failures of no residual and no style penalty act through L_d, which the cpu preset leaves out,
-so `make ablations-airplanes` ablates the complete loss instead: the cpu preset with L_d switched on (relative
-form, weighted as L_ind) and every run held to the same number of autoencoder steps (the Makefile's
-ABLATION_STUDY).
+`make ablations-airplanes` holds every run to the same number of autoencoder steps
+(experiments/configs/studies/ablations-airplanes.yaml).
 """
 
 from __future__ import annotations
@@ -126,7 +124,6 @@ def _load_metrics(run_dir: Path) -> dict:
 #: (details key, value in each draw, column title)
 PAIRED_COLUMNS = [
     ("edit_draws", "kept", "edit kept - full, paired over the draws (+- s.e.)"),
-    ("edit_unfiltered_draws", "kept", "the same without the mirror filter"),
     ("topology_draws", "changed", "topology changes - full, paired over the steps"),
     ("locality_draws", "far_share", "small step's change away from its handle - full, paired over the steps"),
     ("swap_draws", "handle_share", "handles' share of a swap - full, paired over the swaps"),

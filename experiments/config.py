@@ -1,7 +1,10 @@
-"""Structured experiment configuration: defaults <- preset <- experiment YAML <- `key=value` overrides.
+"""Structured experiment configuration: defaults <- the preset's files <- the preset's collection variants <-
+the experiment YAML's own defaults and values <- `+file` arguments <- `key=value` overrides.
 
 Every field is typed; an unknown key or a value of the wrong type fails at load time with the key, the
-expected type and the nearest valid names.
+expected type, the nearest valid names and the file it came from. Presets, variants and studies are files
+under `experiments/configs/` (experiments.presets); the files that made a config are listed in its
+`composed_from`.
 """
 
 from __future__ import annotations
@@ -15,7 +18,7 @@ from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import ConfigKeyError, OmegaConfBaseException, ValidationError
 
 from datamodules.config import AugmentConfig, DataConfig
-from experiments.presets import preset_overrides
+from experiments.presets import CompositionError, compose, compose_preset, split_composition
 from lightning_modules.config import LossConfig, NetworkConfig, OptimConfig
 
 
@@ -29,11 +32,10 @@ class StageConfig:
     batch_size: int = 16  # shapes per batch
     check_val_every_n_epoch: int = 10  # validation frequency in epochs
     optim: OptimConfig = field(default_factory=OptimConfig)  # optimiser of this stage
-    # Keyed only when set, so stages trained before these fields existed keep their stage keys.
-    ema_decay: Optional[float] = field(default=None, metadata={"keyed_when_set": True})  # exponential moving average of the weights with this decay per step, used for validation and saved as the stage's weights (None: off, the paper)
-    ema_start_step: int = field(default=0, metadata={"keyed_when_set": True})  # optimiser step from which the average is taken (the weights before it are not averaged in)
-    refresh_batch_norm: bool = field(default=False, metadata={"keyed_when_set": True})  # recompute the module's batch-norm statistics (the style pool's) for the weights in place, from one pass over the training set, before every validation and at the end (False: the running averages of training, the paper)
-    milestones_time_fraction: Optional[float] = field(default=None, metadata={"keyed_when_set": True})  # with max_minutes: once this fraction of the minutes has passed, the lr drop and the average's start still ahead move to the next step (None: steps only)
+    ema_decay: Optional[float] = None  # exponential moving average of the weights with this decay per step, used for validation and saved as the stage's weights (None: off, the paper)
+    ema_start_step: int = 0  # optimiser step from which the average is taken (the weights before it are not averaged in)
+    refresh_batch_norm: bool = False  # recompute the module's batch-norm statistics (the style pool's) for the weights in place, from one pass over the training set, before every validation and at the end (False: the running averages of training, the paper)
+    milestones_time_fraction: Optional[float] = None  # with max_minutes: once this fraction of the minutes has passed, the lr drop and the average's start still ahead move to the next step (None: steps only)
 
 
 @dataclass
@@ -96,7 +98,7 @@ class CallbacksConfig:
     segmentation_every_n_epochs: int = 0  # segmentation metrics frequency (0: only at the end)
     n_segmentation_shapes: int = 3  # labelled validation shapes scored
     segmentation_shifts: int = 128  # handle shifts per segmentation (paper: 1024)
-    segmentation_points: int = field(default=1024, metadata={"keyed_when_set": True})  # labelled surface points segmented per shape, drawn with the callback's seed (0: every one); the evaluation's count
+    segmentation_points: int = 1024  # labelled surface points segmented per shape, drawn with the callback's seed (0: every one); the evaluation's count
 
 
 @dataclass
@@ -107,10 +109,9 @@ class EvaluationConfig:
     surface_points: int = 30000  # points per shape for reconstruction Chamfer (DeepSDF: 30k)
     mesh_resolution: int = 128  # marching-cubes grid for reconstructions
     mesh_level: float = 0.0  # marching-cubes level
-    # Keyed only when set, so evaluations made before these fields existed keep their stage keys.
-    refine_steps: int = field(default=0, metadata={"keyed_when_set": True})  # also score reconstructions from latents fitted to the shape's samples (ShapeEditor.refine; 0: off)
-    refine_lr: float = field(default=0.005, metadata={"keyed_when_set": True})  # that fit's Adam learning rate
-    refine_points: int = field(default=4096, metadata={"keyed_when_set": True})  # near-surface and as many uniform samples it fits to
+    refine_steps: int = 0  # also score reconstructions from latents fitted to the shape's samples (ShapeEditor.refine; 0: off)
+    refine_lr: float = 0.005  # that fit's Adam learning rate
+    refine_points: int = 4096  # near-surface and as many uniform samples it fits to
     n_noise_trials: int = 50  # noise re-projection trials (paper: 1000)
     n_edit_trials: int = 32  # random handle shift trials (edit_lost)
     segmentation_shapes: int = 8  # labelled held-out shapes segmented
@@ -125,8 +126,7 @@ class EvaluationConfig:
     uniqueness_shifts: int = 10  # 1b: random handle shifts per shape (paper 10)
     uniqueness_shift: float = 0.1  # 1b: shift U[-s, s] per handle coordinate (paper 0.1)
     uniqueness_pool: Optional[int] = None  # 1b: shapes ranked by uniqueness (None: the whole collection)
-    uniqueness_paired_draws: bool = field(default=False, metadata={"keyed_when_set": True})  # 1b: the same shifts for every shape, so the groups differ by the model, not by their draws (False: each shape its own, the paper)
-    uniqueness_plain_projection: bool = field(default=False, metadata={"keyed_when_set": True})  # 1b: also through the paper's projection, decode and encode only (the re-projection's handle fit off)
+    uniqueness_paired_draws: bool = False  # 1b: the same shifts for every shape, so the groups differ by the model, not by their draws (False: each shape its own, the paper)
     cov_a: int = 4  # 2: shapes in A (paper 500); 0 disables COV/MMD
     cov_variations: int = 20  # 2: variations per A shape (paper 20)
     cov_rounds: int = 4  # 2: projection rounds per variation (paper 4)
@@ -141,9 +141,9 @@ class EvaluationConfig:
     ablation_step: float = 0.02  # ablation measures: finite-difference latent step
     ablation_directions: int = 1  # ablation measures: random directions per handle
     ablation_topology_shapes: int = 8  # ablation measures: held-out shapes whose mesh topology is checked under small handle steps (0: off)
-    ablation_topology_steps: int = field(default=4, metadata={"keyed_when_set": True})  # ablation measures: small handle steps per shape of that check
-    ablation_swap_shapes: Optional[int] = field(default=None, metadata={"keyed_when_set": True})  # ablation measures: held-out shapes paired for the handle/style swaps (None: ablation_shapes)
-    ablation_style_shapes: Optional[int] = field(default=None, metadata={"keyed_when_set": True})  # ablation measures: held-out shapes warped with their handles (4 warps each) for the style's shift (None: ablation_shapes; 0: off)
+    ablation_topology_steps: int = 4  # ablation measures: small handle steps per shape of that check
+    ablation_swap_shapes: Optional[int] = None  # ablation measures: held-out shapes paired for the handle/style swaps (None: ablation_shapes)
+    ablation_style_shapes: Optional[int] = None  # ablation measures: held-out shapes warped with their handles (4 warps each) for the style's shift (None: ablation_shapes; 0: off)
     saved_reconstructions: int = 4  # reconstructions written as PLY for the report
 
 
@@ -153,7 +153,8 @@ class ExperimentConfig:
 
     name: str = "experiment"  # run name; the run folder is <runs_dir>/<name>
     runs_dir: str = "runs"  # parent folder of run folders
-    preset: str = "cpu"  # "paper", "cpu" or "tiny": sizes and stage lengths
+    preset: str = "cpu"  # a file of experiments/configs/presets/: paper, paper-small, cpu or tiny
+    composed_from: list[str] = field(default_factory=list)  # the config files merged into this config, in order (set when loaded)
     ablation: str = "full"  # name of the ablation, a tag in wandb
     seed: int = 0  # global seed of every stage
     handles_file: Optional[str] = None  # user-given handles (npz `handles (n_shapes,k,3)` or .npy): skips stage 2
@@ -217,42 +218,76 @@ def _merge(base: DictConfig, other: Any, origin: str) -> DictConfig:
         raise _explain(exc, base, origin) from exc
 
 
-def load_config(yaml_path: str | Path | None = None, overrides: list[str] | None = None) -> DictConfig:
-    """Load an experiment: structured defaults, then the preset, then the YAML, then `key=value` overrides.
+def _read_experiment(yaml_path: str | Path | None) -> tuple[list[str], DictConfig]:
+    """(its defaults list, its own values) of an experiment YAML; ConfigError naming the file."""
+    if yaml_path is None:
+        return [], OmegaConf.create()
+    path = Path(yaml_path)
+    if not path.is_file():
+        raise ConfigError(f"experiment file not found: {path}")
+    try:
+        values = OmegaConf.to_container(OmegaConf.load(path))
+    except Exception as exc:
+        raise ConfigError(f"{path}: not valid YAML: {exc}") from exc
+    if not isinstance(values, dict):
+        raise ConfigError(f"{path}: expected a mapping at the top level")
+    try:
+        defaults, collections, own = split_composition(values, str(path))
+    except CompositionError as exc:
+        raise ConfigError(str(exc)) from exc
+    if collections:
+        raise ConfigError(f"{path}: 'collections' belongs in a preset file (experiments/configs/presets/)")
+    own.pop("composed_from", None)  # a saved run config's record of its own composition is rewritten below
+    return defaults, OmegaConf.create(own)
 
-    The preset named in the YAML or the overrides (`preset=...`) supplies sizes and stage lengths; the YAML
-    and the overrides win over it.
+
+def _expand(layers: list, references: list[str]) -> list:
+    """`layers` followed by the layers of each referenced file (experiments.presets.compose) not already there."""
+    out = list(layers)
+    for reference in references:
+        out += [layer for layer in compose(reference).layers if layer.name not in {x.name for x in out}]
+    return out
+
+
+def load_config(yaml_path: str | Path | None = None, overrides: list[str] | None = None) -> DictConfig:
+    """Load an experiment: the structured defaults, then the preset's files (`preset=...` in the YAML or the
+    overrides; experiments.presets), the preset's variants for the collection's `data.family`, the YAML's own
+    `defaults` files and values, `+<file>` arguments (a config file name under experiments/configs/, e.g.
+    `+studies/ladder`, or a path) and the `key=value` overrides, each over the one before.
     """
     schema = OmegaConf.structured(ExperimentConfig)
-    file_cfg = OmegaConf.create()
-    if yaml_path is not None:
-        path = Path(yaml_path)
-        if not path.is_file():
-            raise ConfigError(f"experiment file not found: {path}")
-        try:
-            file_cfg = OmegaConf.load(path)
-        except Exception as exc:
-            raise ConfigError(f"{path}: not valid YAML: {exc}") from exc
-        if not isinstance(file_cfg, DictConfig):
-            raise ConfigError(f"{path}: expected a mapping at the top level")
-    for item in overrides or []:
+    defaults, file_cfg = _read_experiment(yaml_path)
+    extra = [item[1:] for item in overrides or [] if item.startswith("+")]
+    dotlist = [item for item in overrides or [] if not item.startswith("+")]
+    for item in dotlist:
         if "=" not in item:
-            raise ConfigError(f"override '{item}' is not of the form key=value")
+            raise ConfigError(f"override '{item}' is not of the form key=value (or +<config file>)")
     try:
-        cli_cfg = OmegaConf.from_dotlist(list(overrides or []))
+        cli_cfg = OmegaConf.from_dotlist(dotlist)
     except Exception as exc:
         raise ConfigError(f"command-line overrides: {exc}") from exc
     # Validate keys and types of the YAML and the overrides before the preset is chosen from them.
-    _merge(schema, file_cfg, str(yaml_path or "config"))
+    origin = str(yaml_path or "config")
+    _merge(schema, file_cfg, origin)
     _merge(schema, cli_cfg, "command line")
     preset = OmegaConf.select(cli_cfg, "preset", default=None) or OmegaConf.select(file_cfg, "preset", default=None) or schema.preset
+    family = OmegaConf.select(cli_cfg, "data.family", default=None) or OmegaConf.select(file_cfg, "data.family", default=None) \
+        or schema.data.family
     try:
-        preset_values = preset_overrides(str(preset))
-    except ValueError as exc:
+        preset_part = compose_preset(str(preset))
+        before = _expand(preset_part.layers, preset_part.collections.get(str(family), []) + defaults)
+        after = _expand(before, extra)[len(before):]
+    except (CompositionError, ValueError) as exc:
         raise ConfigError(str(exc)) from exc
-    cfg = _merge(schema, preset_values, f"preset '{preset}'")
-    cfg = _merge(cfg, file_cfg, str(yaml_path or "config"))
+    cfg = schema
+    for layer in before:
+        cfg = _merge(cfg, layer.values, f"config file {layer.name}")
+    cfg = _merge(cfg, file_cfg, origin)
+    for layer in after:
+        cfg = _merge(cfg, layer.values, f"config file {layer.name}")
     cfg = _merge(cfg, cli_cfg, "command line")
+    cfg.composed_from = [layer.name for layer in before] + ([origin] if yaml_path is not None else []) + \
+        [layer.name for layer in after]
     validate(cfg)
     return cfg
 
@@ -310,3 +345,19 @@ def flatten(tree: Any, prefix: str = "") -> dict[str, Any]:
             out.update(flatten(value, f"{prefix}.{key}" if prefix else str(key)))
         return out
     return {prefix: tree}
+
+
+def preset_config(name: str) -> dict:
+    """The whole experiment config a preset gives (its files over the structured defaults), as a plain dict."""
+    return OmegaConf.to_container(load_config(None, [f"preset={name}"]), resolve=True)
+
+
+if __name__ == "__main__":  # `python -m experiments.config [preset]`: the preset's files and parameter counts
+    import sys
+
+    from lightning_modules.config import count_parameters, network_config
+
+    preset = sys.argv[1] if len(sys.argv) > 1 else "paper"
+    print(f"preset {preset}: " + " <- ".join(compose_preset(preset).files))
+    for part, value in count_parameters(network_config(preset_config(preset)["network"])).items():
+        print(f"{part:28s} {value:>12,d}")

@@ -151,9 +151,11 @@ def sections(cls: type = ExperimentConfig) -> list[SectionDoc]:
             if dataclasses.is_dataclass(hints.get(f.name)):
                 nested.append((hints[f.name], key))
                 continue
-            values = {name: flat[key] for name, flat in presets.items() if key in flat}
+            default = _default(f)
+            # A preset's value where it differs from the default (composed presets repeat their bases' values).
+            values = {name: flat[key] for name, flat in presets.items() if key in flat and flat[key] != default}
             annotation = _type_name(f.type)
-            section.keys.append(KeyDoc(key, annotation, _default(f), values, docs.get(f.name, "")))
+            section.keys.append(KeyDoc(key, annotation, default, values, docs.get(f.name, "")))
         for klass_, key in nested:
             walk(klass_, key)
 

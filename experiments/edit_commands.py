@@ -158,7 +158,8 @@ def cmd_edit(args: argparse.Namespace) -> int:
     editor = _load_editor(args)
     shape = resolve_shape(editor, args.shape)
     before = editor.refine(shape, steps=args.refine) if args.refine else editor.encode(shape)
-    result = editor.edit(before, moves, step=args.step, max_rounds=args.rounds, min_progress=args.min_progress)
+    result = editor.edit(before, moves, step=args.step, max_rounds=args.rounds, min_progress=args.min_progress,
+                         fit_steps=args.fit_steps or 0, mirror=args.mirror)
     mesh_before = _mesh_or_error(editor, before, args, "shape before the edit")
     mesh_after = _mesh_or_error(editor, result.latent, args, "edited shape")
     record = {
@@ -168,6 +169,8 @@ def cmd_edit(args: argparse.Namespace) -> int:
         "max_rounds": args.rounds,
         "min_progress": args.min_progress,
         "refine_steps": args.refine or 0,
+        "fit_steps": args.fit_steps or 0,
+        "mirror": bool(args.mirror),
         "rounds": result.rounds,
         "stopped_because": result.stopped_because,
         "handles_before": before.handles.tolist(),
@@ -310,6 +313,11 @@ def register(subparsers: Any) -> None:
                    help="stop when a round brings the handle less than this closer")
     p.add_argument("--refine", type=_positive_int("--refine"), default=None, metavar="STEPS",
                    help="start from the encoding fitted to the shape's SDF samples for STEPS steps (ShapeEditor.refine)")
+    p.add_argument("--fit-steps", type=_positive_int("--fit-steps"), default=None, dest="fit_steps", metavar="STEPS",
+                   help="an option beyond the paper's projection: fit each round's re-encoded handles through the "
+                        "decoder for STEPS steps, so the edit keeps what the decoder draws")
+    p.add_argument("--mirror", action="store_true",
+                   help="symmetric editing (beyond the paper): make each round's handles mirror symmetric about x")
     p.set_defaults(func=_guarded(cmd_edit), command="edit")
 
     p = subparsers.add_parser("transfer", help="combine one shape's handles with another's style")

@@ -39,7 +39,7 @@ from editing.run_folder import stage_file
 from experiments.protocols.ablation_measures import ablation_measures
 from experiments.protocols.cov_mmd import cov_mmd_protocol
 from experiments.protocols.handle_geometry import collection_extent_metrics, handle_encoder_response
-from experiments.protocols.latent_properties import editability, noise_reprojection, uniqueness_editability
+from experiments.protocols.latent_properties import EDIT_OPTIONS, editability, noise_reprojection, uniqueness_editability
 from experiments.protocols.segmentation_protocol import segmentation_protocol
 from geometry.chamfer import chamfer_distance, normalize_to_unit_sphere
 from geometry.io import atomic_export_mesh, atomic_write_json
@@ -287,8 +287,7 @@ def uniqueness_metrics(editor, collection, cfg: DictConfig, seed: int = 0) -> di
         return {}
     return uniqueness_editability(editor, list(collection.shape_ids), int(ev.uniqueness_group),
                                   n_shifts=int(ev.uniqueness_shifts), shift=float(ev.uniqueness_shift), seed=seed,
-                                  pool=ev.uniqueness_pool, paired_draws=bool(ev.uniqueness_paired_draws),
-                                  plain_projection=bool(ev.uniqueness_plain_projection))
+                                  pool=ev.uniqueness_pool, paired_draws=bool(ev.uniqueness_paired_draws))
 
 
 def cov_mmd_metrics(editor, collection, cfg: DictConfig, seed: int = 0, geometry=None) -> dict:
@@ -485,7 +484,7 @@ PROTOCOLS: tuple[Protocol, ...] = (
                                                                 mesh_dir=c.out_dir / "meshes", geometry=c.geometry), details=("per_shape",)),
     Protocol("latent", lambda c: latent_metrics(c.editor, c.cfg, c.held, seed=c.seed),
              params={"noise_params": "noise_reprojection", "editability_params": "editability"},
-             details=("noise_left_values", "editability_rows", "edit_draws", "edit_unfiltered_draws")),
+             details=("noise_left_values", "editability_rows", "edit_draws")),
     Protocol("handles", lambda c: handle_metrics(c.editor, c.cfg, c.run_dir, c.collection, c.held, geometry=c.geometry),
              params={"encoder_response_params": "handle_encoder_response"}),
     Protocol("uniqueness", lambda c: uniqueness_metrics(c.editor, c.collection, c.cfg, seed=c.seed),
@@ -629,16 +628,22 @@ def format_summary(metrics: dict, run_dir: Path) -> str:
         f"{f('retrieval_chamfer_x100')}  | mean paired difference {f('recon_minus_retrieval_x100')}"
         + (f"  | {metrics['recon_empty_meshes']} empty reconstruction(s): Hausdorff inf, left out of the means"
            if metrics.get("recon_empty_meshes") else ""),
-        f"noise left: mean {f('noise_left_mean', '{:.1%}')}, median {f('noise_left_median', '{:.1%}')} "
-        f"({metrics.get('noise_trials', '?')} trials)",
-        f"random handle shifts: edit kept median {f('edit_kept_median')} (mean {f('edit_kept_mean')}), base re-encoding "
-        f"error / shift {f('edit_base_error_median')}, paper edit lost {f('edit_lost_mean', '{:.1%}')}"
-        + (f" | without the mirror filter: edit kept {f('edit_unfiltered_kept_median')}, base error "
-           f"{f('edit_unfiltered_base_error_median')}, edit lost {f('edit_unfiltered_lost_mean', '{:.1%}')}"
-           if "edit_unfiltered_kept_median" in metrics else ""),
-        f"surface follows a moved handle: {f('surface_follows_median')} x | full edit kept {f('full_edit_kept_median')}, "
-        f"mirror {f('full_edit_mirror_ratio_median')} x | pinned: kept {f('pinned_edit_kept_median')}, "
-        f"mirror {f('pinned_edit_mirror_ratio_median')} x",
+        "through the paper's projection (decode, encode; the trained encoders only):",
+        f"  toward a shape (every handle 0.3 of the way to another's): kept {f('toward_shape_kept_mean')} +- "
+        f"{f('toward_shape_kept_se')} | handle noise U[-0.03, 0.03] left {f('handle_noise_left_mean')} +- "
+        f"{f('handle_noise_left_se')} | SDF noise left: mean {f('noise_left_mean', '{:.1%}')}, median "
+        f"{f('noise_left_median', '{:.1%}')} ({metrics.get('noise_trials', '?')} trials)",
+        f"  random handle shifts: edit kept median {f('edit_kept_median')} (mean {f('edit_kept_mean')}), base re-encoding "
+        f"error / shift {f('edit_base_error_median')}, paper edit lost {f('edit_lost_mean', '{:.1%}')}",
+        f"  learned propagation (full 0.2 edit, gradual rounds): kept {f('full_edit_kept_median')}, mirrored handle "
+        f"{f('full_edit_mirror_ratio_median')} x | asymmetric input (x > 0 half stretched): stretched tip "
+        f"{f('asymmetric_stretched_tip')}, other tip {f('asymmetric_other_tip')}",
+        "editor options (inference time, not learned): " + " | ".join(
+            f"{name.replace('_', ' ')}: kept {f(f'full_edit_{name}_kept_median')}, mirrored "
+            f"{f(f'full_edit_{name}_mirror_ratio_median')} x" for name in EDIT_OPTIONS),
+        f"surface follows a moved handle: {f('surface_follows_median')} x"
+        + (" (by construction: the decoder reads the handles only through its warp)"
+           if metrics.get("surface_follows_by_construction") else ""),
     ]
     if "canonical_extent_x_correlation" in metrics or "encoder_translation_response" in metrics:
         lines.append(f"handles vs half extent x: canonical corr {f('canonical_extent_x_correlation')} slope "
@@ -667,16 +672,9 @@ def format_summary(metrics: dict, run_dir: Path) -> str:
         lines.append(f"uniqueness vs editability ({metrics.get('uniqueness_group')} shapes per group): edit kept "
                      f"most unique {f('unique_edit_kept_median')}, least unique {f('common_edit_kept_median')} (medians), gap of the "
                      f"means {f('uniqueness_kept_gap', '{:+.3f}')} +- {f('uniqueness_kept_gap_se', '{:.3f}')} (s.e.); "
-                     f"edit lost most unique {f('unique_edit_lost_mean', '{:.1%}')}, least unique {f('common_edit_lost_mean', '{:.1%}')}"
-                     + (f" | without the mirror filter: edit kept {f('unique_edit_kept_unfiltered_median')} / "
-                        f"{f('common_edit_kept_unfiltered_median')}, gap {f('uniqueness_kept_gap_unfiltered', '{:+.3f}')} +- "
-                        f"{f('uniqueness_kept_gap_unfiltered_se', '{:.3f}')}" if "uniqueness_kept_gap_unfiltered" in metrics else ""))
-    if "uniqueness_kept_gap_plain" in metrics:
-        lines.append(f"... through the paper's projection (decode and encode, no handle fit): edit kept most unique "
-                     f"{f('unique_edit_kept_plain_median')}, least unique {f('common_edit_kept_plain_median')} (medians), gap "
-                     f"{f('uniqueness_kept_gap_plain', '{:+.3f}')} +- {f('uniqueness_kept_gap_plain_se', '{:.3f}')}; edit lost "
-                     f"{f('unique_edit_lost_plain_mean', '{:.1%}')} / {f('common_edit_lost_plain_mean', '{:.1%}')} (means; paper, "
-                     f"chairs: 75% / 58%)")
+                     f"edit lost most unique {f('unique_edit_lost_mean', '{:.1%}')}, least unique "
+                     f"{f('common_edit_lost_mean', '{:.1%}')}, gap {f('uniqueness_lost_gap', '{:+.3f}')} +- "
+                     f"{f('uniqueness_lost_gap_se', '{:.3f}')} (paper, chairs: 75% / 58%)")
     if "unique_boundary_gap" in metrics:
         lines.append(f"collection boundary: a shift away from / toward the mean handles kept {f('unique_outward_kept_mean')} / "
                      f"{f('unique_inward_kept_mean')} by the most unique shapes (paired gap {f('unique_boundary_gap', '{:+.3f}')} +- "

@@ -1,101 +1,167 @@
-"""Experiment presets: the network/optimiser presets of `lightning_modules.config` plus stage lengths,
-data sizes, callback and evaluation budgets.
+"""Presets, variants and studies as config files, composed in order (a defaults list, as Hydra has).
 
-- `paper`: the paper's numbers, for GPUs (epochs as in Appendix A: lr drop at 500, ~1000+ epochs).
-- `cpu`: the whole airplane pipeline in under 30 minutes on a 2-core CPU (stage caps in minutes).
-- `tiny`: tests, seconds per stage.
+Every file lives under `experiments/configs/` and holds values laid out like the experiment config, plus two
+optional keys of its own:
+
+- `defaults`: files (names relative to `experiments/configs/`, without `.yaml`) merged in order before the
+  file's own values; they may have defaults of their own.
+- `collections` (presets only): `{data.family: [files]}`, variants applied for one collection after the preset
+  and before the experiment YAML (chairs under the cpu preset).
+
+The presets are `presets/<name>.yaml`: `paper` (every number the paper gives, for GPUs), `paper-small` (the
+paper's method at sizes that train on 2 CPU cores), `cpu` (paper-small plus each departure as a named variant,
+the ladder of docs/experiments/ladder.md) and `tiny` (tests). `python -m experiments.config <name>` prints a
+preset's composition and its networks' parameter counts.
 """
 
 from __future__ import annotations
 
-import copy
+import difflib
+from dataclasses import dataclass, field
+from pathlib import Path
 
-from lightning_modules.config import get_preset
+import yaml
 
-_STAGES = {
-    "paper": {
-        "data": {"n_shapes": 2048, "uniform_per_item": 16384, "near_per_item": 16384, "surface_per_item": 2048},
-        "canonicalizer": {"max_epochs": 1000, "batch_size": 16, "check_val_every_n_epoch": 20},
-        "handle_encoder": {"max_epochs": 500, "batch_size": 16, "check_val_every_n_epoch": 20},
-        "autoencoder": {"max_epochs": 1500, "batch_size": 16, "check_val_every_n_epoch": 20},
-        "callbacks": {"mesh_every_n_epochs": 100, "mesh_resolution": 200, "projection_every_n_epochs": 50,
-                      "segmentation_shifts": 1024},
-        "evaluation": {"n_shapes": 100, "mesh_resolution": 200, "n_noise_trials": 1000, "n_edit_trials": 100,
-                       "segmentation_shifts": 1024, "segmentation_shapes": 32, "uniqueness_group": 100, "cov_a": 500,
-                       "cov_b": None, "cov_mesh_resolution": 200, "cov_rescale_points": 100000, "cov_rescale_pairs": 10,
-                       "segmentation_points": 4096, "ablation_shapes": 32, "ablation_directions": 4,
-                       "encoder_response_shapes": 32,
-                       "saved_reconstructions": 8},
-        "trainer": {"accelerator": "auto", "devices": "auto", "precision": "32-true"},
-    },
-    "cpu": {
-        # 4096 decoder points per shape and step: on 2 cores steps per minute decide quality.
-        "data": {"n_shapes": 448, "uniform_per_item": 2048, "near_per_item": 2048, "surface_per_item": 512},
-        # Surface-placed handles only need the canonicalizer's correspondence, not its detail: 3 minutes.
-        "canonicalizer": {"max_epochs": 400, "max_minutes": 3.0, "batch_size": 32, "check_val_every_n_epoch": 20},
-        # Handles on each shape's surface, in mirror pairs: what lets them follow the geometry and an edit
-        # reach the mirrored side (the README's editability table).
-        "handles": {"placement": "surface", "mirror_tolerance": 0.1},
-        # An encoder that reads where the geometry is (translations, stretches, blends and per-handle
-        # perturbations of the true SDF, resampled at the batch's positions), not just the mean shape;
-        # perturbed items come with their unperturbed twin, so the perturbation is read as a difference.
-        "handle_encoder": {"max_epochs": 200, "max_minutes": 5.0, "batch_size": 32, "check_val_every_n_epoch": 20,
-                           "augment": {"translation": 0.1, "scale": 0.15, "blend": 0.5, "perturb": 0.1, "sigma": 0.15,
-                                       "perturb_fraction": 1.0, "off_manifold_keep": 1.0, "sdf_noise": 0.02,
-                                       "paired": True}},
-        # The weights averaged over the steps after the lr drop (the last ~200 weigh most): one checkpoint's
-        # Chamfer moved by up to 0.7 between steps 129 apart; the average's val L_rec is 4% lower.
-        # A CPU without AMX (fp32, ~1/3 of the steps) reaches both at half the minutes instead.
-        # The style pool's norm statistics recomputed for the averaged weights (the running averages belong to
-        # past weights): held-out Chamfer x100 6.79 -> 5.88 on the same weights (README, "Batch-norm statistics").
-        "autoencoder": {"max_epochs": 1000, "max_steps": 3000, "max_minutes": 13.0, "batch_size": 16,
-                        "check_val_every_n_epoch": 25, "ema_decay": 0.995, "ema_start_step": 1000,
-                        "milestones_time_fraction": 0.5, "refresh_batch_norm": True},
-        "callbacks": {"mesh_every_n_epochs": 50, "mesh_resolution": 80, "projection_every_n_epochs": 25,
-                      "segmentation_shifts": 64, "n_segmentation_shapes": 2},
-        # Protocol 1b with 32 shapes per group (8 have a standard error as large as every gap measured), every
-        # shape the same shifts, and the paper's projection beside ours (README, "A tail of unique airplanes").
-        "evaluation": {"n_shapes": 16, "mesh_resolution": 128, "n_noise_trials": 50, "n_edit_trials": 32,
-                       "segmentation_shifts": 256, "segmentation_shapes": 4, "uniqueness_group": 32,
-                       "uniqueness_paired_draws": True, "uniqueness_plain_projection": True},
-        # bf16 where the CPU has it in hardware (AMX: ~1.7x the fp32 steps); an AVX2-only CPU emulates bf16
-        # products 100-300x slower than fp32 and trains in fp32.
-        "trainer": {"precision": "auto", "num_threads": 2},
-    },
-    "tiny": {
-        "data": {"n_shapes": 12, "n_uniform": 2048, "n_near": 2048, "n_surface": 512, "uniform_per_item": 512,
-                 "near_per_item": 512, "surface_per_item": 128, "workers": 0},
-        "canonicalizer": {"max_epochs": 2, "batch_size": 4, "check_val_every_n_epoch": 1},
-        "handle_encoder": {"max_epochs": 2, "batch_size": 4, "check_val_every_n_epoch": 1},
-        "autoencoder": {"max_epochs": 2, "batch_size": 4, "check_val_every_n_epoch": 1},
-        "callbacks": {"mesh_every_n_epochs": 1, "mesh_resolution": 24, "projection_every_n_epochs": 1,
-                      "n_mesh_shapes": 1, "n_projection_shapes": 2, "n_segmentation_shapes": 1,
-                      "segmentation_shifts": 8},
-        "evaluation": {"n_shapes": 2, "surface_points": 2000, "mesh_resolution": 24, "n_noise_trials": 2,
-                       "encoder_response_shapes": 1,
-                       "n_edit_trials": 2, "segmentation_shapes": 1, "segmentation_shifts": 8, "cov_a": 2,
-                       "cov_variations": 2, "cov_b": 3, "cov_mesh_resolution": 24, "cov_rescale_points": 2000,
-                       "cov_rescale_pairs": 1, "uniqueness_group": 2, "uniqueness_shifts": 2,
-                       "segmentation_points": 128, "ablation_shapes": 2, "ablation_directions": 1,
-                       "ablation_topology_shapes": 1,
-                       "saved_reconstructions": 2},
-        "trainer": {"log_every_n_steps": 1, "enable_progress_bar": False},
-        "logger": {"mode": "disabled"},
-    },
-}
+#: Where config files live; a reference "presets/cpu" names CONFIG_ROOT / "presets/cpu.yaml".
+CONFIG_ROOT = Path(__file__).resolve().parent / "configs"
+#: Keys a config file may hold beside the experiment config's own.
+COMPOSITION_KEYS = ("defaults", "collections")
 
-PRESET_NAMES = tuple(_STAGES)
+
+class CompositionError(ValueError):
+    """A config file that cannot be found, read or composed; the message names the file."""
+
+
+@dataclass
+class Layer:
+    """One file's own values (composition keys removed) and the name it was referenced by."""
+
+    name: str
+    values: dict
+
+
+@dataclass
+class Composition:
+    """A file expanded: its layers in merge order (defaults first, each file once) and the collection variants
+    its files declare ({family: [file references]}, later files' entries last)."""
+
+    layers: list[Layer] = field(default_factory=list)
+    collections: dict[str, list[str]] = field(default_factory=dict)
+
+    @property
+    def files(self) -> list[str]:
+        return [layer.name for layer in self.layers]
+
+    def merged(self) -> dict:
+        """The layers' values deep-merged in order (mappings merge, everything else is replaced)."""
+        out: dict = {}
+        for layer in self.layers:
+            deep_merge(out, layer.values)
+        return out
+
+
+def deep_merge(into: dict, other: dict) -> dict:
+    """Merge `other` into `into` in place (nested mappings merge, lists and values replace) and return it."""
+    for key, value in other.items():
+        if isinstance(value, dict) and isinstance(into.get(key), dict):
+            deep_merge(into[key], value)
+        else:
+            into[key] = value
+    return into
+
+
+def config_path(reference: str) -> Path:
+    """The file a reference names: an existing path to a YAML file as it is, else `CONFIG_ROOT/<reference>.yaml`.
+    CompositionError naming the reference and the nearest existing names when there is none."""
+    given = Path(reference)
+    if given.suffix in (".yaml", ".yml") and given.is_file():
+        return given
+    path = CONFIG_ROOT / f"{reference.removesuffix('.yaml')}.yaml"
+    if path.is_file():
+        return path
+    known = available()
+    near = difflib.get_close_matches(reference, known, n=3, cutoff=0.4)
+    hint = f"; nearest: {', '.join(near)}" if near else f"; config files: {', '.join(known)}"
+    raise CompositionError(f"no config file {reference!r} (looked for {path}){hint}")
+
+
+def available(folder: str = "") -> list[str]:
+    """References of every config file under CONFIG_ROOT (or one folder of it), sorted."""
+    root = CONFIG_ROOT / folder
+    return sorted(str(p.relative_to(CONFIG_ROOT).with_suffix("")) for p in root.rglob("*.yaml"))
+
+
+def read_file(path: Path) -> dict:
+    """A config file's top-level mapping (empty for an empty file); CompositionError naming the file otherwise."""
+    try:
+        values = yaml.safe_load(path.read_text()) or {}
+    except (OSError, yaml.YAMLError) as exc:
+        raise CompositionError(f"{path}: not readable as YAML: {exc}") from exc
+    if not isinstance(values, dict):
+        raise CompositionError(f"{path}: expected a mapping at the top level, got {type(values).__name__}")
+    return values
+
+
+def split_composition(values: dict, origin: str) -> tuple[list[str], dict[str, list[str]], dict]:
+    """(defaults, collections, own values) of a file's mapping, with their types checked."""
+    values = dict(values)
+    defaults = values.pop("defaults", None) or []
+    collections = values.pop("collections", None) or {}
+    if not isinstance(defaults, list) or not all(isinstance(d, str) for d in defaults):
+        raise CompositionError(f"{origin}: 'defaults' must be a list of config file names, got {defaults!r}")
+    if not isinstance(collections, dict) or not all(
+            isinstance(v, list) and all(isinstance(f, str) for f in v) for v in collections.values()):
+        raise CompositionError(f"{origin}: 'collections' must map a data.family to a list of config file names, "
+                               f"got {collections!r}")
+    return defaults, {str(k): list(v) for k, v in collections.items()}, values
+
+
+def compose(reference: str, _chain: tuple[str, ...] = ()) -> Composition:
+    """Expand a config file: its defaults (recursively, in order), then its own values. A file reached twice
+    is merged once, where it is first reached; a cycle is a CompositionError naming the chain."""
+    if reference in _chain:
+        raise CompositionError(f"config files include each other: {' -> '.join(_chain + (reference,))}")
+    path = config_path(reference)
+    defaults, collections, own = split_composition(read_file(path), str(path))
+    out = Composition()
+    for default in defaults:
+        part = compose(default, _chain + (reference,))
+        for layer in part.layers:
+            if layer.name not in out.files:
+                out.layers.append(layer)
+        for family, files in part.collections.items():
+            out.collections.setdefault(family, []).extend(f for f in files if f not in out.collections.get(family, []))
+    out.layers.append(Layer(reference, own))
+    for family, files in collections.items():
+        out.collections.setdefault(family, []).extend(f for f in files if f not in out.collections.get(family, []))
+    return out
+
+
+PRESET_NAMES = tuple(name.split("/", 1)[1] for name in available("presets"))
+
+
+def preset_reference(name: str) -> str:
+    """"presets/<name>" for a preset name; ValueError naming the presets there are when it is unknown."""
+    if name not in PRESET_NAMES:
+        raise ValueError(f"unknown preset {name!r}; available: {', '.join(PRESET_NAMES)}")
+    return f"presets/{name}"
+
+
+def compose_preset(name: str) -> Composition:
+    """The preset's composition (ValueError for an unknown name)."""
+    return compose(preset_reference(name))
 
 
 def preset_overrides(name: str) -> dict:
-    """The nested dict a preset merges over the structured defaults."""
-    if name not in _STAGES:
-        raise ValueError(f"unknown preset '{name}'; available: {', '.join(PRESET_NAMES)}")
-    merged = copy.deepcopy(_STAGES[name])
-    for key, value in get_preset(name).items():
-        if isinstance(value, dict) and isinstance(merged.get(key), dict):
-            merged[key].update(value)
-        else:
-            merged[key] = value
-    return merged
+    """The nested dict a preset merges over the structured defaults (its files merged in order)."""
+    return compose_preset(name).merged()
 
+
+def ladder(name: str = "cpu") -> list[str]:
+    """The rows of the ladder to a preset: its first default (the faithful base) and then each further default,
+    one switch per row; the last row is the preset itself."""
+    path = config_path(preset_reference(name))
+    defaults, _, _ = split_composition(read_file(path), str(path))
+    if not defaults:
+        raise ValueError(f"preset {name!r} has no defaults list, so no ladder")
+    return defaults

@@ -17,7 +17,7 @@ import hashlib
 import json
 import shutil
 import time
-from dataclasses import MISSING, dataclass, fields, is_dataclass
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Optional
 
@@ -42,37 +42,12 @@ STAGES = tuple(STAGE_SPECS)
 TRAINING_STAGES = tuple(stage.name for stage in STAGE_REGISTRY if stage.trains)
 
 
-def _late_defaults(cls: type) -> dict[str, Any]:
-    """{field: default} of a config dataclass's fields marked `keyed_when_set` (added after run folders
-    existed): at their default they stay out of the stage key, so those folders keep their keys."""
-    if not is_dataclass(cls):
-        return {}
-    return {f.name: f.default if f.default is not MISSING else f.default_factory()  # type: ignore[misc]
-            for f in fields(cls) if f.metadata.get("keyed_when_set")}
-
-
-def _without_late_defaults(node: DictConfig, values: dict) -> dict:
-    """`values` (plain, resolved, a subset of structured config `node`'s keys) without the late fields that
-    sit at their defaults, in `node` and in every nested structured config below it."""
-    late = _late_defaults(OmegaConf.get_type(node))
-    out = {}
-    for key, value in values.items():
-        child = node[key] if isinstance(value, dict) else None
-        if isinstance(child, DictConfig):
-            value = _without_late_defaults(child, value)
-        if not (key in late and value == late[key]):
-            out[key] = value
-    return out
-
-
 def _select_for_hash(cfg: DictConfig, key: str) -> Any:
     if key.startswith("network."):
         network = OmegaConf.to_container(cfg.network, resolve=True)
-        return _without_late_defaults(cfg.network, {f: network[f] for f in network_section_keys(key.split(".", 1)[1])})
+        return {f: network[f] for f in network_section_keys(key.split(".", 1)[1])}
     value = OmegaConf.select(cfg, key)
-    if isinstance(value, DictConfig):
-        return _without_late_defaults(value, OmegaConf.to_container(value, resolve=True))
-    return value
+    return OmegaConf.to_container(value, resolve=True) if isinstance(value, DictConfig) else value
 
 
 def stage_sections(cfg: DictConfig, stage: str) -> dict[str, Any]:

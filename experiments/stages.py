@@ -406,7 +406,7 @@ def run_handles(ctx: RunContext) -> dict:
 
 def mean_canonical_handles(ctx: RunContext) -> torch.Tensor:
     """The collection's mean canonical handles `(k, 3)` (handles stage): the reference frame of the decoder's
-    warp and of the handle encoder's mirror pairs."""
+    warp."""
     with np.load(ctx.stage_dir("handles") / "handles.npz") as z:
         return torch.from_numpy(z["handles"].mean(axis=0))
 
@@ -414,7 +414,6 @@ def mean_canonical_handles(ctx: RunContext) -> torch.Tensor:
 def run_handle_encoder(ctx: RunContext) -> dict:
     seed_stage(ctx)
     module = HandleEncoderModule(network=section(ctx.cfg, "network"), optim=section(ctx.cfg, "handle_encoder.optim"))
-    module.net.set_mirror_pairs(mean_canonical_handles(ctx))
     dm = make_datamodule(ctx, "handle_encoder", handles_path=ctx.stage_dir("handles") / "handles.npz",
                          augment=section(ctx.cfg, "handle_encoder.augment"))
     return fit_stage(ctx, "handle_encoder", module, dm)

@@ -14,15 +14,14 @@ from __future__ import annotations
 
 import torch
 
-__all__ = ["anchor_grid", "blend_weights", "blend_weights_reference", "grid_gaussians", "handle_warp"]
+__all__ = ["blend_weights", "blend_weights_reference", "handle_warp"]
 
 
 def blend_weights(points: torch.Tensor, handles: torch.Tensor, sigma: float | torch.Tensor) -> torch.Tensor:
     """points `(B, N, 3)`, handles `(B, k, 3)`, sigma (scalar) -> weights `(B, N, k)` summing to 1 over k.
 
     softmax_k(-|x - h_k|^2 / 2 sigma^2) = softmax_k((x . h_k - |h_k|^2 / 2) / sigma^2), since |x|^2 is the
-    same for every k: one `(N, 3) @ (3, k)` product instead of an `(N, k, 3)` difference array (5-6x less
-    time). In float32 even under autocast: bf16 would put errors of ~0.2 into logits of scale 1 / sigma^2."""
+    same for every k: one `(N, 3) @ (3, k)` product instead of an `(N, k, 3)` difference array. In float32 even under autocast: bf16 would put errors of ~0.2 into logits of scale 1 / sigma^2."""
     dtype = torch.result_type(points, handles)
     with torch.autocast(points.device.type, enabled=False):
         p, h = points.float(), handles.float()
@@ -42,30 +41,3 @@ def handle_warp(points: torch.Tensor, handles: torch.Tensor, offsets: torch.Tens
         raise ValueError(f"handle_warp: expected points (B, N, 3), handles and offsets (B, k, 3), got "
                          f"{tuple(points.shape)}, {tuple(handles.shape)}, {tuple(offsets.shape)}")
     return points + blend_weights(points, handles, sigma) @ offsets
-
-
-def anchor_grid(n: int) -> torch.Tensor:
-    """The centres of an n x n x n grid of cells over [-1, 1]^3 -> `(n^3, 3)`, x slowest, z fastest."""
-    axis = _cell_centres(n)
-    return torch.cartesian_prod(axis, axis, axis)
-
-
-def _cell_centres(n: int) -> torch.Tensor:
-    """The centres of n equal cells over [-1, 1] -> `(n,)`."""
-    if n < 1:
-        raise ValueError(f"anchor grid: need n >= 1 cells per axis, got {n}")
-    return (torch.arange(n, dtype=torch.float32) * 2 + 1) / n - 1
-
-
-def grid_gaussians(points: torch.Tensor, n: int, sigma: float, normalize: bool = True) -> torch.Tensor:
-    """points `(..., 3)` -> exp(-|x - a|^2 / (2 sigma^2)) for every anchor a of `anchor_grid(n)`, `(..., n^3)`,
-    in float32 (normalize: divided by their sum over the anchors, i.e. `blend_weights` over the grid).
-
-    The Gaussian of a grid factors per axis, so this costs three `(..., n)` Gaussians and their outer
-    product instead of a `(..., n^3, 3)` difference array."""
-    axis = _cell_centres(n).to(points.device)
-    per_axis = torch.exp(-(points.float().unsqueeze(-1) - axis).square() / (2 * sigma * sigma))  # (..., 3, n)
-    if normalize:
-        per_axis = per_axis / per_axis.sum(-1, keepdim=True)
-    gx, gy, gz = per_axis.unbind(-2)
-    return (gx[..., :, None, None] * gy[..., None, :, None] * gz[..., None, None, :]).flatten(-3)

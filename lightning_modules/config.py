@@ -1,28 +1,12 @@
 """Network, loss and optimiser configuration (plain dataclasses, OmegaConf structured-config compatible).
 
-`PRESETS[name]` holds the values of one preset laid out like the experiment config: `network`, `losses`
-and, per training stage, `canonicalizer.optim`, `handle_encoder.optim`, `autoencoder.optim`.
-
-- `paper`: every number the paper gives (Appendix A). Its parameter count (`count_parameters("paper")`)
-  is 4,823,345 for the main network (handle encoder 1.33M + style/residual encoder 1.42M + decoder 2.07M +
-  8 handle weights) against the paper's 4.5M (+7.2%), with the style and residual encoders sharing one
-  embedding AND one 512-256 trunk followed by two linear output layers ("one joint [encoder] for style and residual", Appendix A). Separate 512-256
-  heads for style and residual would give 6,003,761 (+33.4%), so the shared trunk is the reading we take.
-  The canonicalizer (4.74M alone) is a separate pre-training network and not part of the 4.5M.
-- `cpu`: the same method scaled down for a 2-core CPU (the whole airplane pipeline in about 25 minutes):
-  PointNet 32-64-256, heads 256-128, style 64, residual 32, decoder 160 x 6 with the skip at layer 3,
-  512 canonicalizer points, one-sided clamp 0.1 on the near-surface samples, L_ind on 512 of the uniform
-  samples with targets encoded at the same 512, L_ind ramped in after 400 reconstruction-only steps;
-  beyond the paper: handle encoder in the near-surface centroid frame with two rounds of local
-  per-handle refinement and a mirror filter (a shape's first encoding mirror symmetric, a re-encoding
-  keeping 0.25 of its asymmetric part), handles acting on the
-  decoder only through its warp (width 0.15), L_ind trained through the decoder only and no L_d (both
-  collapse the style otherwise), the style pool batch-normalised, re-projections fitted through the
-  decoder (20 steps) with the style of the latent being projected.
-- `tiny`: for tests (seconds).
+The defaults are the paper's method at the paper's sizes (Appendix A). Presets and variants are config files
+composed over these dataclasses (experiments/configs/, experiments.presets). The style and residual encoders
+share one embedding AND one 512-256 trunk followed by two linear output layers ("one joint [encoder] for style
+and residual", Appendix A): the reading whose parameter count is nearest the paper's 4.5M
+(`python -m experiments.presets paper`).
 """
 
-import copy
 from dataclasses import asdict, dataclass, field, fields
 from typing import Any, Optional
 
@@ -37,14 +21,11 @@ from lightning_modules.components.encoders import HandleEncoderNet, StyleResidua
 NETWORK_PARTS = ("canonicalizer", "n_handles", "encoder", "decoder")
 
 
-def _part(part: str, keyed_when_set: bool = False) -> dict:
-    """Field metadata naming the network part (NETWORK_PARTS) whose stage a field's value keys.
-
-    keyed_when_set: a field added after run folders existed; at its default it is left out of the stage
-    key, so those runs keep their keys (experiments/runner.py)."""
+def _part(part: str) -> dict:
+    """Field metadata naming the network part (NETWORK_PARTS) whose stage a field's value keys."""
     if part not in NETWORK_PARTS:
         raise ValueError(f"unknown network part {part!r}; parts: {NETWORK_PARTS}")
-    return {"part": part, "keyed_when_set": keyed_when_set}
+    return {"part": part}
 
 
 @dataclass
@@ -65,14 +46,6 @@ class NetworkConfig:
         handle_refine_radius: the neighbourhood's length scale (normalised units): coordinates are
             divided by it and the pooling weights are a Gaussian of that width.
         handle_refine_neighbours: samples per handle the refiner reads (the nearest ones).
-        handle_mirror_keep: None (the paper): the handle encoder outputs what it reads. A float a in
-            [0, 1] (beyond the paper, for mirror-symmetric collections): its output keeps the reading's
-            mirror-symmetric part and a of the rest (`HandleEncoderNet.mirror_filter`; pairs from the
-            mean canonical handles), trained on unfiltered targets.
-        handle_mirror_keep_first: with handle_mirror_keep set, the share of the asymmetric part a shape's
-            first encoding keeps (None: handle_mirror_keep; re-encodings of decoded latents keep
-            handle_mirror_keep). 0: shapes encode mirror symmetric, so re-encoding an unedited latent has
-            no asymmetry left to remove (the filter is idempotent only at 0 and 1).
         style_head_widths: hidden widths of the style/residual encoder MLP.
         shared_style_trunk: True: style and residual share the hidden MLP and get two linear output
             layers; False: two separate MLPs on the shared embedding.
@@ -92,23 +65,9 @@ class NetworkConfig:
         decoder_init: "default" (PyTorch's nn.Linear init, the paper names none) or "geometric" (beyond the
             paper: the SAL/IGR initialisation, so the untrained decoder is the SDF of a sphere and its hidden
             activations keep their scale through the layers; the latent and Fourier columns start at zero).
-        style_local_grid: n > 0 makes the style's last n^3 * style_local_dim entries local codes, one per
-            cell of an n^3 grid over [-1, 1]^3, pooled from the samples near its centre and read by the
-            decoder where they are (beyond the paper; 0: one global style vector, the paper).
-        style_local_dim: entries per local code.
-        style_local_sigma: width of the Gaussian that pools the samples into an anchor's code and blends the
-            codes at a query point.
         style_pool_batch_norm: batch-normalise the style/residual encoder's pooled embedding (running
             statistics at evaluation), so the style differs between shapes from the first step (beyond the
             paper, whose Appendix A names no normalisation).
-        encode_fit_steps: steps of fitting the re-encoded handles of an edit's projection to the samples
-            through the decoder (`StyleAutoencoderModule.fit_handles`, beyond the paper; 0: the
-            feed-forward encoder, the paper's projection).
-        encode_fit_given_style: that fit decodes with the style of the latent being projected (the one the
-            samples were decoded from) instead of the style re-encoded from them: a re-encoded style that
-            misses part of the shape then does not pull the fitted handles off (beyond the paper).
-        encode_fit_lr: that fit's Adam learning rate (normalised units per step at the start).
-        encode_fit_points: samples nearest the surface the fit compares (fewer: faster).
         negative_slope: LeakyReLU slope.
         canonicalizer_points: number of points P the canonicalizer outputs.
         canonicalizer_embed_widths: PointNet widths of the canonicalizer (3D input).
@@ -124,12 +83,10 @@ class NetworkConfig:
     handle_head_widths: list[int] = field(default_factory=lambda: [512, 256], metadata=_part("encoder"))
     handle_encoder_frame: str = field(default="absolute", metadata=_part("encoder"))
     handle_frame_temperature: float = field(default=0.05, metadata=_part("encoder"))
-    handle_refine_rounds: int = field(default=0, metadata=_part("encoder", keyed_when_set=True))
-    handle_refine_widths: list[int] = field(default_factory=lambda: [32, 64], metadata=_part("encoder", keyed_when_set=True))
-    handle_refine_radius: float = field(default=0.4, metadata=_part("encoder", keyed_when_set=True))
-    handle_refine_neighbours: int = field(default=128, metadata=_part("encoder", keyed_when_set=True))
-    handle_mirror_keep: Optional[float] = field(default=None, metadata=_part("encoder", keyed_when_set=True))
-    handle_mirror_keep_first: Optional[float] = field(default=None, metadata=_part("encoder", keyed_when_set=True))
+    handle_refine_rounds: int = field(default=0, metadata=_part("encoder"))
+    handle_refine_widths: list[int] = field(default_factory=lambda: [32, 64], metadata=_part("encoder"))
+    handle_refine_radius: float = field(default=0.4, metadata=_part("encoder"))
+    handle_refine_neighbours: int = field(default=128, metadata=_part("encoder"))
     style_head_widths: list[int] = field(default_factory=lambda: [512, 256], metadata=_part("decoder"))
     shared_style_trunk: bool = field(default=True, metadata=_part("decoder"))
     style_dim: int = field(default=200, metadata=_part("decoder"))
@@ -139,17 +96,10 @@ class NetworkConfig:
     decoder_skip_layers: list[int] = field(default_factory=lambda: [4], metadata=_part("decoder"))
     decoder_handle_warp: bool = field(default=False, metadata=_part("decoder"))
     decoder_warp_sigma: float = field(default=0.3, metadata=_part("decoder"))
-    decoder_handle_input: bool = field(default=True, metadata=_part("decoder", keyed_when_set=True))
-    decoder_fourier_bands: int = field(default=0, metadata=_part("decoder", keyed_when_set=True))
-    decoder_init: str = field(default="default", metadata=_part("decoder", keyed_when_set=True))
-    style_local_grid: int = field(default=0, metadata=_part("decoder", keyed_when_set=True))
-    style_local_dim: int = field(default=8, metadata=_part("decoder", keyed_when_set=True))
-    style_local_sigma: float = field(default=0.25, metadata=_part("decoder", keyed_when_set=True))
-    style_pool_batch_norm: bool = field(default=False, metadata=_part("decoder", keyed_when_set=True))
-    encode_fit_steps: int = field(default=0, metadata=_part("decoder", keyed_when_set=True))
-    encode_fit_lr: float = field(default=0.01, metadata=_part("decoder", keyed_when_set=True))
-    encode_fit_given_style: bool = field(default=False, metadata=_part("decoder", keyed_when_set=True))
-    encode_fit_points: int = field(default=512, metadata=_part("decoder", keyed_when_set=True))
+    decoder_handle_input: bool = field(default=True, metadata=_part("decoder"))
+    decoder_fourier_bands: int = field(default=0, metadata=_part("decoder"))
+    decoder_init: str = field(default="default", metadata=_part("decoder"))
+    style_pool_batch_norm: bool = field(default=False, metadata=_part("decoder"))
     negative_slope: float = field(default=0.01, metadata=_part("canonicalizer"))
     canonicalizer_points: int = field(default=2048, metadata=_part("canonicalizer"))
     canonicalizer_embed_widths: list[int] = field(default_factory=lambda: [64, 128, 1024], metadata=_part("canonicalizer"))
@@ -184,13 +134,9 @@ class LossConfig:
             true SDF at the same subset as the re-encodings (so the count's bias cancels instead of leaving
             that floor); False: targets from all the samples (the paper's L_ind, which uses all of them).
         handle_weight_init: initial value of the learned per-handle weights w_k of D_output.
-        input_noise: training only: the encoders read the uniform samples with U[-a, a] noise on the
-            distances while every loss uses the clean ones (a denoising autoencoder; 0: the paper).
         warmup_steps: training steps with L_ind and L_d off (not computed) before they ramp in, so the
             decoder first learns to reconstruct (0: from the start, the paper).
         ramp_steps: steps over which lambda_ind and lambda_d then rise linearly to their values.
-        near_weight: factor of the near-surface set's term in L_rec (1: the two sets count alike, the
-            paper; larger spends more of the decoder on the surface than on the far field).
         ind_trains: "all": L_ind's gradients reach the style encoder and the decoder (the paper); "decoder":
             L_ind trains the decoder only (the swapped codes and the targets enter detached, the style is
             re-encoded with the encoder's weights held fixed), so it cannot be met by making every style the same.
@@ -200,8 +146,6 @@ class LossConfig:
             at ~0.1, less than the handle term alone, and squeeze the style to one point).
         ind_style_weight: weight of L_ind's style term against its handle term (1: the paper; 0: L_ind asks only
             that the handles survive a decode and re-encode, with any style).
-        learn_handle_weights: True: L_d learns the per-handle weights w_k of D_output (the paper); False:
-            they stay at handle_weight_init, so L_d cannot meet D_input with the handle term alone.
     """
 
     lambda_rec: float = 100.0
@@ -217,14 +161,11 @@ class LossConfig:
     ind_points: Optional[int] = None
     ind_matched_targets: bool = False
     handle_weight_init: float = 1.0
-    input_noise: float = 0.0
     warmup_steps: int = 0
     ramp_steps: int = 0
-    near_weight: float = field(default=1.0, metadata={"keyed_when_set": True})
-    ind_trains: str = field(default="all", metadata={"keyed_when_set": True})
-    learn_handle_weights: bool = field(default=True, metadata={"keyed_when_set": True})
-    d_relative: bool = field(default=False, metadata={"keyed_when_set": True})
-    ind_style_weight: float = field(default=1.0, metadata={"keyed_when_set": True})
+    ind_trains: str = "all"
+    d_relative: bool = False
+    ind_style_weight: float = 1.0
 
 
 @dataclass
@@ -281,9 +222,6 @@ def network_config(values: dict | NetworkConfig | None) -> NetworkConfig:
         raise ValueError(f"network config: decoder_init must be one of {DECODER_INITS}, got {cfg.decoder_init!r}")
     if cfg.canonicalizer_points <= 0:
         raise ValueError(f"network config: canonicalizer_points must be > 0, got {cfg.canonicalizer_points}")
-    if cfg.encode_fit_steps < 0 or cfg.encode_fit_lr <= 0 or cfg.encode_fit_points < 1:
-        raise ValueError(f"network config: encode_fit_steps must be >= 0, encode_fit_lr > 0 and encode_fit_points "
-                         f">= 1, got {cfg.encode_fit_steps}, {cfg.encode_fit_lr}, {cfg.encode_fit_points}")
     if cfg.handle_refine_rounds < 0 or cfg.handle_refine_neighbours < 1 or cfg.handle_refine_radius <= 0 \
             or not cfg.handle_refine_widths:
         raise ValueError(f"network config: handle_refine_rounds must be >= 0, handle_refine_neighbours >= 1, "
@@ -297,11 +235,8 @@ def loss_config(values: dict | LossConfig | None) -> LossConfig:
     cfg = values if isinstance(values, LossConfig) else _dataclass_from_dict(LossConfig, values, "loss config")
     if cfg.clamp is not None and cfg.clamp <= 0:
         raise ValueError(f"loss config: clamp must be > 0 or None, got {cfg.clamp}")
-    if cfg.input_noise < 0 or cfg.warmup_steps < 0 or cfg.ramp_steps < 0:
-        raise ValueError(f"loss config: input_noise, warmup_steps and ramp_steps must be >= 0, got "
-                         f"{cfg.input_noise}, {cfg.warmup_steps}, {cfg.ramp_steps}")
-    if cfg.near_weight <= 0:
-        raise ValueError(f"loss config: near_weight must be > 0, got {cfg.near_weight}")
+    if cfg.warmup_steps < 0 or cfg.ramp_steps < 0:
+        raise ValueError(f"loss config: warmup_steps and ramp_steps must be >= 0, got {cfg.warmup_steps}, {cfg.ramp_steps}")
     if cfg.ind_points is not None and cfg.ind_points <= 0:
         raise ValueError(f"loss config: ind_points must be > 0 or None, got {cfg.ind_points}")
     if cfg.ind_style_weight < 0:
@@ -326,120 +261,14 @@ def as_plain_dict(cfg: Any) -> dict:
     return asdict(cfg)
 
 
-_PAPER_OPTIM = {"lr": 1e-3, "lr_after": 2e-4, "lr_drop_epoch": 500, "lr_drop_unit": "epoch", "weight_decay": 0.005, "amsgrad": True}
-
-PRESETS: dict[str, dict] = {
-    "paper": {
-        "network": as_plain_dict(NetworkConfig()),
-        "losses": as_plain_dict(LossConfig()),
-        "canonicalizer": {"optim": {**_PAPER_OPTIM, "weight_decay": 0.0}},
-        "handle_encoder": {"optim": dict(_PAPER_OPTIM)},
-        "autoencoder": {"optim": dict(_PAPER_OPTIM)},
-    },
-    "cpu": {
-        "network": as_plain_dict(NetworkConfig(
-            n_handles=8,
-            embed_widths=[32, 64, 256],
-            handle_head_widths=[256, 128],
-            style_head_widths=[256, 128],
-            style_dim=64,
-            residual_dim=32,
-            decoder_width=160,
-            decoder_depth=6,
-            decoder_skip_layers=[3],
-            canonicalizer_points=512,
-            canonicalizer_embed_widths=[32, 64, 256],
-            canonicalizer_encoder_widths=[256, 128, 128],
-            canonicalizer_decoder_widths=[128, 256],
-            handle_encoder_frame="surface_centroid",
-            handle_frame_temperature=0.05,
-            handle_refine_rounds=2,
-            handle_refine_widths=[64, 128],
-            # A shape encodes mirror symmetric; a re-encoding keeps 0.25 of its asymmetric part. Measured on the
-            # weights of runs I / J (AMD): the symmetric first encoding cut the base re-encoding error
-            # 0.038 -> 0.016 (airplanes) and 0.121 -> 0.016 (chairs, edit lost 58.0% -> 54.4%); keep 0.25
-            # instead of 0.1 on top: edit lost 53.2% -> 45.5% / 54.4% -> 47.0%, mirror ratio 1.00 -> 0.94 /
-            # 0.99 -> 0.95, noise left unchanged (README, "Mirror filter: a symmetric first encoding").
-            handle_mirror_keep=0.25,
-            handle_mirror_keep_first=0.0,
-            decoder_handle_warp=True,
-            decoder_warp_sigma=0.15,
-            decoder_handle_input=False,
-            decoder_fourier_bands=4,
-            # An untrained decoder that is a sphere's SDF with live activations, not a near-constant: half the
-            # loss over the first 50 steps, edit kept +0.02 in both airplane pairs measured, and chairs without
-            # the stray surface pieces that carried their Chamfer (README, "Initialising the decoder").
-            decoder_init="geometric",
-            # The re-projection's handle fit stops halfway to convergence: from the encoder's answer, 10 steps
-            # keep most of a shift the decoder can draw (edit kept 0.65 / 0.66, airplanes / chairs, on the same
-            # weights as 20 steps' 0.71 / 0.74) and leave part of the encoder's pull toward its collection, which
-            # 20 steps fit away: the most unique shapes keep less than the least unique, +0.014 +- 0.007 /
-            # +0.013 +- 0.006 (20 steps +0.001 / +0.005; README, "A tail of unique airplanes").
-            encode_fit_steps=10,
-            style_pool_batch_norm=True,
-            encode_fit_given_style=True,
-        )),
-        # Clamp: the CPU budget buys few steps; spending them near the surface is what shows in meshes.
-        # handle_weight_init 0.1 (for L_d, when switched on): on procedural airplanes D_input is ~0.09
-        # (0.04-0.15) per pair, while sum_k ||h_a^k - h_b^k|| of canonical handles is of order 0.1-1, so w_k = 1
-        # would make L_d fight L_rec for longer than a CPU run lasts (w_k moves ~lr per step through the softplus).
-        # lambda_ind 10, not the paper's 100: with handles acting through the decoder's warp and
-        # re-projections fitted through the decoder, L_ind at 100 outweighed L_rec ~2:1 and cost half the
-        # reconstruction (airplanes, 1985 steps: Chamfer x100 10.6 at 100, 6.5 at 10) for 0.03 of edit kept.
-        # L_ind trained through the decoder only and no L_d: either of them through the style encoder (L_d at
-        # the paper's scale: D_input ~0.09 per pair against a live style's distances ~1.4) collapses the
-        # style to one point, and the decoder then returns the collection's average wherever the handles do
-        # not say what is there (README, "Keeping the style alive"). L_d's relative form kept the style but
-        # cost reconstruction, so the preset leaves L_d out (the paper preset keeps it).
-        "losses": as_plain_dict(LossConfig(lambda_ind=10.0, clamp=0.1, ind_points=512, ind_matched_targets=True,
-                                           handle_weight_init=0.1, warmup_steps=400, ramp_steps=200,
-                                           ind_trains="decoder", use_d=False)),
-        # Stage lengths on a CPU are counted in steps, so the drop is too (the runner sets max_steps).
-        "canonicalizer": {"optim": {**_PAPER_OPTIM, "weight_decay": 0.0, "lr_drop_epoch": None}},
-        "handle_encoder": {"optim": {**_PAPER_OPTIM, "lr_drop_epoch": None}},
-        "autoencoder": {"optim": {**_PAPER_OPTIM, "lr_drop_epoch": 1000, "lr_drop_unit": "step"}},
-    },
-    "tiny": {
-        "network": as_plain_dict(NetworkConfig(
-            n_handles=8,
-            embed_widths=[16, 32, 64],
-            handle_head_widths=[64, 32],
-            style_head_widths=[64, 32],
-            style_dim=16,
-            residual_dim=8,
-            decoder_width=96,
-            decoder_depth=4,
-            decoder_skip_layers=[2],
-            canonicalizer_points=128,
-            canonicalizer_embed_widths=[16, 32, 64],
-            canonicalizer_encoder_widths=[64, 32, 32],
-            canonicalizer_decoder_widths=[64, 128],
-        )),
-        "losses": as_plain_dict(LossConfig(ind_points=256)),
-        "canonicalizer": {"optim": {**_PAPER_OPTIM, "weight_decay": 0.0, "lr_drop_epoch": None}},
-        "handle_encoder": {"optim": {**_PAPER_OPTIM, "lr_drop_epoch": None}},
-        "autoencoder": {"optim": {**_PAPER_OPTIM, "lr_drop_epoch": None}},
-    },
-}
-
-
-def get_preset(name: str) -> dict:
-    """A deep copy of PRESETS[name]; ValueError for an unknown name."""
-    if name not in PRESETS:
-        raise ValueError(f"unknown preset {name!r}; available: {sorted(PRESETS)}")
-    return copy.deepcopy(PRESETS[name])
-
-
-def count_parameters(preset_name: str) -> dict[str, int]:
-    """Trainable parameter counts of the preset's networks, per part.
+def count_parameters(cfg: NetworkConfig) -> dict[str, int]:
+    """Trainable parameter counts of the networks a NetworkConfig builds, per part.
 
     Returns keys `canonicalizer`, `handle_encoder`, `style_residual_encoder`, `decoder`, `handle_weights`
     (the learned D_output weights w_k), `main_total` (handle encoder + style/residual encoder + decoder +
     handle weights: the paper's "our network", 4.5M) and `main_total_separate_heads` (the same with separate
     style and residual MLP heads instead of the shared trunk, for comparison).
     """
-    cfg = network_config(get_preset(preset_name)["network"])
-
     def n(module) -> int:
         return sum(p.numel() for p in module.parameters())
 
@@ -459,11 +288,3 @@ def count_parameters(preset_name: str) -> dict[str, int]:
     counts["main_total"] = main
     counts["main_total_separate_heads"] = main - counts["style_residual_encoder"] + n(style_sep)
     return counts
-
-
-if __name__ == "__main__":  # `python -m lightning_modules.config [preset]` prints the parameter counts
-    import sys
-
-    name = sys.argv[1] if len(sys.argv) > 1 else "paper"
-    for part, value in count_parameters(name).items():
-        print(f"{part:28s} {value:>12,d}")

@@ -43,7 +43,7 @@ class HandleEncoderModule(SplitSteps, L.LightningModule):
         uniform, target = batch["uniform"], batch["handles"]
         if target.shape[1:] != (self.net_cfg.n_handles, 3):
             raise ValueError(f"HandleEncoderModule: batch['handles'] must be (B, {self.net_cfg.n_handles}, 3), got {tuple(target.shape)}")
-        pred = self.net.read(uniform)  # the targets are unfiltered handles (see HandleEncoderNet.mirror_filter)
+        pred = self.net(uniform)
         loss, dist = handle_l2(pred, target)
         if "pair_index" in batch:  # the perturbation read as the difference of the pair's readings
             a, b = batch["pair_index"][:, 0], batch["pair_index"][:, 1]

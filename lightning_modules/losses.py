@@ -62,10 +62,9 @@ def reconstruction_loss(
     pred_near: torch.Tensor | None = None,
     target_near: torch.Tensor | None = None,
     clamp: float | None = None,
-    near_weight: float = 1.0,
 ) -> torch.Tensor:
-    """L_rec: weighted L1 on the uniform set plus `near_weight` x weighted L1 on the near-surface set (each
-    normalised by its own weight sum; the paper: near_weight 1), averaged over the batch. The optional
+    """L_rec: weighted L1 on the uniform set plus weighted L1 on the near-surface set (each normalised by its
+    own weight sum, as the paper's Eq. 5), averaged over the batch. The optional
     one-sided clamp applies to the near-surface set only: the encoders read the uniform samples everywhere
     in the box, so the decoder is supervised everywhere there (a clamped far field would leave L_ind free to
     write handles into far-field values).
@@ -74,7 +73,7 @@ def reconstruction_loss(
     """
     per_shape = weighted_l1(pred_uniform, target_uniform)
     if pred_near is not None:
-        per_shape = per_shape + near_weight * weighted_l1(pred_near, target_near, clamp)
+        per_shape = per_shape + weighted_l1(pred_near, target_near, clamp)
     return per_shape.mean()
 
 

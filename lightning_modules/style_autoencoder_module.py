@@ -98,7 +98,7 @@ class StyleAutoencoderModule(SplitSteps, L.LightningModule):
         self.decoder = SDFDecoder.from_config(net_cfg)
         self.handle_weight_raw = nn.Parameter(
             torch.full((net_cfg.n_handles,), raw_from_handle_weight(loss_cfg.handle_weight_init)),
-            requires_grad=loss_cfg.use_d and loss_cfg.learn_handle_weights)  # only L_d uses them; an unused trainable parameter breaks DDP
+            requires_grad=loss_cfg.use_d)  # only L_d uses them; an unused trainable parameter breaks DDP
         for split in SPLITS:
             setattr(self, f"{split}_sdf_mae", MeanMetric())
 
@@ -115,22 +115,12 @@ class StyleAutoencoderModule(SplitSteps, L.LightningModule):
         """The learned positive D_output weights w_k `(k,)`."""
         return handle_weights_from_raw(self.handle_weight_raw)
 
-    def encode(self, uniform: torch.Tensor, fit: bool = False,
-               fit_style: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
-        """uniform `(B, N, 4)` -> dict(handles `(B, k, 3)`, style `(B, S)`, residual `(B, R)`).
-
-        fit: a re-projection's encoding (the editor's re-projection asks for it, a first encoding does not):
-        the handle encoder's mirror filter at its re-encoding keep and, in eval mode with
-        `network.encode_fit_steps > 0`, the handles then fitted to the samples (`fit_handles`).
-        fit_style `(B, S)`: the style the samples were decoded from (a re-projection knows it); with
-        `network.encode_fit_given_style` the fit decodes with it instead of the re-encoded style."""
+    def encode(self, uniform: torch.Tensor) -> dict[str, torch.Tensor]:
+        """uniform `(B, N, 4)` -> dict(handles `(B, k, 3)`, style `(B, S)`, residual `(B, R)`): the trained encoders."""
         if uniform.dim() != 3 or uniform.shape[-1] != 4:
             raise ValueError(f"StyleAutoencoderModule.encode: expected uniform (B, N, 4), got {tuple(uniform.shape)}")
-        handles = self.handle_encoder(uniform, reencoding=fit)
+        handles = self.handle_encoder(uniform)
         style, residual = self.style_encoder(uniform)
-        if fit and self.net_cfg.encode_fit_steps > 0 and not self.training:
-            given = fit_style is not None and self.net_cfg.encode_fit_given_style
-            handles = self.fit_handles(uniform, handles, fit_style.to(style) if given else style)
         return {"handles": handles, "style": style, "residual": residual}
 
     def refresh_batch_norm(self, batches: Iterable[dict]) -> int:
@@ -139,21 +129,6 @@ class StyleAutoencoderModule(SplitSteps, L.LightningModule):
         returns the number of shapes seen (0 when the style pool has no norm)."""
         device = self.handle_weight_raw.device
         return self.style_encoder.recompute_pool_statistics(batch["uniform"].to(device) for batch in batches)
-
-    def fit_handles(self, uniform: torch.Tensor, handles: torch.Tensor, style: torch.Tensor) -> torch.Tensor:
-        """Analysis by synthesis (beyond the paper): starting from the encoder's handles `(B, k, 3)`, `fit_latent`
-        moves them for `network.encode_fit_steps` steps (learning rate `encode_fit_lr`) to the
-        `encode_fit_points` samples of `uniform (B, N, 4)` nearest the surface; the style stays the
-        encoder's. A re-encoding then reports the handle motions the decoded shape shows, not only what
-        the feed-forward encoder reads; the handle encoder's mirror filter (if any) applies to the result."""
-        cfg = self.net_cfg
-        samples = uniform.detach().float()
-        if cfg.encode_fit_points < samples.shape[1]:
-            near = samples[..., 3].abs().topk(int(cfg.encode_fit_points), dim=1, largest=False).indices
-            samples = torch.gather(samples, 1, near.unsqueeze(-1).expand(-1, -1, 4))
-        fitted, _ = self.fit_latent(samples, handles, style, int(cfg.encode_fit_steps), float(cfg.encode_fit_lr),
-                                    fit_style=False)
-        return self.handle_encoder.mirror_filter(fitted).to(handles.dtype)
 
     def fit_latent(self, samples: torch.Tensor, handles: torch.Tensor, style: torch.Tensor, steps: int, lr: float,
                    fit_style: bool = True) -> tuple[torch.Tensor, torch.Tensor]:
@@ -240,7 +215,7 @@ class StyleAutoencoderModule(SplitSteps, L.LightningModule):
         sdf = self.decoder(torch.cat(latents, dim=0), xyz_rows)
         clouds = torch.cat([xyz_rows, sdf.unsqueeze(-1).to(xyz.dtype)], dim=-1)
         p = h_i.shape[0]
-        h_re = self.handle_encoder(clouds[:p], reencoding=True)
+        h_re = self.handle_encoder(clouds[:p])
         if not style_term:
             s_re = target_s  # the style term is then 0, with no gradient
         elif decoder_only:
@@ -271,20 +246,16 @@ class StyleAutoencoderModule(SplitSteps, L.LightningModule):
         if uniform.dim() != 3 or uniform.shape[-1] != 4:
             raise ValueError(f"StyleAutoencoderModule: batch['uniform'] must be (B, N, 4), got {tuple(uniform.shape)}")
         b, nu = uniform.shape[:2]
-        encoded = uniform
-        if cfg.input_noise > 0 and self.training:  # a denoising autoencoder: noisy input, clean targets
-            noise = (torch.rand_like(uniform[..., 3:]) * 2 - 1) * cfg.input_noise
-            encoded = torch.cat([uniform[..., :3], uniform[..., 3:] + noise], dim=-1)
         with torch.no_grad():  # frozen; the main encoding needs no gradient through f_H
-            handles = self.handle_encoder(encoded)
-        style, residual = self.style_encoder(encoded)
+            handles = self.handle_encoder(uniform)
+        style, residual = self.style_encoder(uniform)
         xyz = uniform[..., :3] if near is None else torch.cat([uniform[..., :3], near[..., :3]], dim=1)
         pred = self.decode(handles, style, xyz)
         pred_u, pred_n = pred[:, :nu], (pred[:, nu:] if near is not None else None)
         d_u = uniform[..., 3]
         d_n = near[..., 3] if near is not None else None
 
-        terms: dict[str, torch.Tensor] = {"rec": reconstruction_loss(pred_u, d_u, pred_n, d_n, cfg.clamp, cfg.near_weight)}
+        terms: dict[str, torch.Tensor] = {"rec": reconstruction_loss(pred_u, d_u, pred_n, d_n, cfg.clamp)}
         total = cfg.lambda_rec * terms["rec"]
         ramp = self.pairwise_weight()
         if cfg.use_d and b >= 2 and ramp > 0:

@@ -17,6 +17,10 @@
   d|x_j| / (s |x_j|)). Stretched shapes are meshed (marching cubes of the exact SDF), scaled and
   measured again with the mesh signed distance; the unstretched one goes through the same meshing, so
   the meshing error cancels. Shapes whose stretched half extent would leave the sampling box are skipped.
+  Asymmetric input: only the x > 0 half stretched by 1 + s (x -> (1 + s) x where x > 0): the handle with the
+  largest x should move by s times its x (`asymmetric_stretched_tip` = dx / (s x), 1 when read exactly) and the
+  one with the smallest x not at all (`asymmetric_other_tip` = d|x| / (s |x|), 0 when read exactly): an
+  encoder that writes symmetry into its reading reports an asymmetric shape as a symmetric one.
   `warp_read`: every handle moved on its own by u ~ U[-0.1, 0.1]^3 and the exact SDF warped with them
   (`geometry.warp`, width `warp_sigma`; the SDF of the warped shape at p is the shape's at the warp's
   preimage of p): <h(warped) - h, u> / ||u||^2 (1: every handle's own move is read; what the encoder
@@ -153,6 +157,8 @@ def handle_encoder_response(editor, signed_distance_of: Callable[[str], Callable
         raise ValueError(f"translation and stretch must be > 0, got {translation}, {stretch}")
     pos = np.asarray(editor.encode_positions, dtype=np.float64)
     trans, stretched, skipped, read_num, read_den = [], [], 0, [], []
+    stretched_tip: list[float] = []
+    other_tip: list[float] = []
     gen = torch.Generator().manual_seed(int(seed))
     for shape_id in ids:
         sdf = signed_distance_of(shape_id)
@@ -163,8 +169,10 @@ def handle_encoder_response(editor, signed_distance_of: Callable[[str], Callable
         v, f = np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces)
         fits = len(f) > 0 and np.abs(v[:, 0]).max() * (1.0 + stretch) < bound
         if fits:
-            clouds.append(sdf_cloud(pos, mesh_signed_distance(v, f, pos)))
-            clouds.append(sdf_cloud(pos, mesh_signed_distance(v * np.array([1.0 + stretch, 1.0, 1.0]), f, pos)))
+            one_sided = v.copy()
+            one_sided[:, 0] = np.where(v[:, 0] > 0, (1.0 + stretch) * v[:, 0], v[:, 0])
+            clouds += [sdf_cloud(pos, mesh_signed_distance(m, f, pos))
+                       for m in (v, v * np.array([1.0 + stretch, 1.0, 1.0]), one_sided)]
         latents = editor.encode_many(clouds)
         h = [lat.handles.numpy().astype(np.float64) for lat in latents]
         trans += [float(((h[1 + a] - h[0]) @ shifts[a]).mean() / translation**2) for a in range(3)]
@@ -175,9 +183,13 @@ def handle_encoder_response(editor, signed_distance_of: Callable[[str], Callable
             read_num.append(float((moved * u).sum()))
             read_den.append(float((u ** 2).sum()))
         if fits:
-            h_mesh, h_long = h[4], h[5]
+            h_mesh, h_long, h_one = h[4], h[5], h[6]
             outer = np.argsort(-np.abs(h_mesh[:, 0]))[:2]
             stretched += [float((np.abs(h_long[j, 0]) - np.abs(h_mesh[j, 0])) / (stretch * np.abs(h_mesh[j, 0]))) for j in outer]
+            tip, other = int(h_mesh[:, 0].argmax()), int(h_mesh[:, 0].argmin())
+            if h_mesh[tip, 0] > 0 > h_mesh[other, 0]:
+                stretched_tip.append(float((h_one[tip, 0] - h_mesh[tip, 0]) / (stretch * h_mesh[tip, 0])))
+                other_tip.append(float((abs(h_one[other, 0]) - abs(h_mesh[other, 0])) / (stretch * abs(h_mesh[other, 0]))))
         else:
             skipped += 1
     return {
@@ -185,6 +197,8 @@ def handle_encoder_response(editor, signed_distance_of: Callable[[str], Callable
         "encoder_stretch_response": float(np.median(stretched)) if stretched else float("nan"),
         "encoder_response_shapes": len(list(ids)),
         "encoder_stretch_skipped": skipped,
+        "asymmetric_stretched_tip": float(np.median(stretched_tip)) if stretched_tip else float("nan"),
+        "asymmetric_other_tip": float(np.median(other_tip)) if other_tip else float("nan"),
         "encoder_warp_read": float(sum(read_num) / sum(read_den)) if read_den else float("nan"),
         "encoder_response_params": {"translation": float(translation), "stretch": float(stretch),
                                     "warp_shift": float(warp_shift), "warp_sigma": float(warp_sigma),

@@ -18,18 +18,21 @@
     re-encoded in one batch (`ShapeEditor.directed_kept`): a model that projects onto the collection keeps
     less of the outward one where the collection ends, i.e. at its most unique shapes (the paper's "fewer
     plausible directions"), which a random shift in 3k dimensions probes only along 1/(3k) of its square.
-1c. Editability on held-out shapes: the edit kept, the base re-encoding error and the paper's edit lost of
-    random shifts; how far the decoded surface follows a handle moved 0.15 away from the handles' centroid
-    (no projection); and the full edit: `ShapeEditor.edit` moves the outermost handle 0.2 outward, the
-    fraction of the request kept and the mirrored handle's motion as a fraction of it (paper procedure and
-    with the edited handle pinned). Medians over the shapes.
+1c. Editability on held-out shapes, through the paper's projection with the trained encoders only: the edit
+    kept, the base re-encoding error and the paper's edit lost of random shifts; a plausible edit (every handle
+    moved 0.3 of the way to another held-out shape's handles) and its share kept; implausible change (small
+    independent handle noise U[-0.03, 0.03]) and its share left; how far the decoded surface follows a handle
+    moved 0.15 away from the handles' centroid (no projection; labelled by construction when the decoder reads
+    the handles only through its warp); and the full edit: `ShapeEditor.edit` moves the outermost handle 0.2
+    outward with the paper's gradual rounds, the fraction of the request kept and the mirrored handle's motion
+    as a fraction of it (learned propagation), then the same edit with each of the editor's inference-time
+    options (`EDIT_OPTIONS`: a decoder fit, symmetric editing, the edited handle pinned) in rows of their own.
 """
 
 from __future__ import annotations
 
 import time
-from contextlib import AbstractContextManager, contextmanager
-from typing import Any, Iterator, Optional, Sequence
+from typing import Optional, Sequence
 
 import numpy as np
 
@@ -87,16 +90,14 @@ def mean_se(values: Sequence[float]) -> tuple[float, float]:
 
 
 def uniqueness_editability(editor, ids: Sequence[str], group: int, n_shifts: int = 10, shift: float = 0.1,
-                           seed: int = 0, pool: Optional[int] = None, paired_draws: bool = False,
-                           plain_projection: bool = False) -> dict:
+                           seed: int = 0, pool: Optional[int] = None, paired_draws: bool = False) -> dict:
     """Protocol 1b. ``paired_draws``: every shape gets the same ``n_shifts`` shifts (False: its own), so the
-    groups differ by the model alone, not by their draws' share of the asymmetric part a mirror filter takes
-    out. ``plain_projection``: with a re-projection that fits the handles (`network.encode_fit_steps`), also
-    each group's edit kept and lost through the paper's projection, decode and encode only (`*_plain_*`,
-    `uniqueness_kept_gap_plain` / `_se`). Returns unique_/common_edit_lost_mean/median, the groups' uniqueness, the kept of the
-    outward and the inward shift (`*_outward_kept_mean`, `*_inward_kept_mean`, their paired difference
-    `*_boundary_gap` / `_se`), params and rows; with a mirror filter in the handle encoder also each group's
-    edit kept without it (`*_edit_kept_unfiltered_median`, `uniqueness_kept_gap_unfiltered` / `_se`)."""
+    groups differ by the model alone, not by their draws. Returns unique_/common_edit_lost_mean/median and
+    _edit_kept_mean/median, the gaps of the groups' means with their standard errors (`uniqueness_kept_gap` /
+    `_se`, least minus most unique kept; `uniqueness_lost_gap` / `_se`, most minus least unique lost: both
+    positive in the paper's order), the groups' uniqueness, the kept of the outward and the inward shift
+    (`*_outward_kept_mean`, `*_inward_kept_mean`, their paired difference `*_boundary_gap` / `_se`), params and
+    rows."""
     ids = list(ids)
     if pool is not None and pool < len(ids):
         order = np.random.default_rng(seed).permutation(len(ids))[: int(pool)]
@@ -113,16 +114,10 @@ def uniqueness_editability(editor, ids: Sequence[str], group: int, n_shifts: int
     centre = handles.mean(axis=0)  # (k, 3)
     out: dict = {}
     rows = []
-    # The same shifts again through other re-projections: name -> (the switch, whether to report its lost too).
-    variants = {"unfiltered": (mirror_filter_off, False)}
-    if plain_projection:
-        variants["plain"] = (projection_fit_off, True)
     kept_by_group: dict[str, list[float]] = {}
-    variant_kept_by_group: dict[str, dict[str, list[float]]] = {v: {} for v in variants}
+    lost_by_group: dict[str, list[float]] = {}
     for name, members in groups.items():
         lost, kept, outward, inward = [], [], [], []
-        variant_kept: dict[str, list[float]] = {v: [] for v in variants}
-        variant_lost: dict[str, list[float]] = {v: [] for v in variants}
         for rank, i in enumerate(members):
             radial = handles[int(i)] - centre
             length = float(np.linalg.norm(radial))
@@ -134,31 +129,12 @@ def uniqueness_editability(editor, ids: Sequence[str], group: int, n_shifts: int
             outward.append(out_kept)
             inward.append(in_kept)
             draw_seed = int(seed) * 7919 + (0 if paired_draws else int(i))
-            retention = lambda: editor.edit_retention(latents[int(i)], shift=float(shift), seed=draw_seed,
-                                                      n_trials=int(n_shifts))
-            r = retention()
+            r = editor.edit_retention(latents[int(i)], shift=float(shift), seed=draw_seed, n_trials=int(n_shifts))
             lost.append(r.lost)
             kept.append(r.kept)
-            row = {"group": name, "rank": rank, "shape": ids[int(i)], "uniqueness": float(uniq[i]),
-                   "edit_lost": r.lost, "edit_kept": r.kept, "edit_base_error": r.base_error,
-                   "outward_kept": out_kept, "inward_kept": in_kept}
-            for variant, (switch_off, with_lost) in variants.items():
-                with switch_off(editor) as switched:
-                    if switched:
-                        other = retention()
-                        row[f"edit_kept_{variant}"] = other.kept
-                        variant_kept[variant].append(other.kept)
-                        if with_lost:
-                            row[f"edit_lost_{variant}"] = other.lost
-                            variant_lost[variant].append(other.lost)
-            rows.append(row)
-        for variant, (_, with_lost) in variants.items():
-            if variant_kept[variant]:
-                out[f"{name}_edit_kept_{variant}_median"] = float(np.median(variant_kept[variant]))
-                if with_lost:
-                    out[f"{name}_edit_lost_{variant}_mean"] = float(np.mean(variant_lost[variant]))
-                    out[f"{name}_edit_lost_{variant}_median"] = float(np.median(variant_lost[variant]))
-                variant_kept_by_group[variant][name] = variant_kept[variant]
+            rows.append({"group": name, "rank": rank, "shape": ids[int(i)], "uniqueness": float(uniq[i]),
+                         "edit_lost": r.lost, "edit_kept": r.kept, "edit_base_error": r.base_error,
+                         "outward_kept": out_kept, "inward_kept": in_kept})
         out[f"{name}_edit_lost_mean"] = float(np.mean(lost))
         out[f"{name}_edit_lost_median"] = float(np.median(lost))
         out[f"{name}_edit_kept_mean"] = float(np.mean(kept))
@@ -172,11 +148,9 @@ def uniqueness_editability(editor, ids: Sequence[str], group: int, n_shifts: int
         # Paired over the group's shapes: positive when the outward shift is the one re-encoding reverts.
         out[f"{name}_boundary_gap"], out[f"{name}_boundary_gap_se"] = mean_se(inward_a[probed] - outward_a[probed])
         kept_by_group[name] = kept
+        lost_by_group[name] = lost
     out["uniqueness_kept_gap"], out["uniqueness_kept_gap_se"] = mean_gap(kept_by_group["common"], kept_by_group["unique"])
-    for variant, by_group in variant_kept_by_group.items():
-        if by_group:
-            out[f"uniqueness_kept_gap_{variant}"], out[f"uniqueness_kept_gap_{variant}_se"] = mean_gap(
-                by_group["common"], by_group["unique"])
+    out["uniqueness_lost_gap"], out["uniqueness_lost_gap_se"] = mean_gap(lost_by_group["unique"], lost_by_group["common"])
     out.update({
         "uniqueness_group": group,
         "uniqueness_shifts": int(n_shifts),
@@ -184,37 +158,10 @@ def uniqueness_editability(editor, ids: Sequence[str], group: int, n_shifts: int
         "uniqueness_seconds": time.perf_counter() - t0,
         "uniqueness_params": {"group": group, "shifts": int(n_shifts), "shift": float(shift), "pool": len(ids),
                               "seed": int(seed), "paired_draws": bool(paired_draws),
-                              "plain_projection": bool(plain_projection), "uniqueness": "L2 distance of flattened handles to the nearest other shape",
+                              "uniqueness": "L2 distance of flattened handles to the nearest other shape",
                               "boundary_shift": "along +-(h - the pool's mean handles), norm shift * sqrt(k)"},
     })
     return out
-
-
-@contextmanager
-def _switched_off(owner, name: str, off: Any) -> Iterator[bool]:
-    """Inside: ``owner.name`` set to ``off`` where it holds something else (not None); back afterwards. Yields
-    whether there was something to switch off."""
-    value = getattr(owner, name, None)
-    switched = value is not None and value != off
-    if switched:
-        setattr(owner, name, off)
-    try:
-        yield switched
-    finally:
-        if switched:
-            setattr(owner, name, value)
-
-
-def mirror_filter_off(editor) -> AbstractContextManager[bool]:
-    """Inside: the editor's handle encoder without its mirror filter (`HandleEncoderNet.mirror_keep` None), so
-    a re-encoding reports what the encoder reads. Yields whether there was a filter to switch off."""
-    return _switched_off(getattr(editor.module, "handle_encoder", None), "mirror_keep", None)
-
-
-def projection_fit_off(editor) -> AbstractContextManager[bool]:
-    """Inside: the editor's re-projection without its handle fit (`network.encode_fit_steps` 0), the paper's
-    decode and encode. Yields whether there was a fit to switch off."""
-    return _switched_off(getattr(editor.module, "net_cfg", None), "encode_fit_steps", 0)
 
 
 def _retention_draws(editor, ids: Sequence[str], n_trials: int, shift: float, seed: int) -> dict:
@@ -243,34 +190,54 @@ def paired_difference(draws_a: Sequence[dict], draws_b: Sequence[dict], key: str
     return mean_se(differences[np.isfinite(differences)])
 
 
+#: The editor's inference-time options, measured on the full edit beside what was learned (`full_edit_*`), each in
+#: its own row (`full_edit_<name>_*`): name -> ShapeEditor.edit keywords.
+EDIT_OPTIONS: dict[str, dict] = {"with_fit": {"fit_steps": 10}, "with_mirror": {"mirror": True}, "pinned": {"pin": True}}
+
+
 def editability(editor, ids: Sequence[str], n_trials: int, shift: float = 0.1, surface_distance: float = 0.15,
-                edit_offset: float = 0.2, seed: int = 0) -> dict:
-    """Protocol 1c (see the module docstring): `edit_kept_*`, `edit_base_error_*`, `edit_lost_*` over
-    n_trials random (shape, shift) draws (with a mirror filter in the handle encoder also
-    `edit_unfiltered_*`: the same draws re-encoded without it); `surface_follows_median`, `full_edit_kept_median`,
-    `full_edit_mirror_ratio_median` (and `pinned_edit_*`) over the shapes."""
+                edit_offset: float = 0.2, toward_fraction: float = 0.3, handle_noise: float = 0.03,
+                handle_noise_trials: int = 4, seed: int = 0) -> dict:
+    """Protocol 1c (see the module docstring): `edit_kept_*`, `edit_base_error_*`, `edit_lost_*` over n_trials
+    random (shape, shift) draws; `toward_shape_kept_mean` / `_se` (every shape moved `toward_fraction` of the way
+    to another held-out shape's handles, drawn with the seed) and `handle_noise_left_mean` / `_se` (handle
+    noise U[-handle_noise, handle_noise], `handle_noise_trials` draws per shape) over the shapes;
+    `surface_follows_median` (and `surface_follows_by_construction`: the decoder reads the handles only through
+    its warp, so the surface moves with the space); `full_edit_kept_median`, `full_edit_mirror_ratio_median`
+    (what was learned) and the same for every entry of EDIT_OPTIONS (`full_edit_<option>_*`)."""
     ids = list(ids)
     if not ids or n_trials < 1:
         raise ValueError(f"editability needs shapes and n_trials >= 1, got {len(ids)} shapes, {n_trials} trials")
     t0 = time.perf_counter()
     out = _retention_draws(editor, ids, n_trials, shift, seed)
-    with mirror_filter_off(editor) as filtered:
-        if filtered:  # the same draws without the filter: what the latent space itself keeps
-            out.update({k.replace("edit_", "edit_unfiltered_", 1): v
-                        for k, v in _retention_draws(editor, ids, n_trials, shift, seed).items()})
+    rows = []
+    rng = np.random.default_rng(seed + 2)
+    if len(ids) >= 2:
+        others = [ids[(j + 1 + int(rng.integers(len(ids) - 1))) % len(ids)] for j in range(len(ids))]
+        toward = [editor.toward_shape_kept(i, o, fraction=float(toward_fraction)) for i, o in zip(ids, others)]
+        out["toward_shape_kept_mean"], out["toward_shape_kept_se"] = mean_se(toward)
+        rows += [{"shape": i, "toward": o, "toward_shape_kept": float(v)} for i, o, v in zip(ids, others, toward)]
+    noise = [editor.handle_noise_left(i, amplitude=float(handle_noise), seed=int(seed) * 31 + j,
+                                      n_trials=int(handle_noise_trials)) for j, i in enumerate(ids)]
+    out["handle_noise_left_mean"], out["handle_noise_left_se"] = mean_se(noise)
+    rows += [{"shape": i, "handle_noise_left": float(v)} for i, v in zip(ids, noise)]
     follows = np.array([editor.surface_follows_handle(i, distance=float(surface_distance)) for i in ids])
     out["surface_follows_median"] = float(np.nanmedian(follows)) if np.isfinite(follows).any() else float("nan")
     out["surface_follows_missing"] = int((~np.isfinite(follows)).sum())
-    rows = []
-    for pin, prefix in ((False, "full_edit"), (True, "pinned_edit")):
-        edits = [editor.outward_edit(i, offset=float(edit_offset), pin=pin) for i in ids]
+    out["surface_follows_by_construction"] = bool(editor.surface_follows_by_construction)
+    for name, options in {"": {}, **EDIT_OPTIONS}.items():
+        prefix = f"full_edit_{name}" if name else "full_edit"
+        edits = [editor.outward_edit(i, offset=float(edit_offset), **options) for i in ids]
         kept = np.array([e.kept for e in edits])
         ratio = np.array([e.mirror_ratio for e in edits])
         out[f"{prefix}_kept_median"] = float(np.median(kept))
         out[f"{prefix}_mirror_ratio_median"] = float(np.nanmedian(ratio)) if np.isfinite(ratio).any() else float("nan")
-        rows += [{"shape": i, "pin": pin, "kept": float(k), "mirror_ratio": float(m)} for i, k, m in zip(ids, kept, ratio)]
+        rows += [{"shape": i, "edit": name or "learned", "kept": float(k), "mirror_ratio": float(m)}
+                 for i, k, m in zip(ids, kept, ratio)]
     out["editability_rows"] = rows + [{"shape": i, "surface_follows": float(f)} for i, f in zip(ids, follows)]
     out["editability_seconds"] = time.perf_counter() - t0
     out["editability_params"] = {"trials": int(n_trials), "shift": float(shift), "surface_distance": float(surface_distance),
-                                 "edit_offset": float(edit_offset), "shapes": len(ids), "seed": int(seed)}
+                                 "edit_offset": float(edit_offset), "toward_fraction": float(toward_fraction),
+                                 "handle_noise": float(handle_noise), "handle_noise_trials": int(handle_noise_trials),
+                                 "shapes": len(ids), "seed": int(seed), "options": EDIT_OPTIONS}
     return out

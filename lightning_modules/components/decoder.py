@@ -9,7 +9,7 @@ import torch.nn.functional as F
 from torch import nn
 from torch.autograd.function import once_differentiable
 
-from geometry.warp import grid_gaussians, handle_warp
+from geometry.warp import handle_warp
 from lightning_modules.components.autocast import autocast_inputs
 
 
@@ -18,14 +18,12 @@ class DecoderCache:
     """The latent's contribution to the first layer and to every skip layer, computed once per shape.
 
     first: `(B, width)` = W0[:, latent] @ latent + b0; skips: {layer index: `(B, width)`} likewise;
-    handles: `(B, k, 3)` for a decoder with the handle warp, else None; local: the local codes
-    `(B, n^3, local_dim)` for a decoder with local codes, else None.
+    handles: `(B, k, 3)` for a decoder with the handle warp, else None.
     """
 
     first: torch.Tensor
     skips: dict[int, torch.Tensor]
     handles: torch.Tensor | None = None
-    local: torch.Tensor | None = None
 
 
 class _FusedMLP(torch.autograd.Function):
@@ -128,42 +126,26 @@ class SDFDecoder(nn.Module):
     [x, sin(2^f pi x), cos(2^f pi x) for f < F] (3 + 6F numbers, `xyz_features`) instead of x alone:
     a small MLP on raw coordinates is biased toward smooth functions and rounds thin parts away.
 
-    With ``local_grid = n > 0`` (beyond the paper) the latent's last n^3 * local_dim entries are local
-    codes at the anchors of `geometry.warp.anchor_grid(n)` (`StyleResidualEncoderNet` pools them): the MLP
-    reads at every (warped) query point the codes blended by the softmax over the anchors of
-    -|x' - anchor|^2 / (2 local_sigma^2) (`geometry.warp.grid_gaussians`), as local_dim more per-point
-    inputs, instead of through the per-shape latent columns. In the reference frame, so the codes move
-    with the handles.
-
     Shapes: latent `(B, L)`, xyz `(B, N, 3)` -> sdf `(B, N)`.
     """
 
     #: Points per GEMM chain on the inference path. Bounded so every `(chunk, width)` activation stays
     #: small enough for the allocator to reuse heap memory: larger arrays are fresh mmaps whose page
-    #: faults, not the GEMMs, then dominate (65,536 points at width 512 ran 1.7x slower than 4,096).
+    #: faults, not the GEMMs, then dominate (bench/bench_decoder.py).
     inference_chunk_points: int = 4096
-    #: Autograd path: `_forward_fused` (True, the MLP's backward written out) or the reference `_forward_plain`
-    #: (bench/bench_training.py measures both; a test checks they agree in values and gradients). On the
-    #: AMD machine (fp32) the written-out path kept the paper preset's step at 4.7 GiB peak against 6.1 and
-    #: ran at the same speed (README, "Training speed").
+    #: Autograd path: `_forward_fused` (True, the MLP's backward written out, fewer passes over the activations
+    #: and less memory kept for the backward pass) or the reference `_forward_plain` (bench/bench_training.py
+    #: measures both; a test checks they agree in values and gradients).
     fused_training: bool = True
 
     def __init__(self, latent_dim: int, width: int, depth: int, skip_layers: list[int] | tuple[int, ...] = (4,),
                  negative_slope: float = 0.01, n_warp_handles: int = 0, warp_sigma: float = 0.3,
-                 handle_input: bool = True, fourier_bands: int = 0, local_grid: int = 0, local_dim: int = 8,
-                 local_sigma: float = 0.25, init: str = "default") -> None:
+                 handle_input: bool = True, fourier_bands: int = 0, init: str = "default") -> None:
         super().__init__()
         if fourier_bands < 0:
             raise ValueError(f"SDFDecoder: fourier_bands must be >= 0, got {fourier_bands}")
-        if local_grid < 0 or (local_grid and (local_dim <= 0 or local_sigma <= 0
-                                              or local_grid ** 3 * local_dim + 3 * n_warp_handles > latent_dim)):
-            raise ValueError(f"SDFDecoder: need local_grid >= 0 and, with local codes, local_dim > 0, local_sigma > 0 "
-                             f"and room for {local_grid}^3 x {local_dim} entries in latent_dim {latent_dim}")
         self.fourier_bands = int(fourier_bands)
-        self.local_dim = int(local_dim) if local_grid else 0
-        self.local_size = int(local_grid) ** 3 * self.local_dim
-        self.local_grid, self.local_sigma = int(local_grid), float(local_sigma)
-        self.xyz_dim = 3 + 6 * self.fourier_bands + self.local_dim
+        self.xyz_dim = 3 + 6 * self.fourier_bands
         if n_warp_handles < 0 or 3 * n_warp_handles > latent_dim or warp_sigma <= 0:
             raise ValueError(f"SDFDecoder: need 0 <= 3 * n_warp_handles <= latent_dim and warp_sigma > 0, got "
                              f"{n_warp_handles}, {latent_dim}, {warp_sigma}")
@@ -182,9 +164,7 @@ class SDFDecoder(nn.Module):
             if not 1 <= s < depth:
                 raise ValueError(f"SDFDecoder: skip layer {s} must lie in [1, depth={depth})")
         self.latent_dim, self.width, self.depth, self.skip_layers = int(latent_dim), int(width), int(depth), skips
-        # What the per-shape latent columns read: the latent without its local codes (those enter per point).
-        self.code_dim = self.latent_dim - self.local_size
-        in_dim = self.code_dim + self.xyz_dim
+        in_dim = self.latent_dim + self.xyz_dim
         self.layers = nn.ModuleList()
         for i in range(depth):
             n_in = in_dim if i == 0 else (width + in_dim if i in skips else width)
@@ -201,8 +181,7 @@ class SDFDecoder(nn.Module):
         """Build from a NetworkConfig: latent = 3 * n_handles + style_dim."""
         return cls(3 * cfg.n_handles + cfg.style_dim, cfg.decoder_width, cfg.decoder_depth, cfg.decoder_skip_layers,
                    cfg.negative_slope, cfg.n_handles if cfg.decoder_handle_warp else 0, cfg.decoder_warp_sigma,
-                   cfg.decoder_handle_input, cfg.decoder_fourier_bands, cfg.style_local_grid, cfg.style_local_dim,
-                   cfg.style_local_sigma, cfg.decoder_init)
+                   cfg.decoder_handle_input, cfg.decoder_fourier_bands, cfg.decoder_init)
 
     @torch.no_grad()
     def geometric_init(self, radius: float = 0.5) -> None:
@@ -211,10 +190,10 @@ class SDFDecoder(nn.Module):
         N(0, 2 / width) so activations keep their scale through the layers (PyTorch's default shrinks
         them ~0.4x per layer: the untrained cpu-preset decoder, depth 6, returns an SDF of std ~0.008
         that its latent moves by ~0.004). Every column the point's raw coordinates do not feed (the
-        latent, the Fourier features, the local codes, the input again at skip layers) starts at zero,
+        latent, the Fourier features, the input again at skip layers) starts at zero,
         as in IGR, and grows from its first gradient."""
         std = math.sqrt(2.0 / self.width)
-        xyz_first = self.code_dim  # layer 0's columns: [latent | x, y, z | Fourier | local]
+        xyz_first = self.latent_dim  # layer 0's columns: [latent | x, y, z | Fourier]
         for i, layer in enumerate(self.layers):
             layer.bias.zero_()
             if i == 0:
@@ -234,29 +213,20 @@ class SDFDecoder(nn.Module):
         ref = self.reference_handles.to(handles.dtype).unsqueeze(0)
         return handle_warp(xyz, handles, ref - handles, self.log_warp_sigma.exp().to(xyz.dtype))
 
-    def mlp_input(self, xyz: torch.Tensor, handles: torch.Tensor | None, local: torch.Tensor | None = None) -> torch.Tensor:
-        """Query points `(B, N, 3)` -> what the MLP reads of them `(B, N, xyz_dim)`: warped, then featured,
-        then (with local codes `(B, n^3, local_dim)`) the codes blended at the warped point."""
-        warped = self.warp(xyz, handles)
-        feats = self.xyz_features(warped)
-        if local is None:
-            return feats
-        weights = grid_gaussians(warped, self.local_grid, self.local_sigma)  # (B, N, n^3), summing to 1
-        blended = weights.to(warped.dtype) @ local.to(warped.dtype)  # (B, N, local_dim)
-        return torch.cat([feats, blended.to(feats.dtype)], dim=-1)
+    def mlp_input(self, xyz: torch.Tensor, handles: torch.Tensor | None) -> torch.Tensor:
+        """Query points `(B, N, 3)` -> what the MLP reads of them `(B, N, xyz_dim)`: warped, then featured."""
+        return self.xyz_features(self.warp(xyz, handles))
 
-    def split_latent(self, latent: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor | None]:
-        """latent `(B, L)` -> (what the latent columns read `(B, code_dim)`, handles `(B, k, 3)` or None,
-        local codes `(B, n^3, local_dim)` or None)."""
+    def split_latent(self, latent: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """latent `(B, L)` -> (what the latent columns read `(B, L)`, handles `(B, k, 3)` or None)."""
         if latent.dim() != 2 or latent.shape[1] != self.latent_dim:
             raise ValueError(f"SDFDecoder: expected latent (B, {self.latent_dim}), got {tuple(latent.shape)}")
         k3 = 3 * self.n_warp_handles
         handles = latent[:, :k3].reshape(-1, self.n_warp_handles, 3) if self.n_warp_handles else None
-        code = latent[:, : self.code_dim]
+        code = latent
         if not self.handle_input:
             code = torch.cat([torch.zeros_like(code[:, :k3]), code[:, k3:]], dim=1)
-        local = latent[:, self.code_dim:].reshape(latent.shape[0], -1, self.local_dim) if self.local_size else None
-        return code, handles, local
+        return code, handles
 
     def xyz_features(self, xyz: torch.Tensor) -> torch.Tensor:
         """Points `(..., 3)` -> what the MLP reads of them `(..., xyz_dim)` (the points themselves without
@@ -270,17 +240,17 @@ class SDFDecoder(nn.Module):
 
     def _latent_columns(self, i: int) -> slice:
         start = 0 if i == 0 else self.width
-        return slice(start, start + self.code_dim)
+        return slice(start, start + self.latent_dim)
 
     def latent_cache(self, latent: torch.Tensor) -> DecoderCache:
         """latent `(B, L)` -> DecoderCache with `(B, width)` contributions to layer 0 and the skip layers."""
-        read, handles, local = self.split_latent(latent)
+        read, handles = self.split_latent(latent)
 
         def part(i: int) -> torch.Tensor:
             layer = self.layers[i]
             return F.linear(read, layer.weight[:, self._latent_columns(i)], layer.bias)
 
-        return DecoderCache(first=part(0), skips={s: part(s) for s in self.skip_layers}, handles=handles, local=local)
+        return DecoderCache(first=part(0), skips={s: part(s) for s in self.skip_layers}, handles=handles)
 
     def forward_cached(self, cache: DecoderCache, xyz: torch.Tensor) -> torch.Tensor:
         """cache (from `latent_cache`, B shapes), xyz `(B, N, 3)` -> sdf `(B, N)`.
@@ -292,12 +262,12 @@ class SDFDecoder(nn.Module):
             raise ValueError(f"SDFDecoder: expected xyz ({cache.first.shape[0]}, N, 3), got {tuple(xyz.shape)}")
         if not torch.is_grad_enabled() and xyz.shape[0] > 0:
             return self._forward_inference(cache, xyz)
-        xyz = self.mlp_input(xyz, cache.handles, cache.local)
+        xyz = self.mlp_input(xyz, cache.handles)
         return self._forward_fused(cache, xyz) if self.fused_training else self._forward_plain(cache, xyz)
 
     def _forward_plain(self, cache: DecoderCache, xyz: torch.Tensor) -> torch.Tensor:
         """The reference autograd path: one `F.linear` per input block, separate adds, fresh activations."""
-        L = self.code_dim
+        L = self.latent_dim
         h = xyz
         for i, layer in enumerate(self.layers):
             w = layer.weight
@@ -314,7 +284,7 @@ class SDFDecoder(nn.Module):
     def _xyz_weight(self) -> torch.Tensor:
         """`(xyz_dim, width (1 + skips))`: the point features' columns of layer 0 and of every skip layer, side by
         side, so that one product gives what the points add to all of them."""
-        W, L = self.width, self.code_dim
+        W, L = self.width, self.latent_dim
         return torch.cat([self.layers[0].weight[:, L:]] + [self.layers[s].weight[:, W + L:] for s in self.skip_layers]).t()
 
     def _forward_fused(self, cache: DecoderCache, xyz: torch.Tensor) -> torch.Tensor:
@@ -341,17 +311,15 @@ class SDFDecoder(nn.Module):
         Every per-shape term rides inside a GEMM as its `addmm` input (beta = 1): layer 0 and the xyz
         columns of every skip layer are ONE `(N, 3) @ (3, width * (1 + skips))` product whose input
         rows are [first | skip caches], and a skip layer then accumulates its hidden-column GEMM onto
-        its block. Activations run in place. This path ran the paper decoder 1.26-1.45x and the cpu-preset
-        decoder 2.1-3.0x faster than the batched path on 2 cores (bench/bench_decoder.py, 65,536 points):
-        the batched path's separate bias / cache adds and fresh activation tensors are memory-bound
-        passes over `(N, width)` arrays."""
+        its block. Activations run in place: the batched path's separate bias / cache adds and fresh
+        activation tensors are memory-bound passes over `(N, width)` arrays (bench/bench_decoder.py
+        compares the two)."""
         xyz_weight = self._xyz_weight()
         sdf = []
         for b in range(xyz.shape[0]):
             rows = torch.cat([cache.first[b]] + [cache.skips[s][b] for s in self.skip_layers])
             handles = None if cache.handles is None else cache.handles[b:b + 1]
-            local = None if cache.local is None else cache.local[b:b + 1]
-            sdf.append(torch.cat([self._inference_chunk(rows, xyz_weight, self.mlp_input(part[None], handles, local)[0])
+            sdf.append(torch.cat([self._inference_chunk(rows, xyz_weight, self.mlp_input(part[None], handles)[0])
                                   for part in xyz[b].split(self.inference_chunk_points)]))
         return torch.stack(sdf)
 
@@ -379,8 +347,8 @@ class SDFDecoder(nn.Module):
     def forward_concat(self, latent: torch.Tensor, xyz: torch.Tensor) -> torch.Tensor:
         """Reference evaluation with the latent repeated per point and concatenated (DeepSDF's way);
         equal to `forward` up to float rounding. latent `(B, L)`, xyz `(B, N, 3)` -> `(B, N)`."""
-        code, handles, local = self.split_latent(latent)
-        xyz = self.mlp_input(xyz, handles, local)
+        code, handles = self.split_latent(latent)
+        xyz = self.mlp_input(xyz, handles)
         inp = torch.cat([code.unsqueeze(1).expand(-1, xyz.shape[1], -1), xyz], dim=-1)
         h = inp
         for i, layer in enumerate(self.layers):

@@ -197,10 +197,10 @@ def test_procedural_collection_labels_ground_and_determinism(tmp_path):
         prepare_collection(DataConfig(family="spaceships"), progress=False)
 
 
-def test_rare_share_gets_its_own_cache_and_keeps_the_old_one():
+def test_rare_share_gets_its_own_cache():
     base = DataConfig(family="airplanes", n_shapes=40, seed=7)
     identity = resolve_source(base).identity
-    assert "rare_share" not in identity  # collections made before the option keep their settings hash
+    assert identity["rare_share"] == 0.0
     tail = resolve_source(DataConfig(**{**base.__dict__, "rare_share": 0.25}))
     assert tail.identity == {**identity, "rare_share": 0.25}
     assert tail.settings.rare_share == 0.25

@@ -57,7 +57,7 @@ class LinearStubModule(nn.Module):
             phi = phi * mask
         return phi
 
-    def encode(self, uniform: torch.Tensor, fit: bool = False, fit_style: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+    def encode(self, uniform: torch.Tensor) -> dict[str, torch.Tensor]:
         self.modes_seen.add((self.training, torch.is_grad_enabled()))
         phi = self.features(uniform[..., :3]).double()
         z = torch.linalg.lstsq(phi, uniform[..., 3:].double()).solution[..., 0].float()  # (B, L)

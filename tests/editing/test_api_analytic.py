@@ -238,6 +238,69 @@ def test_directed_kept_is_each_shifts_share_the_projection_keeps() -> None:
         editor.directed_kept(lat, np.stack([along_x.numpy(), np.zeros((K, 3))]))
 
 
+@pytest.mark.parametrize("alpha", [1.0, 0.5, 0.0])
+def test_toward_shape_kept_is_the_share_of_a_plausible_edit_the_projection_keeps(alpha: float) -> None:
+    """1 for the identity, 0 for a constant projection (every latent re-encoded as the shape's own), alpha for a
+    projection keeping alpha of any change."""
+    editor, module = make_editor()
+    lat, other = make_latent(1), make_latent(2)
+    module.set_projection(alpha * torch.eye(3 * K + S), ref=latent_vector(lat))
+    assert editor.toward_shape_kept(lat, other, fraction=0.3) == pytest.approx(alpha, abs=1e-3)
+    with pytest.raises(ValueError, match="same handles"):
+        editor.toward_shape_kept(lat, lat)
+
+
+@pytest.mark.parametrize("rank", [0, 3, 8, 12])
+def test_handle_noise_left_is_the_projection_rank_over_the_dimension(rank: int) -> None:
+    """An orthogonal projection onto a random rank-r subspace of the 3k handle coordinates (style kept) leaves
+    r / 3k of isotropic handle noise, in expectation."""
+    editor, module = make_editor()
+    lat = make_latent()
+    n = 3 * K
+    basis, _ = torch.linalg.qr(torch.randn(n, n, generator=torch.Generator().manual_seed(rank)))
+    proj = torch.eye(n + S)
+    proj[:n, :n] = basis[:, :rank] @ basis[:, :rank].T
+    module.set_projection(proj, ref=latent_vector(lat))
+    left = editor.handle_noise_left(lat, amplitude=0.03, seed=0, n_trials=600)
+    assert left == pytest.approx(rank / n, abs=0.03)
+
+
+def test_mirror_option_makes_a_one_sided_edit_symmetric() -> None:
+    """With the identity projection nothing propagates by itself; `mirror=True` (symmetric editing) carries a
+    one-sided move of handle 0 to its mirror partner, handle 1, and converges to both targets."""
+    editor, _ = make_editor()
+    lat = make_latent(symmetric=True)
+    lat.handles[2:, 0] = 0.0  # the unpaired handles on the mirror plane x = 0
+    target = lat.handles[0].numpy() - np.array([0.2, 0.0, 0.0])
+    plain = editor.edit(lat, {0: target}, max_rounds=20, min_progress=0.0)
+    assert torch.allclose(plain.latent.handles[1], lat.handles[1], atol=1e-4)
+    sym = editor.edit(lat, {0: target}, max_rounds=20, min_progress=0.0, mirror=True)
+    reflect = torch.tensor([-1.0, 1.0, 1.0])
+    assert torch.allclose(sym.latent.handles[0], torch.tensor(target, dtype=torch.float32), atol=2e-3)
+    assert torch.allclose(sym.latent.handles[1], sym.latent.handles[0] * reflect, atol=2e-3)
+    with pytest.raises(ValueError, match="fit_steps"):
+        editor.edit(lat, {0: target}, fit_steps=-1)
+
+
+def test_mirror_symmetric_keeps_symmetric_handles_and_translations() -> None:
+    from editing.projection import mirror_plane_of, mirror_symmetric
+
+    reference = torch.tensor([[-0.8, 0.0, 0.0], [0.8, 0.1, 0.0], [0.05, 0.9, 0.2], [-0.02, -0.9, 0.1]])
+    mirror = mirror_plane_of(reference)
+    assert mirror.partner.tolist() == [1, 0, 2, 3]
+    assert mirror.x == pytest.approx(0.0, abs=1e-9)  # the midpoints 0, 0, 0.05, -0.02: their median
+    h = reference[None].clone()
+    h[0, 1] = torch.tensor([0.8, 0.0, 0.0])
+    h[0, 2:, 0] = 0.0
+    assert torch.allclose(mirror_symmetric(h, mirror), h, atol=1e-6)  # symmetric: unchanged
+    one_sided = h.clone()
+    one_sided[0, 1, 0] += 0.2  # half of a one-sided move goes to the partner
+    out = mirror_symmetric(one_sided, mirror)
+    assert out[0, 1, 0].item() == pytest.approx(0.9, abs=1e-6) and out[0, 0, 0].item() == pytest.approx(-0.9, abs=1e-6)
+    shifted = mirror_plane_of(reference + torch.tensor([0.3, 0.0, 0.0]))
+    assert shifted.x == pytest.approx(0.3, abs=1e-6)  # the plane of a translated shape moves with it
+
+
 @pytest.mark.parametrize("follow", [1.0, 0.5, 0.0])
 def test_surface_follows_handle_measures_how_far_the_surface_moves(follow: float) -> None:
     lat = make_latent()

@@ -20,7 +20,7 @@ def build_tiny_run(base: Path) -> Path:
     from datamodules.prepare import prepare_collection
     from datamodules.shape_datamodule import ShapeDataModule
     from geometry.io import atomic_write_json
-    from lightning_modules.config import get_preset
+    from experiments.config import preset_config
     from lightning_modules.style_autoencoder_module import StyleAutoencoderModule
 
     cfg = DataConfig(
@@ -29,7 +29,7 @@ def build_tiny_run(base: Path) -> Path:
         uniform_per_item=1024, near_per_item=512, surface_per_item=128,
     )
     collection = prepare_collection(cfg, progress=False)
-    preset = get_preset("tiny")
+    preset = preset_config("tiny")
     torch.manual_seed(0)
     module = StyleAutoencoderModule(network=preset["network"], losses=preset["losses"], optim=preset["autoencoder"]["optim"])
     datamodule = ShapeDataModule(

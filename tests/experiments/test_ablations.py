@@ -46,6 +46,8 @@ def test_five_configs_are_built_correctly(tmp_path):
 
 def test_an_ablation_the_full_run_already_is_is_not_run(tmp_path):
     configs = ablation_configs(AIRPLANES, [f"runs_dir={tmp_path}", "logger.mode=disabled"])
+    assert [n for n, _ in configs] == ["full", "no_residual", "no_ind", "no_spen", "no_d"]  # every loss on
+    configs = ablation_configs(AIRPLANES, [f"runs_dir={tmp_path}", "logger.mode=disabled", "losses.use_d=false"])
     assert [n for n, _ in configs] == ["full", "no_residual", "no_ind", "no_spen"]
     assert already_ablated(configs[0][1]) == {"no_d": "the full run already has losses.use_d=false"}
     assert all(not cfg.losses.use_d for _, cfg in configs)
@@ -135,7 +137,7 @@ def test_ablation_table_pairs_each_run_with_the_full_one_draw_by_draw(tmp_path):
     assert rows["no_ind"]["style_draws_style_share_vs_full"] == pytest.approx([-0.1, 0.0])
     assert rows["no_spen"]["topology_draws_changed_vs_full"] is None and rows["no_ind"]["swap_draws_handle_share_vs_full"] is None
     assert rows["full"]["edit_draws_kept_vs_full"] is None and rows["no_spen"]["edit_draws_kept_vs_full"] is None
-    assert rows["no_residual"]["edit_draws_kept_vs_full"] is None and rows["no_ind"]["edit_unfiltered_draws_kept_vs_full"] is None
+    assert rows["no_residual"]["edit_draws_kept_vs_full"] is None
     text = Path(table["path"]).read_text()
     assert "-0.1000 +- 0.0577" in text and "(reference)" in text and "n/a" in text
     assert "+0.2000 +- 0.0000 | -0.1000 +- 0.0000 |" in text

@@ -29,9 +29,9 @@ def test_preset_then_yaml_then_overrides(tmp_path):
     cfg = load_config(yaml, ["autoencoder.max_epochs=7"])
     assert cfg.autoencoder.batch_size == 3  # yaml beats preset
     assert cfg.autoencoder.max_epochs == 7  # command line beats yaml
-    from lightning_modules.config import PRESETS
+    from experiments.presets import preset_overrides
 
-    tiny, cpu = PRESETS["tiny"]["network"]["decoder_width"], PRESETS["cpu"]["network"]["decoder_width"]
+    tiny, cpu = preset_overrides("tiny")["network"]["decoder_width"], preset_overrides("cpu")["network"]["decoder_width"]
     assert tiny != cpu
     assert cfg.network.decoder_width == tiny  # the tiny preset's value
     assert load_config(yaml, ["preset=cpu"]).network.decoder_width == cpu

@@ -92,6 +92,26 @@ def test_encoder_response_is_one_for_an_encoder_that_follows_the_geometry() -> N
     assert out["encoder_stretch_skipped"] == 0
     # Each ball moves with its own handle (they lie 1.0 apart, the warp's width is 0.15): both moves read.
     assert out["encoder_warp_read"] == pytest.approx(1.0, abs=0.1)
+    # Only the x > 0 ball stretched: its handle reads the whole stretch, the other nothing.
+    assert out["asymmetric_stretched_tip"] == pytest.approx(1.0, abs=0.1)
+    assert out["asymmetric_other_tip"] == pytest.approx(0.0, abs=0.05)
+
+
+def test_asymmetric_input_reads_half_and_half_for_an_encoder_that_writes_symmetry() -> None:
+    """A stand-in that reads both halves exactly, then makes its reading mirror symmetric (the pair's average):
+    a one-sided stretch is reported as half of it on each side."""
+    class Symmetric(HalfCentroidEditor):
+        def encode_many(self, clouds):
+            out = []
+            for lat in super().encode_many(clouds):
+                h = lat.handles.double()
+                mirrored = h.flip(0) * torch.tensor([-1.0, 1.0, 1.0], dtype=torch.float64)
+                out.append(Latent(0.5 * (h + mirrored), lat.style))
+            return out
+
+    out = handle_encoder_response(Symmetric(), lambda _: _two_spheres, ["a"], mesh_resolution=64, warp_trials=0)
+    assert out["asymmetric_stretched_tip"] == pytest.approx(0.5, abs=0.1)
+    assert out["asymmetric_other_tip"] == pytest.approx(0.5, abs=0.1)
 
 
 def test_encoder_warp_read_is_zero_for_an_encoder_that_sees_no_part_move() -> None:

@@ -14,9 +14,8 @@ from experiments.protocols import cov_mmd
 from experiments.protocols.ablation_measures import (ablation_measures, change_near_and_far, mesh_topology,
                                                      style_under_handle_warps,
                                                      step_locality, swap_consistency, topology_changes)
-from experiments.protocols.latent_properties import (editability, handle_uniqueness, mean_gap, mirror_filter_off,
-                                                     noise_reprojection, paired_difference, projection_fit_off,
-                                                     uniqueness_editability)
+from experiments.protocols.latent_properties import (editability, handle_uniqueness, mean_gap, noise_reprojection,
+                                                     paired_difference, uniqueness_editability)
 from editing.measures import score_segmentation
 from experiments.protocols.segmentation_protocol import apply_remap, class_of, label_remap, segmentation_protocol
 from editing.api import Latent
@@ -170,32 +169,38 @@ def test_uniqueness_editability_on_tiny_run(tiny):
     assert uniqueness_editability(editor, ids[:4], group=10, n_shifts=1)["uniqueness_group"] == 2
 
 
-class _FilteredEditor:
-    """An editor whose re-encoding keeps 1.0 of a shift without the handle encoder's mirror filter and 0.4 with it
-    (base error 0.1 / 0.2); shape i's handles are i * ones, so the uniqueness order is known."""
+class _FakeEditor:
+    """An editor with known answers: a random shift's kept moves with its seed (0.4 - 0.01 (seed mod 3)); a
+    plausible edit keeps 0.9, handle noise 0.25 is left; the full edit keeps 0.8 with the mirrored handle at 0.1,
+    at 0.95 / 1.0 with the mirror option and 0.9 / 0.2 with the fit; shape i's handles are i^2 * ones, so the
+    uniqueness order is known."""
 
-    def __init__(self, keep):
-        from types import SimpleNamespace
-
-        self.module = SimpleNamespace(handle_encoder=SimpleNamespace(mirror_keep=keep))
+    surface_follows_by_construction = True
 
     def edit_retention(self, shape, shift, seed, n_trials=1):
         from types import SimpleNamespace
 
-        filtered = self.module.handle_encoder.mirror_keep is not None
-        kept = (0.4 if filtered else 1.0) - 0.01 * (seed % 3)
-        return SimpleNamespace(kept=kept, base_error=0.2 if filtered else 0.1, lost=1.0 - kept)
+        kept = 0.4 - 0.01 * (seed % 3)
+        return SimpleNamespace(kept=kept, base_error=0.2, lost=1.0 - kept)
 
     def directed_kept(self, shape, shifts):
         return np.full(len(shifts), 0.4)
 
+    def toward_shape_kept(self, shape, other, fraction):
+        assert shape != other
+        return 0.9
+
+    def handle_noise_left(self, shape, amplitude, seed, n_trials):
+        return 0.25
+
     def surface_follows_handle(self, shape, distance):
         return 1.0
 
-    def outward_edit(self, shape, offset, pin):
+    def outward_edit(self, shape, offset, pin=False, mirror=False, fit_steps=0):
         from types import SimpleNamespace
 
-        return SimpleNamespace(kept=0.9, mirror_ratio=0.9)
+        kept, ratio = (0.95, 1.0) if mirror else (0.9, 0.2) if fit_steps else (1.0, 0.0) if pin else (0.8, 0.1)
+        return SimpleNamespace(kept=kept, mirror_ratio=ratio)
 
     def encode_many(self, ids):
         import torch
@@ -204,60 +209,36 @@ class _FilteredEditor:
         return [SimpleNamespace(handles=torch.full((2, 3), float(i) ** 2)) for i in range(len(ids))]
 
 
-def test_unfiltered_measures_switch_the_mirror_filter_off_and_back():
+def test_editability_reports_the_learned_measures_and_each_editor_option_apart():
     ids = [f"s{i}" for i in range(6)]
-    editor = _FilteredEditor(keep=0.1)
-    with mirror_filter_off(editor) as filtered:
-        assert filtered and editor.module.handle_encoder.mirror_keep is None
-    assert editor.module.handle_encoder.mirror_keep == 0.1
-    out = editability(editor, ids, n_trials=5, seed=0)
-    assert editor.module.handle_encoder.mirror_keep == 0.1
-    assert 0.37 <= out["edit_kept_median"] <= 0.4 and 0.97 <= out["edit_unfiltered_kept_median"] <= 1.0
-    assert out["edit_unfiltered_kept_median"] - out["edit_kept_median"] == pytest.approx(0.6)  # the same draws
-    assert out["edit_base_error_median"] == pytest.approx(0.2) and out["edit_unfiltered_base_error_median"] == pytest.approx(0.1)
+    out = editability(_FakeEditor(), ids, n_trials=5, seed=0)
+    assert out["toward_shape_kept_mean"] == pytest.approx(0.9) and out["toward_shape_kept_se"] == pytest.approx(0.0)
+    assert out["handle_noise_left_mean"] == pytest.approx(0.25)
+    assert 0.37 <= out["edit_kept_median"] <= 0.4 and out["edit_base_error_median"] == pytest.approx(0.2)
+    assert out["full_edit_kept_median"] == pytest.approx(0.8) and out["full_edit_mirror_ratio_median"] == pytest.approx(0.1)
+    assert out["full_edit_with_mirror_mirror_ratio_median"] == pytest.approx(1.0)
+    assert out["full_edit_with_fit_kept_median"] == pytest.approx(0.9)
+    assert out["full_edit_pinned_kept_median"] == pytest.approx(1.0)
+    assert out["surface_follows_by_construction"] is True
+    towards = [r for r in out["editability_rows"] if "toward" in r]
+    assert len(towards) == 6 and all(r["toward"] != r["shape"] and r["toward"] in ids for r in towards)
+
+
+def test_uniqueness_draws_per_shape_or_paired_and_both_gaps():
+    ids = [f"s{i}" for i in range(6)]
+    editor = _FakeEditor()
     unique = uniqueness_editability(editor, ids, group=2, n_shifts=2, seed=0)
     rows = unique["uniqueness_rows"]
-    assert [r["edit_kept_unfiltered"] - r["edit_kept"] for r in rows] == pytest.approx([0.6] * 4)
-    assert unique["uniqueness_kept_gap_unfiltered"] == pytest.approx(unique["uniqueness_kept_gap"])
-    assert unique["unique_edit_kept_unfiltered_median"] == pytest.approx(unique["unique_edit_kept_median"] + 0.6)
     # Each shape its own draws (this editor's kept moves with the seed), or every shape the same ones.
     assert len({r["edit_kept"] for r in rows}) > 1
+    kept = {g: [r["edit_kept"] for r in rows if r["group"] == g] for g in ("unique", "common")}
+    lost = {g: [r["edit_lost"] for r in rows if r["group"] == g] for g in ("unique", "common")}
+    assert unique["uniqueness_kept_gap"] == pytest.approx(np.mean(kept["common"]) - np.mean(kept["unique"]))
+    assert unique["uniqueness_lost_gap"] == pytest.approx(np.mean(lost["unique"]) - np.mean(lost["common"]))
     paired = uniqueness_editability(editor, ids, group=2, n_shifts=2, seed=0, paired_draws=True)
     assert len({r["edit_kept"] for r in paired["uniqueness_rows"]}) == 1
     assert paired["uniqueness_kept_gap"] == 0.0 and paired["uniqueness_params"]["paired_draws"] is True
     assert unique["uniqueness_params"]["paired_draws"] is False
-    plain = _FilteredEditor(keep=None)
-    assert not any("unfiltered" in k for k in editability(plain, ids, n_trials=2, seed=0))
-    assert "uniqueness_kept_gap_unfiltered" not in uniqueness_editability(plain, ids, group=2, n_shifts=1)
-
-
-def test_plain_projection_switches_the_handle_fit_off_and_back():
-    from types import SimpleNamespace
-
-    ids = [f"s{i}" for i in range(6)]
-    editor = _FilteredEditor(keep=None)
-    editor.module.net_cfg = SimpleNamespace(encode_fit_steps=20)
-    fitted_calls = []
-
-    def edit_retention(shape, shift, seed, n_trials=1):  # the fit keeps 0.9 of a shift, decode-encode alone 0.5 or 0.3
-        fitted = editor.module.net_cfg.encode_fit_steps > 0
-        fitted_calls.append(fitted)
-        kept = 0.9 if fitted else (0.3 if float(shape.handles[0, 0]) >= 16 else 0.5)  # s4, s5: the most unique
-        return SimpleNamespace(kept=kept, base_error=0.1, lost=1.0 - kept)
-
-    editor.edit_retention = edit_retention
-    with projection_fit_off(editor) as fitted:
-        assert fitted and editor.module.net_cfg.encode_fit_steps == 0
-    assert editor.module.net_cfg.encode_fit_steps == 20
-    out = uniqueness_editability(editor, ids, group=2, n_shifts=2, seed=0, plain_projection=True)
-    assert editor.module.net_cfg.encode_fit_steps == 20 and fitted_calls.count(False) == 4
-    assert out["uniqueness_kept_gap"] == pytest.approx(0.0)
-    assert out["uniqueness_kept_gap_plain"] == pytest.approx(0.2) and out["uniqueness_kept_gap_plain_se"] == pytest.approx(0.0)
-    assert out["unique_edit_lost_plain_mean"] == pytest.approx(0.7) and out["common_edit_lost_plain_mean"] == pytest.approx(0.5)
-    assert out["uniqueness_params"]["plain_projection"] is True
-    assert "uniqueness_kept_gap_plain" not in uniqueness_editability(editor, ids, group=2, n_shifts=2)
-    editor.module.net_cfg.encode_fit_steps = 0  # no fit: nothing to compare
-    assert "uniqueness_kept_gap_plain" not in uniqueness_editability(editor, ids, group=2, n_shifts=2, plain_projection=True)
 
 
 class _ClippingEditor:
@@ -324,13 +305,12 @@ def test_paired_difference_against_hand_computed_values():
 
 
 def test_editability_records_its_draws_for_pairing():
-    editor = _FilteredEditor(keep=0.1)
+    editor = _FakeEditor()
     ids = [f"s{i}" for i in range(6)]
     out = editability(editor, ids, n_trials=5, seed=3)
     again = editability(editor, ids, n_trials=5, seed=3)
-    assert len(out["edit_draws"]) == 5 and len(out["edit_unfiltered_draws"]) == 5
+    assert len(out["edit_draws"]) == 5
     assert np.median([d["kept"] for d in out["edit_draws"]]) == pytest.approx(out["edit_kept_median"])
-    assert paired_difference(out["edit_unfiltered_draws"], out["edit_draws"]) == pytest.approx((0.6, 0.0), abs=1e-9)
     assert paired_difference(out["edit_draws"], again["edit_draws"]) == pytest.approx((0.0, 0.0))
 
 
@@ -611,10 +591,12 @@ def test_evaluate_stage_writes_every_protocol(tiny):
                 "mmd_x100_rescaled", "cov_floor_x100", "noedit_cov_percent", "noedit_mmd_x100", "segmentation_accuracy",
                 "segmentation_miou", "abl_handle_sensitivity", "edit_before_mesh", "transfer_handles_a_style_b",
                 "edit_kept_median", "edit_base_error_median", "unique_edit_kept_median", "common_edit_kept_median",
-                "full_edit_kept_median", "pinned_edit_kept_median", "canonical_extent_x_correlation",
+                "full_edit_kept_median", "full_edit_pinned_kept_median", "toward_shape_kept_mean", "handle_noise_left_mean",
+                "full_edit_with_fit_kept_median", "full_edit_with_mirror_mirror_ratio_median", "asymmetric_stretched_tip", "canonical_extent_x_correlation",
                 "encoder_translation_response", "recon_iou_body"):
         assert key in metrics, key
-    for key in ("edit_kept_median", "full_edit_kept_median", "pinned_edit_kept_median", "encoder_translation_response",
+    for key in ("edit_kept_median", "full_edit_kept_median", "full_edit_pinned_kept_median", "encoder_translation_response",
+                "toward_shape_kept_mean", "handle_noise_left_mean",
                 "canonical_extent_x_slope"):
         assert math.isfinite(metrics[key]), key
     assert set(metrics["protocols"]) == {"noise_reprojection", "uniqueness_editability", "cov_mmd", "segmentation",

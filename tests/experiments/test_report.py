@@ -24,7 +24,7 @@ def test_table_puts_paper_numbers_beside_ours():
     header, rows = metrics_table(runs)
     assert header[1].startswith("a (procedural chairs") and header[-1] == "paper (ShapeNet chair)"
     by_label = {r[0]: r for r in rows}
-    noise = by_label["noise left after one re-projection, mean"]
+    noise = by_label["SDF noise left after one re-projection, mean"]
     assert noise[1:] == ["50.0%", "25.0%", "59.5% (chair)"]
     assert by_label["COV % (variations)"][1:] == ["40.0", "n/a", "52.3 (chair)"]
     assert PAPER["segmentation_accuracy"]["airplane"] == 0.675

@@ -279,22 +279,20 @@ def test_changed_late_config_reruns_only_that_stage_and_later(tiny_run, tmp_path
 
 def test_stage_keys_of_fixed_configs_are_unchanged():
     """The config hashes that name finished stages: a change here makes every existing run folder train again
-    (an evaluate-only change: evaluate again; the last one, `evaluation.ablation_topology_shapes`).
-    (Pinned values; the tiny and paper presets of airplanes.yaml without its tail of one-offs, and chairs with two switched options and the
-    paper's lambda_ind and L_ind style weight, which chairs.yaml changes.)"""
+    (an evaluate-only change: evaluate again). (Pinned values; the tiny and paper presets of airplanes.yaml without
+    its tail of one-offs, and chairs under the paper preset with two switched options.)"""
     from experiments.runner import stage_keys
 
     pinned = {
         ("airplanes.yaml", "preset=tiny data.rare_share=0"): {
-            "prepare": "3238c82283ec4bbe", "canonicalizer": "50db64056db8fb2d", "handles": "dc09a57ae873b65f",
-            "handle_encoder": "f64d773686553457", "autoencoder": "78cf5bb65272953f", "evaluate": "3a261dae74e45537"},
+            "prepare": "3cee0927f1fa4a4e", "canonicalizer": "f858775fb8d69b3b", "handles": "2e5c87d35de63cfb",
+            "handle_encoder": "00a1056fe43bfd1a", "autoencoder": "02f94699a9d6f3ba", "evaluate": "8af036f91de3b35a"},
         ("airplanes.yaml", "preset=paper data.rare_share=0"): {
-            "prepare": "fb925210af60e424", "canonicalizer": "e61f58769a65f280", "handles": "9710aef314bbd76b",
-            "handle_encoder": "2daac0d889f0acdc", "autoencoder": "fc422e0ef4ac442f", "evaluate": "7452a4dd23220482"},
-        ("chairs.yaml", "preset=paper network.handle_encoder_frame=surface_centroid losses.use_d=false losses.lambda_ind=100 "
-                        "losses.ind_style_weight=1"): {
-            "prepare": "96401b787175a577", "canonicalizer": "beb2f5bfb19d2617", "handles": "9d85b903de2b3958",
-            "handle_encoder": "4398dd26c2462531", "autoencoder": "a96cbbf947d9b1bc", "evaluate": "a0372bc037b60c34"},
+            "prepare": "59bbc6361597606a", "canonicalizer": "982935ecd612b027", "handles": "7d11cd3b99b9eb8a",
+            "handle_encoder": "8d2695092c68d5cf", "autoencoder": "60bdcdb75cf508d7", "evaluate": "f6fc583f36baec9f"},
+        ("chairs.yaml", "preset=paper network.handle_encoder_frame=surface_centroid losses.use_d=false"): {
+            "prepare": "13f296a43895ea3f", "canonicalizer": "d0c37675c317c34e", "handles": "47987e49e4febd36",
+            "handle_encoder": "a7d08bd8f3f55b28", "autoencoder": "3ee1549f4892d2ff", "evaluate": "1ce1d08ea2afeef2"},
     }
     for (yaml, overrides), keys in pinned.items():
         got = stage_keys(load_config(ROOT / "experiments" / yaml, overrides.split()))
@@ -310,37 +308,12 @@ def test_a_new_network_field_keys_the_stage_of_its_part():
     assert set(network_section_keys("encoder")) == {"embed_widths", "handle_head_widths", "handle_encoder_frame",
                                                     "handle_frame_temperature", "handle_refine_rounds",
                                                     "handle_refine_widths", "handle_refine_radius",
-                                                    "handle_refine_neighbours", "handle_mirror_keep",
-                                                    "handle_mirror_keep_first"}
+                                                    "handle_refine_neighbours"}
     all_fields = [f for part in ("canonicalizer", "n_handles", "encoder", "decoder") for f in network_section_keys(part)]
     assert sorted(all_fields) == sorted(NetworkConfig.__dataclass_fields__)
     base = stage_keys(load_config(AIRPLANES, ["preset=tiny"]))
     changed = stage_keys(load_config(AIRPLANES, ["preset=tiny", "network.handle_frame_temperature=0.07"]))
     assert [s for s in STAGES if base[s] == changed[s]] == ["prepare", "canonicalizer", "handles"]
-
-
-def test_late_fields_key_their_stage_only_when_set():
-    """Fields added after run folders existed stay out of the key at their default (the pinned keys above
-    hold) and key their stage once set."""
-    from experiments.runner import stage_keys
-
-    base = stage_keys(load_config(AIRPLANES, ["preset=tiny", "data.rare_share=0"]))
-    for override, first in (("network.handle_refine_rounds=1", "handle_encoder"),
-                            ("handle_encoder.augment.paired=true", "handle_encoder"),
-                            ("network.encode_fit_steps=5", "autoencoder"),
-                            ("autoencoder.ema_decay=0.99", "autoencoder"),
-                            ("autoencoder.refresh_batch_norm=true", "autoencoder"),
-                            ("handle_encoder.ema_start_step=10", "handle_encoder"),
-                            ("data.rare_share=0.1", "prepare"),
-                            ("evaluation.uniqueness_paired_draws=true", "evaluate"),
-                            ("evaluation.uniqueness_plain_projection=true", "evaluate")):
-        changed = stage_keys(load_config(AIRPLANES, ["preset=tiny", "data.rare_share=0", override]))
-        assert [s for s in STAGES if base[s] != changed[s]][0] == first, override
-    same = stage_keys(load_config(AIRPLANES, ["preset=tiny", "network.handle_refine_rounds=0", "network.encode_fit_steps=0",
-                                              "autoencoder.ema_decay=null", "autoencoder.ema_start_step=0",
-                                              "data.rare_share=0", "evaluation.uniqueness_paired_draws=false",
-                                              "evaluation.uniqueness_plain_projection=false"]))
-    assert same == base
 
 
 def test_every_trained_stage_writes_where_its_time_went(tiny_run):

@@ -8,13 +8,15 @@ from lightning_modules.components.decoder import SDFDecoder
 from lightning_modules.components.encoders import HandleEncoderNet, StyleResidualEncoderNet
 from lightning_modules.components.mlp import MLP
 from lightning_modules.components.pointnet import PointNetEmbedding, max_over_points
-from geometry.warp import anchor_grid
-from lightning_modules.config import PRESETS, count_parameters, get_preset, loss_config, network_config, optim_config
+
+from experiments.config import preset_config
+from experiments.presets import PRESET_NAMES
+from lightning_modules.config import count_parameters, loss_config, network_config, optim_config
 
 
 @pytest.fixture
 def cfg():
-    return network_config(get_preset("tiny")["network"])
+    return network_config(preset_config("tiny")["network"])
 
 
 def test_pointnet_and_mlp_shapes():
@@ -165,7 +167,7 @@ def test_fused_path_of_the_cpu_preset_decoder_matches_the_plain_path_in_values_a
     every parameter's gradient, the warp width's included (it flows back through the point features),
     and the latent's, in fp32 and under bf16 autocast."""
     torch.manual_seed(0)
-    dec = SDFDecoder.from_config(network_config(PRESETS["cpu"]["network"]))
+    dec = SDFDecoder.from_config(network_config(preset_config("cpu")["network"]))
     dec.reference_handles.normal_(0.0, 0.3)
     lat = torch.randn(4, dec.latent_dim) * 0.3
     xyz = torch.rand(4, 96, 3) * 2 - 1
@@ -267,56 +269,6 @@ def test_decoder_without_handle_input_is_the_reference_shape_moved_by_the_warp()
         SDFDecoder(latent_dim=5, width=8, depth=2, skip_layers=[], handle_input=False)
 
 
-def test_anchor_grid_is_the_cell_centres():
-    grid = anchor_grid(2)
-    assert grid.shape == (8, 3) and set(grid.flatten().tolist()) == {-0.5, 0.5}
-    assert torch.allclose(grid[1], torch.tensor([-0.5, -0.5, 0.5]))  # z fastest
-    assert torch.allclose(anchor_grid(1), torch.zeros(1, 3))
-    with pytest.raises(ValueError, match="n >= 1"):
-        anchor_grid(0)
-
-
-def test_decoder_local_codes_act_near_their_anchor_and_every_path_agrees():
-    torch.manual_seed(0)
-    k, n, c = 2, 2, 3
-    dec = SDFDecoder(latent_dim=3 * k + 4 + n ** 3 * c, width=24, depth=4, skip_layers=[2], n_warp_handles=k,
-                     handle_input=False, fourier_bands=2, local_grid=n, local_dim=c, local_sigma=0.2)
-    # The local codes enter per point (local_dim more inputs), not through the per-shape latent columns.
-    assert dec.code_dim == 3 * k + 4 and dec.layers[0].in_features == 3 * k + 4 + 3 + 12 + c
-    ref = torch.randn(k, 3) * 0.3
-    dec.reference_handles.copy_(ref)
-    lat = torch.randn(2, dec.latent_dim)
-    lat[:, : 3 * k] = ref.flatten()  # at the reference handles the warp is the identity
-    decoder_paths_agree(dec, lat, torch.rand(2, 60, 3) * 2 - 1)
-    # Changing the code of the anchor at (-0.5, -0.5, -0.5) changes the SDF near it, hardly at the far corner.
-    probe = torch.tensor([[[-0.5, -0.5, -0.5], [0.5, 0.5, 0.5]]]).expand(2, -1, -1)
-    changed = lat.clone()
-    changed[:, dec.code_dim: dec.code_dim + c] += 2.0
-    with torch.no_grad():
-        delta = (dec(changed, probe) - dec(lat, probe)).abs()
-    assert (delta[:, 0] > 100 * delta[:, 1]).all()
-    with pytest.raises(ValueError, match="room for"):
-        SDFDecoder(latent_dim=10, width=8, depth=2, skip_layers=[], local_grid=2, local_dim=2)
-
-
-def test_style_encoder_local_codes_pool_the_samples_near_their_anchor():
-    torch.manual_seed(0)
-    n, c = 2, 4
-    enc = StyleResidualEncoderNet([8, 16], [16], style_dim=6 + n ** 3 * c, residual_dim=3, local_grid=n, local_dim=c,
-                                  local_sigma=0.15)
-    samples = torch.rand(1, 400, 4) * 2 - 1
-    style, residual = enc(samples)
-    assert style.shape == (1, 6 + n ** 3 * c) and residual.shape == (1, 3)
-    # New SDF values only near the anchor (0.5, 0.5, 0.5): its code moves, the opposite corner's hardly.
-    near = (samples[0, :, :3] - 0.5).norm(dim=-1) < 0.3
-    edited = samples.clone()
-    edited[0, near, 3] += 1.0
-    moved = (enc(edited)[0] - style).abs()[0, 6:].view(n ** 3, c).sum(-1)
-    assert moved[7] > 100 * moved[0]
-    with pytest.raises(ValueError, match="must exceed"):
-        StyleResidualEncoderNet([8, 16], [16], style_dim=8, residual_dim=3, local_grid=2, local_dim=1)
-
-
 def test_style_encoder_pool_batch_norm_separates_shapes_and_tracks_only_when_asked():
     torch.manual_seed(0)
     positions = torch.rand(1, 300, 3) * 2 - 1
@@ -396,60 +348,6 @@ def test_local_refiner_starts_as_the_identity_and_is_translation_equivariant():
     assert torch.allclose(enc(moved), enc(samples) + t, atol=1e-5)
 
 
-def test_mirror_filter_keeps_symmetric_moves_and_damps_the_rest():
-    enc = HandleEncoderNet(4, [8], [8], mirror_keep=0.25)
-    reference = torch.tensor([[-0.8, 0.0, 0.0], [0.8, 0.1, 0.0], [0.05, 0.9, 0.2], [-0.02, -0.9, 0.1]])
-    enc.set_mirror_pairs(reference)
-    assert enc.mirror_partner.tolist() == [1, 0, 2, 3]
-    h = reference[None].clone()
-    h[0, 1] = torch.tensor([0.8, 0.0, 0.0])  # exactly symmetric about x = 0: passes unchanged
-    h[0, 2:, 0] = 0.0
-    assert torch.allclose(enc.mirror_filter(h), h, atol=1e-6)
-    shifted = h + torch.tensor([0.3, -0.2, 0.1])  # translations keep the symmetry
-    assert torch.allclose(enc.mirror_filter(shifted), shifted, atol=1e-6)
-    one_sided = h.clone()
-    one_sided[0, 1, 0] += 0.2  # a one-sided stretch: half symmetric, half kept at 0.25
-    out = enc.mirror_filter(one_sided)
-    # The plane is the median of the midpoints (0.1, 0.1, 0, 0): it stays at x = 0 (a mean would move).
-    d = one_sided[0, :, 0]
-    sym1 = 0.5 * (d[1] - d[0])
-    assert torch.allclose(out[0, 1, 0], sym1 + 0.25 * (d[1] - sym1), atol=1e-6)
-    assert torch.allclose(out[0, 0, 0], -sym1 + 0.25 * (d[0] + sym1), atol=1e-6)
-    assert torch.allclose(out[0, 2:, 0], torch.zeros(2), atol=1e-6)
-    assert torch.allclose(out[0, :, 1:], one_sided[0, :, 1:], atol=1e-6)
-    assert not hasattr(HandleEncoderNet(3, [8], [8]), "mirror_partner")  # off: the paper's encoder, old checkpoints load
-    with pytest.raises(ValueError, match="mirror_keep"):
-        HandleEncoderNet(3, [8], [8], mirror_keep=1.5)
-
-
-
-def test_mirror_keep_first_makes_a_first_encoding_symmetric_and_the_filter_idempotent():
-    reference = torch.tensor([[-0.8, 0.0, 0.0], [0.8, 0.1, 0.0], [0.05, 0.9, 0.2], [-0.02, -0.9, 0.1]])
-    enc = HandleEncoderNet(4, [8], [8], mirror_keep=0.25, mirror_keep_first=0.0)
-    enc.set_mirror_pairs(reference)
-    reading = reference[None] + 0.05 * torch.randn(2, 4, 3, generator=torch.Generator().manual_seed(0))
-    first = enc.mirror_filter(reading, reencoding=False)
-    mirror = torch.tensor([-1.0, 1.0, 1.0])
-    centre = 0.5 * (first[:, 0, 0] + first[:, 1, 0])
-    d = first.clone()
-    d[..., 0] -= centre[:, None]
-    assert torch.allclose(d[:, 1], d[:, 0] * mirror, atol=1e-6)  # the pair mirrors exactly
-    assert torch.allclose(d[:, 2:, 0], torch.zeros(2, 2), atol=1e-6)  # self-partners lie on the plane
-    # A re-encoding of the symmetric first encoding removes nothing more; of a 0.25-filtered one it would
-    # remove a further 0.75 of the asymmetry left (sym + a (d - sym) is idempotent only at a = 0 and 1).
-    assert torch.allclose(enc.mirror_filter(first), first, atol=1e-6)
-    once = enc.mirror_filter(reading)
-    assert not torch.allclose(enc.mirror_filter(once), once, atol=1e-3)
-    samples = torch.randn(2, 64, 4, generator=torch.Generator().manual_seed(1))
-    assert torch.allclose(enc(samples), enc.mirror_filter(enc.read(samples), reencoding=False))
-    assert torch.allclose(enc(samples, reencoding=True), enc.mirror_filter(enc.read(samples)))
-    unset = HandleEncoderNet(4, [8], [8], mirror_keep=0.25)  # None: first encodings keep mirror_keep too
-    assert unset.mirror_keep_first is None
-    with pytest.raises(ValueError, match="mirror_keep_first"):
-        HandleEncoderNet(4, [8], [8], mirror_keep_first=0.0)  # nothing to pair without mirror_keep
-    with pytest.raises(ValueError, match="mirror_keep_first"):
-        HandleEncoderNet(4, [8], [8], mirror_keep=0.25, mirror_keep_first=-0.1)
-
 def test_decoder_skip_layer_sees_the_input_again():
     dec = SDFDecoder(latent_dim=5, width=16, depth=8, skip_layers=[4])
     assert dec.layers[4].in_features == 16 + 5 + 3 and dec.layers[0].in_features == 5 + 3
@@ -483,7 +381,7 @@ def test_decoder_geometric_init_is_a_sphere_sdf_that_keeps_its_scale_and_ignores
 
 
 def test_paper_parameter_count():
-    counts = count_parameters("paper")
+    counts = count_parameters(network_config(preset_config("paper")["network"]))
     # worked out by hand: embedding 4->64->128->1024 = 140,736; heads 2048->512->256
     emb = (4 * 64 + 64) + (64 * 128 + 128) + (128 * 1024 + 1024)
     trunk = (2048 * 512 + 512) + (512 * 256 + 256)
@@ -499,20 +397,20 @@ def test_paper_parameter_count():
 
 
 def test_presets_build_and_reject_unknown_keys():
-    assert set(PRESETS) == {"paper", "cpu", "tiny"}
-    for name in PRESETS:
-        p = get_preset(name)
+    assert set(PRESET_NAMES) == {"paper", "paper-small", "cpu", "tiny"}
+    for name in PRESET_NAMES:
+        p = preset_config(name)
         network_config(p["network"])
         loss_config(p["losses"])
         for stage in ("canonicalizer", "handle_encoder", "autoencoder"):
             optim_config(p[stage]["optim"])
-    assert get_preset("paper")["canonicalizer"]["optim"]["weight_decay"] == 0.0
-    assert get_preset("paper")["autoencoder"]["optim"]["weight_decay"] == 0.005
-    assert get_preset("cpu")["network"]["n_handles"] == 8 and get_preset("tiny")["network"]["n_handles"] == 8
+    assert preset_config("paper")["canonicalizer"]["optim"]["weight_decay"] == 0.0
+    assert preset_config("paper")["autoencoder"]["optim"]["weight_decay"] == 0.005
+    assert preset_config("cpu")["network"]["n_handles"] == 8 and preset_config("tiny")["network"]["n_handles"] == 8
     with pytest.raises(ValueError, match="unknown key"):
         network_config({"n_handle": 8})
     with pytest.raises(ValueError, match="unknown preset"):
-        get_preset("huge")
+        preset_config("huge")
     with pytest.raises(ValueError, match="lr_drop_unit"):
         optim_config({"lr_drop_unit": "hour"})
 
@@ -524,5 +422,5 @@ def test_configs_are_omegaconf_structured():
 
     for cls in (NetworkConfig, LossConfig, OptimConfig):
         OmegaConf.structured(cls)
-    merged = OmegaConf.merge(OmegaConf.structured(NetworkConfig), get_preset("cpu")["network"])
+    merged = OmegaConf.merge(OmegaConf.structured(NetworkConfig), preset_config("cpu")["network"])
     assert network_config(OmegaConf.to_container(merged)).decoder_skip_layers == [3]

@@ -45,8 +45,6 @@ def test_reconstruction_loss_two_shapes_by_hand():
     expected = ((ua + na) + (ub + nb)) / 2
     assert L.reconstruction_loss(pu, du, pn, dn).item() == pytest.approx(expected, abs=1e-6)
     assert L.reconstruction_loss(pu, du).item() == pytest.approx((ua + ub) / 2, abs=1e-6)
-    assert L.reconstruction_loss(pu, du, pn, dn, near_weight=3.0).item() == pytest.approx(
-        ((ua + 3 * na) + (ub + 3 * nb)) / 2, abs=1e-6)
 
 
 def test_one_sided_clamp_by_hand():

@@ -9,11 +9,11 @@ from torch.utils.data import DataLoader
 from geometry.chamfer import chamfer_squared
 from tests.lightning_modules.synthetic import collate, fit, with_corner_handles
 from lightning_modules.canonicalizer_module import CanonicalizerModule
-from lightning_modules.config import get_preset
+from experiments.config import preset_config
 from lightning_modules.handle_encoder_module import HandleEncoderModule
 from lightning_modules.style_autoencoder_module import StyleAutoencoderModule
 
-TINY = get_preset("tiny")
+TINY = preset_config("tiny")
 
 
 def tiny_optim(stage: str, **kw) -> dict:
@@ -81,24 +81,6 @@ def test_autoencoder_overfits_4_shapes(shapes4, handle_ckpt):
     for key in ("train/loss", "train/loss_rec", "train/loss_d", "train/loss_ind", "train/loss_spen", "train/loss_rpen",
                 "train/style_spread"):
         assert key in trainer.callback_metrics and torch.isfinite(trainer.callback_metrics[key])
-
-
-def test_autoencoder_with_local_codes_overfits_4_shapes_and_reloads(tmp_path, shapes4, handle_ckpt):
-    """network.style_local_grid: the style's last 2^3 x 2 entries are local codes (encoder pooling, decoder
-    lookup); every loss term runs on the longer style, and the checkpoint rebuilds the same networks."""
-    torch.manual_seed(0)
-    network = {**TINY["network"], "style_dim": 16 + 2 ** 3 * 2, "style_local_grid": 2, "style_local_dim": 2}
-    module = StyleAutoencoderModule(network, {**TINY["losses"], "lambda_ind": 10.0, "handle_weight_init": 0.1},
-                                    tiny_optim("autoencoder", lr=3e-3), handle_encoder_checkpoint=handle_ckpt)
-    assert module.decoder.local_size == 16 and module.style_encoder.local_size == 16
-    before, terms, trainer = overfit(module, shapes4, steps=200)
-    batch = collate(shapes4)
-    assert terms["rec"].item() < before / 4 and set(terms) >= {"rec", "d", "ind", "spen", "rpen"}
-    trainer.save_checkpoint(tmp_path / "local.ckpt")
-    again = StyleAutoencoderModule.load_from_checkpoint(tmp_path / "local.ckpt").eval()
-    xyz = batch["near"][..., :3]
-    with torch.no_grad():
-        assert torch.equal(module(batch["uniform"], xyz), again(batch["uniform"], xyz))
 
 
 def test_decode_all_orders_by_index(shapes8):
@@ -219,15 +201,6 @@ def test_ind_without_its_style_term_skips_the_style_half(shapes4, handle_ckpt, m
         torch.testing.assert_close(g0, g1, rtol=1e-5, atol=1e-8)
 
 
-def test_fixed_handle_weights_stay_put(shapes4, handle_ckpt):
-    module = ae_module(handle_ckpt, learn_handle_weights=False, handle_weight_init=0.3)
-    opt = module.configure_optimizers()
-    opt = opt["optimizer"] if isinstance(opt, dict) else opt
-    assert id(module.handle_weight_raw) not in {id(p) for g in opt.param_groups for p in g["params"]}
-    fit(module, shapes4, max_steps=3)
-    assert module.handle_weights.tolist() == pytest.approx([0.3] * module.n_handles, rel=1e-5)
-
-
 def test_handle_encoder_checkpoint_errors(tmp_path, handle_ckpt):
     with pytest.raises(FileNotFoundError, match="not found"):
         ae_module(str(tmp_path / "missing.ckpt"))
@@ -279,25 +252,6 @@ def test_encode_decode_api_shapes(shapes4):
     with pytest.raises(ValueError):
         module.decode(code["handles"][:, :3], code["style"], xyz)
 
-
-
-def test_first_encodings_and_reencodings_take_their_own_mirror_keep(shapes4, monkeypatch):
-    net = {**TINY["network"], "handle_mirror_keep": 0.25, "handle_mirror_keep_first": 0.0}
-    module = StyleAutoencoderModule(net, {**TINY["losses"], "ind_points": None}, tiny_optim("autoencoder"))
-    module.handle_encoder.set_mirror_pairs(torch.tensor([[-0.5, 0, 0], [0.5, 0, 0]] * (net["n_handles"] // 2)))
-    module.eval()
-    uniform = collate(shapes4)["uniform"]
-    reading = module.handle_encoder.read(uniform)
-    f = module.handle_encoder.mirror_filter
-    assert torch.allclose(module.encode(uniform)["handles"], f(reading, reencoding=False))
-    assert torch.allclose(module.encode(uniform, fit=True)["handles"], f(reading, reencoding=True))  # no fit steps
-    assert not torch.allclose(f(reading, reencoding=False), f(reading, reencoding=True), atol=1e-4)
-    seen = []
-    real = type(module.handle_encoder).forward
-    monkeypatch.setattr(type(module.handle_encoder), "forward",
-                        lambda self, samples, reencoding=False: seen.append(reencoding) or real(self, samples, reencoding))
-    module.compute_losses(collate(shapes4))  # eval mode: L_ind at full weight
-    assert seen == [False, True]  # the shapes' own encoding, then L_ind's re-encoding of decoded swaps
 
 # ---------------------------------------------------------------------------------------------- optimiser
 
@@ -424,8 +378,11 @@ def test_ind_matched_targets_cancel_the_count_bias(shapes4, handle_ckpt):
 
 def test_handle_fit_recovers_moved_handles_of_a_warp_only_decoder():
     """With handles acting only through the decoder's warp, a shape decoded at moved handles is the same
-    shape moved: fitting the handles to its samples finds the move the feed-forward encoder misses.
-    The decoder's MLP is replaced by the exact SDF of balls at the reference handles."""
+    shape moved: the editor's decoder fit (`editing.codec.fit_handles`, an inference-time option) finds the move
+    the feed-forward encoder misses. The decoder's MLP is replaced by the exact SDF of balls at the reference
+    handles."""
+    from editing import codec
+
     torch.manual_seed(0)
     network = {**TINY["network"], "decoder_handle_warp": True, "decoder_handle_input": False, "decoder_warp_sigma": 0.15}
     module = StyleAutoencoderModule(network, TINY["losses"], tiny_optim("autoencoder")).eval()
@@ -441,38 +398,12 @@ def test_handle_fit_recovers_moved_handles_of_a_warp_only_decoder():
         style, _ = module.style_encoder(torch.cat([xyz, torch.zeros(1, 4096, 1)], dim=-1))
         moved = reference[None] + (torch.rand(1, k, 3) * 2 - 1) * 0.05
         target = torch.cat([xyz, module.decode(moved, style, xyz)[..., None]], dim=-1)
-        module.handle_encoder.forward = lambda _samples, reencoding=False: reference[None].clone()  # reads no move at all
+        module.handle_encoder.forward = lambda _samples: reference[None].clone()  # reads no move at all
         assert torch.equal(module.encode(target)["handles"], reference[None])
-        module.net_cfg.encode_fit_steps, module.net_cfg.encode_fit_lr, module.net_cfg.encode_fit_points = 100, 0.01, 1024
-        assert torch.equal(module.encode(target)["handles"], reference[None])  # a first encoding: feed-forward
-        fitted = module.encode(target, fit=True)["handles"]
+    fitted = codec.fit_handles(module, xyz[0], target[..., 3], reference[None], style, steps=100, lr=0.01, points=1024)
     before = torch.linalg.norm(moved - reference, dim=-1).mean()
     after = torch.linalg.norm(moved - fitted, dim=-1).mean()
     assert after < 0.2 * before
     assert all(p.grad is None for p in module.parameters())
-    module.train()
-    assert torch.equal(module.encode(target, fit=True)["handles"], reference[None])  # training: feed-forward
 
 
-def test_projection_fit_decodes_with_the_given_style(monkeypatch):
-    """`network.encode_fit_given_style`: a re-projection's handle fit decodes with the style the samples came
-    from (passed through editing.codec in chunks), not the re-encoded one."""
-    from editing import codec
-
-    torch.manual_seed(0)
-    module = StyleAutoencoderModule({**TINY["network"], "encode_fit_steps": 2}, TINY["losses"], tiny_optim("autoencoder")).eval()
-    seen = []
-    monkeypatch.setattr(module, "fit_handles", lambda uniform, handles, style: seen.append(style.clone()) or handles)
-    monkeypatch.setattr(codec, "MAX_ENCODE_POINTS_PER_PASS", 2 * 256)  # two shapes per encoder pass
-    positions = torch.rand(256, 3) * 2 - 1
-    sdf = torch.rand(5, 256) - 0.5
-    given = torch.randn(5, module.style_encoder.style_dim)
-    _, reencoded = codec.encode_sdf(module, positions, sdf, fit=True, fit_style=given)
-    assert torch.allclose(torch.cat(seen), reencoded)  # off: the re-encoded style
-    seen.clear()
-    module.net_cfg.encode_fit_given_style = True
-    codec.encode_sdf(module, positions, sdf, fit=True, fit_style=given)
-    assert len(seen) == 3 and torch.equal(torch.cat(seen), given)
-    seen.clear()
-    codec.encode_sdf(module, positions, sdf, fit=False, fit_style=given)  # a first encoding fits nothing
-    assert seen == []
