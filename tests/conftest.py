@@ -1,4 +1,9 @@
-"""Shared test fixtures: tiny data made on the fly under tmp_path."""
+"""Fixtures shared by every test package: tiny data made on the fly under tmp_path, and one tiny trained model.
+
+The session's `tiny_run` is built once per test run (under pytest's session temp folder) and read by the
+editing tests and the experiments' edit-command and evaluation tests. The full tiny pipeline (every stage of
+the runner) is `tiny_pipeline` in tests/experiments/conftest.py.
+"""
 
 from __future__ import annotations
 
@@ -44,3 +49,56 @@ def make_mesh_folder(tmp_path: Path) -> Callable[..., Path]:
 def rng() -> np.random.Generator:
     """A fixed-seed numpy generator."""
     return np.random.default_rng(1234)
+
+
+def _build_tiny_run(base: Path) -> Path:
+    """A run folder with what ShapeEditor.from_run reads, and nothing else.
+
+    A tiny procedural airplane collection (6 shapes) prepared with small counts, `prepare/collection.json`, and
+    `autoencoder/autoencoder.ckpt` of a tiny-preset StyleAutoencoderModule fitted for 5 steps by a real
+    Lightning Trainer (no runner, no earlier stages: a few seconds).
+    """
+    import lightning as L
+    import torch
+
+    from datamodules.config import DataConfig
+    from datamodules.prepare import prepare_collection
+    from datamodules.shape_datamodule import ShapeDataModule
+    from geometry.io import atomic_write_json
+    from lightning_modules.config import get_preset
+    from lightning_modules.style_autoencoder_module import StyleAutoencoderModule
+
+    cfg = DataConfig(
+        source="procedural", family="airplanes", n_shapes=6, seed=0, cache_dir=str(base / "cache"),
+        n_uniform=2048, n_near=1024, n_surface=256, workers=0,
+        uniform_per_item=1024, near_per_item=512, surface_per_item=128,
+    )  # fmt: skip
+    collection = prepare_collection(cfg, progress=False)
+    preset = get_preset("tiny")
+    torch.manual_seed(0)
+    module = StyleAutoencoderModule(
+        network=preset["network"], losses=preset["losses"], optim=preset["autoencoder"]["optim"]
+    )
+    datamodule = ShapeDataModule(
+        str(collection.root), batch_size=3, uniform_per_item=1024, near_per_item=512, surface_per_item=128,
+        val_fraction=0.0, test_fraction=0.0,
+    )  # fmt: skip
+    trainer = L.Trainer(
+        max_steps=5, accelerator="cpu", devices=1, logger=False, enable_checkpointing=False,
+        enable_progress_bar=False, enable_model_summary=False, limit_val_batches=0, default_root_dir=str(base),
+    )  # fmt: skip
+    trainer.fit(module, datamodule=datamodule)
+    run = base / "run"
+    (run / "autoencoder").mkdir(parents=True)
+    trainer.save_checkpoint(str(run / "autoencoder" / "autoencoder.ckpt"))
+    atomic_write_json(run / "prepare" / "collection.json", {"root": str(collection.root)})
+    return run
+
+
+@pytest.fixture(scope="session")
+def tiny_run(tmp_path_factory) -> Path:
+    """The session's tiny trained model as a run folder (6 airplanes, 5 autoencoder steps), built on first use.
+
+    Tests copy from it or read it; none writes into it.
+    """
+    return _build_tiny_run(tmp_path_factory.mktemp("tiny_run"))

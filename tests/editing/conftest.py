@@ -1,18 +1,8 @@
-"""Fixtures for the editing tests: a tiny trained run folder and its ShapeEditor."""
+"""Fixtures of the editing tests: the ShapeEditor of the session's tiny run (tests/conftest.py)."""
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import pytest
-
-from tests.editing.tiny_run import get_tiny_run
-
-
-@pytest.fixture(scope="session")
-def tiny_run(tmp_path_factory) -> Path:
-    """A run folder with prepare/collection.json and autoencoder/autoencoder.ckpt (tiny preset, 5 steps)."""
-    return get_tiny_run(tmp_path_factory)
 
 
 @pytest.fixture(scope="session")

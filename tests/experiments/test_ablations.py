@@ -11,14 +11,9 @@ import pytest
 
 from experiments.ablations import ABLATIONS, ablation_configs, already_ablated, run_ablations, write_ablation_table
 from experiments.runner import stage_keys
-from tests.experiments._analysis_run import AIRPLANES, tiny_analysis_run, tiny_overrides
+from tests.experiments.tiny_pipeline import AIRPLANES, tiny_overrides
 
 SHARED = ("prepare", "canonicalizer", "handles", "handle_encoder")
-
-
-@pytest.fixture(scope="module")
-def tiny(tmp_path_factory):
-    return tiny_analysis_run(tmp_path_factory)
 
 
 def test_five_configs_are_built_correctly(tmp_path):
@@ -62,12 +57,12 @@ def test_only_and_unknown_ablations(tmp_path):
     assert set(ABLATIONS) == {"full", "no_residual", "no_ind", "no_spen", "no_d"}
 
 
-def test_one_ablation_runs_on_tiny_sharing_stages(tiny):
-    root, full_run = tiny
+def test_one_ablation_runs_on_tiny_sharing_stages(tiny_pipeline):
+    root, full_run = tiny_pipeline.root, tiny_pipeline.run
     before = {s: json.loads((full_run / s / "stage.json").read_text())["finished"] for s in SHARED}
     overrides = tiny_overrides(root)
     table = run_ablations(AIRPLANES, overrides, only=["no_d"])
-    ablated = full_run.parent / "analysis-no_d"
+    ablated = full_run.parent / f"{full_run.name}-no_d"
     for stage in SHARED:
         assert not (ablated / stage).exists(), f"{stage} was retrained"
         assert json.loads((full_run / stage / "stage.json").read_text())["finished"] == before[stage]

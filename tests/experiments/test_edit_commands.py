@@ -11,20 +11,14 @@ import pytest
 import trimesh
 
 from experiments import edit_commands
-from tests.editing.tiny_run import get_tiny_run
 
 
 @pytest.fixture(scope="module")
-def run(tmp_path_factory) -> Path:
-    return get_tiny_run(tmp_path_factory)
-
-
-@pytest.fixture(scope="module")
-def level(run) -> str:
+def level(tiny_run) -> str:
     """An iso level the barely trained decoder crosses (median decoded value of shape 0)."""
     from editing.api import ShapeEditor
 
-    editor = ShapeEditor.from_run(run)
+    editor = ShapeEditor.from_run(tiny_run)
     values = editor.decode_sdf(editor.encode(0), editor.encode_positions)
     return f"{float(np.median(values)):.5f}"
 
@@ -70,9 +64,9 @@ def test_parse_move() -> None:
         edit_commands.parse_moves(["1:0,0,0", "1:0.1,0,0"])
 
 
-def test_handles_prints_and_writes_point_set(run, tmp_path, capsys) -> None:
+def test_handles_prints_and_writes_point_set(tiny_run, tmp_path, capsys) -> None:
     out = tmp_path / "handles.ply"
-    assert cli(["handles", str(run), "--shape", "0", "--out", str(out)]) == 0
+    assert cli(["handles", str(tiny_run), "--shape", "0", "--out", str(out)]) == 0
     lines = capsys.readouterr().out.strip().splitlines()
     assert lines[0].startswith("8 handles") and len(lines) >= 9
     assert lines[4].strip().startswith("3:")
@@ -80,9 +74,9 @@ def test_handles_prints_and_writes_point_set(run, tmp_path, capsys) -> None:
     assert len(cloud.vertices) == 8
 
 
-def test_edit_writes_mesh_before_and_trajectory(run, level, tmp_path, capsys) -> None:
+def test_edit_writes_mesh_before_and_trajectory(tiny_run, level, tmp_path, capsys) -> None:
     out = tmp_path / "edited.ply"
-    rc = cli(["edit", str(run), "--shape", "0", "--move", "3:0.1,0.0,0.05", "--move", "1:-0.2,0.1,0.0",
+    rc = cli(["edit", str(tiny_run), "--shape", "0", "--move", "3:0.1,0.0,0.05", "--move", "1:-0.2,0.1,0.0",
               "--out", str(out), "--resolution", "20", "--level", level, "--rounds", "3", "--step", "0.05"])
     assert rc == 0, capsys.readouterr().err
     assert len(trimesh.load(out).vertices) > 0
@@ -92,32 +86,32 @@ def test_edit_writes_mesh_before_and_trajectory(run, level, tmp_path, capsys) ->
     assert set(record["trajectory"][0]["distance_to_target"]) == {"1", "3"}
     assert record["moves"] == {"3": [0.1, 0.0, 0.05], "1": [-0.2, 0.1, 0.0]} and record["refine_steps"] == 0
     # --refine: the edit starts from the latent fitted to the shape's samples.
-    rc = cli(["edit", str(run), "--shape", "0", "--move", "3:0.1,0.0,0.05", "--out", str(out), "--resolution", "20",
+    rc = cli(["edit", str(tiny_run), "--shape", "0", "--move", "3:0.1,0.0,0.05", "--out", str(out), "--resolution", "20",
               "--level", level, "--rounds", "1", "--refine", "5"])
     assert rc == 0, capsys.readouterr().err
     refined = json.loads((tmp_path / "edited_trajectory.json").read_text())
     assert refined["refine_steps"] == 5 and refined["handles_before"] != record["handles_before"]
 
 
-def test_transfer_writes_mixed_and_swapped(run, level, tmp_path) -> None:
+def test_transfer_writes_mixed_and_swapped(tiny_run, level, tmp_path) -> None:
     out = tmp_path / "mixed.obj"
-    assert cli(["transfer", str(run), "--handles-from", "0", "--style-from", "1", "--out", str(out),
+    assert cli(["transfer", str(tiny_run), "--handles-from", "0", "--style-from", "1", "--out", str(out),
                 "--resolution", "16", "--level", level]) == 0
     assert out.is_file() and (tmp_path / "mixed_swapped.obj").is_file()
 
 
-def test_variations_writes_n_meshes(run, level, tmp_path) -> None:
+def test_variations_writes_n_meshes(tiny_run, level, tmp_path) -> None:
     out = tmp_path / "variations"
-    assert cli(["variations", str(run), "--shape", "0", "-n", "3", "--out", str(out), "--resolution", "16",
+    assert cli(["variations", str(tiny_run), "--shape", "0", "-n", "3", "--out", str(out), "--resolution", "16",
                 "--level", level]) == 0
     assert sorted(p.name for p in out.iterdir()) == [
         "variation_000.ply", "variation_001.ply", "variation_002.ply", "variations.json"]
     assert len(json.loads((out / "variations.json").read_text())["latents"]) == 3
 
 
-def test_segment_colours_vertices_per_part(run, level, tmp_path) -> None:
+def test_segment_colours_vertices_per_part(tiny_run, level, tmp_path) -> None:
     out = tmp_path / "seg.ply"
-    assert cli(["segment", str(run), "--shape", "0", "--parts", "4", "--shifts", "8", "--out", str(out),
+    assert cli(["segment", str(tiny_run), "--shape", "0", "--parts", "4", "--shifts", "8", "--out", str(out),
                 "--resolution", "20", "--level", level]) == 0
     mesh = trimesh.load(out)
     colours = np.unique(np.asarray(mesh.visual.vertex_colors)[:, :3], axis=0)
@@ -149,13 +143,13 @@ BAD_INPUTS = [
 
 
 @pytest.mark.parametrize("argv,fragments", BAD_INPUTS, ids=[" ".join(a[:1] + a[2:6]) for a, _ in BAD_INPUTS])
-def test_bad_input_one_error_line_exit_2_nothing_written(run, tmp_path, capsys, argv, fragments) -> None:
+def test_bad_input_one_error_line_exit_2_nothing_written(tiny_run, tmp_path, capsys, argv, fragments) -> None:
     out = tmp_path / "out"
     out.mkdir()
     (tmp_path / "broken.obj").write_text("v 0 0 0\nthis is no mesh\n")
     empty = tmp_path / "empty_run"
     empty.mkdir()
-    argv = [a.format(run=run, out=out, empty=empty) for a in argv]
+    argv = [a.format(run=tiny_run, out=out, empty=empty) for a in argv]
     rc = cli(argv)
     err = capsys.readouterr().err
     assert rc == 2
@@ -166,8 +160,8 @@ def test_bad_input_one_error_line_exit_2_nothing_written(run, tmp_path, capsys, 
     assert list(out.iterdir()) == []
 
 
-def test_local_parser_path_also_exits_2(run, tmp_path, capsys) -> None:
+def test_local_parser_path_also_exits_2(tiny_run, tmp_path, capsys) -> None:
     """register() alone (without the lead's main) turns bad input into status 2 as well."""
     out = tmp_path / "e.ply"
-    assert local_cli(["edit", str(run), "--shape", "0", "--move", "0:2,0,0", "--out", str(out)]) == 2
+    assert local_cli(["edit", str(tiny_run), "--shape", "0", "--move", "0:2,0,0", "--out", str(out)]) == 2
     assert "outside the allowed box" in capsys.readouterr().err and not out.exists()

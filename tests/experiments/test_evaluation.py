@@ -71,16 +71,14 @@ class _TruthOrEmptyEditor:
         return self.geometry(shape_id[1] if isinstance(shape_id, tuple) else shape_id).signed_distance
 
 
-def test_reconstruction_reports_hausdorff_and_an_empty_mesh_as_results(tmp_path_factory):
+def test_reconstruction_reports_hausdorff_and_an_empty_mesh_as_results(tiny_run):
     import json
 
     from datamodules.prepare import open_collection
     from experiments.config import load_config
     from experiments.evaluation import format_summary, geometry_loader, reconstruction_metrics
-    from tests.editing.tiny_run import get_tiny_run
 
-    run = get_tiny_run(tmp_path_factory)
-    collection = open_collection(json.loads((run / "prepare" / "collection.json").read_text())["root"])
+    collection = open_collection(json.loads((tiny_run / "prepare" / "collection.json").read_text())["root"])
     root = Path(__file__).resolve().parents[2]
     cfg = load_config(root / "experiments" / "airplanes.yaml", ["preset=tiny", "data.n_shapes=6",
                                                                   "evaluation.surface_points=4000"])

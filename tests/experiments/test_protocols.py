@@ -22,15 +22,14 @@ from experiments.protocols.segmentation_protocol import apply_remap, class_of, l
 from editing.api import Latent
 from geometry.chamfer import chamfer_distance, chamfer_matrix
 from geometry.marching_cubes import extract_mesh
-from tests.experiments._analysis_run import tiny_analysis_run
 
 
 @pytest.fixture(scope="module")
-def tiny(tmp_path_factory):
-    root, run = tiny_analysis_run(tmp_path_factory)
+def tiny(tiny_pipeline):
+    """(run folder, its ShapeEditor) of the session's tiny pipeline."""
     from editing.api import ShapeEditor
 
-    return run, ShapeEditor.from_run(run)
+    return tiny_pipeline.run, ShapeEditor.from_run(tiny_pipeline.run)
 
 
 # ------------------------------------------------------------------------------------------------ COV/MMD

@@ -7,12 +7,6 @@ from pathlib import Path
 import pytest
 
 from experiments.report import PAPER, RunInfo, build_report, metrics_table, read_csv_log
-from tests.experiments._analysis_run import tiny_analysis_run
-
-
-@pytest.fixture(scope="module")
-def tiny(tmp_path_factory):
-    return tiny_analysis_run(tmp_path_factory)
 
 
 def _info(name: str, family: str, **metrics) -> RunInfo:
@@ -37,8 +31,8 @@ def test_read_csv_log(tmp_path):
     assert series["train/loss"] == [(9.0, 0.5), (19.0, 0.25)] and series["val/loss"] == [(9.0, 0.7)]
 
 
-def test_report_writes_markdown_pngs_and_wandb(tiny, tmp_path):
-    _, run = tiny
+def test_report_writes_markdown_pngs_and_wandb(tiny_pipeline, tmp_path):
+    run = tiny_pipeline.run
     out = tmp_path / "report.md"
     result = build_report([run], out, wandb_mode="offline")
     text = out.read_text()

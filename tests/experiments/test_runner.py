@@ -2,46 +2,22 @@
 
 import dataclasses
 import json
-import os
 import re
-import time
 from pathlib import Path
 
 import pytest
 
 from experiments.config import load_config
 from experiments.runner import STAGES, run_experiment
+from tests.experiments.tiny_pipeline import AIRPLANES, ROOT, tiny_overrides
 
-ROOT = Path(__file__).resolve().parents[2]
-AIRPLANES = ROOT / "experiments" / "airplanes.yaml"
-
-
-def tiny_overrides(tmp: Path, name: str = "tiny", **extra) -> list[str]:
-    # The style pool's norm with its statistics refreshed (the cpu preset's), so the end-to-end run covers it.
-    items = {"preset": "tiny", "name": name, "runs_dir": str(tmp / "runs"), "data.cache_dir": str(tmp / "cache"),
-             "logger.mode": "disabled", "network.style_pool_batch_norm": True, "autoencoder.refresh_batch_norm": True,
-             **extra}
-    return [f"{k}={v}" for k, v in items.items()]
+# The shared run of the tiny pipeline is the session's `tiny_pipeline` (tests/experiments/conftest.py).
 
 
-@pytest.fixture(scope="module")
-def tiny_run(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("runner")
-    os.environ["WANDB_MODE"] = "offline"
-    # Offline artifacts are staged under wandb's data folder until `wandb sync`: keep them in the test's folder.
-    os.environ["WANDB_DATA_DIR"] = str(tmp / "wandb_data")
-    cfg = load_config(AIRPLANES, tiny_overrides(tmp, **{"logger.mode": "offline", "logger.log_model": True}))
-    t0 = time.perf_counter()
-    results = run_experiment(cfg)
-    return tmp, cfg, results, time.perf_counter() - t0
-
-
-def test_end_to_end_writes_every_artifact(tiny_run):
-    tmp, cfg, results, seconds = tiny_run
-    run = Path(cfg.runs_dir) / cfg.name
+def test_end_to_end_writes_every_artifact(tiny_pipeline):
+    cfg, results, run = tiny_pipeline.cfg, tiny_pipeline.results, tiny_pipeline.run
     assert [r.name for r in results] == list(STAGES)
     assert not any(r.skipped for r in results)
-    assert seconds < 120, f"tiny pipeline took {seconds:.0f} s"
     for rel in ["config.yaml", "prepare/collection.json", "canonicalizer/canonicalizer.ckpt", "handles/handles.npz",
                 "handle_encoder/handle_encoder.ckpt", "autoencoder/autoencoder.ckpt", "autoencoder/checkpoints/last.ckpt",
                 "evaluate/metrics.json", "metrics.json"]:
@@ -54,8 +30,8 @@ def test_end_to_end_writes_every_artifact(tiny_run):
         assert key in metrics
 
 
-def test_callbacks_write_files_and_metrics(tiny_run):
-    _, cfg, _, _ = tiny_run
+def test_callbacks_write_files_and_metrics(tiny_pipeline):
+    cfg = tiny_pipeline.cfg
     stage = Path(cfg.runs_dir) / cfg.name / "autoencoder"
     exports = [json.loads(l) for l in (stage / "meshes" / "mesh_export.jsonl").read_text().splitlines()]
     final = [e for e in exports if e["final"]]
@@ -69,14 +45,14 @@ def test_callbacks_write_files_and_metrics(tiny_run):
     assert any("val/seg_present_accuracy" in l and "val/seg_present_miou" in l for l in seg)
 
 
-def test_autoencoder_checkpoint_holds_the_refreshed_pool_statistics(tiny_run):
+def test_autoencoder_checkpoint_holds_the_refreshed_pool_statistics(tiny_pipeline):
     import torch
 
     from experiments.run_context import RunContext
     from experiments.stages import make_datamodule
     from lightning_modules.style_autoencoder_module import StyleAutoencoderModule
 
-    _, cfg, _, _ = tiny_run
+    cfg = tiny_pipeline.cfg
     run = Path(cfg.runs_dir) / cfg.name
     ckpt = run / "autoencoder" / "autoencoder.ckpt"
     module = StyleAutoencoderModule.load_from_checkpoint(str(ckpt), map_location="cpu")
@@ -89,21 +65,21 @@ def test_autoencoder_checkpoint_holds_the_refreshed_pool_statistics(tiny_run):
     assert saved.norm() > 0.1
 
 
-def test_wandb_offline_runs_exist(tiny_run):
-    _, cfg, _, _ = tiny_run
+def test_wandb_offline_runs_exist(tiny_pipeline):
+    cfg = tiny_pipeline.cfg
     runs = list((Path(cfg.runs_dir) / cfg.name / "wandb").glob("offline-run-*"))
     assert len(runs) >= 3  # one per training stage (and the evaluation)
     assert all(any(r.glob("*.wandb")) for r in runs)
 
 
-def test_rerun_skips_every_stage(tiny_run):
-    tmp, cfg, _, _ = tiny_run
+def test_rerun_skips_every_stage(tiny_pipeline):
+    tmp, cfg = tiny_pipeline.root, tiny_pipeline.cfg
     results = run_experiment(cfg)
     assert all(r.skipped for r in results)
 
 
-def test_log_model_stages_every_checkpoint_as_an_artifact(tiny_run):
-    tmp, cfg, _, _ = tiny_run
+def test_log_model_stages_every_checkpoint_as_an_artifact(tiny_pipeline):
+    tmp, cfg = tiny_pipeline.root, tiny_pipeline.cfg
     run = Path(cfg.runs_dir) / cfg.name
     staged = [p.read_bytes() for p in (tmp / "wandb_data").rglob("*") if p.is_file()]
     for stage in ("canonicalizer", "handle_encoder", "autoencoder"):
@@ -114,8 +90,8 @@ def test_log_model_stages_every_checkpoint_as_an_artifact(tiny_run):
         assert f"{cfg.name}-{stage}".encode() in record and f"key-{key}".encode() in record
 
 
-def test_evaluation_metrics_go_to_a_wandb_table(tiny_run):
-    _, cfg, _, _ = tiny_run
+def test_evaluation_metrics_go_to_a_wandb_table(tiny_pipeline):
+    cfg = tiny_pipeline.cfg
     run = Path(cfg.runs_dir) / cfg.name
     metrics = json.loads((run / "metrics.json").read_text())
     # One table per evaluation of the run (a changed evaluation section evaluated it again): the latest one.
@@ -152,8 +128,8 @@ def _tree(folder: Path) -> dict[str, float]:
     return {str(p): p.stat().st_mtime_ns for p in folder.rglob("*")}
 
 
-def test_dry_run_of_a_finished_run_skips_everything_and_writes_nothing(tiny_run, capsys):
-    tmp, cfg, _, _ = tiny_run
+def test_dry_run_of_a_finished_run_skips_everything_and_writes_nothing(tiny_pipeline, capsys):
+    tmp, cfg = tiny_pipeline.root, tiny_pipeline.cfg
     run = Path(cfg.runs_dir) / cfg.name
     before = _tree(run)
     rows = _dry_run(tiny_overrides(tmp, **{"logger.mode": "offline"}), capsys)
@@ -162,8 +138,8 @@ def test_dry_run_of_a_finished_run_skips_everything_and_writes_nothing(tiny_run,
     assert _tree(run) == before
 
 
-def test_dry_run_notes_a_shared_run_that_is_not_there(tiny_run, tmp_path, capsys):
-    tmp, cfg, _, _ = tiny_run
+def test_dry_run_notes_a_shared_run_that_is_not_there(tiny_pipeline, tmp_path, capsys):
+    tmp, cfg = tiny_pipeline.root, tiny_pipeline.cfg
     notes: list[str] = []
     absent = tmp_path / "not-trained-yet"
     rows = _dry_run(tiny_overrides(tmp, shared_run=str(absent)), capsys, notes=notes)
@@ -174,8 +150,8 @@ def test_dry_run_notes_a_shared_run_that_is_not_there(tiny_run, tmp_path, capsys
     assert notes == []
 
 
-def test_dry_run_names_a_changed_early_section(tiny_run, capsys):
-    tmp, cfg, _, _ = tiny_run
+def test_dry_run_names_a_changed_early_section(tiny_pipeline, capsys):
+    tmp, cfg = tiny_pipeline.root, tiny_pipeline.cfg
     rows = _dry_run(tiny_overrides(tmp, **{"canonicalizer.optim.lr": 0.002}), capsys)
     assert rows["prepare"] == ("skip", "finished with this config")
     assert rows["canonicalizer"] == ("run", "changed section: canonicalizer.optim.lr: 0.001 -> 0.002")
@@ -191,10 +167,10 @@ def test_dry_run_names_a_changed_early_section(tiny_run, capsys):
     assert rows["autoencoder"] == ("not selected", "not in --stages")
 
 
-def test_dry_run_missing_artifact_and_interrupted_stage(tiny_run, tmp_path, capsys):
+def test_dry_run_missing_artifact_and_interrupted_stage(tiny_pipeline, tmp_path, capsys):
     import shutil
 
-    tmp, cfg, _, _ = tiny_run
+    tmp, cfg = tiny_pipeline.root, tiny_pipeline.cfg
     copy = tmp_path / "runs" / cfg.name
     shutil.copytree(Path(cfg.runs_dir) / cfg.name, copy, ignore=shutil.ignore_patterns("wandb"))
     overrides = tiny_overrides(tmp, runs_dir=str(tmp_path / "runs"))
@@ -269,12 +245,19 @@ def test_runner_reruns_a_missing_artifact_and_clears_the_stages_after_it(tmp_pat
     assert {p.relative_to(other): p.read_bytes() for p in other.rglob("*") if p.is_file()} == before
 
 
-# Last: it evaluates the shared run again with another config, which the dry-run tests above do not expect.
-def test_changed_late_config_reruns_only_that_stage_and_later(tiny_run, tmp_path):
-    tmp, cfg, _, _ = tiny_run
-    changed = load_config(AIRPLANES, tiny_overrides(tmp, **{"logger.mode": "offline", "evaluation.n_noise_trials": 3}))
+def test_changed_late_config_reruns_only_that_stage_and_later(tiny_pipeline, tmp_path):
+    import shutil
+
+    tmp, cfg = tiny_pipeline.root, tiny_pipeline.cfg
+    # On a copy: the shared run stays evaluated with the config the other tests expect.
+    shutil.copytree(tiny_pipeline.run, tmp_path / "runs" / cfg.name, ignore=shutil.ignore_patterns("wandb"))
+    changed = load_config(AIRPLANES, tiny_overrides(tmp, runs_dir=str(tmp_path / "runs"),
+                                                    **{"logger.mode": "offline", "evaluation.n_noise_trials": 3}))
     results = {r.name: r.skipped for r in run_experiment(changed)}
     assert all(results[s] for s in STAGES[:-1]) and not results["evaluate"]
+    before = json.loads((tiny_pipeline.run / "evaluate" / "stage.json").read_text())
+    after = json.loads((tmp_path / "runs" / cfg.name / "evaluate" / "stage.json").read_text())
+    assert after["key"] != before["key"]
 
 
 def test_stage_keys_of_fixed_configs_are_unchanged():
@@ -343,8 +326,8 @@ def test_late_fields_key_their_stage_only_when_set():
     assert same == base
 
 
-def test_every_trained_stage_writes_where_its_time_went(tiny_run):
-    _, cfg, _, _ = tiny_run
+def test_every_trained_stage_writes_where_its_time_went(tiny_pipeline):
+    cfg = tiny_pipeline.cfg
     run = Path(cfg.runs_dir) / cfg.name
     for stage in ("canonicalizer", "handle_encoder", "autoencoder"):
         times = json.loads((run / stage / "stage_times.json").read_text())

@@ -12,7 +12,7 @@ import yaml
 from experiments import analysis_commands
 from experiments.sweep import (BASE_STAGES, generate_trials, load_sweep_spec, parse_trial_args, run_sweep,
                                trial_config, trial_name)
-from tests.experiments._analysis_run import AIRPLANES, LIGHT_EVALUATION, ROOT, tiny_analysis_run, tiny_overrides
+from tests.experiments.tiny_pipeline import AIRPLANES, LIGHT_EVALUATION, ROOT, tiny_overrides
 
 DEFAULT_SPEC = ROOT / "experiments" / "sweeps" / "airplanes_lambdas.yaml"
 
@@ -95,8 +95,8 @@ def test_trial_arguments_as_wandb_agent_passes_them():
     assert args.runs == ["runs/a", "runs/b"] and args.func is not None
 
 
-def test_two_trial_sweep_shares_stages_1_to_4(tmp_path_factory, tmp_path):
-    root, base = tiny_analysis_run(tmp_path_factory)
+def test_two_trial_sweep_shares_stages_1_to_4(tiny_pipeline, tmp_path):
+    root, base = tiny_pipeline.root, tiny_pipeline.run
     before = {s: json.loads((base / s / "stage.json").read_text())["finished"] for s in BASE_STAGES}
     spec_path = _spec(tmp_path, "tinysweep", parameters={"losses.lambda_d": {"values": [10.0, 100.0]},
                                                          "autoencoder.max_epochs": {"value": 1}})
