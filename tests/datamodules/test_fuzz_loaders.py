@@ -22,7 +22,10 @@ from geometry.normalize import normalize_vertices
 from geometry.sampling import near_surface_positions, sample_mesh_surface
 
 CLEAN_ERRORS = (ValueError, FileNotFoundError)
+# Each property runs twice: 150 examples in the default suite (a second or so), and a deep run of 5000 examples
+# in the slow set (`make test-slow`).
 FUZZ = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+DEEP_FUZZ = settings(max_examples=5000, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 GROUND_Z = -1.0
 QUERY = np.random.default_rng(0).uniform(-1.1, 1.1, (64, 3)).astype(np.float32)
 
@@ -68,9 +71,23 @@ def _check_normalised(vertices: np.ndarray) -> None:
     assert lo[2] == pytest.approx(GROUND_Z, abs=1e-6)
 
 
+ARRAYS = {"mesh": broken_meshes(), "dtype": st.sampled_from([np.int64, np.int32, np.uint32, np.float64])}
+
+
 @FUZZ
-@given(mesh=broken_meshes(), dtype=st.sampled_from([np.int64, np.int32, np.uint32, np.float64]))
+@given(**ARRAYS)
 def test_arrays_validate_normalise_distance_and_sample_cleanly(mesh, dtype):
+    _arrays_validate_normalise_distance_and_sample_cleanly(mesh, dtype)
+
+
+@pytest.mark.slow
+@DEEP_FUZZ
+@given(**ARRAYS)
+def test_arrays_validate_normalise_distance_and_sample_cleanly_deep(mesh, dtype):
+    _arrays_validate_normalise_distance_and_sample_cleanly(mesh, dtype)
+
+
+def _arrays_validate_normalise_distance_and_sample_cleanly(mesh, dtype):
     vertices, faces = mesh
     try:
         faces = faces.astype(dtype)
@@ -129,11 +146,27 @@ def _load_and_sample(path: Path) -> None:
     assert all(np.all(np.isfinite(a)) for a in out.values())
 
 
+RANDOM_BYTES = {
+    "data": st.binary(min_size=0, max_size=400), "suffix": st.sampled_from(MESH_EXTENSIONS),
+    "magic": st.sampled_from([b"", b"ply\nformat binary_little_endian 1.0\n", b"OFF\n", b"glTF", b"solid x\n",
+                              b"v 0 0 0\n", b"\xff\xfe", b"\xef\xbb\xbf"]),
+}  # fmt: skip
+
+
 @FUZZ
-@given(data=st.binary(min_size=0, max_size=400), suffix=st.sampled_from(MESH_EXTENSIONS),
-       magic=st.sampled_from([b"", b"ply\nformat binary_little_endian 1.0\n", b"OFF\n", b"glTF", b"solid x\n",
-                              b"v 0 0 0\n", b"\xff\xfe", b"\xef\xbb\xbf"]))  # fmt: skip
+@given(**RANDOM_BYTES)
 def test_random_bytes_with_mesh_extensions(data, suffix, magic):
+    _random_bytes_with_mesh_extensions(data, suffix, magic)
+
+
+@pytest.mark.slow
+@DEEP_FUZZ
+@given(**RANDOM_BYTES)
+def test_random_bytes_with_mesh_extensions_deep(data, suffix, magic):
+    _random_bytes_with_mesh_extensions(data, suffix, magic)
+
+
+def _random_bytes_with_mesh_extensions(data, suffix, magic):
     with tempfile.TemporaryDirectory() as folder:
         path = Path(folder) / f"random{suffix}"
         path.write_bytes(magic + data)
@@ -166,10 +199,26 @@ def _write_text(vertices: np.ndarray, faces: np.ndarray, fmt: str) -> str:
     return "\n".join([*lines, "endsolid fuzz"]) + "\n"
 
 
+GENERATED_FILES = {
+    "mesh": broken_meshes(), "fmt": st.sampled_from(["obj", "off", "ply", "stl"]),
+    "damage": st.sampled_from(["none", "truncate", "utf16", "garble"]), "cut": st.floats(0.0, 1.0),
+}
+
+
 @FUZZ
-@given(mesh=broken_meshes(), fmt=st.sampled_from(["obj", "off", "ply", "stl"]),
-       damage=st.sampled_from(["none", "truncate", "utf16", "garble"]), cut=st.floats(0.0, 1.0))  # fmt: skip
+@given(**GENERATED_FILES)
 def test_generated_mesh_files_load_or_fail_cleanly(mesh, fmt, damage, cut):
+    _generated_mesh_files_load_or_fail_cleanly(mesh, fmt, damage, cut)
+
+
+@pytest.mark.slow
+@DEEP_FUZZ
+@given(**GENERATED_FILES)
+def test_generated_mesh_files_load_or_fail_cleanly_deep(mesh, fmt, damage, cut):
+    _generated_mesh_files_load_or_fail_cleanly(mesh, fmt, damage, cut)
+
+
+def _generated_mesh_files_load_or_fail_cleanly(mesh, fmt, damage, cut):
     vertices, faces = mesh
     text = _write_text(vertices.tolist(), faces.tolist(), fmt)
     data = text.encode()

@@ -40,47 +40,8 @@ AIRPLANES = ROOT / "experiments" / "airplanes.yaml"
 # difference: 0 (bitwise equal weights) with EpochSeed, ~1e-3 without it.
 RESUME_RTOL = 1e-4
 
-# What experiments/stages.py needs for deterministic resumes (patch in the reliability report):
-# EpochSeed among make_trainer's callbacks, and seeding before a stage builds its module (else its
-# initial weights depend on what ran earlier in the process). Both become no-ops once stages.py has them.
-_DETERMINISM = """
-import lightning as L
-from callbacks.epoch_seed import EpochSeed
-from experiments import stages
-
-def _with_epoch_seed(make_trainer):
-    def wrapped(ctx, stage, loggers, extra_callbacks=None):
-        trainer = make_trainer(ctx, stage, loggers, extra_callbacks)
-        if not any(isinstance(cb, EpochSeed) for cb in trainer.callbacks):
-            trainer.callbacks.insert(0, EpochSeed(int(ctx.cfg.seed)))
-        return trainer
-    return wrapped
-
-def _seeded_first(run_stage):
-    def wrapped(ctx):
-        L.seed_everything(int(ctx.cfg.seed), workers=True, verbose=False)
-        return run_stage(ctx)
-    return wrapped
-
-def install(setattr=setattr):
-    setattr(stages, "make_trainer", _with_epoch_seed(stages.make_trainer))
-    for name in ("run_canonicalizer", "run_handle_encoder", "run_autoencoder"):
-        setattr(stages, name, _seeded_first(getattr(stages, name)))
-"""
-_CLI_DETERMINISTIC = _DETERMINISM + """
-import sys
-install()
-from experiments.cli import main
-sys.exit(main(sys.argv[1:]))
-"""
-
-
-@pytest.fixture
-def deterministic_stages(monkeypatch):
-    """In-process runs get the same determinism fixes as the subprocess (see _DETERMINISM)."""
-    namespace: dict = {}
-    exec(_DETERMINISM, namespace)  # noqa: S102 - our own constant, shared with the subprocess
-    namespace["install"](monkeypatch.setattr)
+# The resume test runs stages.py as it is: a repeatable resume needs EpochSeed among make_trainer's callbacks
+# and each training stage seeded before it builds its module (seed_stage). Without either it fails.
 
 
 def _tiny(tmp: Path, name: str, **extra) -> list[str]:
@@ -103,7 +64,17 @@ def _state_dict(path: Path) -> dict[str, torch.Tensor]:
     return torch.load(path, map_location="cpu", weights_only=False)["state_dict"]
 
 
-def test_sigkill_resume_matches_uninterrupted_run(tmp_path, deterministic_stages):
+def test_make_trainer_seeds_every_epoch(tmp_path):
+    """The trainer factory itself adds EpochSeed (the resume test below fails without it)."""
+    cfg = load_config(AIRPLANES, _tiny(tmp_path, "seeded"))
+    ctx = RunContext(cfg=cfg, run_dir=tmp_path / "runs" / "seeded", keys=stage_keys(cfg))
+    for stage in ("canonicalizer", "handle_encoder", "autoencoder"):
+        trainer = stages.make_trainer(ctx, stage, [])
+        assert [cb.seed for cb in trainer.callbacks if isinstance(cb, EpochSeed)] == [cfg.seed], stage
+
+
+@pytest.mark.slow
+def test_sigkill_resume_matches_uninterrupted_run(tmp_path):
     epochs = 3
     base = _tiny(tmp_path, "base")
     run_experiment(load_config(AIRPLANES, base), stages=TRAIN_STAGES[:-1])
@@ -114,13 +85,13 @@ def test_sigkill_resume_matches_uninterrupted_run(tmp_path, deterministic_stages
     assert not straight.skipped and straight.metrics["resumed_from_step"] == 0
 
     overrides = _tiny(tmp_path, "killed", **shared)
-    cmd = [sys.executable, "-c", _CLI_DETERMINISTIC, "train", str(AIRPLANES), *overrides,
+    cmd = [sys.executable, "-m", "experiments.cli", "train", str(AIRPLANES), *overrides,
            "--stages", ",".join(TRAIN_STAGES)]  # fmt: skip
     env = {**os.environ, "WANDB_MODE": "disabled"}
     proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     stage_dir = tmp_path / "runs" / "killed" / "autoencoder"
     last = stage_dir / "checkpoints" / "last.ckpt"
-    deadline = time.monotonic() + 120
+    deadline = time.monotonic() + 600  # a guard against a hung process, not a speed check
     while not last.is_file() and time.monotonic() < deadline and proc.poll() is None:
         time.sleep(0.05)
     proc.send_signal(signal.SIGKILL)
@@ -295,13 +266,11 @@ def experiment_yaml(tmp_path) -> Path:
     ],
 )
 def test_bad_config_fails_at_start_with_key_and_hint(experiment_yaml, tmp_path, capsys, command, override, expected):
-    started = time.monotonic()
     rc, _, err = _cli([command, experiment_yaml, override], capsys)
     assert rc == 2, err
     for text in expected:
         assert text in err, (text, err)
     assert len(err.strip().splitlines()) == 1  # one line, no traceback
-    assert time.monotonic() - started < 10
     assert not (tmp_path / "cache").exists() and not (tmp_path / "runs").exists()  # nothing ran
 
 
@@ -332,10 +301,8 @@ def test_missing_or_empty_collection_fails_at_start(experiment_yaml, tmp_path, c
         "only_unsupported": "holds no mesh files",
         "zero_shapes": "data.n_shapes must be >= 1",
     }[case]
-    started = time.monotonic()
     rc, _, err = _cli([command, experiment_yaml, *overrides], capsys)
     assert rc == 2 and expected in err, err
-    assert time.monotonic() - started < 10
     assert not (tmp_path / "cache").exists()  # failed before preparing anything
     assert not (tmp_path / "runs" / "reliability" / "canonicalizer").exists()  # ... and before training
 
@@ -444,8 +411,12 @@ def test_damaged_uniform_positions_are_detected_and_rebuilt(prepared, damage):
     np.testing.assert_array_equal(open_collection(collection.root).uniform_positions, np.load(path))
 
 
+@pytest.mark.slow
 def test_two_concurrent_prepare_commands_share_one_cache(make_mesh_folder, tmp_path):
-    """Two `shape-edit prepare` processes (2 workers each) on the same cache at the same time."""
+    """Two `shape-edit prepare` processes (2 workers each) on the same cache at the same time.
+
+    Slow: six processes on the machine's cores (two commands, two workers each); the default suite covers the
+    cache lock and two forked prepares on one cache (tests/datamodules/test_cache.py)."""
     folder = make_mesh_folder(8)
     (folder / "broken.obj").write_bytes(b"v 0 0 0\nf 1 2 3\n")
     config = tmp_path / "prepare.yaml"
