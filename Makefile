@@ -14,7 +14,7 @@ export WANDB_MODE ?= offline
 export WANDB_SILENT ?= true
 
 .DEFAULT_GOAL := help
-.PHONY: help venv test test-slow test-browser test-gpu test-all train-airplanes train-chairs train-tables train-cars \
+.PHONY: help venv test test-slow test-browser test-gpu test-all lint format train-airplanes train-chairs train-tables train-cars \
         prepare-airplanes bench bench-prepare editor config-docs clean
 
 help: ## List the targets
@@ -29,17 +29,19 @@ $(STAMP): pyproject.toml
 
 venv: $(STAMP) ## Create .venv and install the project (torch pinned by TORCH)
 
-test: $(STAMP) ## Run the default test suite (fast tests)
+# pytest's options (pyproject.toml) deselect the slow tests and list every skip with its reason; -q ends with
+# the counts (passed, skipped, deselected).
+test: $(STAMP) ## Run the fast test suite (every test but the slow ones)
 	$(PY) -m pytest -q
 
-test-slow: $(STAMP) ## Run the slow tests only
+test-slow: $(STAMP) ## Run the slow tests only (two-process DDP, SIGKILL resume, concurrent prepares, deep fuzzing)
 	$(PY) -m pytest -q -m slow
 
-test-browser: $(STAMP) ## Run the browser end-to-end tests only (needs Debian's chromium)
-	$(PY) -m pytest -q -m browser
+test-browser: $(STAMP) ## Run the browser end-to-end tests only (needs Debian's chromium: fails without it)
+	SHAPE_EDIT_REQUIRE_BROWSER=1 $(PY) -m pytest -q -m browser
 
 test-gpu: $(STAMP) ## Run the CUDA tests only (the tiny pipeline on the GPU, bf16; they skip without CUDA)
-	$(PY) -m pytest -q -rs -m gpu
+	$(PY) -m pytest -q -m gpu
 
 config-docs: $(STAMP) ## Regenerate docs/config.md, the reference of every config key
 	$(PY) -m experiments.config_reference
@@ -49,6 +51,14 @@ editor: $(STAMP) ## Start the browser editor on a run (RUN=runs/airplanes)
 
 test-all: $(STAMP) ## Run every test, slow ones included
 	$(PY) -m pytest -q -m ""
+
+lint: $(STAMP) ## Check lint and format with ruff (changes nothing)
+	$(PY) -m ruff check .
+	$(PY) -m ruff format --check .
+
+format: $(STAMP) ## Apply ruff's safe lint fixes, then format with ruff
+	$(PY) -m ruff check --fix .
+	$(PY) -m ruff format .
 
 prepare-airplanes: $(STAMP) ## Prepare the procedural airplane samples (cache only)
 	$(PY) -m experiments.cli prepare experiments/airplanes.yaml $(ARGS)

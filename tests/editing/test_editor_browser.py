@@ -7,7 +7,8 @@ saves a screenshot (tmp_path/editor.png, copied to test-artifacts/editor.png at 
 
 Needs /usr/bin/chromium (apt-get install chromium) and the playwright Python package; nothing is
 downloaded (never `playwright install`). Skips with the reason when either is missing
-(EDITOR_TEST_CHROMIUM overrides the browser path).
+(EDITOR_TEST_CHROMIUM overrides the browser path), unless SHAPE_EDIT_REQUIRE_BROWSER=1 (CI sets it,
+.ci/run): then a missing requirement fails the test with the same reason.
 """
 
 from __future__ import annotations
@@ -40,9 +41,24 @@ def _requirements_missing() -> str | None:
     return None
 
 
+#: Set (to anything but "" or "0") where the browser test must run: a missing requirement fails it instead of
+#: skipping it.
+REQUIRE_BROWSER = os.environ.get("SHAPE_EDIT_REQUIRE_BROWSER", "") not in ("", "0")
 _MISSING = _requirements_missing()
 # Checked before any fixture runs, so a machine without the browser builds nothing.
-pytestmark = [pytest.mark.browser, pytest.mark.skipif(_MISSING is not None, reason=f"browser test skipped: {_MISSING}")]
+pytestmark = [
+    pytest.mark.browser,
+    pytest.mark.skipif(
+        _MISSING is not None and not REQUIRE_BROWSER,
+        reason=f"browser test skipped: {_MISSING} (SHAPE_EDIT_REQUIRE_BROWSER=1 makes this a failure)",
+    ),
+]
+
+
+def _require_browser() -> None:
+    """Fail with the reason where a requirement is missing (reached only under SHAPE_EDIT_REQUIRE_BROWSER)."""
+    if _MISSING is not None:
+        pytest.fail(f"SHAPE_EDIT_REQUIRE_BROWSER is set and the browser test cannot run: {_MISSING}", pytrace=False)
 
 
 @pytest.fixture
@@ -111,9 +127,11 @@ def _close_notifications(page) -> None:
     page.wait_for_timeout(500)
 
 
-def test_editor_in_browser(app, tmp_path):
+def test_editor_in_browser(request, tmp_path):
+    _require_browser()  # before the app (and the tiny run it needs) is built
     from playwright.sync_api import sync_playwright
 
+    app = request.getfixturevalue("app")
     ses = app.session
     ids = ses.shape_ids
     with sync_playwright() as pw:
