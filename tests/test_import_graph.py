@@ -49,7 +49,7 @@ def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
         path.append(node)
         for nxt in sorted(graph[node]):
             if state.get(nxt) == 1:
-                return path[path.index(nxt):] + [nxt]
+                return path[path.index(nxt) :] + [nxt]
             if nxt not in state:
                 found = visit(nxt)
                 if found:
@@ -82,6 +82,11 @@ def test_nothing_imports_experiments():
     # The one-way order of ../shared/DESIGN.md: experiments -> callbacks -> editing -> lightning_modules ->
     # datamodules -> geometry; nothing below experiments imports it.
     graph = import_graph()
-    offenders = sorted(f"{m} -> {t}" for m, targets in graph.items() if not m.startswith(("experiments", "bench"))
-                       for t in targets if t.startswith("experiments"))
+    offenders = sorted(
+        f"{m} -> {t}"
+        for m, targets in graph.items()
+        if not m.startswith(("experiments", "bench"))
+        for t in targets
+        if t.startswith("experiments")
+    )
     assert offenders == []

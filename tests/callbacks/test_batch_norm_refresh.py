@@ -76,7 +76,10 @@ class Checker(Callback):
 
     def _gap(self, pl_module) -> float:
         mean, var = _population(pl_module)
-        return max((pl_module.norm.running_mean - mean).abs().max().item(), (pl_module.norm.running_var - var).abs().max().item())
+        return max(
+            (pl_module.norm.running_mean - mean).abs().max().item(),
+            (pl_module.norm.running_var - var).abs().max().item(),
+        )
 
     def on_validation_epoch_end(self, trainer, pl_module) -> None:
         self.gaps.append(self._gap(pl_module))
@@ -89,9 +92,18 @@ def _fit(tmp_path, refresh: bool):
     checker = Checker()
     callbacks = [WeightAverage(decay=0.8, start_step=2)] + ([BatchNormRefresh()] if refresh else []) + [checker]
     torch.manual_seed(1)
-    trainer = L.Trainer(max_epochs=3, callbacks=callbacks, logger=False, enable_progress_bar=False,
-                        enable_model_summary=False, num_sanity_val_steps=0, accelerator="cpu", devices=1,
-                        enable_checkpointing=False, default_root_dir=str(tmp_path))
+    trainer = L.Trainer(
+        max_epochs=3,
+        callbacks=callbacks,
+        logger=False,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+        num_sanity_val_steps=0,
+        accelerator="cpu",
+        devices=1,
+        enable_checkpointing=False,
+        default_root_dir=str(tmp_path),
+    )
     module = TinyNormed()
     trainer.fit(module, datamodule=Data())
     return module, checker, trainer
@@ -104,7 +116,9 @@ def test_refreshed_statistics_belong_to_the_measured_weights_and_training_is_unc
     trainer.save_checkpoint(str(tmp_path / "final.ckpt"))
     saved = torch.load(tmp_path / "final.ckpt", weights_only=False)["state_dict"]
     mean, var = _population(module)  # the module now holds the average (WeightAverage.on_train_end)
-    assert torch.allclose(saved["norm.running_mean"], mean, atol=1e-5) and torch.allclose(saved["norm.running_var"], var, atol=1e-5)
+    assert torch.allclose(saved["norm.running_mean"], mean, atol=1e-5) and torch.allclose(
+        saved["norm.running_var"], var, atol=1e-5
+    )
     plain, plain_checker, _ = _fit(tmp_path / "b", refresh=False)
     assert min(plain_checker.gaps) > 1e-3  # the running averages do not match the averaged weights
     # The refresh pass draws no training randomness: the shuffles, so the weights, are the same.
@@ -116,8 +130,16 @@ def test_a_module_without_refresh_batch_norm_is_named(tmp_path):
     class Plain(TinyNormed):
         refresh_batch_norm = None
 
-    trainer = L.Trainer(max_epochs=1, callbacks=[BatchNormRefresh()], logger=False, enable_progress_bar=False,
-                        enable_model_summary=False, accelerator="cpu", devices=1, enable_checkpointing=False,
-                        default_root_dir=str(tmp_path))
+    trainer = L.Trainer(
+        max_epochs=1,
+        callbacks=[BatchNormRefresh()],
+        logger=False,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+        accelerator="cpu",
+        devices=1,
+        enable_checkpointing=False,
+        default_root_dir=str(tmp_path),
+    )
     with pytest.raises(ValueError, match="Plain has no refresh_batch_norm"):
         trainer.fit(Plain(), datamodule=Data())

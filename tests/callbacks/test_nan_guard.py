@@ -56,7 +56,10 @@ def _loader() -> DataLoader:
 def _trainer(tmp_path, epochs: int = 3) -> L.Trainer:
     return L.Trainer(
         max_epochs=epochs,
-        callbacks=[NanGuard(stage="unit"), ModelCheckpoint(dirpath=tmp_path / "ckpt", save_last=True, every_n_epochs=1)],
+        callbacks=[
+            NanGuard(stage="unit"),
+            ModelCheckpoint(dirpath=tmp_path / "ckpt", save_last=True, every_n_epochs=1),
+        ],
         logger=False,
         enable_progress_bar=False,
         enable_model_summary=False,

@@ -54,10 +54,21 @@ def _loader() -> DataLoader:
 
 
 def _fit(tmp_path, max_steps: int, milestone: int = 1000, start: int = 1000, resume: bool = False):
-    average, milestones, lrs = WeightAverage(decay=0.8, start_step=start), TimeMilestones(0.5, BUDGET_MINUTES), LrRecorder()
-    trainer = L.Trainer(max_steps=max_steps, max_time={"minutes": 10},
-                        callbacks=[average, milestones, lrs, ModelCheckpoint(dirpath=tmp_path, save_last=True, every_n_train_steps=1)],
-                        logger=False, enable_progress_bar=False, enable_model_summary=False, accelerator="cpu", devices=1)
+    average, milestones, lrs = (
+        WeightAverage(decay=0.8, start_step=start),
+        TimeMilestones(0.5, BUDGET_MINUTES),
+        LrRecorder(),
+    )
+    trainer = L.Trainer(
+        max_steps=max_steps,
+        max_time={"minutes": 10},
+        callbacks=[average, milestones, lrs, ModelCheckpoint(dirpath=tmp_path, save_last=True, every_n_train_steps=1)],
+        logger=False,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+        accelerator="cpu",
+        devices=1,
+    )
     last = tmp_path / "last.ckpt"
     trainer.fit(SteppedRegression(milestone), _loader(), ckpt_path=str(last) if resume else None)
     return trainer, average, milestones, lrs.lrs

@@ -65,10 +65,17 @@ def _fit(tmp_path, epochs: int, start_step: int = 0, resume: bool = False):
     recorder = Recorder()
     trainer = L.Trainer(
         max_epochs=epochs,
-        callbacks=[WeightAverage(decay=DECAY, start_step=start_step), recorder,
-                   ModelCheckpoint(dirpath=tmp_path / "ckpt", save_last=True, every_n_epochs=1)],
-        logger=False, enable_progress_bar=False, enable_model_summary=False, num_sanity_val_steps=0,
-        accelerator="cpu", devices=1,
+        callbacks=[
+            WeightAverage(decay=DECAY, start_step=start_step),
+            recorder,
+            ModelCheckpoint(dirpath=tmp_path / "ckpt", save_last=True, every_n_epochs=1),
+        ],
+        logger=False,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+        num_sanity_val_steps=0,
+        accelerator="cpu",
+        devices=1,
     )
     module = TinyRegression()
     last = tmp_path / "ckpt" / "last.ckpt"
@@ -103,7 +110,9 @@ def test_average_matches_hand_computed_ema_everywhere(tmp_path):
     # A checkpoint holds the average as its weights and the training weights beside them.
     ckpt = torch.load(tmp_path / "ckpt" / "last.ckpt", weights_only=False)
     torch.testing.assert_close(torch.cat([v.flatten() for v in ckpt["state_dict"].values()]), averages[-1])
-    torch.testing.assert_close(torch.cat([v.flatten() for v in ckpt["current_model_state"].values()]), rec.after_step[-1])
+    torch.testing.assert_close(
+        torch.cat([v.flatten() for v in ckpt["current_model_state"].values()]), rec.after_step[-1]
+    )
 
 
 def test_before_start_step_nothing_is_averaged(tmp_path):

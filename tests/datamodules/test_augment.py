@@ -26,7 +26,9 @@ def test_scattered_sdf_is_exact_for_linear_fields_and_close_for_a_sphere() -> No
     queries = torch.rand(2, 300, 3) * 1.8 - 0.9
     a = torch.tensor([[0.3, -0.5, 0.2], [1.0, 0.0, 0.0]])
     linear = POSITIONS @ a.T + torch.tensor([0.1, -0.2])  # (M, 2)
-    err = (interp(linear.T.contiguous(), queries) - (queries * a[:, None]).sum(-1) - torch.tensor([[0.1], [-0.2]])).abs()
+    err = (
+        interp(linear.T.contiguous(), queries) - (queries * a[:, None]).sum(-1) - torch.tensor([[0.1], [-0.2]])
+    ).abs()
     assert err.mean() < 2e-3 and err.max() < 0.02  # exact up to the ridge and float32 normal equations
     sphere = _sphere_sdf(POSITIONS, CENTRES[:2])
     assert (interp(sphere, queries) - _sphere_sdf(queries, CENTRES[:2])).abs().mean() < 0.01
@@ -71,7 +73,7 @@ def test_stretch_keeps_the_transformed_zero_set() -> None:
     factors = target[:, 0] / handles[:, 0]  # per-axis factors about the origin
     assert (factors - 1).abs().max() <= 0.15 + 1e-5
     p = POSITIONS[subset]
-    inside = (torch.linalg.norm(p[None] / factors[:, None] - CENTRES[:, None], dim=-1) < 0.5)  # the stretched sphere
+    inside = torch.linalg.norm(p[None] / factors[:, None] - CENTRES[:, None], dim=-1) < 0.5  # the stretched sphere
     far = (torch.linalg.norm(p[None] / factors[:, None] - CENTRES[:, None], dim=-1) - 0.5).abs() > 0.03
     assert ((uniform[..., 3] < 0) == inside)[far].float().mean() > 0.999
 
@@ -84,7 +86,9 @@ def test_perturbation_target_keeps_the_subspace_part_and_a_share_of_the_rest() -
     assert torch.allclose(proj @ proj, proj, atol=1e-5) and int(round(float(proj.trace()))) == 3
     cfg = dict(perturb=0.1, perturb_fraction=1.0, sigma=0.1)
     handles = sets[:3]
-    damped = HandleAugmentation(AugmentConfig(off_manifold_keep=0.25, **cfg), POSITIONS, _sphere_sdf(POSITIONS, CENTRES), proj)
+    damped = HandleAugmentation(
+        AugmentConfig(off_manifold_keep=0.25, **cfg), POSITIONS, _sphere_sdf(POSITIONS, CENTRES), proj
+    )
     faithful = HandleAugmentation(AugmentConfig(**cfg), POSITIONS, _sphere_sdf(POSITIONS, CENTRES))
     torch.manual_seed(2)
     cloud_d, target, _ = damped(torch.arange(3), torch.arange(500), handles)
@@ -102,7 +106,9 @@ def test_noise_only_and_no_augmentation() -> None:
     plain = _augmentation()
     assert not plain.active
     uniform, target, source = plain(torch.arange(3), subset, CENTRES[:, None])
-    assert torch.allclose(uniform[..., 3], _sphere_sdf(POSITIONS[subset], CENTRES)) and torch.equal(target, CENTRES[:, None])
+    assert torch.allclose(uniform[..., 3], _sphere_sdf(POSITIONS[subset], CENTRES)) and torch.equal(
+        target, CENTRES[:, None]
+    )
     assert torch.equal(source, torch.arange(3))
     noisy, _, _ = _augmentation(sdf_noise=0.03)(torch.arange(3), subset, CENTRES[:, None])
     diff = (noisy[..., 3] - uniform[..., 3]).abs()

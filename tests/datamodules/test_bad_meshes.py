@@ -87,7 +87,10 @@ def _bad_files() -> dict[str, tuple[bytes | None, str]]:
         "truncated.stl": (stl[: len(stl) // 2], "no faces"),
         "truncated.off": (off[: len(off) // 2], "cannot be read"),
         "truncated.obj": (obj[: obj.index(b"f ")], "no faces"),
-        "malformed.obj": (b"v 0 0 0\nv 1 x 0\nv 0 1 0\nv 0 0 1\nf 1 2 3\nf 1 2 4\nf 1 3 4\nf 2 3 4\n", "cannot be read"),
+        "malformed.obj": (
+            b"v 0 0 0\nv 1 x 0\nv 0 1 0\nv 0 0 1\nf 1 2 3\nf 1 2 4\nf 1 3 4\nf 2 3 4\n",
+            "cannot be read",
+        ),
         "malformed.off": (b"OFF\n4 4 0\n0 0 0\n1 zero 0\n0 1 0\n0 0 1\n3 0 1 2\n", "cannot be read"),
         "bad_face_index.obj": (b"v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 2 3\nf 1 2 99\n", "cannot be read"),
         "points_only.obj": (b"v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\n", "no faces"),
@@ -95,8 +98,10 @@ def _bad_files() -> dict[str, tuple[bytes | None, str]]:
         "point_cloud.ply": (trimesh.PointCloud(rng.random((20, 3))).export(file_type="ply"), "no faces"),
         "single_triangle.obj": (b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n", "flat mesh"),
         "nan_coordinates.obj": (_obj(nan_v, f), "NaN or inf"),
-        "inf_coordinates.off": (b"OFF\n4 4 0\n0 0 0\n1 0 0\n0 inf 0\n0 0 1\n3 0 1 2\n3 0 1 3\n3 0 2 3\n3 1 2 3\n",
-                                "NaN or inf"),  # fmt: skip
+        "inf_coordinates.off": (
+            b"OFF\n4 4 0\n0 0 0\n1 0 0\n0 inf 0\n0 0 1\n3 0 1 2\n3 0 1 3\n3 0 2 3\n3 1 2 3\n",
+            "NaN or inf",
+        ),  # fmt: skip
         "only_zero_area.obj": (b"v 0 0 0\nv 1 0 0\nv 2 0 0\nv 3 0 0\nf 1 2 3\nf 2 3 4\n", "zero area"),
         "outlier_vertex_1e30.obj": (_obj(outlier, f), "degenerate proportions"),
         "garbage.obj": (rng.bytes(600), ""),

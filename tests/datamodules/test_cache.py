@@ -17,8 +17,6 @@ from datamodules.sources import SAMPLE_KEYS
 from tests.datamodules.test_prepare import _cfg
 
 
-
-
 def _shape_files(collection):
     return {s: collection.shape_path(s) for s in collection.shape_ids}
 

@@ -48,8 +48,15 @@ def broken_meshes(draw) -> tuple[np.ndarray, np.ndarray]:
                             dtype=np.float64).reshape(-1, 3)  # fmt: skip
         faces = np.zeros((0, 3), dtype=np.int64)
     else:
-        mesh = trimesh.creation.box() if base == "box" else trimesh.Trimesh(
-            [[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], [[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]], process=False)
+        mesh = (
+            trimesh.creation.box()
+            if base == "box"
+            else trimesh.Trimesh(
+                [[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]],
+                [[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]],
+                process=False,
+            )
+        )
         vertices = np.asarray(mesh.vertices, dtype=np.float64) * draw(st.sampled_from([1.0, 1e-30, 1e30, 1e300]))
         faces = np.asarray(mesh.faces, dtype=np.int64)
         for _ in range(draw(st.integers(0, 3))):  # poison some coordinates
@@ -182,14 +189,20 @@ def _write_text(vertices: np.ndarray, faces: np.ndarray, fmt: str) -> str:
             f"f {a + 1} {b + 1} {c + 1}\n" for a, b, c in faces
         )
     if fmt == "off":
-        return f"OFF\n{len(vertices)} {len(faces)} 0\n" + "".join(
-            f"{num(a)} {num(b)} {num(c)}\n" for a, b, c in vertices
-        ) + "".join(f"3 {a} {b} {c}\n" for a, b, c in faces)
+        return (
+            f"OFF\n{len(vertices)} {len(faces)} 0\n"
+            + "".join(f"{num(a)} {num(b)} {num(c)}\n" for a, b, c in vertices)
+            + "".join(f"3 {a} {b} {c}\n" for a, b, c in faces)
+        )
     if fmt == "ply":
-        header = (f"ply\nformat ascii 1.0\nelement vertex {len(vertices)}\nproperty float x\nproperty float y\n"
-                  f"property float z\nelement face {len(faces)}\nproperty list uchar int vertex_indices\nend_header\n")
-        return header + "".join(f"{num(a)} {num(b)} {num(c)}\n" for a, b, c in vertices) + "".join(
-            f"3 {a} {b} {c}\n" for a, b, c in faces
+        header = (
+            f"ply\nformat ascii 1.0\nelement vertex {len(vertices)}\nproperty float x\nproperty float y\n"
+            f"property float z\nelement face {len(faces)}\nproperty list uchar int vertex_indices\nend_header\n"
+        )
+        return (
+            header
+            + "".join(f"{num(a)} {num(b)} {num(c)}\n" for a, b, c in vertices)
+            + "".join(f"3 {a} {b} {c}\n" for a, b, c in faces)
         )
     lines = ["solid fuzz"]  # ASCII STL: one facet per face, vertices inline (out-of-range -> skipped)
     for face in faces:
@@ -200,8 +213,10 @@ def _write_text(vertices: np.ndarray, faces: np.ndarray, fmt: str) -> str:
 
 
 GENERATED_FILES = {
-    "mesh": broken_meshes(), "fmt": st.sampled_from(["obj", "off", "ply", "stl"]),
-    "damage": st.sampled_from(["none", "truncate", "utf16", "garble"]), "cut": st.floats(0.0, 1.0),
+    "mesh": broken_meshes(),
+    "fmt": st.sampled_from(["obj", "off", "ply", "stl"]),
+    "damage": st.sampled_from(["none", "truncate", "utf16", "garble"]),
+    "cut": st.floats(0.0, 1.0),
 }
 
 

@@ -95,7 +95,10 @@ def test_surface_samples_exact_with_unit_normals_and_labels(family, shapes):
         p64 = pts.astype(np.float64)
         eps = 1e-5
         grad = np.stack(
-            [(shape.sdf(p64 + eps * e, np.float64) - shape.sdf(p64 - eps * e, np.float64)) / (2 * eps) for e in np.eye(3)],
+            [
+                (shape.sdf(p64 + eps * e, np.float64) - shape.sdf(p64 - eps * e, np.float64)) / (2 * eps)
+                for e in np.eye(3)
+            ],
             axis=1,
         )
         assert (np.einsum("ij,ij->i", grad, normals) > 0.99).mean() > 0.95
@@ -204,18 +207,23 @@ def test_rare_designs_replace_a_share_and_leave_the_rest_alone(shapes):
             assert shape.params == common.params and np.array_equal(shape.sdf(p), common.sdf(p))
     assert {s.params["design"] for s in shapes[RARE]} == {"one_off"}
     # where each drawn parameter lands: [lo, hi] of the common range or of the extreme it was given
-    measured = {"length": lambda p: p["fuselage_length"], "span": lambda p: p["wing_span"],
-                "radius": lambda p: p["fuselage_radius"] / p["fuselage_length"],
-                "wing_chord": lambda p: p["wing_root_chord"] / p["fuselage_length"], "wing_taper": lambda p: p["wing_taper"],
-                "wing_sweep": lambda p: p["wing_sweep_deg"], "wing_pos": lambda p: p["wing_position"],
-                "wing_dihedral": lambda p: p["wing_dihedral_deg"]}
+    measured = {
+        "length": lambda p: p["fuselage_length"],
+        "span": lambda p: p["wing_span"],
+        "radius": lambda p: p["fuselage_radius"] / p["fuselage_length"],
+        "wing_chord": lambda p: p["wing_root_chord"] / p["fuselage_length"],
+        "wing_taper": lambda p: p["wing_taper"],
+        "wing_sweep": lambda p: p["wing_sweep_deg"],
+        "wing_pos": lambda p: p["wing_position"],
+        "wing_dihedral": lambda p: p["wing_dihedral_deg"],
+    }
     combos = set()
     for shape in shapes[RARE]:
         params, extremes = shape.params, dict(e.split() for e in shape.params["extremes"])
         assert len(extremes) == 3
         combos.add(tuple(sorted(shape.params["extremes"])))
         for name, value in measured.items():
-            lo, hi = (_EXTREME_RANGES[name][extremes[name] == "high"] if name in extremes else _COMMON_RANGES[name])
+            lo, hi = _EXTREME_RANGES[name][extremes[name] == "high"] if name in extremes else _COMMON_RANGES[name]
             assert lo - 1e-9 <= value(params) <= hi + 1e-9, (name, extremes, value(params))
         assert _one_off_fits(params)
     assert len(combos) >= 10  # one-offs: hardly two alike among 12

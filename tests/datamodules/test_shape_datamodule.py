@@ -12,8 +12,16 @@ import trimesh
 from datamodules.cache import open_collection
 from datamodules.config import DataConfig
 from datamodules.prepare import prepare_collection
-from datamodules.shape_datamodule import (STACKED_DIR, SUBSETS_DIR, ShapeDataModule, fixed_uniform_subset, load_collection_arrays,
-                                          gather_rows, random_subsets, split_indices)
+from datamodules.shape_datamodule import (
+    STACKED_DIR,
+    SUBSETS_DIR,
+    ShapeDataModule,
+    fixed_uniform_subset,
+    gather_rows,
+    load_collection_arrays,
+    random_subsets,
+    split_indices,
+)
 from geometry.sampling import uniform_positions
 
 N_SHAPES = 10
@@ -135,6 +143,7 @@ def test_farthest_encode_subset_spreads_evenly_and_reads_a_translation():
         sub = positions[idx]
         d = np.linalg.norm(sub[:, None] - sub[None], axis=-1) + 1e9 * np.eye(len(sub))
         return d.min(), np.linalg.norm(positions[:, None] - sub[None], axis=-1).min(1).max()
+
     (far_min, far_cover), (rand_min, rand_cover) = gaps(far), gaps(rand)
     assert far_min > 2 * rand_min and far_cover < 0.8 * rand_cover
 
@@ -149,8 +158,16 @@ def test_farthest_encode_subset_spreads_evenly_and_reads_a_translation():
         def centre(c):
             w = np.exp(-np.abs(np.linalg.norm(sub - c, axis=1) - 0.4) / 0.1)
             return (w[:, None] * sub).sum(0) / w.sum()
-        return np.array([abs((centre(c + s * e) - centre(c)) @ e / s - 1) for c in (np.zeros(3), np.array([0.1, -0.2, 0.05]))
-                         for s in (0.03, 0.06) for e in np.eye(3)])
+
+        return np.array(
+            [
+                abs((centre(c + s * e) - centre(c)) @ e / s - 1)
+                for c in (np.zeros(3), np.array([0.1, -0.2, 0.05]))
+                for s in (0.03, 0.06)
+                for e in np.eye(3)
+            ]
+        )
+
     far_err = response_errors(fixed_uniform_subset(dense, 2048, method="farthest"))
     rand_err = response_errors(fixed_uniform_subset(dense, 2048, method="random"))
     assert far_err.max() < 0.12 and far_err.mean() < 0.06 and rand_err.mean() > 2 * far_err.mean()
@@ -195,7 +212,10 @@ def test_encode_subset_reaches_the_fixed_loaders(collection):
         _dm(collection, encode_subset="grid")
     with pytest.raises(ValueError, match="data.encode_subset"):
         DataConfig(encode_subset="grid").validate()
-    assert ShapeDataModule.from_config(DataConfig(encode_subset="random"), str(collection.root), 2).encode_subset == "random"
+    assert (
+        ShapeDataModule.from_config(DataConfig(encode_subset="random"), str(collection.root), 2).encode_subset
+        == "random"
+    )
 
 
 def test_drop_last_keeps_pairs(collection):

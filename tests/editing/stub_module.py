@@ -38,7 +38,9 @@ class LinearStubModule(nn.Module):
         self.modes_seen: set[tuple[bool, bool]] = set()  # (training, grad enabled) during encode
 
     # ---- the closed-form projection
-    def set_projection(self, proj: torch.Tensor, ref: torch.Tensor | None = None, bias: torch.Tensor | None = None) -> None:
+    def set_projection(
+        self, proj: torch.Tensor, ref: torch.Tensor | None = None, bias: torch.Tensor | None = None
+    ) -> None:
         self.proj.copy_(proj)
         self.ref.copy_(torch.zeros(self.latent_dim) if ref is None else ref)
         self.bias.copy_(torch.zeros(self.latent_dim) if bias is None else bias)
@@ -57,14 +59,19 @@ class LinearStubModule(nn.Module):
             phi = phi * mask
         return phi
 
-    def encode(self, uniform: torch.Tensor, fit: bool = False, fit_style: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+    def encode(
+        self, uniform: torch.Tensor, fit: bool = False, fit_style: torch.Tensor | None = None
+    ) -> dict[str, torch.Tensor]:
         self.modes_seen.add((self.training, torch.is_grad_enabled()))
         phi = self.features(uniform[..., :3]).double()
         z = torch.linalg.lstsq(phi, uniform[..., 3:].double()).solution[..., 0].float()  # (B, L)
         z = self.ref + (z - self.ref) @ self.proj.T + self.bias
         b = z.shape[0]
-        return {"handles": z[:, : 3 * self.k].reshape(b, self.k, 3), "style": z[:, 3 * self.k :],
-                "residual": torch.zeros(b, 1)}
+        return {
+            "handles": z[:, : 3 * self.k].reshape(b, self.k, 3),
+            "style": z[:, 3 * self.k :],
+            "residual": torch.zeros(b, 1),
+        }
 
     def decoder_cache(self, handles: torch.Tensor, style: torch.Tensor) -> torch.Tensor:
         return self.latent(handles, style)

@@ -16,7 +16,9 @@ from tests.editing.stub_module import LinearStubModule, SphereUnionModule, mirro
 K, S = 4, 3
 
 
-def make_editor(features: str = "cos", n_positions: int = 3000, n_encode: int = 2048) -> tuple[ShapeEditor, LinearStubModule]:
+def make_editor(
+    features: str = "cos", n_positions: int = 3000, n_encode: int = 2048
+) -> tuple[ShapeEditor, LinearStubModule]:
     module = LinearStubModule(k=K, style_dim=S, features=features)
     positions = np.random.default_rng(0).uniform(-1.1, 1.1, (n_positions, 3)).astype(np.float32)
     return ShapeEditor(module, positions, n_encode_points=n_encode), module
@@ -241,22 +243,26 @@ def test_directed_kept_is_each_shifts_share_the_projection_keeps() -> None:
 @pytest.mark.parametrize("follow", [1.0, 0.5, 0.0])
 def test_surface_follows_handle_measures_how_far_the_surface_moves(follow: float) -> None:
     lat = make_latent()
-    editor = ShapeEditor(SphereUnionModule(lat.handles, radius=0.1, follow=follow),
-                         np.zeros((8, 3), dtype=np.float32), n_encode_points=8)
+    editor = ShapeEditor(
+        SphereUnionModule(lat.handles, radius=0.1, follow=follow), np.zeros((8, 3), dtype=np.float32), n_encode_points=8
+    )
     assert editor.surface_follows_handle(lat, distance=0.15, samples=4096) == pytest.approx(follow, abs=0.01)
 
 
 def test_surface_follows_handle_finds_a_surface_moved_beyond_the_box() -> None:
     """The outermost sphere's surface lies at x = 1.05, inside the box (1.1); moved 0.15 it lies outside."""
     lat = Latent(torch.tensor([[0.95, 0.0, 0.0], [-0.3, 0.0, 0.0], [0.0, 0.2, 0.0], [0.0, -0.2, 0.1]]), torch.zeros(S))
-    editor = ShapeEditor(SphereUnionModule(lat.handles, radius=0.1, follow=1.0), np.zeros((8, 3), dtype=np.float32),
-                         n_encode_points=8)
+    editor = ShapeEditor(
+        SphereUnionModule(lat.handles, radius=0.1, follow=1.0), np.zeros((8, 3), dtype=np.float32), n_encode_points=8
+    )
     assert editor.surface_follows_handle(lat, distance=0.15, samples=4096) == pytest.approx(1.0, abs=0.01)
 
 
 def test_surface_follows_handle_is_nan_without_a_surface_on_the_ray() -> None:
     lat = make_latent()
-    editor = ShapeEditor(SphereUnionModule(lat.handles, radius=-0.5), np.zeros((8, 3), dtype=np.float32), n_encode_points=8)
+    editor = ShapeEditor(
+        SphereUnionModule(lat.handles, radius=-0.5), np.zeros((8, 3), dtype=np.float32), n_encode_points=8
+    )
     assert math.isnan(editor.surface_follows_handle(lat))
 
 
@@ -353,8 +359,12 @@ def test_bad_moves_raise_naming_value_and_allowed(moves: dict, fragments: list[s
 
 @pytest.mark.parametrize(
     "kwargs,fragment",
-    [({"step": 0.0}, "step"), ({"step": float("nan")}, "step"), ({"max_rounds": 0}, "max_rounds"),
-     ({"min_progress": -0.1}, "min_progress")],
+    [
+        ({"step": 0.0}, "step"),
+        ({"step": float("nan")}, "step"),
+        ({"max_rounds": 0}, "max_rounds"),
+        ({"min_progress": -0.1}, "min_progress"),
+    ],
 )
 def test_bad_edit_parameters(kwargs: dict, fragment: str) -> None:
     editor, _ = make_editor()
@@ -364,8 +374,13 @@ def test_bad_edit_parameters(kwargs: dict, fragment: str) -> None:
 
 @pytest.mark.parametrize(
     "shape,fragment",
-    [(np.zeros((10, 3)), "(N, 4)"), (np.full((10, 4), np.nan), "NaN"), (3, "no collection"),
-     ("wing-7", "no collection"), (object(), "cannot use")],
+    [
+        (np.zeros((10, 3)), "(N, 4)"),
+        (np.full((10, 4), np.nan), "NaN"),
+        (3, "no collection"),
+        ("wing-7", "no collection"),
+        (object(), "cannot use"),
+    ],
 )
 def test_bad_shapes_without_collection(shape, fragment: str) -> None:
     editor, _ = make_editor()

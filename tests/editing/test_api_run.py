@@ -66,8 +66,12 @@ def test_encode_every_input_kind(tiny_editor, tmp_path) -> None:
 
 @pytest.mark.parametrize(
     "shape,error,fragment",
-    [(6, ValueError, "0..5"), (-1, ValueError, "out of range"), ("no-such-id", ValueError, "neither a collection shape id"),
-     ("missing.obj", FileNotFoundError, "missing.obj")],
+    [
+        (6, ValueError, "0..5"),
+        (-1, ValueError, "out of range"),
+        ("no-such-id", ValueError, "neither a collection shape id"),
+        ("missing.obj", FileNotFoundError, "missing.obj"),
+    ],
 )
 def test_encode_bad_shapes(tiny_editor, shape, error, fragment: str) -> None:
     with pytest.raises(error, match=fragment):
@@ -151,7 +155,9 @@ def test_resolve_device_names_and_errors() -> None:
 
     cuda = torch.cuda.is_available()
     assert resolve_device("auto").type == ("cuda" if cuda else "cpu") and resolve_device(None) == resolve_device("auto")
-    assert resolve_device("cpu") == torch.device("cpu") == resolve_device(torch.device("cpu")) == resolve_device(" CPU ")
+    assert (
+        resolve_device("cpu") == torch.device("cpu") == resolve_device(torch.device("cpu")) == resolve_device(" CPU ")
+    )
     with pytest.raises(ValueError, match="unknown device 'abacus'"):
         resolve_device("abacus")
     with pytest.raises(ValueError, match="not supported"):
@@ -210,7 +216,9 @@ def test_shared_stages_are_found_along_the_chain_of_shared_runs(tiny_run, tmp_pa
     shared, full = _shared_layout(tiny_run, tmp_path, recorded_key="k-shared")
     ablation = tmp_path / "ablation-no_x"
     (ablation / "autoencoder").mkdir(parents=True)
-    (ablation / "autoencoder" / "autoencoder.ckpt").write_bytes((full / "autoencoder" / "autoencoder.ckpt").read_bytes())
+    (ablation / "autoencoder" / "autoencoder.ckpt").write_bytes(
+        (full / "autoencoder" / "autoencoder.ckpt").read_bytes()
+    )
     write_run_record(ablation, f"shared_run: {full}\n", {"prepare": "k-shared", "autoencoder": "k-ablation"})
     assert shared_runs(ablation) == [ablation, full, shared]
     assert shared_stage_dir(ablation, "prepare", "k-shared", "collection.json") == shared / "prepare"
@@ -279,8 +287,10 @@ def test_from_run_encodes_at_the_runs_subset(tiny_run, tmp_path) -> None:
     for rel in ("autoencoder/autoencoder.ckpt", "prepare/collection.json"):
         (run / rel).parent.mkdir(parents=True, exist_ok=True)
         (run / rel).write_bytes((tiny_run / rel).read_bytes())
-    for config, method in (("data:\n  uniform_per_item: 512\n", "random"),
-                           ("data:\n  uniform_per_item: 512\n  encode_subset: farthest\n", "farthest")):
+    for config, method in (
+        ("data:\n  uniform_per_item: 512\n", "random"),
+        ("data:\n  uniform_per_item: 512\n  encode_subset: farthest\n", "farthest"),
+    ):
         (run / "config.yaml").write_text(config)
         editor = ShapeEditor.from_run(run, device="cpu")
         assert np.array_equal(editor.encode_index, fixed_uniform_subset(editor.uniform_positions, 512, 0, method))

@@ -12,7 +12,6 @@ import numpy as np
 import pytest
 import torch
 
-from editing.projection import validate_moves
 from editing.editor_session import (
     MAX_UPLOAD_VERTICES,
     EditorSession,
@@ -21,6 +20,7 @@ from editing.editor_session import (
     parse_upload,
     safe_name,
 )
+from editing.projection import validate_moves
 
 # An untrained-ish tiny model rarely crosses level 0; mesh at the median decoded value instead.
 PREVIEW = 25
@@ -33,8 +33,15 @@ def level(tiny_editor) -> float:
 
 
 def make_session(editor, folder, level) -> EditorSession:
-    settings = EditorSettings(level=level, preview_resolution=PREVIEW, final_resolution=33, max_rounds=3,
-                              n_shifts=4, segment_points=64, n_parts=3)
+    settings = EditorSettings(
+        level=level,
+        preview_resolution=PREVIEW,
+        final_resolution=33,
+        max_rounds=3,
+        n_shifts=4,
+        segment_points=64,
+        n_parts=3,
+    )
     return EditorSession(editor, folder / "run", settings=settings, max_upload_mb=1.0)
 
 
@@ -67,8 +74,15 @@ def box_obj(half: float = 0.5) -> bytes:
 
 def snapshot(ses: EditorSession) -> tuple:
     lat = ses.latent
-    return (ses.shape_name, ses.mesh_version, ses.mesh_hash, None if lat is None else lat.handles.clone(),
-            None if lat is None else lat.style.clone(), len(ses.undo_stack), len(ses.redo_stack))
+    return (
+        ses.shape_name,
+        ses.mesh_version,
+        ses.mesh_hash,
+        None if lat is None else lat.handles.clone(),
+        None if lat is None else lat.style.clone(),
+        len(ses.undo_stack),
+        len(ses.redo_stack),
+    )
 
 
 def assert_unchanged(ses: EditorSession, before: tuple) -> None:
@@ -170,13 +184,27 @@ def test_bad_moves_are_refused_and_state_kept(shared, moves, match):
 
 
 def test_validate_moves_accepts_page_numbers():
-    assert validate_moves({2.0: [0.1, -0.2, 1.1], "3": (0, 0, 0)}, 8, page_numbers=True) == {2: (0.1, -0.2, 1.1), 3: (0.0, 0.0, 0.0)}
+    assert validate_moves({2.0: [0.1, -0.2, 1.1], "3": (0, 0, 0)}, 8, page_numbers=True) == {
+        2: (0.1, -0.2, 1.1),
+        3: (0.0, 0.0, 0.0),
+    }
 
 
 @pytest.mark.parametrize(
     "name, value",
-    [("preview_resolution", 8), ("preview_resolution", 1000), ("final_resolution", 64.5), ("level", float("nan")),
-     ("max_rounds", 0), ("step", 0.0), ("step", -0.1), ("n_parts", 1), ("n_shifts", 5000), ("bogus", 1), ("level", True)],
+    [
+        ("preview_resolution", 8),
+        ("preview_resolution", 1000),
+        ("final_resolution", 64.5),
+        ("level", float("nan")),
+        ("max_rounds", 0),
+        ("step", 0.0),
+        ("step", -0.1),
+        ("n_parts", 1),
+        ("n_shifts", 5000),
+        ("bogus", 1),
+        ("level", True),
+    ],
 )
 def test_bad_settings_are_refused(shared, name, value):
     settings_before = shared.settings
@@ -247,7 +275,11 @@ HOSTILE_PLY = b"ply\nformat binary_little_endian 1.0\nelement vertex 4000000000\
         ("flat.obj", b"v 0 0 0\nv 0 0 0\nv 0 0 0\nf 1 2 3\n", "zero size"),
         ("big.stl", b"x" * ((1 << 20) + 1), "1.0 MB, over the limit of 1.0 MB"),
         ("huge.off", b"OFF\n4000000000 4000000000 0\n0 0 0\n", "could not be read"),
-        ("huge.stl", b"\x00" * 80 + (4_000_000_000).to_bytes(4, "little") + b"\x00" * 50, "no triangles|could not be read"),
+        (
+            "huge.stl",
+            b"\x00" * 80 + (4_000_000_000).to_bytes(4, "little") + b"\x00" * 50,
+            "no triangles|could not be read",
+        ),
         ("badindex.obj", b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 9\n", "face indices|could not be read|no triangles"),
     ],
 )
@@ -343,8 +375,17 @@ def test_app_jobs_edit_and_bad_upload_keep_server_running(loaded, capsys):
         states = app.server.gui._current_file_upload_states
         states["t1"] = {"client_id": 0}
         guard = app.server.gui._websock_interface._incoming_handlers[_messages.FileTransferStartUpload][-1]
-        guard(0, _messages.FileTransferStartUpload(source_component_uuid="u", transfer_uuid="t1", filename="big.obj",
-                                                   mime_type="", part_count=1000, size_bytes=10**9))
+        guard(
+            0,
+            _messages.FileTransferStartUpload(
+                source_component_uuid="u",
+                transfer_uuid="t1",
+                filename="big.obj",
+                mime_type="",
+                part_count=1000,
+                size_bytes=10**9,
+            ),
+        )
         assert "t1" not in states and "over the limit" in app.message.content
     finally:
         app.stop()

@@ -24,8 +24,14 @@ import pytest
 
 CHROMIUM = os.environ.get("EDITOR_TEST_CHROMIUM", "/usr/bin/chromium")
 CHROMIUM_ARGS = [
-    "--no-sandbox", "--use-gl=swiftshader", "--enable-unsafe-swiftshader", "--disable-background-networking",
-    "--disable-component-update", "--disable-sync", "--no-first-run", "--headless",
+    "--no-sandbox",
+    "--use-gl=swiftshader",
+    "--enable-unsafe-swiftshader",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+    "--headless",
 ]
 REPO = Path(__file__).resolve().parents[2]
 TIMEOUT_MS = 60_000
@@ -69,7 +75,10 @@ def app(tiny_editor, tmp_path):
     # The tiny model is barely trained: mesh at its median decoded value so the mesh is not empty.
     level = float(np.median(tiny_editor.decode_sdf(tiny_editor.encode(0), tiny_editor.uniform_positions)))
     session = EditorSession(
-        tiny_editor, tmp_path / "run", EditorSettings(level=level, preview_resolution=32, max_rounds=3), max_upload_mb=1.0
+        tiny_editor,
+        tmp_path / "run",
+        EditorSettings(level=level, preview_resolution=32, max_rounds=3),
+        max_upload_mb=1.0,
     )
     app = EditorApp(session, port=0, verbose=False)
     assert app.wait_idle(60)
@@ -84,9 +93,7 @@ def _mesh_version(page) -> int:
 
 
 def _wait_text(page, pattern: str) -> None:
-    page.wait_for_function(
-        "p => new RegExp(p).test(document.body.innerText)", arg=pattern, timeout=TIMEOUT_MS
-    )
+    page.wait_for_function("p => new RegExp(p).test(document.body.innerText)", arg=pattern, timeout=TIMEOUT_MS)
 
 
 def _row_inputs(page, label: str):
@@ -159,7 +166,9 @@ def test_editor_in_browser(request, tmp_path):
             assert not np.array_equal(ses.handles, handles)
             assert ses.last_edit is not None and list(ses.last_edit.trajectory[0]["distance_to_target"]) == [3]
             requested = np.asarray(ses.last_edit.trajectory[1]["requested"][3])
-            assert np.linalg.norm(requested - handles[3]) == pytest.approx(min(0.075, np.linalg.norm(target - handles[3])), abs=0.02)
+            assert np.linalg.norm(requested - handles[3]) == pytest.approx(
+                min(0.075, np.linalg.norm(target - handles[3])), abs=0.02
+            )
 
             # An invalid upload through the page's file input: an error in the page, server state kept.
             page.locator("input[type=file]").set_input_files(

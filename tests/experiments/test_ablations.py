@@ -22,8 +22,7 @@ def test_five_configs_are_built_correctly(tmp_path):
     assert [n for n, _ in configs] == ["full", "no_residual", "no_ind", "no_spen", "no_d"]
     full = configs[0][1]
     assert full.name == "airplanes" and full.ablation == "full" and full.shared_run is None
-    switches = {"no_residual": "use_residual", "no_ind": "use_ind", "no_spen": "use_spen",
-                "no_d": "use_d"}
+    switches = {"no_residual": "use_residual", "no_ind": "use_ind", "no_spen": "use_spen", "no_d": "use_d"}
     full_keys = stage_keys(full)
     for name, cfg in configs[1:]:
         assert cfg.name == f"airplanes-{name}" and cfg.ablation == name
@@ -86,41 +85,51 @@ def test_ablation_table_lists_what_was_not_run(tmp_path):
     run = tmp_path / "full"
     run.mkdir()
     (run / "metrics.json").write_text(json.dumps({"abl_edit_lost": 0.5}))
-    table = write_ablation_table([("full", run)], tmp_path / "out", {"no_d": "the full run already has losses.use_d=false"})
+    table = write_ablation_table(
+        [("full", run)], tmp_path / "out", {"no_d": "the full run already has losses.use_d=false"}
+    )
     text = Path(table["path"]).read_text()
     assert "Not run: no_d (the full run already has losses.use_d=false)." in text and "| full |" in text
     assert json.loads(Path(table["path"]).with_suffix(".json").read_text())["not_run"] == {
-        "no_d": "the full run already has losses.use_d=false"}
+        "no_d": "the full run already has losses.use_d=false"
+    }
 
 
-def _run_with_draws(folder: Path, kept: list, seeds: list, changed: list | None = None,
-                    warps: list | None = None) -> Path:
+def _run_with_draws(
+    folder: Path, kept: list, seeds: list, changed: list | None = None, warps: list | None = None
+) -> Path:
     (folder / "evaluate").mkdir(parents=True)
     (folder / "metrics.json").write_text(json.dumps({"edit_kept_median": float(np.median(kept))}))
-    draws = [{"shape": f"s{i}", "seed": seed, "kept": k, "base_error": 0.0, "lost": 1 - k}
-             for i, (k, seed) in enumerate(zip(kept, seeds))]
+    draws = [
+        {"shape": f"s{i}", "seed": seed, "kept": k, "base_error": 0.0, "lost": 1 - k}
+        for i, (k, seed) in enumerate(zip(kept, seeds))
+    ]
     details = {"edit_draws": draws}
     if changed is not None:
         details["topology_draws"] = [{"shape": "s0", "seed": i, "changed": c} for i, c in enumerate(changed)]
     if warps is not None:  # (style shift, style share) per warp: one set of draws, two columns
-        details["style_draws"] = [{"shape": "s0", "seed": i, "style_shift": a, "style_share": b}
-                                  for i, (a, b) in enumerate(warps)]
+        details["style_draws"] = [
+            {"shape": "s0", "seed": i, "style_shift": a, "style_share": b} for i, (a, b) in enumerate(warps)
+        ]
     (folder / "evaluate" / "details.json").write_text(json.dumps(details))
     return folder
 
 
 def test_ablation_table_pairs_each_run_with_the_full_one_draw_by_draw(tmp_path):
     """Hand-computed: differences -0.1, -0.2, 0 -> mean -0.1, s.e. 0.1 / sqrt(3); other draws or none: n/a."""
-    full = _run_with_draws(tmp_path / "full", [0.5, 0.7, 0.9], [1, 2, 3], changed=[0.0, 0.0, 1.0, 0.0],
-                           warps=[(0.4, 0.2), (0.4, 0.2)])
-    ablated = _run_with_draws(tmp_path / "no_ind", [0.4, 0.5, 0.9], [1, 2, 3], changed=[1.0, 0.0, 1.0, 1.0],
-                              warps=[(0.6, 0.1), (0.6, 0.1)])
+    full = _run_with_draws(
+        tmp_path / "full", [0.5, 0.7, 0.9], [1, 2, 3], changed=[0.0, 0.0, 1.0, 0.0], warps=[(0.4, 0.2), (0.4, 0.2)]
+    )
+    ablated = _run_with_draws(
+        tmp_path / "no_ind", [0.4, 0.5, 0.9], [1, 2, 3], changed=[1.0, 0.0, 1.0, 1.0], warps=[(0.6, 0.1), (0.6, 0.1)]
+    )
     other_draws = _run_with_draws(tmp_path / "no_spen", [0.4, 0.5, 0.9], [1, 2, 4])
     old = tmp_path / "no_residual"
     old.mkdir()
     (old / "metrics.json").write_text(json.dumps({"edit_kept_median": 0.6}))
-    table = write_ablation_table([("full", full), ("no_ind", ablated), ("no_spen", other_draws), ("no_residual", old)],
-                                 tmp_path / "out")
+    table = write_ablation_table(
+        [("full", full), ("no_ind", ablated), ("no_spen", other_draws), ("no_residual", old)], tmp_path / "out"
+    )
     rows = {r["ablation"]: r for r in table["rows"]}
     assert rows["no_ind"]["edit_draws_kept_vs_full"] == pytest.approx([-0.1, 0.1 / np.sqrt(3)])
     # Topology steps: differences 1, 0, 0, 1 -> mean 0.5, sd sqrt(1/3), s.e. sqrt(1/3) / 2.
@@ -128,9 +137,15 @@ def test_ablation_table_pairs_each_run_with_the_full_one_draw_by_draw(tmp_path):
     # The warps' two columns come from one set of draws, each its own difference: +0.2 and -0.1, s.e. 0.
     assert rows["no_ind"]["style_draws_style_shift_vs_full"] == pytest.approx([0.2, 0.0])
     assert rows["no_ind"]["style_draws_style_share_vs_full"] == pytest.approx([-0.1, 0.0])
-    assert rows["no_spen"]["topology_draws_changed_vs_full"] is None and rows["no_ind"]["swap_draws_handle_share_vs_full"] is None
+    assert (
+        rows["no_spen"]["topology_draws_changed_vs_full"] is None
+        and rows["no_ind"]["swap_draws_handle_share_vs_full"] is None
+    )
     assert rows["full"]["edit_draws_kept_vs_full"] is None and rows["no_spen"]["edit_draws_kept_vs_full"] is None
-    assert rows["no_residual"]["edit_draws_kept_vs_full"] is None and rows["no_ind"]["edit_unfiltered_draws_kept_vs_full"] is None
+    assert (
+        rows["no_residual"]["edit_draws_kept_vs_full"] is None
+        and rows["no_ind"]["edit_unfiltered_draws_kept_vs_full"] is None
+    )
     text = Path(table["path"]).read_text()
     assert "-0.1000 +- 0.0577" in text and "(reference)" in text and "n/a" in text
     assert "+0.2000 +- 0.0000 | -0.1000 +- 0.0000 |" in text

@@ -72,7 +72,9 @@ def test_config_command_prints_the_resolved_config(capsys):
     from experiments.cli import main
 
     airplanes = Path(__file__).resolve().parents[2] / "experiments" / "airplanes.yaml"
-    assert main(["config", str(airplanes), "preset=tiny", "autoencoder.max_epochs=7", "callbacks.mesh_max_faces=123"]) == 0
+    assert (
+        main(["config", str(airplanes), "preset=tiny", "autoencoder.max_epochs=7", "callbacks.mesh_max_faces=123"]) == 0
+    )
     printed = OmegaConf.create(capsys.readouterr().out)
     expected = load_config(airplanes, ["preset=tiny", "autoencoder.max_epochs=7", "callbacks.mesh_max_faces=123"])
     assert printed == expected

@@ -40,7 +40,7 @@ def test_every_key_is_documented_and_listed():
     walk(OmegaConf.structured(ExperimentConfig))
     assert listed == leaves
     text = render_reference()
-    assert "| `trainer.accelerator` | `str` | `\"cpu\"` | paper: `\"auto\"` |" in text
+    assert '| `trainer.accelerator` | `str` | `"cpu"` | paper: `"auto"` |' in text
     assert "| `canonicalizer.optim.lr` | `float` | `0.001` |" in text
 
 
@@ -58,14 +58,17 @@ class _Documented:
 
     alpha: int = 1
     beta: float = 0.5
-    gamma: Optional[str] = None
+    gamma: Optional[str] = None  # noqa: UP045 - the reference prints the annotation as written
     delta: list[int] = field(default_factory=list)  # from the comment
     epsilon: int = 0
 
 
 def test_both_doc_conventions_are_read_and_gaps_reported():
-    assert docstring_fields(_Documented) == {"alpha": "the first field, on two lines.", "beta": "two fields at once.",
-                                             "gamma": "two fields at once."}
+    assert docstring_fields(_Documented) == {
+        "alpha": "the first field, on two lines.",
+        "beta": "two fields at once.",
+        "gamma": "two fields at once.",
+    }
     docs = field_docs(_Documented)
     assert docs["delta"] == "from the comment" and "epsilon" not in docs
     assert undocumented_keys(_Documented) == ["epsilon"]

@@ -14,8 +14,14 @@ ROOT = Path(__file__).resolve().parents[2]
 @pytest.mark.slow
 def test_ddp_two_cpu_processes_train(tmp_path):
     overrides = [
-        "preset=tiny", "name=ddp", f"runs_dir={tmp_path / 'runs'}", f"data.cache_dir={tmp_path / 'cache'}",
-        "logger.mode=disabled", "trainer.strategy=ddp", "trainer.devices=2", "trainer.accelerator=cpu",
+        "preset=tiny",
+        "name=ddp",
+        f"runs_dir={tmp_path / 'runs'}",
+        f"data.cache_dir={tmp_path / 'cache'}",
+        "logger.mode=disabled",
+        "trainer.strategy=ddp",
+        "trainer.devices=2",
+        "trainer.accelerator=cpu",
         "autoencoder.max_epochs=3",
     ]
     cmd = [sys.executable, "-m", "experiments.cli", "train", str(ROOT / "experiments" / "airplanes.yaml"), *overrides]
@@ -28,5 +34,8 @@ def test_ddp_two_cpu_processes_train(tmp_path):
     metrics = state["metrics"]
     assert metrics["steps"] > 0 and metrics["epochs"] == 3
     assert metrics["train/loss_rec"] == metrics["train/loss_rec"]  # finite, not NaN
-    assert "distributed_backend=gloo" in proc.stdout + proc.stderr or "Initializing distributed" in proc.stdout + proc.stderr
+    assert (
+        "distributed_backend=gloo" in proc.stdout + proc.stderr
+        or "Initializing distributed" in proc.stdout + proc.stderr
+    )
     assert (run / "evaluate" / "metrics.json").is_file()

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -46,11 +45,13 @@ def test_register_adds_every_command() -> None:
     parser = argparse.ArgumentParser()
     sub = parser.add_subparsers(dest="command")
     edit_commands.register(sub)
-    for argv in (["handles", "R", "--shape", "0"],
-                 ["edit", "R", "--shape", "0", "--move", "1:0,0,0", "--out", "e.ply"],
-                 ["transfer", "R", "--handles-from", "0", "--style-from", "1", "--out", "m.ply"],
-                 ["variations", "R", "--shape", "0", "-n", "2", "--out", "d"],
-                 ["segment", "R", "--shape", "0", "--parts", "3", "--out", "s.ply"]):
+    for argv in (
+        ["handles", "R", "--shape", "0"],
+        ["edit", "R", "--shape", "0", "--move", "1:0,0,0", "--out", "e.ply"],
+        ["transfer", "R", "--handles-from", "0", "--style-from", "1", "--out", "m.ply"],
+        ["variations", "R", "--shape", "0", "-n", "2", "--out", "d"],
+        ["segment", "R", "--shape", "0", "--parts", "3", "--out", "s.ply"],
+    ):
         args = parser.parse_args(argv)
         assert callable(args.func) and args.command == argv[0]
 
@@ -76,8 +77,28 @@ def test_handles_prints_and_writes_point_set(tiny_run, tmp_path, capsys) -> None
 
 def test_edit_writes_mesh_before_and_trajectory(tiny_run, level, tmp_path, capsys) -> None:
     out = tmp_path / "edited.ply"
-    rc = cli(["edit", str(tiny_run), "--shape", "0", "--move", "3:0.1,0.0,0.05", "--move", "1:-0.2,0.1,0.0",
-              "--out", str(out), "--resolution", "20", "--level", level, "--rounds", "3", "--step", "0.05"])
+    rc = cli(
+        [
+            "edit",
+            str(tiny_run),
+            "--shape",
+            "0",
+            "--move",
+            "3:0.1,0.0,0.05",
+            "--move",
+            "1:-0.2,0.1,0.0",
+            "--out",
+            str(out),
+            "--resolution",
+            "20",
+            "--level",
+            level,
+            "--rounds",
+            "3",
+            "--step",
+            "0.05",
+        ]
+    )
     assert rc == 0, capsys.readouterr().err
     assert len(trimesh.load(out).vertices) > 0
     assert len(trimesh.load(tmp_path / "edited_before.ply").vertices) > 0
@@ -86,8 +107,26 @@ def test_edit_writes_mesh_before_and_trajectory(tiny_run, level, tmp_path, capsy
     assert set(record["trajectory"][0]["distance_to_target"]) == {"1", "3"}
     assert record["moves"] == {"3": [0.1, 0.0, 0.05], "1": [-0.2, 0.1, 0.0]} and record["refine_steps"] == 0
     # --refine: the edit starts from the latent fitted to the shape's samples.
-    rc = cli(["edit", str(tiny_run), "--shape", "0", "--move", "3:0.1,0.0,0.05", "--out", str(out), "--resolution", "20",
-              "--level", level, "--rounds", "1", "--refine", "5"])
+    rc = cli(
+        [
+            "edit",
+            str(tiny_run),
+            "--shape",
+            "0",
+            "--move",
+            "3:0.1,0.0,0.05",
+            "--out",
+            str(out),
+            "--resolution",
+            "20",
+            "--level",
+            level,
+            "--rounds",
+            "1",
+            "--refine",
+            "5",
+        ]
+    )
     assert rc == 0, capsys.readouterr().err
     refined = json.loads((tmp_path / "edited_trajectory.json").read_text())
     assert refined["refine_steps"] == 5 and refined["handles_before"] != record["handles_before"]
@@ -95,24 +134,81 @@ def test_edit_writes_mesh_before_and_trajectory(tiny_run, level, tmp_path, capsy
 
 def test_transfer_writes_mixed_and_swapped(tiny_run, level, tmp_path) -> None:
     out = tmp_path / "mixed.obj"
-    assert cli(["transfer", str(tiny_run), "--handles-from", "0", "--style-from", "1", "--out", str(out),
-                "--resolution", "16", "--level", level]) == 0
+    assert (
+        cli(
+            [
+                "transfer",
+                str(tiny_run),
+                "--handles-from",
+                "0",
+                "--style-from",
+                "1",
+                "--out",
+                str(out),
+                "--resolution",
+                "16",
+                "--level",
+                level,
+            ]
+        )
+        == 0
+    )
     assert out.is_file() and (tmp_path / "mixed_swapped.obj").is_file()
 
 
 def test_variations_writes_n_meshes(tiny_run, level, tmp_path) -> None:
     out = tmp_path / "variations"
-    assert cli(["variations", str(tiny_run), "--shape", "0", "-n", "3", "--out", str(out), "--resolution", "16",
-                "--level", level]) == 0
+    assert (
+        cli(
+            [
+                "variations",
+                str(tiny_run),
+                "--shape",
+                "0",
+                "-n",
+                "3",
+                "--out",
+                str(out),
+                "--resolution",
+                "16",
+                "--level",
+                level,
+            ]
+        )
+        == 0
+    )
     assert sorted(p.name for p in out.iterdir()) == [
-        "variation_000.ply", "variation_001.ply", "variation_002.ply", "variations.json"]
+        "variation_000.ply",
+        "variation_001.ply",
+        "variation_002.ply",
+        "variations.json",
+    ]
     assert len(json.loads((out / "variations.json").read_text())["latents"]) == 3
 
 
 def test_segment_colours_vertices_per_part(tiny_run, level, tmp_path) -> None:
     out = tmp_path / "seg.ply"
-    assert cli(["segment", str(tiny_run), "--shape", "0", "--parts", "4", "--shifts", "8", "--out", str(out),
-                "--resolution", "20", "--level", level]) == 0
+    assert (
+        cli(
+            [
+                "segment",
+                str(tiny_run),
+                "--shape",
+                "0",
+                "--parts",
+                "4",
+                "--shifts",
+                "8",
+                "--out",
+                str(out),
+                "--resolution",
+                "20",
+                "--level",
+                level,
+            ]
+        )
+        == 0
+    )
     mesh = trimesh.load(out)
     colours = np.unique(np.asarray(mesh.visual.vertex_colors)[:, :3], axis=0)
     assert len(mesh.vertices) > 0 and 1 <= len(colours) <= 4
@@ -127,7 +223,10 @@ BAD_INPUTS = [
     (["edit", "{run}", "--shape", "0", "--move", "0:nan,0,0", "--out", "{out}/e.ply"], ["nan", "NaN"]),
     (["edit", "{run}", "--shape", "0", "--move", "0:0,inf,0", "--out", "{out}/e.ply"], ["inf", "infinite"]),
     (["edit", "{run}", "--shape", "0", "--move", "0:1.5,0,0", "--out", "{out}/e.ply"], ["1.5", "[-1.1, 1.1]^3"]),
-    (["edit", "{run}", "--shape", "0", "--move", "0:0.1,0.2", "--out", "{out}/e.ply"], ["malformed --move", "INDEX:X,Y,Z"]),
+    (
+        ["edit", "{run}", "--shape", "0", "--move", "0:0.1,0.2", "--out", "{out}/e.ply"],
+        ["malformed --move", "INDEX:X,Y,Z"],
+    ),
     (["edit", "{run}", "--shape", "0", "--move", "x:0,0,0", "--out", "{out}/e.ply"], ["malformed --move", "'x'"]),
     (["edit", "{run}", "--shape", "6", "--move", "0:0,0,0", "--out", "{out}/e.ply"], ["shape index 6", "0..5"]),
     (["edit", "{run}", "--shape", "{out}/../broken.obj", "--move", "0:0,0,0", "--out", "{out}/e.ply"], ["broken.obj"]),

@@ -80,8 +80,9 @@ def test_reconstruction_reports_hausdorff_and_an_empty_mesh_as_results(tiny_run)
 
     collection = open_collection(json.loads((tiny_run / "prepare" / "collection.json").read_text())["root"])
     root = Path(__file__).resolve().parents[2]
-    cfg = load_config(root / "experiments" / "airplanes.yaml", ["preset=tiny", "data.n_shapes=6",
-                                                                  "evaluation.surface_points=4000"])
+    cfg = load_config(
+        root / "experiments" / "airplanes.yaml", ["preset=tiny", "data.n_shapes=6", "evaluation.surface_points=4000"]
+    )
     ids = list(collection.shape_ids)
     geometry = geometry_loader(cfg)
     metrics = reconstruction_metrics(_TruthOrEmptyEditor(geometry, {ids[1]}), collection, cfg, ids[:2], ids[2:])
@@ -101,7 +102,9 @@ def test_reconstruction_reports_hausdorff_and_an_empty_mesh_as_results(tiny_run)
     refined = reconstruction_metrics(_TruthOrEmptyEditor(geometry, {ids[1]}), collection, cfg, ids[:2], ids[2:])
     rows = refined["per_shape"]
     assert rows[1]["empty"] and not rows[1]["empty_refined"] and refined["recon_refined_empty_meshes"] == 0
-    assert refined["recon_refined_chamfer_x100"] == pytest.approx((rows[0]["recon_refined"] + rows[1]["recon_refined"]) / 2)
+    assert refined["recon_refined_chamfer_x100"] == pytest.approx(
+        (rows[0]["recon_refined"] + rows[1]["recon_refined"]) / 2
+    )
     assert rows[1]["recon_refined"] < rows[1]["floor"] + 0.5 and refined["recon_empty_meshes"] == 1
     assert "refined latents (3 fit steps" in format_summary(refined, Path("run"))
     # A reconstruction 0.2 off to the side: Chamfer normalises each cloud on its own and does not see

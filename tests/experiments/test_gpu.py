@@ -22,16 +22,23 @@ AIRPLANES = ROOT / "experiments" / "airplanes.yaml"
 
 pytestmark = [
     pytest.mark.gpu,
-    pytest.mark.skipif(not torch.cuda.is_available(),
-                       reason=f"no CUDA device (torch {torch.__version__} sees none): the tiny pipeline on the GPU "
-                              "in bf16 needs one"),
+    pytest.mark.skipif(
+        not torch.cuda.is_available(),
+        reason=f"no CUDA device (torch {torch.__version__} sees none): the tiny pipeline on the GPU in bf16 needs one",
+    ),
 ]
 
 
 def test_tiny_pipeline_on_cuda_in_bf16(tmp_path, capsys):
     overrides = [
-        "preset=tiny", "name=gpu", f"runs_dir={tmp_path / 'runs'}", f"data.cache_dir={tmp_path / 'cache'}",
-        "logger.mode=disabled", "trainer.accelerator=gpu", "trainer.devices=1", "trainer.precision=bf16-mixed",
+        "preset=tiny",
+        "name=gpu",
+        f"runs_dir={tmp_path / 'runs'}",
+        f"data.cache_dir={tmp_path / 'cache'}",
+        "logger.mode=disabled",
+        "trainer.accelerator=gpu",
+        "trainer.devices=1",
+        "trainer.precision=bf16-mixed",
     ]
     cfg = load_config(AIRPLANES, overrides)
     t0 = time.perf_counter()
@@ -46,15 +53,38 @@ def test_tiny_pipeline_on_cuda_in_bf16(tmp_path, capsys):
     metrics = json.loads((run / "metrics.json").read_text())
     assert metrics["evaluation_device"].startswith("cuda")
     assert metrics["protocols"]["cov_mmd"]["device"].startswith("cuda")
-    for key in ("recon_chamfer_x100", "recon_hausdorff_x100", "floor_chamfer_x100", "noise_left_mean", "edit_lost_mean"):
+    for key in (
+        "recon_chamfer_x100",
+        "recon_hausdorff_x100",
+        "floor_chamfer_x100",
+        "noise_left_mean",
+        "edit_lost_mean",
+    ):
         assert key in metrics, key
     assert np.isfinite(metrics["floor_chamfer_x100"]) and np.isfinite(metrics["noise_left_mean"])
     # The edit command on the same run, on the GPU (its default device when CUDA is there).
     from experiments.cli import main
 
     out = tmp_path / "edited.ply"
-    assert main(["edit", str(run), "--shape", "0", "--move", "0:0.1,0.0,0.0", "--out", str(out), "--resolution", "32",
-                 "--level", "0.0"]) == 0
+    assert (
+        main(
+            [
+                "edit",
+                str(run),
+                "--shape",
+                "0",
+                "--move",
+                "0:0.1,0.0,0.0",
+                "--out",
+                str(out),
+                "--resolution",
+                "32",
+                "--level",
+                "0.0",
+            ]
+        )
+        == 0
+    )
     assert out.is_file()
     from editing.api import ShapeEditor
 

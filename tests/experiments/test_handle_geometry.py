@@ -9,8 +9,13 @@ import pytest
 import torch
 
 from editing.api import Latent
-from experiments.protocols.handle_geometry import (extent_fit, extent_metrics, handle_encoder_response, handle_parts,
-                                                   part_extent_metrics)
+from experiments.protocols.handle_geometry import (
+    extent_fit,
+    extent_metrics,
+    handle_encoder_response,
+    handle_parts,
+    part_extent_metrics,
+)
 
 
 def _clouds(extents: np.ndarray) -> list[np.ndarray]:

@@ -10,16 +10,29 @@ import pytest
 import torch
 import trimesh
 
-from experiments.protocols import cov_mmd
-from experiments.protocols.ablation_measures import (ablation_measures, change_near_and_far, mesh_topology,
-                                                     style_under_handle_warps,
-                                                     step_locality, swap_consistency, topology_changes)
-from experiments.protocols.latent_properties import (editability, handle_uniqueness, mean_gap, mirror_filter_off,
-                                                     noise_reprojection, paired_difference, projection_fit_off,
-                                                     uniqueness_editability)
-from editing.measures import score_segmentation
-from experiments.protocols.segmentation_protocol import apply_remap, class_of, label_remap, segmentation_protocol
 from editing.api import Latent
+from editing.measures import score_segmentation
+from experiments.protocols import cov_mmd
+from experiments.protocols.ablation_measures import (
+    ablation_measures,
+    change_near_and_far,
+    mesh_topology,
+    step_locality,
+    style_under_handle_warps,
+    swap_consistency,
+    topology_changes,
+)
+from experiments.protocols.latent_properties import (
+    editability,
+    handle_uniqueness,
+    mean_gap,
+    mirror_filter_off,
+    noise_reprojection,
+    paired_difference,
+    projection_fit_off,
+    uniqueness_editability,
+)
+from experiments.protocols.segmentation_protocol import apply_remap, class_of, label_remap, segmentation_protocol
 from geometry.chamfer import chamfer_distance, chamfer_matrix
 from geometry.marching_cubes import extract_mesh
 
@@ -111,8 +124,18 @@ class _BoxEditor:
 
 def test_cov_mmd_protocol_with_exact_variations_equals_ground_truth():
     ids = list(_BOXES)
-    out = cov_mmd.cov_mmd_protocol(_BoxEditor(), ids, _box_sampler, n_a=3, n_variations=2, n_points=1024,
-                                   rescale_points=4096, rescale_pairs=2, seed=0, backend="kdtree")
+    out = cov_mmd.cov_mmd_protocol(
+        _BoxEditor(),
+        ids,
+        _box_sampler,
+        n_a=3,
+        n_variations=2,
+        n_points=1024,
+        rescale_points=4096,
+        rescale_pairs=2,
+        seed=0,
+        backend="kdtree",
+    )
     # Variations and reconstructions are A's own shapes: the same coverage as A's ground truth, and MMDs that
     # differ only by sampling (a fraction of the sampling floor).
     assert out["cov_percent"] == pytest.approx(out["gtA_cov_percent"])
@@ -197,8 +220,9 @@ class _FilteredEditor:
         return SimpleNamespace(kept=0.9, mirror_ratio=0.9)
 
     def encode_many(self, ids):
-        import torch
         from types import SimpleNamespace
+
+        import torch
 
         return [SimpleNamespace(handles=torch.full((2, 3), float(i) ** 2)) for i in range(len(ids))]
 
@@ -213,7 +237,9 @@ def test_unfiltered_measures_switch_the_mirror_filter_off_and_back():
     assert editor.module.handle_encoder.mirror_keep == 0.1
     assert 0.37 <= out["edit_kept_median"] <= 0.4 and 0.97 <= out["edit_unfiltered_kept_median"] <= 1.0
     assert out["edit_unfiltered_kept_median"] - out["edit_kept_median"] == pytest.approx(0.6)  # the same draws
-    assert out["edit_base_error_median"] == pytest.approx(0.2) and out["edit_unfiltered_base_error_median"] == pytest.approx(0.1)
+    assert out["edit_base_error_median"] == pytest.approx(0.2) and out[
+        "edit_unfiltered_base_error_median"
+    ] == pytest.approx(0.1)
     unique = uniqueness_editability(editor, ids, group=2, n_shifts=2, seed=0)
     rows = unique["uniqueness_rows"]
     assert [r["edit_kept_unfiltered"] - r["edit_kept"] for r in rows] == pytest.approx([0.6] * 4)
@@ -251,12 +277,18 @@ def test_plain_projection_switches_the_handle_fit_off_and_back():
     out = uniqueness_editability(editor, ids, group=2, n_shifts=2, seed=0, plain_projection=True)
     assert editor.module.net_cfg.encode_fit_steps == 20 and fitted_calls.count(False) == 4
     assert out["uniqueness_kept_gap"] == pytest.approx(0.0)
-    assert out["uniqueness_kept_gap_plain"] == pytest.approx(0.2) and out["uniqueness_kept_gap_plain_se"] == pytest.approx(0.0)
-    assert out["unique_edit_lost_plain_mean"] == pytest.approx(0.7) and out["common_edit_lost_plain_mean"] == pytest.approx(0.5)
+    assert out["uniqueness_kept_gap_plain"] == pytest.approx(0.2) and out[
+        "uniqueness_kept_gap_plain_se"
+    ] == pytest.approx(0.0)
+    assert out["unique_edit_lost_plain_mean"] == pytest.approx(0.7) and out[
+        "common_edit_lost_plain_mean"
+    ] == pytest.approx(0.5)
     assert out["uniqueness_params"]["plain_projection"] is True
     assert "uniqueness_kept_gap_plain" not in uniqueness_editability(editor, ids, group=2, n_shifts=2)
     editor.module.net_cfg.encode_fit_steps = 0  # no fit: nothing to compare
-    assert "uniqueness_kept_gap_plain" not in uniqueness_editability(editor, ids, group=2, n_shifts=2, plain_projection=True)
+    assert "uniqueness_kept_gap_plain" not in uniqueness_editability(
+        editor, ids, group=2, n_shifts=2, plain_projection=True
+    )
 
 
 class _ClippingEditor:
@@ -298,11 +330,17 @@ def test_boundary_shifts_find_the_collection_edge():
     out = uniqueness_editability(_ClippingEditor(), [f"s{i}" for i in range(6)], group=2, n_shifts=4, seed=0)
     rows = {r["shape"]: r for r in out["uniqueness_rows"]}
     assert {r["group"] for s, r in rows.items() if s in ("s0", "s1")} == {"unique"}
-    assert rows["s0"]["outward_kept"] == pytest.approx(0.0, abs=1e-6) and rows["s0"]["inward_kept"] == pytest.approx(1.0)
+    assert rows["s0"]["outward_kept"] == pytest.approx(0.0, abs=1e-6) and rows["s0"]["inward_kept"] == pytest.approx(
+        1.0
+    )
     assert out["unique_outward_kept_mean"] == pytest.approx(0.0, abs=1e-6)
     assert out["unique_inward_kept_mean"] == pytest.approx(1.0)
-    assert out["unique_boundary_gap"] == pytest.approx(1.0) and out["unique_boundary_gap_se"] == pytest.approx(0.0, abs=1e-6)
-    assert out["common_outward_kept_mean"] == pytest.approx(1.0) and out["common_inward_kept_mean"] == pytest.approx(1.0)
+    assert out["unique_boundary_gap"] == pytest.approx(1.0) and out["unique_boundary_gap_se"] == pytest.approx(
+        0.0, abs=1e-6
+    )
+    assert out["common_outward_kept_mean"] == pytest.approx(1.0) and out["common_inward_kept_mean"] == pytest.approx(
+        1.0
+    )
     assert out["common_boundary_gap"] == pytest.approx(0.0, abs=1e-6)
     # Random shifts at a corner are clipped in about half their coordinates: less kept than inside, but the
     # boundary gap reads the edge apart from that.
@@ -356,7 +394,7 @@ def test_airplane_label_remap_merges_engines():
 
 def test_part_counts_match_the_paper():
     assert len(label_remap(["body", "wing", "tail", "engine"])[1]) == 3
-    assert label_remap(["back", "seat", "leg", "arm"]) [1] == ["back", "seat", "leg", "arm"]
+    assert label_remap(["back", "seat", "leg", "arm"])[1] == ["back", "seat", "leg", "arm"]
     assert label_remap(["top", "leg"])[1] == ["top", "leg"]
     assert class_of("airplanes") == "airplane" and class_of(["top", "leg"]) == "table" and class_of("cars") is None
 
@@ -402,7 +440,11 @@ def test_segmentation_protocol_on_tiny_run(tiny):
     collection = editor.collection
     out = segmentation_protocol(editor, collection, list(collection.shape_ids)[:1], n_shapes=1, n_shifts=4, n_points=64)
     assert 0.0 <= out["segmentation_accuracy"] <= 1.0 and 0.0 <= out["segmentation_miou"] <= 1.0
-    assert out["segmentation_shapes"] == 1 and {"segmentation_iou_body", "segmentation_iou_wing", "segmentation_iou_tail"} <= set(out)
+    assert out["segmentation_shapes"] == 1 and {
+        "segmentation_iou_body",
+        "segmentation_iou_wing",
+        "segmentation_iou_tail",
+    } <= set(out)
 
 
 # --------------------------------------------------------------------------------------- ablation measures
@@ -410,15 +452,30 @@ def test_ablation_measures_on_tiny_run(tiny):
     _, editor = tiny
     ids = list(editor.collection.shape_ids)[:2]
     # Each count on its own: the costlier measures on 1 shape, the swaps and the topology steps on both.
-    out = ablation_measures(editor, ids, n_shapes=1, directions=1, edit_trials=1, topology_shapes=2, topology_steps=2,
-                            swap_shapes=2)
-    for key in ("abl_handle_sensitivity", "abl_handle_sensitivity_cv", "abl_style_sensitivity", "abl_edit_output_change",
-                "abl_edit_shortfall", "abl_edit_lost", "abl_swap_handle_error", "abl_swap_style_error",
-                "abl_handle_sensitivity_p95_median", "abl_topology_changes", "abl_swap_handle_share"):
+    out = ablation_measures(
+        editor, ids, n_shapes=1, directions=1, edit_trials=1, topology_shapes=2, topology_steps=2, swap_shapes=2
+    )
+    for key in (
+        "abl_handle_sensitivity",
+        "abl_handle_sensitivity_cv",
+        "abl_style_sensitivity",
+        "abl_edit_output_change",
+        "abl_edit_shortfall",
+        "abl_edit_lost",
+        "abl_swap_handle_error",
+        "abl_swap_style_error",
+        "abl_handle_sensitivity_p95_median",
+        "abl_topology_changes",
+        "abl_swap_handle_share",
+    ):
         assert math.isfinite(out[key]), key
     assert out["abl_handle_sensitivity_p95_median"] >= 1.0 and 0.0 <= out["abl_swap_handle_share"] <= 1.0
     assert out["abl_topology_steps"] == 4 and [(d["shape"], d["seed"]) for d in out["topology_draws"]] == [
-        (ids[0], 0), (ids[0], 1), (ids[1], 0), (ids[1], 1)]
+        (ids[0], 0),
+        (ids[0], 1),
+        (ids[1], 0),
+        (ids[1], 1),
+    ]
     assert out["ablation_params"]["shapes"] == 1 and out["ablation_params"]["swap_shapes"] == 2
     assert len(out["locality_draws"]) == 4 and 0.0 <= out["abl_step_far_share"] <= 1.0
     assert out["abl_handle_sensitivity"] > 0
@@ -536,8 +593,10 @@ class _LinearDecoderEditor:
 
 
 def test_swap_handle_share_against_hand_computed_values():
-    latents = {"a": Latent(torch.zeros(2, 3), torch.zeros(4)),
-               "b": Latent(torch.full((2, 3), 0.5), torch.ones(4))}  # sum(h) differs by 3, sum(s) by 4
+    latents = {
+        "a": Latent(torch.zeros(2, 3), torch.zeros(4)),
+        "b": Latent(torch.full((2, 3), 0.5), torch.ones(4)),
+    }  # sum(h) differs by 3, sum(s) by 4
     out = swap_consistency(_LinearDecoderEditor(latents, a=2.0, b=0.5), ["a", "b"])
     assert out["abl_swap_handle_share"] == pytest.approx(6.0 / (6.0 + 2.0))  # |2 x 3| against |0.5 x 4|
     assert out["abl_swap_handle_error"] == 0.0 and out["abl_swap_style_error"] == 0.0
@@ -548,9 +607,13 @@ def test_swap_handle_share_against_hand_computed_values():
 
 def _balls(radius: float, centre: float):
     """SDF (N, 3) -> (N,) of two balls of `radius` at x = +-centre."""
+
     def sdf(points):
         p = np.asarray(points, dtype=np.float64)
-        return np.minimum(np.linalg.norm(p - [centre, 0, 0], axis=1), np.linalg.norm(p + [centre, 0, 0], axis=1)) - radius
+        return (
+            np.minimum(np.linalg.norm(p - [centre, 0, 0], axis=1), np.linalg.norm(p + [centre, 0, 0], axis=1)) - radius
+        )
+
     return sdf
 
 
@@ -572,8 +635,9 @@ class _BallsEditor:
             for side in (1.0, -1.0):
                 rows = c[(side * c[:, 0] > 0) & (np.abs(c[:, 3]) < 0.1)].astype(np.float64)
                 p, d = rows[:, :3], rows[:, 3]
-                solution = np.linalg.lstsq(np.column_stack([2 * d, 2 * p, np.ones(len(p))]),
-                                           (p**2).sum(1) - d**2, rcond=None)[0]
+                solution = np.linalg.lstsq(
+                    np.column_stack([2 * d, 2 * p, np.ones(len(p))]), (p**2).sum(1) - d**2, rcond=None
+                )[0]
                 radii.append(solution[0])
                 centres.append(solution[1:4])
             h = np.stack(centres)
@@ -605,21 +669,58 @@ def test_style_under_handle_warps_of_an_invariant_and_a_handle_reading_style():
 def test_evaluate_stage_writes_every_protocol(tiny):
     run, _ = tiny
     metrics = json.loads((run / "metrics.json").read_text())
-    for key in ("recon_chamfer_x100", "floor_chamfer_x100", "retrieval_chamfer_x100", "noise_left_mean", "noise_left_median",
-                "edit_lost_mean", "unique_edit_lost_mean", "common_edit_lost_mean", "cov_percent", "mmd_x100",
-                "mmd_x100_rescaled", "cov_floor_x100", "noedit_cov_percent", "noedit_mmd_x100", "segmentation_accuracy",
-                "segmentation_miou", "abl_handle_sensitivity", "edit_before_mesh", "transfer_handles_a_style_b",
-                "edit_kept_median", "edit_base_error_median", "unique_edit_kept_median", "common_edit_kept_median",
-                "full_edit_kept_median", "pinned_edit_kept_median", "canonical_extent_x_correlation",
-                "encoder_translation_response", "recon_iou_body"):
+    for key in (
+        "recon_chamfer_x100",
+        "floor_chamfer_x100",
+        "retrieval_chamfer_x100",
+        "noise_left_mean",
+        "noise_left_median",
+        "edit_lost_mean",
+        "unique_edit_lost_mean",
+        "common_edit_lost_mean",
+        "cov_percent",
+        "mmd_x100",
+        "mmd_x100_rescaled",
+        "cov_floor_x100",
+        "noedit_cov_percent",
+        "noedit_mmd_x100",
+        "segmentation_accuracy",
+        "segmentation_miou",
+        "abl_handle_sensitivity",
+        "edit_before_mesh",
+        "transfer_handles_a_style_b",
+        "edit_kept_median",
+        "edit_base_error_median",
+        "unique_edit_kept_median",
+        "common_edit_kept_median",
+        "full_edit_kept_median",
+        "pinned_edit_kept_median",
+        "canonical_extent_x_correlation",
+        "encoder_translation_response",
+        "recon_iou_body",
+    ):
         assert key in metrics, key
-    for key in ("edit_kept_median", "full_edit_kept_median", "pinned_edit_kept_median", "encoder_translation_response",
-                "canonical_extent_x_slope"):
+    for key in (
+        "edit_kept_median",
+        "full_edit_kept_median",
+        "pinned_edit_kept_median",
+        "encoder_translation_response",
+        "canonical_extent_x_slope",
+    ):
         assert math.isfinite(metrics[key]), key
-    assert set(metrics["protocols"]) == {"noise_reprojection", "uniqueness_editability", "cov_mmd", "segmentation",
-                                         "ablation_measures", "editability", "handle_encoder_response"}
+    assert set(metrics["protocols"]) == {
+        "noise_reprojection",
+        "uniqueness_editability",
+        "cov_mmd",
+        "segmentation",
+        "ablation_measures",
+        "editability",
+        "handle_encoder_response",
+    }
     assert metrics["protocols"]["cov_mmd"]["a"] == 2 and metrics["protocols"]["cov_mmd"]["points"] == 4096
     assert "per_shape" not in metrics
     details = json.loads((run / "evaluate" / "details.json").read_text())
     assert details["per_shape"] and details["uniqueness_rows"]
-    assert list((run / "evaluate" / "meshes").glob("recon_*.ply")) and list((run / "evaluate" / "meshes").glob("gt_*.ply"))
+    assert list((run / "evaluate" / "meshes").glob("recon_*.ply")) and list(
+        (run / "evaluate" / "meshes").glob("gt_*.ply")
+    )

@@ -8,9 +8,23 @@ from lightning.fabric.utilities.rank_zero import rank_zero_only
 
 from experiments.run_context import is_rank_zero
 
-RANK_VARIABLES = ("RANK", "LOCAL_RANK", "NODE_RANK", "GROUP_RANK", "WORLD_SIZE", "LOCAL_WORLD_SIZE",
-                  "TORCHELASTIC_RUN_ID", "SLURM_NTASKS", "SLURM_NTASKS_PER_NODE", "SLURM_PROCID", "SLURM_LOCALID",
-                  "SLURM_NODEID", "SLURM_JOB_NAME", "LSB_JOBID", "JSM_NAMESPACE_RANK")
+RANK_VARIABLES = (
+    "RANK",
+    "LOCAL_RANK",
+    "NODE_RANK",
+    "GROUP_RANK",
+    "WORLD_SIZE",
+    "LOCAL_WORLD_SIZE",
+    "TORCHELASTIC_RUN_ID",
+    "SLURM_NTASKS",
+    "SLURM_NTASKS_PER_NODE",
+    "SLURM_PROCID",
+    "SLURM_LOCALID",
+    "SLURM_NODEID",
+    "SLURM_JOB_NAME",
+    "LSB_JOBID",
+    "JSM_NAMESPACE_RANK",
+)
 
 
 @pytest.fixture
@@ -22,8 +36,14 @@ def clean_env(monkeypatch):
 
 
 def _slurm(env, procid: int, localid: int, nodeid: int) -> None:
-    for name, value in {"SLURM_NTASKS": "4", "SLURM_NTASKS_PER_NODE": "2", "SLURM_PROCID": str(procid),
-                        "SLURM_LOCALID": str(localid), "SLURM_NODEID": str(nodeid), "SLURM_JOB_NAME": "train"}.items():
+    for name, value in {
+        "SLURM_NTASKS": "4",
+        "SLURM_NTASKS_PER_NODE": "2",
+        "SLURM_PROCID": str(procid),
+        "SLURM_LOCALID": str(localid),
+        "SLURM_NODEID": str(nodeid),
+        "SLURM_JOB_NAME": "train",
+    }.items():
         env.setenv(name, value)
 
 
@@ -47,14 +67,21 @@ def test_slurm_interactive_shell_is_not_a_task(clean_env):
 @pytest.mark.parametrize("rank, local, group, zero", [(0, 0, 0, True), (1, 1, 0, False), (2, 0, 1, False)])
 def test_torchrun_ranks(clean_env, rank, local, group, zero):
     """torchrun sets RANK and GROUP_RANK but no NODE_RANK: local rank 0 of the second node is rank 2."""
-    for name, value in {"TORCHELASTIC_RUN_ID": "job", "RANK": str(rank), "LOCAL_RANK": str(local),
-                        "GROUP_RANK": str(group), "WORLD_SIZE": "4", "LOCAL_WORLD_SIZE": "2"}.items():
+    for name, value in {
+        "TORCHELASTIC_RUN_ID": "job",
+        "RANK": str(rank),
+        "LOCAL_RANK": str(local),
+        "GROUP_RANK": str(group),
+        "WORLD_SIZE": "4",
+        "LOCAL_WORLD_SIZE": "2",
+    }.items():
         clean_env.setenv(name, value)
     assert is_rank_zero() is zero
 
 
-@pytest.mark.parametrize("local, node, zero", [(None, None, True), ("1", None, False), (None, "1", False),
-                                               ("0", "1", False)])
+@pytest.mark.parametrize(
+    "local, node, zero", [(None, None, True), ("1", None, False), (None, "1", False), ("0", "1", False)]
+)
 def test_lightning_launcher_ranks(clean_env, local, node, zero):
     """Lightning's launcher: LOCAL_RANK per spawned process, NODE_RANK per node (the launching process has none)."""
     if local is not None:

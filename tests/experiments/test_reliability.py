@@ -7,8 +7,6 @@ deterministic mode both must end with the same weights and validation loss.
 
 from __future__ import annotations
 
-import contextlib
-import io
 import csv
 import json
 import os
@@ -197,7 +195,10 @@ def test_nan_loss_stops_stage_and_keeps_last_good_checkpoint(tmp_path):
         for i in range(n_items):
             near = torch.rand(32, 3, generator=g) * 2 - 1
             radius = 0.3 + 0.1 * i
-            sdf = lambda p: p.norm(dim=-1, keepdim=True) - radius  # noqa: E731
+
+            def sdf(p: torch.Tensor, radius: float = radius) -> torch.Tensor:
+                return p.norm(dim=-1, keepdim=True) - radius
+
             out.append({"uniform": torch.cat([xyz, sdf(xyz)], -1), "near": torch.cat([near, sdf(near)], -1)})
         return out
 
@@ -402,7 +403,7 @@ def test_damaged_uniform_positions_are_detected_and_rebuilt(prepared, damage):
     assert opened.find_corrupt() == [UNIFORM_NAME]
     error = FileNotFoundError if damage == "missing" else ValueError
     with pytest.raises(error, match="re-run prepare"):
-        opened.uniform_positions
+        _ = opened.uniform_positions
     with pytest.raises(error, match="re-run prepare"):
         ShapeDataModule(str(collection.root), batch_size=2, uniform_per_item=64, near_per_item=64,
                         surface_per_item=32, val_fraction=0.0, test_fraction=0.0).setup()  # fmt: skip
@@ -421,8 +422,8 @@ def test_two_concurrent_prepare_commands_share_one_cache(make_mesh_folder, tmp_p
     (folder / "broken.obj").write_bytes(b"v 0 0 0\nf 1 2 3\n")
     config = tmp_path / "prepare.yaml"
     config.write_text(
-        f"name: shared\npreset: tiny\ndata:\n  source: mesh_folder\n  root: {folder}\n  cache_dir: {tmp_path / 'cache'}\n"
-        "  n_uniform: 1024\n  n_near: 1024\n  n_surface: 256\n  workers: 2\n"
+        f"name: shared\npreset: tiny\ndata:\n  source: mesh_folder\n  root: {folder}\n"
+        f"  cache_dir: {tmp_path / 'cache'}\n  n_uniform: 1024\n  n_near: 1024\n  n_surface: 256\n  workers: 2\n"
     )
     cmd = [sys.executable, "-m", "experiments.cli", "prepare", str(config)]
     env = {**os.environ, "WANDB_MODE": "disabled"}
@@ -461,14 +462,25 @@ def test_a_resumed_stage_keeps_its_csv_history_across_two_interruptions(tmp_path
     step survive two interruptions and come back in front of the resumed fit's, replayed steps dropped."""
     from experiments.stages import CSV_HISTORY, restore_csv_history, stash_csv_history
 
-    _csv(tmp_path / "metrics.csv", ["epoch", "step", "train/loss"], [{"epoch": 0, "step": s, "train/loss": s} for s in range(10)])
+    _csv(
+        tmp_path / "metrics.csv",
+        ["epoch", "step", "train/loss"],
+        [{"epoch": 0, "step": s, "train/loss": s} for s in range(10)],
+    )
     stash_csv_history(tmp_path, resumed_from_step=6)  # the first attempt got to step 9, its checkpoint is at 6
     assert _steps(tmp_path / CSV_HISTORY) == [0, 1, 2, 3, 4, 5]
-    _csv(tmp_path / "metrics.csv", ["epoch", "step", "train/loss"], [{"epoch": 1, "step": s, "train/loss": s} for s in range(6, 10)])
+    _csv(
+        tmp_path / "metrics.csv",
+        ["epoch", "step", "train/loss"],
+        [{"epoch": 1, "step": s, "train/loss": s} for s in range(6, 10)],
+    )
     stash_csv_history(tmp_path, resumed_from_step=8)  # the second attempt got to step 9 again, checkpoint at 8
     assert _steps(tmp_path / CSV_HISTORY) == list(range(8))
-    _csv(tmp_path / "metrics.csv", ["epoch", "step", "train/loss", "val/loss"],
-         [{"epoch": 2, "step": s, "train/loss": s, "val/loss": 2 * s} for s in range(8, 12)])
+    _csv(
+        tmp_path / "metrics.csv",
+        ["epoch", "step", "train/loss", "val/loss"],
+        [{"epoch": 2, "step": s, "train/loss": s, "val/loss": 2 * s} for s in range(8, 12)],
+    )
     restore_csv_history(tmp_path)
     assert _steps(tmp_path / "metrics.csv") == list(range(12)) and not (tmp_path / CSV_HISTORY).exists()
     with open(tmp_path / "metrics.csv", newline="") as fh:

@@ -15,34 +15,48 @@ from tests.experiments.tiny_pipeline import AIRPLANES, ROOT, tiny_overrides
 
 
 def test_end_to_end_writes_every_artifact(tiny_pipeline):
-    cfg, results, run = tiny_pipeline.cfg, tiny_pipeline.results, tiny_pipeline.run
+    results, run = tiny_pipeline.results, tiny_pipeline.run
     assert [r.name for r in results] == list(STAGES)
     assert not any(r.skipped for r in results)
-    for rel in ["config.yaml", "prepare/collection.json", "canonicalizer/canonicalizer.ckpt", "handles/handles.npz",
-                "handle_encoder/handle_encoder.ckpt", "autoencoder/autoencoder.ckpt", "autoencoder/checkpoints/last.ckpt",
-                "evaluate/metrics.json", "metrics.json"]:
+    for rel in [
+        "config.yaml",
+        "prepare/collection.json",
+        "canonicalizer/canonicalizer.ckpt",
+        "handles/handles.npz",
+        "handle_encoder/handle_encoder.ckpt",
+        "autoencoder/autoencoder.ckpt",
+        "autoencoder/checkpoints/last.ckpt",
+        "evaluate/metrics.json",
+        "metrics.json",
+    ]:
         assert (run / rel).is_file(), rel
     for stage in STAGES:
         state = json.loads((run / stage / "stage.json").read_text())
         assert state["status"] == "done"
     metrics = json.loads((run / "metrics.json").read_text())
-    for key in ["recon_chamfer_x100", "floor_chamfer_x100", "retrieval_chamfer_x100", "noise_left_mean", "edit_lost_mean"]:
+    for key in [
+        "recon_chamfer_x100",
+        "floor_chamfer_x100",
+        "retrieval_chamfer_x100",
+        "noise_left_mean",
+        "edit_lost_mean",
+    ]:
         assert key in metrics
 
 
 def test_callbacks_write_files_and_metrics(tiny_pipeline):
     cfg = tiny_pipeline.cfg
     stage = Path(cfg.runs_dir) / cfg.name / "autoencoder"
-    exports = [json.loads(l) for l in (stage / "meshes" / "mesh_export.jsonl").read_text().splitlines()]
+    exports = [json.loads(line) for line in (stage / "meshes" / "mesh_export.jsonl").read_text().splitlines()]
     final = [e for e in exports if e["final"]]
     assert final and final[-1]["mesh/exported"] + final[-1]["mesh/empty"] == cfg.callbacks.n_mesh_shapes
     assert len(list((stage / "meshes").rglob("*.ply"))) == sum(e["mesh/exported"] for e in exports)
     assert len(list((stage / "meshes").rglob("*.png"))) == sum(e["mesh/exported"] for e in exports)
-    lines = [json.loads(l) for l in (stage / "edit_projection.jsonl").read_text().splitlines()]
-    assert any("val/noise_left" in l and "val/edit_lost" in l and "val/edit_kept" in l and "val/surface_follows" in l
-               for l in lines)
-    seg = [json.loads(l) for l in (stage / "segmentation.jsonl").read_text().splitlines()]
-    assert any("val/seg_present_accuracy" in l and "val/seg_present_miou" in l for l in seg)
+    lines = [json.loads(line) for line in (stage / "edit_projection.jsonl").read_text().splitlines()]
+    projection_keys = {"val/noise_left", "val/edit_lost", "val/edit_kept", "val/surface_follows"}
+    assert any(projection_keys <= set(line) for line in lines)
+    seg = [json.loads(line) for line in (stage / "segmentation.jsonl").read_text().splitlines()]
+    assert any({"val/seg_present_accuracy", "val/seg_present_miou"} <= set(line) for line in seg)
 
 
 def test_autoencoder_checkpoint_holds_the_refreshed_pool_statistics(tiny_pipeline):
@@ -73,8 +87,7 @@ def test_wandb_offline_runs_exist(tiny_pipeline):
 
 
 def test_rerun_skips_every_stage(tiny_pipeline):
-    tmp, cfg = tiny_pipeline.root, tiny_pipeline.cfg
-    results = run_experiment(cfg)
+    results = run_experiment(tiny_pipeline.cfg)
     assert all(r.skipped for r in results)
 
 
@@ -116,7 +129,7 @@ def _dry_run(overrides, capsys, stages=None, notes=None) -> dict[str, tuple[str,
     rows = {}
     for line in lines[1:]:
         if notes is not None and line.startswith("  note: "):
-            notes.append(line[len("  note: "):])
+            notes.append(line[len("  note: ") :])
             continue
         match = re.fullmatch(r"\s+(\S+)\s+(skip|reuse|resume|run|not selected)\s+(.*)", line)
         assert match, line
@@ -151,7 +164,7 @@ def test_dry_run_notes_a_shared_run_that_is_not_there(tiny_pipeline, tmp_path, c
 
 
 def test_dry_run_names_a_changed_early_section(tiny_pipeline, capsys):
-    tmp, cfg = tiny_pipeline.root, tiny_pipeline.cfg
+    tmp = tiny_pipeline.root
     rows = _dry_run(tiny_overrides(tmp, **{"canonicalizer.optim.lr": 0.002}), capsys)
     assert rows["prepare"] == ("skip", "finished with this config")
     assert rows["canonicalizer"] == ("run", "changed section: canonicalizer.optim.lr: 0.001 -> 0.002")
@@ -204,9 +217,12 @@ def test_runner_reruns_a_missing_artifact_and_clears_the_stages_after_it(tmp_pat
             (folder / runner.STAGE_SPECS[stage].artifact).write_text("{}" if stage == "prepare" else "x")
             (folder / "made_by_this_run.txt").write_text(str(len(calls)))
             return {}
+
         return run
 
-    monkeypatch.setattr(runner, "STAGE_SPECS", {s: dataclasses.replace(spec, run=stand_in(s)) for s, spec in runner.STAGE_SPECS.items()})
+    monkeypatch.setattr(
+        runner, "STAGE_SPECS", {s: dataclasses.replace(spec, run=stand_in(s)) for s, spec in runner.STAGE_SPECS.items()}
+    )
     cfg = load_config(AIRPLANES, tiny_overrides(tmp_path))
     run_experiment(cfg)
     assert calls == list(STAGES)
@@ -251,8 +267,12 @@ def test_changed_late_config_reruns_only_that_stage_and_later(tiny_pipeline, tmp
     tmp, cfg = tiny_pipeline.root, tiny_pipeline.cfg
     # On a copy: the shared run stays evaluated with the config the other tests expect.
     shutil.copytree(tiny_pipeline.run, tmp_path / "runs" / cfg.name, ignore=shutil.ignore_patterns("wandb"))
-    changed = load_config(AIRPLANES, tiny_overrides(tmp, runs_dir=str(tmp_path / "runs"),
-                                                    **{"logger.mode": "offline", "evaluation.n_noise_trials": 3}))
+    changed = load_config(
+        AIRPLANES,
+        tiny_overrides(
+            tmp, runs_dir=str(tmp_path / "runs"), **{"logger.mode": "offline", "evaluation.n_noise_trials": 3}
+        ),
+    )
     results = {r.name: r.skipped for r in run_experiment(changed)}
     assert all(results[s] for s in STAGES[:-1]) and not results["evaluate"]
     before = json.loads((tiny_pipeline.run / "evaluate" / "stage.json").read_text())
@@ -263,21 +283,39 @@ def test_changed_late_config_reruns_only_that_stage_and_later(tiny_pipeline, tmp
 def test_stage_keys_of_fixed_configs_are_unchanged():
     """The config hashes that name finished stages: a change here makes every existing run folder train again
     (an evaluate-only change: evaluate again; the last one, `evaluation.ablation_topology_shapes`).
-    (Pinned values; the tiny and paper presets of airplanes.yaml without its tail of one-offs, and chairs with two switched options and the
-    paper's lambda_ind and L_ind style weight, which chairs.yaml changes.)"""
+    (Pinned values; the tiny and paper presets of airplanes.yaml without its tail of one-offs, and chairs with two
+    switched options and the paper's lambda_ind and L_ind style weight, which chairs.yaml changes.)"""
     from experiments.runner import stage_keys
 
     pinned = {
         ("airplanes.yaml", "preset=tiny data.rare_share=0"): {
-            "prepare": "3238c82283ec4bbe", "canonicalizer": "50db64056db8fb2d", "handles": "dc09a57ae873b65f",
-            "handle_encoder": "f64d773686553457", "autoencoder": "78cf5bb65272953f", "evaluate": "3a261dae74e45537"},
+            "prepare": "3238c82283ec4bbe",
+            "canonicalizer": "50db64056db8fb2d",
+            "handles": "dc09a57ae873b65f",
+            "handle_encoder": "f64d773686553457",
+            "autoencoder": "78cf5bb65272953f",
+            "evaluate": "3a261dae74e45537",
+        },
         ("airplanes.yaml", "preset=paper data.rare_share=0"): {
-            "prepare": "fb925210af60e424", "canonicalizer": "e61f58769a65f280", "handles": "9710aef314bbd76b",
-            "handle_encoder": "2daac0d889f0acdc", "autoencoder": "fc422e0ef4ac442f", "evaluate": "7452a4dd23220482"},
-        ("chairs.yaml", "preset=paper network.handle_encoder_frame=surface_centroid losses.use_d=false losses.lambda_ind=100 "
-                        "losses.ind_style_weight=1"): {
-            "prepare": "96401b787175a577", "canonicalizer": "beb2f5bfb19d2617", "handles": "9d85b903de2b3958",
-            "handle_encoder": "4398dd26c2462531", "autoencoder": "a96cbbf947d9b1bc", "evaluate": "a0372bc037b60c34"},
+            "prepare": "fb925210af60e424",
+            "canonicalizer": "e61f58769a65f280",
+            "handles": "9710aef314bbd76b",
+            "handle_encoder": "2daac0d889f0acdc",
+            "autoencoder": "fc422e0ef4ac442f",
+            "evaluate": "7452a4dd23220482",
+        },
+        (
+            "chairs.yaml",
+            "preset=paper network.handle_encoder_frame=surface_centroid losses.use_d=false losses.lambda_ind=100 "
+            "losses.ind_style_weight=1",
+        ): {
+            "prepare": "96401b787175a577",
+            "canonicalizer": "beb2f5bfb19d2617",
+            "handles": "9d85b903de2b3958",
+            "handle_encoder": "4398dd26c2462531",
+            "autoencoder": "a96cbbf947d9b1bc",
+            "evaluate": "a0372bc037b60c34",
+        },
     }
     for (yaml, overrides), keys in pinned.items():
         got = stage_keys(load_config(ROOT / "experiments" / yaml, overrides.split()))
@@ -290,12 +328,21 @@ def test_a_new_network_field_keys_the_stage_of_its_part():
     from experiments.runner import stage_keys
     from lightning_modules.config import NetworkConfig, network_section_keys
 
-    assert set(network_section_keys("encoder")) == {"embed_widths", "handle_head_widths", "handle_encoder_frame",
-                                                    "handle_frame_temperature", "handle_refine_rounds",
-                                                    "handle_refine_widths", "handle_refine_radius",
-                                                    "handle_refine_neighbours", "handle_mirror_keep",
-                                                    "handle_mirror_keep_first"}
-    all_fields = [f for part in ("canonicalizer", "n_handles", "encoder", "decoder") for f in network_section_keys(part)]
+    assert set(network_section_keys("encoder")) == {
+        "embed_widths",
+        "handle_head_widths",
+        "handle_encoder_frame",
+        "handle_frame_temperature",
+        "handle_refine_rounds",
+        "handle_refine_widths",
+        "handle_refine_radius",
+        "handle_refine_neighbours",
+        "handle_mirror_keep",
+        "handle_mirror_keep_first",
+    }
+    all_fields = [
+        f for part in ("canonicalizer", "n_handles", "encoder", "decoder") for f in network_section_keys(part)
+    ]
     assert sorted(all_fields) == sorted(NetworkConfig.__dataclass_fields__)
     base = stage_keys(load_config(AIRPLANES, ["preset=tiny"]))
     changed = stage_keys(load_config(AIRPLANES, ["preset=tiny", "network.handle_frame_temperature=0.07"]))
@@ -308,21 +355,34 @@ def test_late_fields_key_their_stage_only_when_set():
     from experiments.runner import stage_keys
 
     base = stage_keys(load_config(AIRPLANES, ["preset=tiny", "data.rare_share=0"]))
-    for override, first in (("network.handle_refine_rounds=1", "handle_encoder"),
-                            ("handle_encoder.augment.paired=true", "handle_encoder"),
-                            ("network.encode_fit_steps=5", "autoencoder"),
-                            ("autoencoder.ema_decay=0.99", "autoencoder"),
-                            ("autoencoder.refresh_batch_norm=true", "autoencoder"),
-                            ("handle_encoder.ema_start_step=10", "handle_encoder"),
-                            ("data.rare_share=0.1", "prepare"),
-                            ("evaluation.uniqueness_paired_draws=true", "evaluate"),
-                            ("evaluation.uniqueness_plain_projection=true", "evaluate")):
+    for override, first in (
+        ("network.handle_refine_rounds=1", "handle_encoder"),
+        ("handle_encoder.augment.paired=true", "handle_encoder"),
+        ("network.encode_fit_steps=5", "autoencoder"),
+        ("autoencoder.ema_decay=0.99", "autoencoder"),
+        ("autoencoder.refresh_batch_norm=true", "autoencoder"),
+        ("handle_encoder.ema_start_step=10", "handle_encoder"),
+        ("data.rare_share=0.1", "prepare"),
+        ("evaluation.uniqueness_paired_draws=true", "evaluate"),
+        ("evaluation.uniqueness_plain_projection=true", "evaluate"),
+    ):
         changed = stage_keys(load_config(AIRPLANES, ["preset=tiny", "data.rare_share=0", override]))
         assert [s for s in STAGES if base[s] != changed[s]][0] == first, override
-    same = stage_keys(load_config(AIRPLANES, ["preset=tiny", "network.handle_refine_rounds=0", "network.encode_fit_steps=0",
-                                              "autoencoder.ema_decay=null", "autoencoder.ema_start_step=0",
-                                              "data.rare_share=0", "evaluation.uniqueness_paired_draws=false",
-                                              "evaluation.uniqueness_plain_projection=false"]))
+    same = stage_keys(
+        load_config(
+            AIRPLANES,
+            [
+                "preset=tiny",
+                "network.handle_refine_rounds=0",
+                "network.encode_fit_steps=0",
+                "autoencoder.ema_decay=null",
+                "autoencoder.ema_start_step=0",
+                "data.rare_share=0",
+                "evaluation.uniqueness_paired_draws=false",
+                "evaluation.uniqueness_plain_projection=false",
+            ],
+        )
+    )
     assert same == base
 
 

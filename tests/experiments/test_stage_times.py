@@ -1,13 +1,10 @@
 """Where a stage's time goes: the profiler's attribution of nested actions, the budget's arithmetic, and the
 file a real fit writes."""
 
-import json
-from pathlib import Path
-
 import pytest
 
 from experiments import stage_times as st
-from experiments.stage_times import STEP_PARTS, StageProfiler, part_of, stage_times
+from experiments.stage_times import StageProfiler, part_of, stage_times
 
 
 def test_part_of_names_lightnings_actions():
@@ -56,7 +53,9 @@ def test_nested_actions_count_once_in_their_outermost_part(monkeypatch):
         prof.stop("[Strategy]SingleDeviceStrategy.validation_step")
     assert dict(prof.seconds) == {"training steps": 7.5, "checkpoint writes": 0.25, "final validation": 1.0}
     assert dict(prof.calls) == {"training steps": 3, "checkpoint writes": 1, "final validation": 1}
-    assert prof.actions["[Callback]ModelCheckpoint{}.on_train_epoch_end"] == 0.25 and "save_checkpoint" not in prof.actions
+    assert (
+        prof.actions["[Callback]ModelCheckpoint{}.on_train_epoch_end"] == 0.25 and "save_checkpoint" not in prof.actions
+    )
 
 
 def test_an_action_left_open_by_an_exception_does_not_block_its_parent(monkeypatch):
@@ -76,7 +75,9 @@ def test_an_action_left_open_by_an_exception_does_not_block_its_parent(monkeypat
 def test_stage_times_splits_the_wall_time():
     seconds = {"training steps": 90.0, "data loading": 2.0, "MeshExport": 4.0, "checkpoint writes": 1.0}
     calls = {"training steps": 45, "data loading": 45, "MeshExport": 1, "checkpoint writes": 3}
-    times = stage_times(seconds, calls, wall_seconds=100.0, steps=45, actions={"run_training_batch": 90.0, "b": 1.0, "a": 4.0})
+    times = stage_times(
+        seconds, calls, wall_seconds=100.0, steps=45, actions={"run_training_batch": 90.0, "b": 1.0, "a": 4.0}
+    )
     assert times["step_seconds"] == 92.0 and times["fixed_seconds"] == 8.0 and times["fixed_share"] == 0.08
     assert times["seconds_per_step"] == 2.0
     assert times["parts"]["loop, logging and progress bar"]["seconds"] == 3.0  # 100 - 97 profiled

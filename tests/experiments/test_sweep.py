@@ -10,18 +10,39 @@ import pytest
 import yaml
 
 from experiments import analysis_commands
-from experiments.sweep import (BASE_STAGES, generate_trials, load_sweep_spec, parse_trial_args, run_sweep,
-                               trial_config, trial_name)
+from experiments.sweep import (
+    BASE_STAGES,
+    generate_trials,
+    load_sweep_spec,
+    parse_trial_args,
+    run_sweep,
+    trial_config,
+    trial_name,
+)
 from tests.experiments.tiny_pipeline import AIRPLANES, LIGHT_EVALUATION, ROOT, tiny_overrides
 
 DEFAULT_SPEC = ROOT / "experiments" / "sweeps" / "airplanes_lambdas.yaml"
 
 
 def _spec(tmp_path: Path, name: str = "s", **fields) -> Path:
-    body = {"name": name, "method": "grid", "metric": {"name": "eval/recon_chamfer_x100", "goal": "minimize"},
-            "parameters": {"losses.lambda_d": {"values": [10.0, 100.0]}},
-            "command": ["${env}", "${interpreter}", "-m", "experiments.cli", "sweep", "--trial", f"{tmp_path}/{name}.yaml",
-                        str(AIRPLANES), "${args_no_hyphens}"], **fields}
+    body = {
+        "name": name,
+        "method": "grid",
+        "metric": {"name": "eval/recon_chamfer_x100", "goal": "minimize"},
+        "parameters": {"losses.lambda_d": {"values": [10.0, 100.0]}},
+        "command": [
+            "${env}",
+            "${interpreter}",
+            "-m",
+            "experiments.cli",
+            "sweep",
+            "--trial",
+            f"{tmp_path}/{name}.yaml",
+            str(AIRPLANES),
+            "${args_no_hyphens}",
+        ],
+        **fields,
+    }
     path = tmp_path / f"{name}.yaml"
     path.write_text(yaml.safe_dump(body))
     return path
@@ -42,18 +63,29 @@ def test_default_spec_parses_as_a_wandb_sweep():
 
 
 def test_grid_order_and_run_cap(tmp_path):
-    spec = load_sweep_spec(_spec(tmp_path, parameters={"losses.lambda_d": {"values": [1, 2, 3]},
-                                                      "losses.lambda_ind": {"values": [5, 6]}}, run_cap=4))
-    assert generate_trials(spec) == [{"losses.lambda_d": 1, "losses.lambda_ind": 5}, {"losses.lambda_d": 1, "losses.lambda_ind": 6},
-                                     {"losses.lambda_d": 2, "losses.lambda_ind": 5}, {"losses.lambda_d": 2, "losses.lambda_ind": 6}]
+    spec = load_sweep_spec(
+        _spec(
+            tmp_path,
+            parameters={"losses.lambda_d": {"values": [1, 2, 3]}, "losses.lambda_ind": {"values": [5, 6]}},
+            run_cap=4,
+        )
+    )
+    assert generate_trials(spec) == [
+        {"losses.lambda_d": 1, "losses.lambda_ind": 5},
+        {"losses.lambda_d": 1, "losses.lambda_ind": 6},
+        {"losses.lambda_d": 2, "losses.lambda_ind": 5},
+        {"losses.lambda_d": 2, "losses.lambda_ind": 6},
+    ]
     assert len(generate_trials(spec, max_trials=2)) == 2
 
 
 def test_random_trials_are_seeded_and_in_range(tmp_path):
-    params = {"losses.lambda_d": {"distribution": "log_uniform_values", "min": 1.0, "max": 1000.0},
-              "losses.lambda_ind": {"values": [10, 100]},
-              "autoencoder.max_steps": {"distribution": "int_uniform", "min": 5, "max": 9},
-              "losses.lambda_spen": {"min": 0.01, "max": 0.5}}
+    params = {
+        "losses.lambda_d": {"distribution": "log_uniform_values", "min": 1.0, "max": 1000.0},
+        "losses.lambda_ind": {"values": [10, 100]},
+        "autoencoder.max_steps": {"distribution": "int_uniform", "min": 5, "max": 9},
+        "losses.lambda_spen": {"min": 0.01, "max": 0.5},
+    }
     spec = load_sweep_spec(_spec(tmp_path, method="random", parameters=params, run_cap=6))
     trials = generate_trials(spec, seed=4)
     assert len(trials) == 6 and trials == generate_trials(spec, seed=4) and trials != generate_trials(spec, seed=5)
@@ -86,7 +118,9 @@ def test_trial_config_groups_tags_and_shares(tmp_path):
 
 def test_trial_arguments_as_wandb_agent_passes_them():
     assert parse_trial_args(["experiments/airplanes.yaml", "losses.lambda_d=10", "--preset=tiny"]) == (
-        "experiments/airplanes.yaml", ["losses.lambda_d=10", "preset=tiny"])
+        "experiments/airplanes.yaml",
+        ["losses.lambda_d=10", "preset=tiny"],
+    )
     parser = argparse.ArgumentParser()
     analysis_commands.register(parser.add_subparsers(dest="command"))
     args = parser.parse_args(["sweep", "--trial", "spec.yaml", "exp.yaml", "losses.lambda_d=10"])
@@ -98,8 +132,11 @@ def test_trial_arguments_as_wandb_agent_passes_them():
 def test_two_trial_sweep_shares_stages_1_to_4(tiny_pipeline, tmp_path):
     root, base = tiny_pipeline.root, tiny_pipeline.run
     before = {s: json.loads((base / s / "stage.json").read_text())["finished"] for s in BASE_STAGES}
-    spec_path = _spec(tmp_path, "tinysweep", parameters={"losses.lambda_d": {"values": [10.0, 100.0]},
-                                                         "autoencoder.max_epochs": {"value": 1}})
+    spec_path = _spec(
+        tmp_path,
+        "tinysweep",
+        parameters={"losses.lambda_d": {"values": [10.0, 100.0]}, "autoencoder.max_epochs": {"value": 1}},
+    )
     result = run_sweep(spec_path, tiny_overrides(root, **LIGHT_EVALUATION), base_run=str(base))
     rows = result["rows"]
     assert len(rows) == 2 and {r["losses.lambda_d"] for r in rows} == {10.0, 100.0}

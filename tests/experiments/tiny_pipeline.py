@@ -20,7 +20,8 @@ TINY_EVALUATION = {
     "evaluation.ablation_directions": 1, "evaluation.saved_reconstructions": 2, "evaluation.n_shapes": 2,
     "data.test_fraction": 0.2,
     # Callbacks do not change what a stage produces (not in its config hash): only the final export.
-    "callbacks.mesh_every_n_epochs": 100, "callbacks.projection_every_n_epochs": 100, "callbacks.segmentation_shifts": 2,
+    "callbacks.mesh_every_n_epochs": 100, "callbacks.projection_every_n_epochs": 100,
+    "callbacks.segmentation_shifts": 2,
 }  # fmt: skip
 
 #: A lighter evaluation for runs that only need to finish (sweep trials).

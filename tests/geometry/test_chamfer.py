@@ -8,8 +8,8 @@ import torch
 
 from geometry.chamfer import (
     chamfer_distance,
-    chamfer_squared,
     chamfer_matrix,
+    chamfer_squared,
     level_to_ground,
     normalize_to_unit_sphere,
 )

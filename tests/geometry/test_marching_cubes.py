@@ -131,9 +131,7 @@ def test_thin_plate_is_fully_recovered(coarse_resolution, tilted: bool) -> None:
 @pytest.mark.parametrize("method", ["dense", "hierarchical"])
 @pytest.mark.parametrize("value", [-1.0, 1.0])
 def test_empty_when_level_not_crossed(method: str, value: float) -> None:
-    mesh, stats = extract_mesh(
-        lambda p: np.full(len(p), value, dtype=np.float32), 40, method=method, return_stats=True
-    )
+    mesh, stats = extract_mesh(lambda p: np.full(len(p), value, dtype=np.float32), 40, method=method, return_stats=True)
     assert isinstance(mesh, trimesh.Trimesh)
     assert len(mesh.vertices) == 0 and len(mesh.faces) == 0
     assert stats["evaluations"] > 0

@@ -105,9 +105,11 @@ def test_empty_reconstruction_is_a_result_not_a_crash(monkeypatch):
 
     monkeypatch.setattr(meshlab.pymeshlab, "MeshSet", no_meshlab)
     reference = np.random.default_rng(0).normal(size=(100, 3))
-    for empty in (trimesh.Trimesh(np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64)),
-                  trimesh.Trimesh(np.zeros((3, 3)), np.array([[0, 1, 2]])),  # one face of zero area
-                  trimesh.Trimesh(np.eye(3), np.zeros((0, 3), dtype=np.int64))):  # vertices only
+    for empty in (
+        trimesh.Trimesh(np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64)),
+        trimesh.Trimesh(np.zeros((3, 3)), np.array([[0, 1, 2]])),  # one face of zero area
+        trimesh.Trimesh(np.eye(3), np.zeros((0, 3), dtype=np.int64)),
+    ):  # vertices only
         assert not has_surface(empty)
         result = hausdorff_distance(empty, reference)
         assert result.empty and result.distance == result.mesh_to_reference == result.reference_to_mesh == float("inf")

@@ -21,11 +21,11 @@ from geometry.primitives import (
     cylinder_sdf,
     oriented_box_sdf,
     prism_sdf,
-    round_cone_sdf,
-    rounded_box_sdf,
     rotation_x,
     rotation_y,
     rotation_z,
+    round_cone_sdf,
+    rounded_box_sdf,
     sphere_sdf,
     union_sdf,
 )
@@ -109,7 +109,9 @@ def test_round_cone_analytic_and_capsule_limit():
     rng = np.random.default_rng(1)
     p = rng.uniform(-1, 1, (1000, 3))
     np.testing.assert_allclose(
-        round_cone_sdf(p, [0, 0, 0], [0.3, 0.2, 0.5], 0.2, 0.2), capsule_sdf(p, [0, 0, 0], [0.3, 0.2, 0.5], 0.2), atol=1e-12
+        round_cone_sdf(p, [0, 0, 0], [0.3, 0.2, 0.5], 0.2, 0.2),
+        capsule_sdf(p, [0, 0, 0], [0.3, 0.2, 0.5], 0.2),
+        atol=1e-12,
     )
     # on the axis beyond either end the nearest point is on that end's sphere
     q = np.array([[0.0, 0.0, -1.0], [0.0, 0.0, 2.0]])
@@ -119,7 +121,9 @@ def test_round_cone_analytic_and_capsule_limit():
     s = (ra - rb) / d
     n = np.array([math.sqrt(1 - s * s), 0.0, s])
     tangent_a = ra * n
-    np.testing.assert_allclose(round_cone_sdf((tangent_a + 0.3 * n)[None], [0, 0, 0], [0, 0, d], ra, rb), [0.3], atol=1e-12)
+    np.testing.assert_allclose(
+        round_cone_sdf((tangent_a + 0.3 * n)[None], [0, 0, 0], [0, 0, d], ra, rb), [0.3], atol=1e-12
+    )
 
 
 def test_square_prism_equals_box():

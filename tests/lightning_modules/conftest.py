@@ -19,8 +19,8 @@ def shapes4() -> list[dict]:
 @pytest.fixture(autouse=True, scope="module")
 def _one_thread():
     """Tiny networks run faster on one thread, and far faster on a shared, busy 2-core machine where
-    OpenMP threads wait on each other; restore the process setting afterwards. Module scope, so module-scoped fixtures (trained
-    networks) run under it too."""
+    OpenMP threads wait on each other; restore the process setting afterwards. Module scope, so module-scoped
+    fixtures (trained networks) run under it too."""
     before = torch.get_num_threads()
     torch.set_num_threads(1)
     yield

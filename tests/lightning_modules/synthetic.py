@@ -1,4 +1,4 @@
-"""Helpers for the network tests: synthetic SDF batches from analytic shapes (spheres and boxes of varied sizes) for the network tests."""
+"""Helpers for the network tests: synthetic SDF batches from analytic shapes (spheres and boxes of varied sizes)."""
 
 import numpy as np
 import torch
@@ -38,19 +38,27 @@ def make_shapes(n_shapes: int, n_uniform: int, n_near: int, n_surface: int, seed
         c = rng.uniform(-0.15, 0.15, size=3)
         if i % 2 == 0:
             r = 0.3 + 0.5 * rng.uniform()
-            sdf = lambda p, c=c, r=r: sphere_sdf(p, c, r)
+
+            def sdf(p, c=c, r=r):
+                return sphere_sdf(p, c, r)
+
             surf = sphere_surface(rng, n_surface + n_near, c, r)
         else:
             h = rng.uniform(0.2, 0.7, size=3)
-            sdf = lambda p, c=c, h=h: box_sdf(p, c, h)
+
+            def sdf(p, c=c, h=h):
+                return box_sdf(p, c, h)
+
             surf = box_surface(rng, n_surface + n_near, c, h)
         near_p = surf[n_surface:] + rng.normal(scale=0.05, size=(n_near, 3))
-        items.append({
-            "index": torch.tensor(i, dtype=torch.long),
-            "uniform": torch.from_numpy(np.c_[positions, sdf(positions)].astype(np.float32)),
-            "near": torch.from_numpy(np.c_[near_p, sdf(near_p)].astype(np.float32)),
-            "surface": torch.from_numpy(surf[:n_surface].astype(np.float32)),
-        })
+        items.append(
+            {
+                "index": torch.tensor(i, dtype=torch.long),
+                "uniform": torch.from_numpy(np.c_[positions, sdf(positions)].astype(np.float32)),
+                "near": torch.from_numpy(np.c_[near_p, sdf(near_p)].astype(np.float32)),
+                "surface": torch.from_numpy(surf[:n_surface].astype(np.float32)),
+            }
+        )
     return items
 
 
@@ -71,13 +79,22 @@ def with_corner_handles(items: list[dict]) -> list[dict]:
     return out
 
 
-def fit(module, items: list[dict], max_steps: int, batch_size: int | None = None, shuffle: bool = False, **trainer_kwargs):
+def fit(
+    module, items: list[dict], max_steps: int, batch_size: int | None = None, shuffle: bool = False, **trainer_kwargs
+):
     """A real Lightning fit on a tiny in-memory DataLoader; returns the Trainer."""
     import lightning as L
     from torch.utils.data import DataLoader
 
-    trainer = L.Trainer(max_steps=max_steps, logger=False, enable_checkpointing=False, accelerator="cpu",
-                        enable_progress_bar=False, enable_model_summary=False, **trainer_kwargs)
+    trainer = L.Trainer(
+        max_steps=max_steps,
+        logger=False,
+        enable_checkpointing=False,
+        accelerator="cpu",
+        enable_progress_bar=False,
+        enable_model_summary=False,
+        **trainer_kwargs,
+    )
     loader = DataLoader(items, batch_size=batch_size or len(items), collate_fn=collate, shuffle=shuffle)
     trainer.fit(module, loader)
     return trainer

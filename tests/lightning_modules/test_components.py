@@ -3,12 +3,12 @@
 import pytest
 import torch
 
+from geometry.warp import anchor_grid
 from lightning_modules.components.canonicalizer_net import CanonicalizerNet
 from lightning_modules.components.decoder import SDFDecoder
 from lightning_modules.components.encoders import HandleEncoderNet, StyleResidualEncoderNet
 from lightning_modules.components.mlp import MLP
 from lightning_modules.components.pointnet import PointNetEmbedding, max_over_points
-from geometry.warp import anchor_grid
 from lightning_modules.config import PRESETS, count_parameters, get_preset, loss_config, network_config, optim_config
 
 
@@ -179,10 +179,17 @@ def test_fused_path_of_the_cpu_preset_decoder_matches_the_plain_path_in_values_a
                 out = dec(code, xyz)
             assert out.dtype == (torch.bfloat16 if bf16 else torch.float32)
             (out.float() * torch.linspace(-1, 1, 96)).sum().backward()
-            runs[fused, bf16] = (out.detach().float(), code.grad.clone(), {k: p.grad.clone() for k, p in dec.named_parameters()})
+            runs[fused, bf16] = (
+                out.detach().float(),
+                code.grad.clone(),
+                {k: p.grad.clone() for k, p in dec.named_parameters()},
+            )
     for bf16, tol in ((False, 1e-5), (True, 0.03)):
         (f_out, f_lat, f_par), (p_out, p_lat, p_par) = runs[True, bf16], runs[False, bf16]
-        scale = lambda t: tol * max(t.abs().max().item(), 1e-12)  # noqa: E731
+
+        def scale(t: torch.Tensor, tol: float = tol) -> float:
+            return tol * max(t.abs().max().item(), 1e-12)
+
         assert torch.allclose(f_out, p_out, atol=scale(p_out)), bf16
         assert torch.allclose(f_lat, p_lat, atol=scale(p_lat)), bf16
         assert p_par["log_warp_sigma"].abs().item() > 0
@@ -192,16 +199,19 @@ def test_fused_path_of_the_cpu_preset_decoder_matches_the_plain_path_in_values_a
 
 def test_decoder_fourier_features_are_exact_and_every_path_agrees():
     torch.manual_seed(0)
-    dec = SDFDecoder(latent_dim=3 * 2 + 5, width=24, depth=5, skip_layers=[2], n_warp_handles=2, handle_input=False,
-                     fourier_bands=3)
-    assert dec.xyz_dim == 3 + 6 * 3 and dec.layers[0].in_features == 11 + 21 and dec.layers[2].in_features == 24 + 11 + 21
+    dec = SDFDecoder(
+        latent_dim=3 * 2 + 5, width=24, depth=5, skip_layers=[2], n_warp_handles=2, handle_input=False, fourier_bands=3
+    )
+    assert (
+        dec.xyz_dim == 3 + 6 * 3 and dec.layers[0].in_features == 11 + 21 and dec.layers[2].in_features == 24 + 11 + 21
+    )
     point = torch.tensor([[0.25, -0.5, 1.0]])
     feats = dec.xyz_features(point)[0]
     # sin(2^f pi x), cos(2^f pi x) by hand: x = 0.25 -> sin(pi/4), sin(pi/2), sin(pi); x = -0.5 -> sin(-pi/2), ...
     assert torch.allclose(feats[:3], point[0])
-    assert torch.allclose(feats[3:6], torch.tensor([2 ** -0.5, 1.0, 0.0]), atol=1e-6)  # sin, x = 0.25, f = 0..2
+    assert torch.allclose(feats[3:6], torch.tensor([2**-0.5, 1.0, 0.0]), atol=1e-6)  # sin, x = 0.25, f = 0..2
     assert torch.allclose(feats[6:9], torch.tensor([-1.0, 0.0, 0.0]), atol=1e-6)  # sin, x = -0.5
-    assert torch.allclose(feats[12:15], torch.tensor([2 ** -0.5, 0.0, -1.0]), atol=1e-6)  # cos, x = 0.25
+    assert torch.allclose(feats[12:15], torch.tensor([2**-0.5, 0.0, -1.0]), atol=1e-6)  # cos, x = 0.25
     dec.reference_handles.normal_()
     lat, xyz = torch.randn(3, 11), torch.rand(3, 40, 3) * 2 - 1
     with torch.enable_grad():
@@ -236,7 +246,7 @@ def test_decoder_handle_warp_paths_agree_and_reduce_to_the_plain_decoder_at_the_
     ref = torch.randn(k, 3) * 0.5
     warped.reference_handles.copy_(ref)
     lat, xyz = torch.randn(2, 3 * k + 2), torch.randn(2, 40, 3)
-    batched = decoder_paths_agree(warped, lat, xyz)
+    decoder_paths_agree(warped, lat, xyz)
     at_ref = lat.clone()
     at_ref[:, : 3 * k] = ref.flatten()
     assert torch.allclose(warped(at_ref, xyz), plain(at_ref, xyz), atol=1e-5)
@@ -279,8 +289,18 @@ def test_anchor_grid_is_the_cell_centres():
 def test_decoder_local_codes_act_near_their_anchor_and_every_path_agrees():
     torch.manual_seed(0)
     k, n, c = 2, 2, 3
-    dec = SDFDecoder(latent_dim=3 * k + 4 + n ** 3 * c, width=24, depth=4, skip_layers=[2], n_warp_handles=k,
-                     handle_input=False, fourier_bands=2, local_grid=n, local_dim=c, local_sigma=0.2)
+    dec = SDFDecoder(
+        latent_dim=3 * k + 4 + n**3 * c,
+        width=24,
+        depth=4,
+        skip_layers=[2],
+        n_warp_handles=k,
+        handle_input=False,
+        fourier_bands=2,
+        local_grid=n,
+        local_dim=c,
+        local_sigma=0.2,
+    )
     # The local codes enter per point (local_dim more inputs), not through the per-shape latent columns.
     assert dec.code_dim == 3 * k + 4 and dec.layers[0].in_features == 3 * k + 4 + 3 + 12 + c
     ref = torch.randn(k, 3) * 0.3
@@ -291,7 +311,7 @@ def test_decoder_local_codes_act_near_their_anchor_and_every_path_agrees():
     # Changing the code of the anchor at (-0.5, -0.5, -0.5) changes the SDF near it, hardly at the far corner.
     probe = torch.tensor([[[-0.5, -0.5, -0.5], [0.5, 0.5, 0.5]]]).expand(2, -1, -1)
     changed = lat.clone()
-    changed[:, dec.code_dim: dec.code_dim + c] += 2.0
+    changed[:, dec.code_dim : dec.code_dim + c] += 2.0
     with torch.no_grad():
         delta = (dec(changed, probe) - dec(lat, probe)).abs()
     assert (delta[:, 0] > 100 * delta[:, 1]).all()
@@ -302,16 +322,17 @@ def test_decoder_local_codes_act_near_their_anchor_and_every_path_agrees():
 def test_style_encoder_local_codes_pool_the_samples_near_their_anchor():
     torch.manual_seed(0)
     n, c = 2, 4
-    enc = StyleResidualEncoderNet([8, 16], [16], style_dim=6 + n ** 3 * c, residual_dim=3, local_grid=n, local_dim=c,
-                                  local_sigma=0.15)
+    enc = StyleResidualEncoderNet(
+        [8, 16], [16], style_dim=6 + n**3 * c, residual_dim=3, local_grid=n, local_dim=c, local_sigma=0.15
+    )
     samples = torch.rand(1, 400, 4) * 2 - 1
     style, residual = enc(samples)
-    assert style.shape == (1, 6 + n ** 3 * c) and residual.shape == (1, 3)
+    assert style.shape == (1, 6 + n**3 * c) and residual.shape == (1, 3)
     # New SDF values only near the anchor (0.5, 0.5, 0.5): its code moves, the opposite corner's hardly.
     near = (samples[0, :, :3] - 0.5).norm(dim=-1) < 0.3
     edited = samples.clone()
     edited[0, near, 3] += 1.0
-    moved = (enc(edited)[0] - style).abs()[0, 6:].view(n ** 3, c).sum(-1)
+    moved = (enc(edited)[0] - style).abs()[0, 6:].view(n**3, c).sum(-1)
     assert moved[7] > 100 * moved[0]
     with pytest.raises(ValueError, match="must exceed"):
         StyleResidualEncoderNet([8, 16], [16], style_dim=8, residual_dim=3, local_grid=2, local_dim=1)
@@ -381,8 +402,16 @@ def test_handle_encoder_surface_centroid_frame_is_translation_equivariant():
 
 def test_local_refiner_starts_as_the_identity_and_is_translation_equivariant():
     torch.manual_seed(0)
-    enc = HandleEncoderNet(4, [8, 16], [16], frame="surface_centroid", refine_rounds=2, refine_widths=[8, 16],
-                           refine_radius=0.5, refine_neighbours=16)
+    enc = HandleEncoderNet(
+        4,
+        [8, 16],
+        [16],
+        frame="surface_centroid",
+        refine_rounds=2,
+        refine_widths=[8, 16],
+        refine_radius=0.5,
+        refine_neighbours=16,
+    )
     samples = torch.randn(2, 64, 4)
     centre = enc.surface_centroid(samples)
     local = torch.cat([samples[..., :3] - centre[:, None], samples[..., 3:]], dim=-1)
@@ -417,10 +446,11 @@ def test_mirror_filter_keeps_symmetric_moves_and_damps_the_rest():
     assert torch.allclose(out[0, 0, 0], -sym1 + 0.25 * (d[0] + sym1), atol=1e-6)
     assert torch.allclose(out[0, 2:, 0], torch.zeros(2), atol=1e-6)
     assert torch.allclose(out[0, :, 1:], one_sided[0, :, 1:], atol=1e-6)
-    assert not hasattr(HandleEncoderNet(3, [8], [8]), "mirror_partner")  # off: the paper's encoder, old checkpoints load
+    assert not hasattr(
+        HandleEncoderNet(3, [8], [8]), "mirror_partner"
+    )  # off: the paper's encoder, old checkpoints load
     with pytest.raises(ValueError, match="mirror_keep"):
         HandleEncoderNet(3, [8], [8], mirror_keep=1.5)
-
 
 
 def test_mirror_keep_first_makes_a_first_encoding_symmetric_and_the_filter_idempotent():
@@ -450,6 +480,7 @@ def test_mirror_keep_first_makes_a_first_encoding_symmetric_and_the_filter_idemp
     with pytest.raises(ValueError, match="mirror_keep_first"):
         HandleEncoderNet(4, [8], [8], mirror_keep=0.25, mirror_keep_first=-0.1)
 
+
 def test_decoder_skip_layer_sees_the_input_again():
     dec = SDFDecoder(latent_dim=5, width=16, depth=8, skip_layers=[4])
     assert dec.layers[4].in_features == 16 + 5 + 3 and dec.layers[0].in_features == 5 + 3
@@ -474,7 +505,7 @@ def test_decoder_geometric_init_is_a_sphere_sdf_that_keeps_its_scale_and_ignores
         assert sdf.std() > 10 * default.std()  # PyTorch's init shrinks the activations layer by layer
     # the zero columns get gradients, so the latent starts to act after one step
     dec(latent, xyz).square().mean().backward()
-    assert dec.layers[0].weight.grad[:, :24 + 16].abs().sum() > 0
+    assert dec.layers[0].weight.grad[:, : 24 + 16].abs().sum() > 0
     assert dec.layers[3].weight.grad[:, 160:].abs().sum() > 0
     with pytest.raises(ValueError, match="init"):
         SDFDecoder(8, 16, 2, [1], init="sphere")
@@ -494,8 +525,9 @@ def test_paper_parameter_count():
     # the paper reports 4.5M for the network: the shared-trunk reading lands within 10%, separate heads do not
     assert abs(counts["main_total"] / 4.5e6 - 1) < 0.10
     assert abs(counts["main_total_separate_heads"] / 4.5e6 - 1) > 0.10
-    assert counts["canonicalizer"] == (3 * 64 + 64) + (64 * 128 + 128) + (128 * 1024 + 1024) + trunk + (256 * 256 + 256) \
-        + (256 * 256 + 256) + (256 * 512 + 512) + (512 * 6144 + 6144)
+    assert counts["canonicalizer"] == (3 * 64 + 64) + (64 * 128 + 128) + (128 * 1024 + 1024) + trunk + (
+        256 * 256 + 256
+    ) + (256 * 256 + 256) + (256 * 512 + 512) + (512 * 6144 + 6144)
 
 
 def test_presets_build_and_reject_unknown_keys():

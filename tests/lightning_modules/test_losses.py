@@ -46,7 +46,8 @@ def test_reconstruction_loss_two_shapes_by_hand():
     assert L.reconstruction_loss(pu, du, pn, dn).item() == pytest.approx(expected, abs=1e-6)
     assert L.reconstruction_loss(pu, du).item() == pytest.approx((ua + ub) / 2, abs=1e-6)
     assert L.reconstruction_loss(pu, du, pn, dn, near_weight=3.0).item() == pytest.approx(
-        ((ua + 3 * na) + (ub + 3 * nb)) / 2, abs=1e-6)
+        ((ua + 3 * na) + (ub + 3 * nb)) / 2, abs=1e-6
+    )
 
 
 def test_one_sided_clamp_by_hand():
@@ -98,7 +99,9 @@ def test_distance_loss_by_hand():
     style, residual, handles = _latents()
     w = t([0.5, 2.0])
     d_in = L.input_distance(*L.successive_pairs(t(SHAPES)))
-    d_out = L.output_distance(*L.successive_pairs(style), *L.successive_pairs(handles), w, *L.successive_pairs(residual))
+    d_out = L.output_distance(
+        *L.successive_pairs(style), *L.successive_pairs(handles), w, *L.successive_pairs(residual)
+    )
     expected = (0.05875 - 7.5) ** 2 + (0.08 - 8.0) ** 2  # a sum over the pairs, not a mean
     assert L.distance_loss(d_in, d_out).item() == pytest.approx(expected, rel=1e-6)
 

@@ -7,11 +7,11 @@ import torch
 from torch.utils.data import DataLoader
 
 from geometry.chamfer import chamfer_squared
-from tests.lightning_modules.synthetic import collate, fit, with_corner_handles
 from lightning_modules.canonicalizer_module import CanonicalizerModule
 from lightning_modules.config import get_preset
 from lightning_modules.handle_encoder_module import HandleEncoderModule
 from lightning_modules.style_autoencoder_module import StyleAutoencoderModule
+from tests.lightning_modules.synthetic import collate, fit, with_corner_handles
 
 TINY = get_preset("tiny")
 
@@ -35,7 +35,9 @@ def handle_ckpt(tmp_path_factory, shapes4) -> str:
 
 def ae_module(handle_ckpt: str | None, **loss_overrides) -> StyleAutoencoderModule:
     losses = {**TINY["losses"], **loss_overrides}
-    return StyleAutoencoderModule(TINY["network"], losses, tiny_optim("autoencoder", lr=3e-3), handle_encoder_checkpoint=handle_ckpt)
+    return StyleAutoencoderModule(
+        TINY["network"], losses, tiny_optim("autoencoder", lr=3e-3), handle_encoder_checkpoint=handle_ckpt
+    )
 
 
 # ---------------------------------------------------------------------------------------------- overfit
@@ -78,8 +80,15 @@ def test_autoencoder_overfits_4_shapes(shapes4, handle_ckpt):
     after = terms["rec"].item()
     assert after < before / 5, (before, after)
     assert set(terms) >= {"rec", "d", "ind", "spen", "rpen", "style_spread"}
-    for key in ("train/loss", "train/loss_rec", "train/loss_d", "train/loss_ind", "train/loss_spen", "train/loss_rpen",
-                "train/style_spread"):
+    for key in (
+        "train/loss",
+        "train/loss_rec",
+        "train/loss_d",
+        "train/loss_ind",
+        "train/loss_spen",
+        "train/loss_rpen",
+        "train/style_spread",
+    ):
         assert key in trainer.callback_metrics and torch.isfinite(trainer.callback_metrics[key])
 
 
@@ -87,9 +96,13 @@ def test_autoencoder_with_local_codes_overfits_4_shapes_and_reloads(tmp_path, sh
     """network.style_local_grid: the style's last 2^3 x 2 entries are local codes (encoder pooling, decoder
     lookup); every loss term runs on the longer style, and the checkpoint rebuilds the same networks."""
     torch.manual_seed(0)
-    network = {**TINY["network"], "style_dim": 16 + 2 ** 3 * 2, "style_local_grid": 2, "style_local_dim": 2}
-    module = StyleAutoencoderModule(network, {**TINY["losses"], "lambda_ind": 10.0, "handle_weight_init": 0.1},
-                                    tiny_optim("autoencoder", lr=3e-3), handle_encoder_checkpoint=handle_ckpt)
+    network = {**TINY["network"], "style_dim": 16 + 2**3 * 2, "style_local_grid": 2, "style_local_dim": 2}
+    module = StyleAutoencoderModule(
+        network,
+        {**TINY["losses"], "lambda_ind": 10.0, "handle_weight_init": 0.1},
+        tiny_optim("autoencoder", lr=3e-3),
+        handle_encoder_checkpoint=handle_ckpt,
+    )
     assert module.decoder.local_size == 16 and module.style_encoder.local_size == 16
     before, terms, trainer = overfit(module, shapes4, steps=200)
     batch = collate(shapes4)
@@ -206,7 +219,9 @@ def test_ind_without_its_style_term_skips_the_style_half(shapes4, handle_ckpt, m
         style, _ = module.style_encoder(uniform)
         rows = []
         decode = module.decoder.forward
-        module.decoder.forward = lambda lat, xyz: rows.append(lat.shape[0]) or decode(lat, xyz)
+        module.decoder.forward = lambda lat, xyz, rows=rows, decode=decode: (
+            rows.append(lat.shape[0]) or decode(lat, xyz)
+        )
         loss = module._independence(uniform, handles, style)
         assert rows == [len(uniform) - 1 if weight == 0 else 2 * (len(uniform) - 1)]  # pairs decoded
         loss.backward()
@@ -262,7 +277,9 @@ def test_total_is_weighted_sum_and_ablations(shapes4):
     m.eval()
     with torch.no_grad():
         total, terms, _ = m.compute_losses(batch)
-    assert total.item() == pytest.approx(sum(lam[f"lambda_{k}"] * terms[k] for k in ("rec", "d", "ind", "rpen")).item(), rel=1e-5)
+    assert total.item() == pytest.approx(
+        sum(lam[f"lambda_{k}"] * terms[k] for k in ("rec", "d", "ind", "rpen")).item(), rel=1e-5
+    )
     assert not ae_module(None, use_d=False).handle_weight_raw.requires_grad
 
 
@@ -280,7 +297,6 @@ def test_encode_decode_api_shapes(shapes4):
         module.decode(code["handles"][:, :3], code["style"], xyz)
 
 
-
 def test_first_encodings_and_reencodings_take_their_own_mirror_keep(shapes4, monkeypatch):
     net = {**TINY["network"], "handle_mirror_keep": 0.25, "handle_mirror_keep_first": 0.0}
     module = StyleAutoencoderModule(net, {**TINY["losses"], "ind_points": None}, tiny_optim("autoencoder"))
@@ -294,10 +310,14 @@ def test_first_encodings_and_reencodings_take_their_own_mirror_keep(shapes4, mon
     assert not torch.allclose(f(reading, reencoding=False), f(reading, reencoding=True), atol=1e-4)
     seen = []
     real = type(module.handle_encoder).forward
-    monkeypatch.setattr(type(module.handle_encoder), "forward",
-                        lambda self, samples, reencoding=False: seen.append(reencoding) or real(self, samples, reencoding))
+    monkeypatch.setattr(
+        type(module.handle_encoder),
+        "forward",
+        lambda self, samples, reencoding=False: seen.append(reencoding) or real(self, samples, reencoding),
+    )
     module.compute_losses(collate(shapes4))  # eval mode: L_ind at full weight
     assert seen == [False, True]  # the shapes' own encoding, then L_ind's re-encoding of decoded swaps
+
 
 # ---------------------------------------------------------------------------------------------- optimiser
 
@@ -313,7 +333,9 @@ def test_lr_drop_and_weight_decay(shapes4):
     canon = CanonicalizerModule(TINY["network"], TINY["canonicalizer"]["optim"]).configure_optimizers()
     canon = canon["optimizer"] if isinstance(canon, dict) else canon
     assert canon.param_groups[0]["weight_decay"] == 0.0 and canon.param_groups[0]["lr"] == pytest.approx(1e-3)
-    sched = StyleAutoencoderModule(TINY["network"], TINY["losses"], tiny_optim("autoencoder", lr_drop_epoch=5)).configure_optimizers()
+    sched = StyleAutoencoderModule(
+        TINY["network"], TINY["losses"], tiny_optim("autoencoder", lr_drop_epoch=5)
+    ).configure_optimizers()
     assert sched["lr_scheduler"]["interval"] == "epoch" and sched["lr_scheduler"]["scheduler"].milestones == {5: 1}
 
 
@@ -336,7 +358,9 @@ def test_checkpoints_reload_alone(tmp_path, shapes4, handle_ckpt):
     handle = _roundtrip(HandleEncoderModule(TINY["network"], tiny_optim("handle_encoder")), items, tmp_path / "h.ckpt")
     own = tmp_path / "copy_of_handles.ckpt"
     shutil.copy(handle_ckpt, own)
-    ae = StyleAutoencoderModule(TINY["network"], TINY["losses"], tiny_optim("autoencoder"), handle_encoder_checkpoint=str(own))
+    ae = StyleAutoencoderModule(
+        TINY["network"], TINY["losses"], tiny_optim("autoencoder"), handle_encoder_checkpoint=str(own)
+    )
     ae_fit = fit(ae, items, max_steps=2, batch_size=2)
     ae_fit.save_checkpoint(tmp_path / "a.ckpt")
     own.unlink()  # the autoencoder checkpoint must not need the handle encoder file
@@ -381,13 +405,17 @@ def test_weight_average_of_the_autoencoder_is_its_checkpoint(tmp_path, shapes4, 
 
 def test_bf16_mixed_steps(shapes4):
     items = with_corner_handles(shapes4)
-    for module in (CanonicalizerModule(TINY["network"], tiny_optim("canonicalizer")),
-                   HandleEncoderModule(TINY["network"], tiny_optim("handle_encoder")),
-                   StyleAutoencoderModule(TINY["network"], TINY["losses"], tiny_optim("autoencoder"))):
+    for module in (
+        CanonicalizerModule(TINY["network"], tiny_optim("canonicalizer")),
+        HandleEncoderModule(TINY["network"], tiny_optim("handle_encoder")),
+        StyleAutoencoderModule(TINY["network"], TINY["losses"], tiny_optim("autoencoder")),
+    ):
         before = copy.deepcopy(module.state_dict())
         trainer = fit(module, items, max_steps=2, batch_size=2, precision="bf16-mixed")
         assert torch.isfinite(trainer.callback_metrics["train/loss"])
-        changed = [k for k, v in module.state_dict().items() if v.dtype.is_floating_point and not torch.equal(before[k], v)]
+        changed = [
+            k for k, v in module.state_dict().items() if v.dtype.is_floating_point and not torch.equal(before[k], v)
+        ]
         assert changed, type(module).__name__
         assert all(v.dtype == torch.float32 for v in module.state_dict().values() if v.dtype.is_floating_point)
 
@@ -427,13 +455,21 @@ def test_handle_fit_recovers_moved_handles_of_a_warp_only_decoder():
     shape moved: fitting the handles to its samples finds the move the feed-forward encoder misses.
     The decoder's MLP is replaced by the exact SDF of balls at the reference handles."""
     torch.manual_seed(0)
-    network = {**TINY["network"], "decoder_handle_warp": True, "decoder_handle_input": False, "decoder_warp_sigma": 0.15}
+    network = {
+        **TINY["network"],
+        "decoder_handle_warp": True,
+        "decoder_handle_input": False,
+        "decoder_warp_sigma": 0.15,
+    }
     module = StyleAutoencoderModule(network, TINY["losses"], tiny_optim("autoencoder")).eval()
     k = module.n_handles
     grid = torch.tensor([[x, y, z] for x in (-0.5, 0.5) for y in (-0.5, 0.5) for z in (-0.5, 0.5)])
     reference = grid[:k]
     module.decoder.reference_handles.copy_(reference)
-    balls = lambda _cache, xyz: (torch.cdist(xyz, reference[None].expand(len(xyz), -1, -1)) - 0.25).amin(dim=-1)
+
+    def balls(_cache, xyz):
+        return (torch.cdist(xyz, reference[None].expand(len(xyz), -1, -1)) - 0.25).amin(dim=-1)
+
     module.decoder._forward_plain = module.decoder._forward_fused = balls
     module.decoder._forward_inference = lambda cache, xyz: balls(cache, module.decoder.warp(xyz, cache.handles))
     xyz = torch.rand(1, 4096, 3) * 2.2 - 1.1
@@ -441,9 +477,15 @@ def test_handle_fit_recovers_moved_handles_of_a_warp_only_decoder():
         style, _ = module.style_encoder(torch.cat([xyz, torch.zeros(1, 4096, 1)], dim=-1))
         moved = reference[None] + (torch.rand(1, k, 3) * 2 - 1) * 0.05
         target = torch.cat([xyz, module.decode(moved, style, xyz)[..., None]], dim=-1)
-        module.handle_encoder.forward = lambda _samples, reencoding=False: reference[None].clone()  # reads no move at all
+        module.handle_encoder.forward = lambda _samples, reencoding=False: reference[
+            None
+        ].clone()  # reads no move at all
         assert torch.equal(module.encode(target)["handles"], reference[None])
-        module.net_cfg.encode_fit_steps, module.net_cfg.encode_fit_lr, module.net_cfg.encode_fit_points = 100, 0.01, 1024
+        module.net_cfg.encode_fit_steps, module.net_cfg.encode_fit_lr, module.net_cfg.encode_fit_points = (
+            100,
+            0.01,
+            1024,
+        )
         assert torch.equal(module.encode(target)["handles"], reference[None])  # a first encoding: feed-forward
         fitted = module.encode(target, fit=True)["handles"]
     before = torch.linalg.norm(moved - reference, dim=-1).mean()
@@ -460,7 +502,9 @@ def test_projection_fit_decodes_with_the_given_style(monkeypatch):
     from editing import codec
 
     torch.manual_seed(0)
-    module = StyleAutoencoderModule({**TINY["network"], "encode_fit_steps": 2}, TINY["losses"], tiny_optim("autoencoder")).eval()
+    module = StyleAutoencoderModule(
+        {**TINY["network"], "encode_fit_steps": 2}, TINY["losses"], tiny_optim("autoencoder")
+    ).eval()
     seen = []
     monkeypatch.setattr(module, "fit_handles", lambda uniform, handles, style: seen.append(style.clone()) or handles)
     monkeypatch.setattr(codec, "MAX_ENCODE_POINTS_PER_PASS", 2 * 256)  # two shapes per encoder pass

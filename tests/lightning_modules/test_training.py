@@ -12,13 +12,17 @@ from lightning_modules.training import has_native_bf16, resolve_precision
 @pytest.fixture
 def cpu_flags(monkeypatch):
     """Set the CPU capabilities torch reports: cpu_flags(**{"amx_bf16": True})."""
+
     def set_flags(**flags):
         monkeypatch.setattr(torch.cpu, "get_capabilities", lambda: dict(flags))
+
     return set_flags
 
 
-@pytest.mark.parametrize("flags, native", [({"amx_bf16": True}, True), ({"avx512_bf16": True}, True),
-                                           ({"avx2": True, "avx512_f": True}, False), ({}, False)])
+@pytest.mark.parametrize(
+    "flags, native",
+    [({"amx_bf16": True}, True), ({"avx512_bf16": True}, True), ({"avx2": True, "avx512_f": True}, False), ({}, False)],
+)
 def test_auto_precision_follows_the_cpu(cpu_flags, flags, native):
     cpu_flags(**flags)
     assert has_native_bf16(torch.device("cpu")) is native
