@@ -22,7 +22,10 @@ from geometry.normalize import normalize_vertices
 from geometry.sampling import near_surface_positions, sample_mesh_surface
 
 CLEAN_ERRORS = (ValueError, FileNotFoundError)
+# Each property runs twice: 150 examples in the default suite (a second or so), and a deep run of 5000 examples
+# in the slow set (`make test-slow`).
 FUZZ = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+DEEP_FUZZ = settings(max_examples=5000, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 GROUND_Z = -1.0
 QUERY = np.random.default_rng(0).uniform(-1.1, 1.1, (64, 3)).astype(np.float32)
 
@@ -45,8 +48,15 @@ def broken_meshes(draw) -> tuple[np.ndarray, np.ndarray]:
                             dtype=np.float64).reshape(-1, 3)  # fmt: skip
         faces = np.zeros((0, 3), dtype=np.int64)
     else:
-        mesh = trimesh.creation.box() if base == "box" else trimesh.Trimesh(
-            [[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], [[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]], process=False)
+        mesh = (
+            trimesh.creation.box()
+            if base == "box"
+            else trimesh.Trimesh(
+                [[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]],
+                [[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]],
+                process=False,
+            )
+        )
         vertices = np.asarray(mesh.vertices, dtype=np.float64) * draw(st.sampled_from([1.0, 1e-30, 1e30, 1e300]))
         faces = np.asarray(mesh.faces, dtype=np.int64)
         for _ in range(draw(st.integers(0, 3))):  # poison some coordinates
@@ -68,9 +78,23 @@ def _check_normalised(vertices: np.ndarray) -> None:
     assert lo[2] == pytest.approx(GROUND_Z, abs=1e-6)
 
 
+ARRAYS = {"mesh": broken_meshes(), "dtype": st.sampled_from([np.int64, np.int32, np.uint32, np.float64])}
+
+
 @FUZZ
-@given(mesh=broken_meshes(), dtype=st.sampled_from([np.int64, np.int32, np.uint32, np.float64]))
+@given(**ARRAYS)
 def test_arrays_validate_normalise_distance_and_sample_cleanly(mesh, dtype):
+    _arrays_validate_normalise_distance_and_sample_cleanly(mesh, dtype)
+
+
+@pytest.mark.slow
+@DEEP_FUZZ
+@given(**ARRAYS)
+def test_arrays_validate_normalise_distance_and_sample_cleanly_deep(mesh, dtype):
+    _arrays_validate_normalise_distance_and_sample_cleanly(mesh, dtype)
+
+
+def _arrays_validate_normalise_distance_and_sample_cleanly(mesh, dtype):
     vertices, faces = mesh
     try:
         faces = faces.astype(dtype)
@@ -129,11 +153,27 @@ def _load_and_sample(path: Path) -> None:
     assert all(np.all(np.isfinite(a)) for a in out.values())
 
 
+RANDOM_BYTES = {
+    "data": st.binary(min_size=0, max_size=400), "suffix": st.sampled_from(MESH_EXTENSIONS),
+    "magic": st.sampled_from([b"", b"ply\nformat binary_little_endian 1.0\n", b"OFF\n", b"glTF", b"solid x\n",
+                              b"v 0 0 0\n", b"\xff\xfe", b"\xef\xbb\xbf"]),
+}  # fmt: skip
+
+
 @FUZZ
-@given(data=st.binary(min_size=0, max_size=400), suffix=st.sampled_from(MESH_EXTENSIONS),
-       magic=st.sampled_from([b"", b"ply\nformat binary_little_endian 1.0\n", b"OFF\n", b"glTF", b"solid x\n",
-                              b"v 0 0 0\n", b"\xff\xfe", b"\xef\xbb\xbf"]))  # fmt: skip
+@given(**RANDOM_BYTES)
 def test_random_bytes_with_mesh_extensions(data, suffix, magic):
+    _random_bytes_with_mesh_extensions(data, suffix, magic)
+
+
+@pytest.mark.slow
+@DEEP_FUZZ
+@given(**RANDOM_BYTES)
+def test_random_bytes_with_mesh_extensions_deep(data, suffix, magic):
+    _random_bytes_with_mesh_extensions(data, suffix, magic)
+
+
+def _random_bytes_with_mesh_extensions(data, suffix, magic):
     with tempfile.TemporaryDirectory() as folder:
         path = Path(folder) / f"random{suffix}"
         path.write_bytes(magic + data)
@@ -149,14 +189,20 @@ def _write_text(vertices: np.ndarray, faces: np.ndarray, fmt: str) -> str:
             f"f {a + 1} {b + 1} {c + 1}\n" for a, b, c in faces
         )
     if fmt == "off":
-        return f"OFF\n{len(vertices)} {len(faces)} 0\n" + "".join(
-            f"{num(a)} {num(b)} {num(c)}\n" for a, b, c in vertices
-        ) + "".join(f"3 {a} {b} {c}\n" for a, b, c in faces)
+        return (
+            f"OFF\n{len(vertices)} {len(faces)} 0\n"
+            + "".join(f"{num(a)} {num(b)} {num(c)}\n" for a, b, c in vertices)
+            + "".join(f"3 {a} {b} {c}\n" for a, b, c in faces)
+        )
     if fmt == "ply":
-        header = (f"ply\nformat ascii 1.0\nelement vertex {len(vertices)}\nproperty float x\nproperty float y\n"
-                  f"property float z\nelement face {len(faces)}\nproperty list uchar int vertex_indices\nend_header\n")
-        return header + "".join(f"{num(a)} {num(b)} {num(c)}\n" for a, b, c in vertices) + "".join(
-            f"3 {a} {b} {c}\n" for a, b, c in faces
+        header = (
+            f"ply\nformat ascii 1.0\nelement vertex {len(vertices)}\nproperty float x\nproperty float y\n"
+            f"property float z\nelement face {len(faces)}\nproperty list uchar int vertex_indices\nend_header\n"
+        )
+        return (
+            header
+            + "".join(f"{num(a)} {num(b)} {num(c)}\n" for a, b, c in vertices)
+            + "".join(f"3 {a} {b} {c}\n" for a, b, c in faces)
         )
     lines = ["solid fuzz"]  # ASCII STL: one facet per face, vertices inline (out-of-range -> skipped)
     for face in faces:
@@ -166,10 +212,28 @@ def _write_text(vertices: np.ndarray, faces: np.ndarray, fmt: str) -> str:
     return "\n".join([*lines, "endsolid fuzz"]) + "\n"
 
 
+GENERATED_FILES = {
+    "mesh": broken_meshes(),
+    "fmt": st.sampled_from(["obj", "off", "ply", "stl"]),
+    "damage": st.sampled_from(["none", "truncate", "utf16", "garble"]),
+    "cut": st.floats(0.0, 1.0),
+}
+
+
 @FUZZ
-@given(mesh=broken_meshes(), fmt=st.sampled_from(["obj", "off", "ply", "stl"]),
-       damage=st.sampled_from(["none", "truncate", "utf16", "garble"]), cut=st.floats(0.0, 1.0))  # fmt: skip
+@given(**GENERATED_FILES)
 def test_generated_mesh_files_load_or_fail_cleanly(mesh, fmt, damage, cut):
+    _generated_mesh_files_load_or_fail_cleanly(mesh, fmt, damage, cut)
+
+
+@pytest.mark.slow
+@DEEP_FUZZ
+@given(**GENERATED_FILES)
+def test_generated_mesh_files_load_or_fail_cleanly_deep(mesh, fmt, damage, cut):
+    _generated_mesh_files_load_or_fail_cleanly(mesh, fmt, damage, cut)
+
+
+def _generated_mesh_files_load_or_fail_cleanly(mesh, fmt, damage, cut):
     vertices, faces = mesh
     text = _write_text(vertices.tolist(), faces.tolist(), fmt)
     data = text.encode()

@@ -7,7 +7,8 @@ saves a screenshot (tmp_path/editor.png, copied to test-artifacts/editor.png at 
 
 Needs /usr/bin/chromium (apt-get install chromium) and the playwright Python package; nothing is
 downloaded (never `playwright install`). Skips with the reason when either is missing
-(EDITOR_TEST_CHROMIUM overrides the browser path).
+(EDITOR_TEST_CHROMIUM overrides the browser path), unless SHAPE_EDIT_REQUIRE_BROWSER=1 (CI sets it,
+.ci/run): then a missing requirement fails the test with the same reason.
 """
 
 from __future__ import annotations
@@ -23,8 +24,14 @@ import pytest
 
 CHROMIUM = os.environ.get("EDITOR_TEST_CHROMIUM", "/usr/bin/chromium")
 CHROMIUM_ARGS = [
-    "--no-sandbox", "--use-gl=swiftshader", "--enable-unsafe-swiftshader", "--disable-background-networking",
-    "--disable-component-update", "--disable-sync", "--no-first-run", "--headless",
+    "--no-sandbox",
+    "--use-gl=swiftshader",
+    "--enable-unsafe-swiftshader",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+    "--headless",
 ]
 REPO = Path(__file__).resolve().parents[2]
 TIMEOUT_MS = 60_000
@@ -40,9 +47,24 @@ def _requirements_missing() -> str | None:
     return None
 
 
+#: Set (to anything but "" or "0") where the browser test must run: a missing requirement fails it instead of
+#: skipping it.
+REQUIRE_BROWSER = os.environ.get("SHAPE_EDIT_REQUIRE_BROWSER", "") not in ("", "0")
 _MISSING = _requirements_missing()
 # Checked before any fixture runs, so a machine without the browser builds nothing.
-pytestmark = [pytest.mark.browser, pytest.mark.skipif(_MISSING is not None, reason=f"browser test skipped: {_MISSING}")]
+pytestmark = [
+    pytest.mark.browser,
+    pytest.mark.skipif(
+        _MISSING is not None and not REQUIRE_BROWSER,
+        reason=f"browser test skipped: {_MISSING} (SHAPE_EDIT_REQUIRE_BROWSER=1 makes this a failure)",
+    ),
+]
+
+
+def _require_browser() -> None:
+    """Fail with the reason where a requirement is missing (reached only under SHAPE_EDIT_REQUIRE_BROWSER)."""
+    if _MISSING is not None:
+        pytest.fail(f"SHAPE_EDIT_REQUIRE_BROWSER is set and the browser test cannot run: {_MISSING}", pytrace=False)
 
 
 @pytest.fixture
@@ -53,7 +75,10 @@ def app(tiny_editor, tmp_path):
     # The tiny model is barely trained: mesh at its median decoded value so the mesh is not empty.
     level = float(np.median(tiny_editor.decode_sdf(tiny_editor.encode(0), tiny_editor.uniform_positions)))
     session = EditorSession(
-        tiny_editor, tmp_path / "run", EditorSettings(level=level, preview_resolution=32, max_rounds=3), max_upload_mb=1.0
+        tiny_editor,
+        tmp_path / "run",
+        EditorSettings(level=level, preview_resolution=32, max_rounds=3),
+        max_upload_mb=1.0,
     )
     app = EditorApp(session, port=0, verbose=False)
     assert app.wait_idle(60)
@@ -68,9 +93,7 @@ def _mesh_version(page) -> int:
 
 
 def _wait_text(page, pattern: str) -> None:
-    page.wait_for_function(
-        "p => new RegExp(p).test(document.body.innerText)", arg=pattern, timeout=TIMEOUT_MS
-    )
+    page.wait_for_function("p => new RegExp(p).test(document.body.innerText)", arg=pattern, timeout=TIMEOUT_MS)
 
 
 def _row_inputs(page, label: str):
@@ -111,9 +134,11 @@ def _close_notifications(page) -> None:
     page.wait_for_timeout(500)
 
 
-def test_editor_in_browser(app, tmp_path):
+def test_editor_in_browser(request, tmp_path):
+    _require_browser()  # before the app (and the tiny run it needs) is built
     from playwright.sync_api import sync_playwright
 
+    app = request.getfixturevalue("app")
     ses = app.session
     ids = ses.shape_ids
     with sync_playwright() as pw:
@@ -141,7 +166,9 @@ def test_editor_in_browser(app, tmp_path):
             assert not np.array_equal(ses.handles, handles)
             assert ses.last_edit is not None and list(ses.last_edit.trajectory[0]["distance_to_target"]) == [3]
             requested = np.asarray(ses.last_edit.trajectory[1]["requested"][3])
-            assert np.linalg.norm(requested - handles[3]) == pytest.approx(min(0.075, np.linalg.norm(target - handles[3])), abs=0.02)
+            assert np.linalg.norm(requested - handles[3]) == pytest.approx(
+                min(0.075, np.linalg.norm(target - handles[3])), abs=0.02
+            )
 
             # An invalid upload through the page's file input: an error in the page, server state kept.
             page.locator("input[type=file]").set_input_files(

@@ -31,7 +31,10 @@ def test_preset_then_yaml_then_overrides(tmp_path):
     assert cfg.autoencoder.max_epochs == 7  # command line beats yaml
     from experiments.presets import preset_overrides
 
-    tiny, cpu = preset_overrides("tiny")["network"]["decoder_width"], preset_overrides("cpu")["network"]["decoder_width"]
+    tiny, cpu = (
+        preset_overrides("tiny")["network"]["decoder_width"],
+        preset_overrides("cpu")["network"]["decoder_width"],
+    )
     assert tiny != cpu
     assert cfg.network.decoder_width == tiny  # the tiny preset's value
     assert load_config(yaml, ["preset=cpu"]).network.decoder_width == cpu
@@ -72,7 +75,9 @@ def test_config_command_prints_the_resolved_config(capsys):
     from experiments.cli import main
 
     airplanes = Path(__file__).resolve().parents[2] / "experiments" / "airplanes.yaml"
-    assert main(["config", str(airplanes), "preset=tiny", "autoencoder.max_epochs=7", "callbacks.mesh_max_faces=123"]) == 0
+    assert (
+        main(["config", str(airplanes), "preset=tiny", "autoencoder.max_epochs=7", "callbacks.mesh_max_faces=123"]) == 0
+    )
     printed = OmegaConf.create(capsys.readouterr().out)
     expected = load_config(airplanes, ["preset=tiny", "autoencoder.max_epochs=7", "callbacks.mesh_max_faces=123"])
     assert printed == expected

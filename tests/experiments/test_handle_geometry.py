@@ -9,8 +9,13 @@ import pytest
 import torch
 
 from editing.api import Latent
-from experiments.protocols.handle_geometry import (extent_fit, extent_metrics, handle_encoder_response, handle_parts,
-                                                   part_extent_metrics)
+from experiments.protocols.handle_geometry import (
+    extent_fit,
+    extent_metrics,
+    handle_encoder_response,
+    handle_parts,
+    part_extent_metrics,
+)
 
 
 def _clouds(extents: np.ndarray) -> list[np.ndarray]:
@@ -100,6 +105,7 @@ def test_encoder_response_is_one_for_an_encoder_that_follows_the_geometry() -> N
 def test_asymmetric_input_reads_half_and_half_for_an_encoder_that_writes_symmetry() -> None:
     """A stand-in that reads both halves exactly, then makes its reading mirror symmetric (the pair's average):
     a one-sided stretch is reported as half of it on each side."""
+
     class Symmetric(HalfCentroidEditor):
         def encode_many(self, clouds):
             out = []

@@ -8,22 +8,50 @@ import pytest
 import yaml
 
 from experiments.config import ConfigError, flatten, load_config, preset_config
-from experiments.presets import (CONFIG_ROOT, CompositionError, available, compose, compose_preset, ladder,
-                                 preset_overrides)
+from experiments.presets import (
+    CONFIG_ROOT,
+    CompositionError,
+    available,
+    compose,
+    compose_preset,
+    ladder,
+    preset_overrides,
+)
 
 #: The keys in which the faithful small preset may differ from `paper`: sizes only (widths, sample counts,
 #: batches, stage lengths and their lr schedules as time caps, protocol and callback sizes, the trainer). A method
 #: value (a loss weight, a switch, a frame, an init, a placement) set here fails the test below.
 SIZE_KEYS = (
-    "preset", "composed_from",
-    "data.n_shapes", "data.uniform_per_item", "data.near_per_item", "data.surface_per_item",
-    "network.embed_widths", "network.handle_head_widths", "network.style_head_widths", "network.style_dim",
-    "network.residual_dim", "network.decoder_width", "network.decoder_depth", "network.decoder_skip_layers",
-    "network.canonicalizer_points", "network.canonicalizer_embed_widths", "network.canonicalizer_encoder_widths",
+    "preset",
+    "composed_from",
+    "data.n_shapes",
+    "data.uniform_per_item",
+    "data.near_per_item",
+    "data.surface_per_item",
+    "network.embed_widths",
+    "network.handle_head_widths",
+    "network.style_head_widths",
+    "network.style_dim",
+    "network.residual_dim",
+    "network.decoder_width",
+    "network.decoder_depth",
+    "network.decoder_skip_layers",
+    "network.canonicalizer_points",
+    "network.canonicalizer_embed_widths",
+    "network.canonicalizer_encoder_widths",
     "network.canonicalizer_decoder_widths",
-    "*.max_epochs", "*.max_steps", "*.max_minutes", "*.batch_size", "*.check_val_every_n_epoch",
-    "*.optim.lr_drop_epoch", "*.optim.lr_drop_unit", "*.milestones_time_fraction",
-    "trainer.*", "callbacks.*", "evaluation.*", "logger.*",
+    "*.max_epochs",
+    "*.max_steps",
+    "*.max_minutes",
+    "*.batch_size",
+    "*.check_val_every_n_epoch",
+    "*.optim.lr_drop_epoch",
+    "*.optim.lr_drop_unit",
+    "*.milestones_time_fraction",
+    "trainer.*",
+    "callbacks.*",
+    "evaluation.*",
+    "logger.*",
 )
 
 
@@ -46,9 +74,16 @@ def test_paper_small_keeps_every_method_choice_the_issue_names():
     assert net.decoder_init == "default" and not net.style_pool_batch_norm
     assert net.handle_encoder_frame == "absolute" and net.handle_refine_rounds == 0
     assert cfg.handles.placement == "decoded" and cfg.handles.mirror_tolerance is None
-    assert all(v == 0 for k, v in cfg.handle_encoder.augment.items() if k in ("translation", "scale", "blend", "perturb"))
-    assert (losses.lambda_rec, losses.lambda_d, losses.lambda_ind, losses.lambda_rpen, losses.lambda_spen) == \
-        (100.0, 100.0, 100.0, 1.0, 0.1)
+    assert all(
+        v == 0 for k, v in cfg.handle_encoder.augment.items() if k in ("translation", "scale", "blend", "perturb")
+    )
+    assert (losses.lambda_rec, losses.lambda_d, losses.lambda_ind, losses.lambda_rpen, losses.lambda_spen) == (
+        100.0,
+        100.0,
+        100.0,
+        1.0,
+        0.1,
+    )
     assert losses.use_d and losses.use_ind and losses.use_spen and losses.use_residual
     assert losses.ind_trains == "all" and losses.ind_style_weight == 1.0 and not losses.d_relative
     assert losses.clamp is None and losses.warmup_steps == 0 and cfg.autoencoder.ema_decay is None

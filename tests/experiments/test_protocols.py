@@ -10,26 +10,37 @@ import pytest
 import torch
 import trimesh
 
-from experiments.protocols import cov_mmd
-from experiments.protocols.ablation_measures import (ablation_measures, change_near_and_far, mesh_topology,
-                                                     style_under_handle_warps,
-                                                     step_locality, swap_consistency, topology_changes)
-from experiments.protocols.latent_properties import (editability, handle_uniqueness, mean_gap, noise_reprojection,
-                                                     paired_difference, uniqueness_editability)
-from editing.measures import score_segmentation
-from experiments.protocols.segmentation_protocol import apply_remap, class_of, label_remap, segmentation_protocol
 from editing.api import Latent
+from editing.measures import score_segmentation
+from experiments.protocols import cov_mmd
+from experiments.protocols.ablation_measures import (
+    ablation_measures,
+    change_near_and_far,
+    mesh_topology,
+    step_locality,
+    style_under_handle_warps,
+    swap_consistency,
+    topology_changes,
+)
+from experiments.protocols.latent_properties import (
+    editability,
+    handle_uniqueness,
+    mean_gap,
+    noise_reprojection,
+    paired_difference,
+    uniqueness_editability,
+)
+from experiments.protocols.segmentation_protocol import apply_remap, class_of, label_remap, segmentation_protocol
 from geometry.chamfer import chamfer_distance, chamfer_matrix
 from geometry.marching_cubes import extract_mesh
-from tests.experiments._analysis_run import tiny_analysis_run
 
 
 @pytest.fixture(scope="module")
-def tiny(tmp_path_factory):
-    root, run = tiny_analysis_run(tmp_path_factory)
+def tiny(tiny_pipeline):
+    """(run folder, its ShapeEditor) of the session's tiny pipeline."""
     from editing.api import ShapeEditor
 
-    return run, ShapeEditor.from_run(run)
+    return tiny_pipeline.run, ShapeEditor.from_run(tiny_pipeline.run)
 
 
 # ------------------------------------------------------------------------------------------------ COV/MMD
@@ -111,8 +122,18 @@ class _BoxEditor:
 
 def test_cov_mmd_protocol_with_exact_variations_equals_ground_truth():
     ids = list(_BOXES)
-    out = cov_mmd.cov_mmd_protocol(_BoxEditor(), ids, _box_sampler, n_a=3, n_variations=2, n_points=1024,
-                                   rescale_points=4096, rescale_pairs=2, seed=0, backend="kdtree")
+    out = cov_mmd.cov_mmd_protocol(
+        _BoxEditor(),
+        ids,
+        _box_sampler,
+        n_a=3,
+        n_variations=2,
+        n_points=1024,
+        rescale_points=4096,
+        rescale_pairs=2,
+        seed=0,
+        backend="kdtree",
+    )
     # Variations and reconstructions are A's own shapes: the same coverage as A's ground truth, and MMDs that
     # differ only by sampling (a fraction of the sampling floor).
     assert out["cov_percent"] == pytest.approx(out["gtA_cov_percent"])
@@ -203,8 +224,9 @@ class _FakeEditor:
         return SimpleNamespace(kept=kept, mirror_ratio=ratio)
 
     def encode_many(self, ids):
-        import torch
         from types import SimpleNamespace
+
+        import torch
 
         return [SimpleNamespace(handles=torch.full((2, 3), float(i) ** 2)) for i in range(len(ids))]
 
@@ -215,7 +237,9 @@ def test_editability_reports_the_learned_measures_and_each_editor_option_apart()
     assert out["toward_shape_kept_mean"] == pytest.approx(0.9) and out["toward_shape_kept_se"] == pytest.approx(0.0)
     assert out["handle_noise_left_mean"] == pytest.approx(0.25)
     assert 0.37 <= out["edit_kept_median"] <= 0.4 and out["edit_base_error_median"] == pytest.approx(0.2)
-    assert out["full_edit_kept_median"] == pytest.approx(0.8) and out["full_edit_mirror_ratio_median"] == pytest.approx(0.1)
+    assert out["full_edit_kept_median"] == pytest.approx(0.8) and out["full_edit_mirror_ratio_median"] == pytest.approx(
+        0.1
+    )
     assert out["full_edit_with_mirror_mirror_ratio_median"] == pytest.approx(1.0)
     assert out["full_edit_with_fit_kept_median"] == pytest.approx(0.9)
     assert out["full_edit_pinned_kept_median"] == pytest.approx(1.0)
@@ -251,7 +275,7 @@ class _ClippingEditor:
     def __init__(self):
         from types import SimpleNamespace
 
-        self.module = SimpleNamespace(handle_encoder=SimpleNamespace(mirror_keep=None))
+        self.module = SimpleNamespace()
 
     def encode_many(self, ids):
         from types import SimpleNamespace
@@ -280,11 +304,17 @@ def test_boundary_shifts_find_the_collection_edge():
     out = uniqueness_editability(_ClippingEditor(), [f"s{i}" for i in range(6)], group=2, n_shifts=4, seed=0)
     rows = {r["shape"]: r for r in out["uniqueness_rows"]}
     assert {r["group"] for s, r in rows.items() if s in ("s0", "s1")} == {"unique"}
-    assert rows["s0"]["outward_kept"] == pytest.approx(0.0, abs=1e-6) and rows["s0"]["inward_kept"] == pytest.approx(1.0)
+    assert rows["s0"]["outward_kept"] == pytest.approx(0.0, abs=1e-6) and rows["s0"]["inward_kept"] == pytest.approx(
+        1.0
+    )
     assert out["unique_outward_kept_mean"] == pytest.approx(0.0, abs=1e-6)
     assert out["unique_inward_kept_mean"] == pytest.approx(1.0)
-    assert out["unique_boundary_gap"] == pytest.approx(1.0) and out["unique_boundary_gap_se"] == pytest.approx(0.0, abs=1e-6)
-    assert out["common_outward_kept_mean"] == pytest.approx(1.0) and out["common_inward_kept_mean"] == pytest.approx(1.0)
+    assert out["unique_boundary_gap"] == pytest.approx(1.0) and out["unique_boundary_gap_se"] == pytest.approx(
+        0.0, abs=1e-6
+    )
+    assert out["common_outward_kept_mean"] == pytest.approx(1.0) and out["common_inward_kept_mean"] == pytest.approx(
+        1.0
+    )
     assert out["common_boundary_gap"] == pytest.approx(0.0, abs=1e-6)
     # Random shifts at a corner are clipped in about half their coordinates: less kept than inside, but the
     # boundary gap reads the edge apart from that.
@@ -337,7 +367,7 @@ def test_airplane_label_remap_merges_engines():
 
 def test_part_counts_match_the_paper():
     assert len(label_remap(["body", "wing", "tail", "engine"])[1]) == 3
-    assert label_remap(["back", "seat", "leg", "arm"]) [1] == ["back", "seat", "leg", "arm"]
+    assert label_remap(["back", "seat", "leg", "arm"])[1] == ["back", "seat", "leg", "arm"]
     assert label_remap(["top", "leg"])[1] == ["top", "leg"]
     assert class_of("airplanes") == "airplane" and class_of(["top", "leg"]) == "table" and class_of("cars") is None
 
@@ -383,7 +413,11 @@ def test_segmentation_protocol_on_tiny_run(tiny):
     collection = editor.collection
     out = segmentation_protocol(editor, collection, list(collection.shape_ids)[:1], n_shapes=1, n_shifts=4, n_points=64)
     assert 0.0 <= out["segmentation_accuracy"] <= 1.0 and 0.0 <= out["segmentation_miou"] <= 1.0
-    assert out["segmentation_shapes"] == 1 and {"segmentation_iou_body", "segmentation_iou_wing", "segmentation_iou_tail"} <= set(out)
+    assert out["segmentation_shapes"] == 1 and {
+        "segmentation_iou_body",
+        "segmentation_iou_wing",
+        "segmentation_iou_tail",
+    } <= set(out)
 
 
 # --------------------------------------------------------------------------------------- ablation measures
@@ -391,15 +425,30 @@ def test_ablation_measures_on_tiny_run(tiny):
     _, editor = tiny
     ids = list(editor.collection.shape_ids)[:2]
     # Each count on its own: the costlier measures on 1 shape, the swaps and the topology steps on both.
-    out = ablation_measures(editor, ids, n_shapes=1, directions=1, edit_trials=1, topology_shapes=2, topology_steps=2,
-                            swap_shapes=2)
-    for key in ("abl_handle_sensitivity", "abl_handle_sensitivity_cv", "abl_style_sensitivity", "abl_edit_output_change",
-                "abl_edit_shortfall", "abl_edit_lost", "abl_swap_handle_error", "abl_swap_style_error",
-                "abl_handle_sensitivity_p95_median", "abl_topology_changes", "abl_swap_handle_share"):
+    out = ablation_measures(
+        editor, ids, n_shapes=1, directions=1, edit_trials=1, topology_shapes=2, topology_steps=2, swap_shapes=2
+    )
+    for key in (
+        "abl_handle_sensitivity",
+        "abl_handle_sensitivity_cv",
+        "abl_style_sensitivity",
+        "abl_edit_output_change",
+        "abl_edit_shortfall",
+        "abl_edit_lost",
+        "abl_swap_handle_error",
+        "abl_swap_style_error",
+        "abl_handle_sensitivity_p95_median",
+        "abl_topology_changes",
+        "abl_swap_handle_share",
+    ):
         assert math.isfinite(out[key]), key
     assert out["abl_handle_sensitivity_p95_median"] >= 1.0 and 0.0 <= out["abl_swap_handle_share"] <= 1.0
     assert out["abl_topology_steps"] == 4 and [(d["shape"], d["seed"]) for d in out["topology_draws"]] == [
-        (ids[0], 0), (ids[0], 1), (ids[1], 0), (ids[1], 1)]
+        (ids[0], 0),
+        (ids[0], 1),
+        (ids[1], 0),
+        (ids[1], 1),
+    ]
     assert out["ablation_params"]["shapes"] == 1 and out["ablation_params"]["swap_shapes"] == 2
     assert len(out["locality_draws"]) == 4 and 0.0 <= out["abl_step_far_share"] <= 1.0
     assert out["abl_handle_sensitivity"] > 0
@@ -517,8 +566,10 @@ class _LinearDecoderEditor:
 
 
 def test_swap_handle_share_against_hand_computed_values():
-    latents = {"a": Latent(torch.zeros(2, 3), torch.zeros(4)),
-               "b": Latent(torch.full((2, 3), 0.5), torch.ones(4))}  # sum(h) differs by 3, sum(s) by 4
+    latents = {
+        "a": Latent(torch.zeros(2, 3), torch.zeros(4)),
+        "b": Latent(torch.full((2, 3), 0.5), torch.ones(4)),
+    }  # sum(h) differs by 3, sum(s) by 4
     out = swap_consistency(_LinearDecoderEditor(latents, a=2.0, b=0.5), ["a", "b"])
     assert out["abl_swap_handle_share"] == pytest.approx(6.0 / (6.0 + 2.0))  # |2 x 3| against |0.5 x 4|
     assert out["abl_swap_handle_error"] == 0.0 and out["abl_swap_style_error"] == 0.0
@@ -529,9 +580,13 @@ def test_swap_handle_share_against_hand_computed_values():
 
 def _balls(radius: float, centre: float):
     """SDF (N, 3) -> (N,) of two balls of `radius` at x = +-centre."""
+
     def sdf(points):
         p = np.asarray(points, dtype=np.float64)
-        return np.minimum(np.linalg.norm(p - [centre, 0, 0], axis=1), np.linalg.norm(p + [centre, 0, 0], axis=1)) - radius
+        return (
+            np.minimum(np.linalg.norm(p - [centre, 0, 0], axis=1), np.linalg.norm(p + [centre, 0, 0], axis=1)) - radius
+        )
+
     return sdf
 
 
@@ -553,8 +608,9 @@ class _BallsEditor:
             for side in (1.0, -1.0):
                 rows = c[(side * c[:, 0] > 0) & (np.abs(c[:, 3]) < 0.1)].astype(np.float64)
                 p, d = rows[:, :3], rows[:, 3]
-                solution = np.linalg.lstsq(np.column_stack([2 * d, 2 * p, np.ones(len(p))]),
-                                           (p**2).sum(1) - d**2, rcond=None)[0]
+                solution = np.linalg.lstsq(
+                    np.column_stack([2 * d, 2 * p, np.ones(len(p))]), (p**2).sum(1) - d**2, rcond=None
+                )[0]
                 radii.append(solution[0])
                 centres.append(solution[1:4])
             h = np.stack(centres)
@@ -586,23 +642,65 @@ def test_style_under_handle_warps_of_an_invariant_and_a_handle_reading_style():
 def test_evaluate_stage_writes_every_protocol(tiny):
     run, _ = tiny
     metrics = json.loads((run / "metrics.json").read_text())
-    for key in ("recon_chamfer_x100", "floor_chamfer_x100", "retrieval_chamfer_x100", "noise_left_mean", "noise_left_median",
-                "edit_lost_mean", "unique_edit_lost_mean", "common_edit_lost_mean", "cov_percent", "mmd_x100",
-                "mmd_x100_rescaled", "cov_floor_x100", "noedit_cov_percent", "noedit_mmd_x100", "segmentation_accuracy",
-                "segmentation_miou", "abl_handle_sensitivity", "edit_before_mesh", "transfer_handles_a_style_b",
-                "edit_kept_median", "edit_base_error_median", "unique_edit_kept_median", "common_edit_kept_median",
-                "full_edit_kept_median", "full_edit_pinned_kept_median", "toward_shape_kept_mean", "handle_noise_left_mean",
-                "full_edit_with_fit_kept_median", "full_edit_with_mirror_mirror_ratio_median", "asymmetric_stretched_tip", "canonical_extent_x_correlation",
-                "encoder_translation_response", "recon_iou_body"):
+    for key in (
+        "recon_chamfer_x100",
+        "floor_chamfer_x100",
+        "retrieval_chamfer_x100",
+        "noise_left_mean",
+        "noise_left_median",
+        "edit_lost_mean",
+        "unique_edit_lost_mean",
+        "common_edit_lost_mean",
+        "cov_percent",
+        "mmd_x100",
+        "mmd_x100_rescaled",
+        "cov_floor_x100",
+        "noedit_cov_percent",
+        "noedit_mmd_x100",
+        "segmentation_accuracy",
+        "segmentation_miou",
+        "abl_handle_sensitivity",
+        "edit_before_mesh",
+        "transfer_handles_a_style_b",
+        "edit_kept_median",
+        "edit_base_error_median",
+        "unique_edit_kept_median",
+        "common_edit_kept_median",
+        "full_edit_kept_median",
+        "full_edit_pinned_kept_median",
+        "toward_shape_kept_mean",
+        "handle_noise_left_mean",
+        "full_edit_with_fit_kept_median",
+        "full_edit_with_mirror_mirror_ratio_median",
+        "asymmetric_stretched_tip",
+        "canonical_extent_x_correlation",
+        "encoder_translation_response",
+        "recon_iou_body",
+    ):
         assert key in metrics, key
-    for key in ("edit_kept_median", "full_edit_kept_median", "full_edit_pinned_kept_median", "encoder_translation_response",
-                "toward_shape_kept_mean", "handle_noise_left_mean",
-                "canonical_extent_x_slope"):
+    for key in (
+        "edit_kept_median",
+        "full_edit_kept_median",
+        "full_edit_pinned_kept_median",
+        "encoder_translation_response",
+        "toward_shape_kept_mean",
+        "handle_noise_left_mean",
+        "canonical_extent_x_slope",
+    ):
         assert math.isfinite(metrics[key]), key
-    assert set(metrics["protocols"]) == {"noise_reprojection", "uniqueness_editability", "cov_mmd", "segmentation",
-                                         "ablation_measures", "editability", "handle_encoder_response"}
+    assert set(metrics["protocols"]) == {
+        "noise_reprojection",
+        "uniqueness_editability",
+        "cov_mmd",
+        "segmentation",
+        "ablation_measures",
+        "editability",
+        "handle_encoder_response",
+    }
     assert metrics["protocols"]["cov_mmd"]["a"] == 2 and metrics["protocols"]["cov_mmd"]["points"] == 4096
     assert "per_shape" not in metrics
     details = json.loads((run / "evaluate" / "details.json").read_text())
     assert details["per_shape"] and details["uniqueness_rows"]
-    assert list((run / "evaluate" / "meshes").glob("recon_*.ply")) and list((run / "evaluate" / "meshes").glob("gt_*.ply"))
+    assert list((run / "evaluate" / "meshes").glob("recon_*.ply")) and list(
+        (run / "evaluate" / "meshes").glob("gt_*.ply")
+    )

@@ -3,14 +3,13 @@
 import pytest
 import torch
 
+from experiments.config import preset_config
+from experiments.presets import PRESET_NAMES
 from lightning_modules.components.canonicalizer_net import CanonicalizerNet
 from lightning_modules.components.decoder import SDFDecoder
 from lightning_modules.components.encoders import HandleEncoderNet, StyleResidualEncoderNet
 from lightning_modules.components.mlp import MLP
 from lightning_modules.components.pointnet import PointNetEmbedding, max_over_points
-
-from experiments.config import preset_config
-from experiments.presets import PRESET_NAMES
 from lightning_modules.config import count_parameters, loss_config, network_config, optim_config
 
 
@@ -181,10 +180,17 @@ def test_fused_path_of_the_cpu_preset_decoder_matches_the_plain_path_in_values_a
                 out = dec(code, xyz)
             assert out.dtype == (torch.bfloat16 if bf16 else torch.float32)
             (out.float() * torch.linspace(-1, 1, 96)).sum().backward()
-            runs[fused, bf16] = (out.detach().float(), code.grad.clone(), {k: p.grad.clone() for k, p in dec.named_parameters()})
+            runs[fused, bf16] = (
+                out.detach().float(),
+                code.grad.clone(),
+                {k: p.grad.clone() for k, p in dec.named_parameters()},
+            )
     for bf16, tol in ((False, 1e-5), (True, 0.03)):
         (f_out, f_lat, f_par), (p_out, p_lat, p_par) = runs[True, bf16], runs[False, bf16]
-        scale = lambda t: tol * max(t.abs().max().item(), 1e-12)  # noqa: E731
+
+        def scale(t: torch.Tensor, tol: float = tol) -> float:
+            return tol * max(t.abs().max().item(), 1e-12)
+
         assert torch.allclose(f_out, p_out, atol=scale(p_out)), bf16
         assert torch.allclose(f_lat, p_lat, atol=scale(p_lat)), bf16
         assert p_par["log_warp_sigma"].abs().item() > 0
@@ -194,16 +200,19 @@ def test_fused_path_of_the_cpu_preset_decoder_matches_the_plain_path_in_values_a
 
 def test_decoder_fourier_features_are_exact_and_every_path_agrees():
     torch.manual_seed(0)
-    dec = SDFDecoder(latent_dim=3 * 2 + 5, width=24, depth=5, skip_layers=[2], n_warp_handles=2, handle_input=False,
-                     fourier_bands=3)
-    assert dec.xyz_dim == 3 + 6 * 3 and dec.layers[0].in_features == 11 + 21 and dec.layers[2].in_features == 24 + 11 + 21
+    dec = SDFDecoder(
+        latent_dim=3 * 2 + 5, width=24, depth=5, skip_layers=[2], n_warp_handles=2, handle_input=False, fourier_bands=3
+    )
+    assert (
+        dec.xyz_dim == 3 + 6 * 3 and dec.layers[0].in_features == 11 + 21 and dec.layers[2].in_features == 24 + 11 + 21
+    )
     point = torch.tensor([[0.25, -0.5, 1.0]])
     feats = dec.xyz_features(point)[0]
     # sin(2^f pi x), cos(2^f pi x) by hand: x = 0.25 -> sin(pi/4), sin(pi/2), sin(pi); x = -0.5 -> sin(-pi/2), ...
     assert torch.allclose(feats[:3], point[0])
-    assert torch.allclose(feats[3:6], torch.tensor([2 ** -0.5, 1.0, 0.0]), atol=1e-6)  # sin, x = 0.25, f = 0..2
+    assert torch.allclose(feats[3:6], torch.tensor([2**-0.5, 1.0, 0.0]), atol=1e-6)  # sin, x = 0.25, f = 0..2
     assert torch.allclose(feats[6:9], torch.tensor([-1.0, 0.0, 0.0]), atol=1e-6)  # sin, x = -0.5
-    assert torch.allclose(feats[12:15], torch.tensor([2 ** -0.5, 0.0, -1.0]), atol=1e-6)  # cos, x = 0.25
+    assert torch.allclose(feats[12:15], torch.tensor([2**-0.5, 0.0, -1.0]), atol=1e-6)  # cos, x = 0.25
     dec.reference_handles.normal_()
     lat, xyz = torch.randn(3, 11), torch.rand(3, 40, 3) * 2 - 1
     with torch.enable_grad():
@@ -238,7 +247,7 @@ def test_decoder_handle_warp_paths_agree_and_reduce_to_the_plain_decoder_at_the_
     ref = torch.randn(k, 3) * 0.5
     warped.reference_handles.copy_(ref)
     lat, xyz = torch.randn(2, 3 * k + 2), torch.randn(2, 40, 3)
-    batched = decoder_paths_agree(warped, lat, xyz)
+    decoder_paths_agree(warped, lat, xyz)
     at_ref = lat.clone()
     at_ref[:, : 3 * k] = ref.flatten()
     assert torch.allclose(warped(at_ref, xyz), plain(at_ref, xyz), atol=1e-5)
@@ -333,8 +342,16 @@ def test_handle_encoder_surface_centroid_frame_is_translation_equivariant():
 
 def test_local_refiner_starts_as_the_identity_and_is_translation_equivariant():
     torch.manual_seed(0)
-    enc = HandleEncoderNet(4, [8, 16], [16], frame="surface_centroid", refine_rounds=2, refine_widths=[8, 16],
-                           refine_radius=0.5, refine_neighbours=16)
+    enc = HandleEncoderNet(
+        4,
+        [8, 16],
+        [16],
+        frame="surface_centroid",
+        refine_rounds=2,
+        refine_widths=[8, 16],
+        refine_radius=0.5,
+        refine_neighbours=16,
+    )
     samples = torch.randn(2, 64, 4)
     centre = enc.surface_centroid(samples)
     local = torch.cat([samples[..., :3] - centre[:, None], samples[..., 3:]], dim=-1)
@@ -372,7 +389,7 @@ def test_decoder_geometric_init_is_a_sphere_sdf_that_keeps_its_scale_and_ignores
         assert sdf.std() > 10 * default.std()  # PyTorch's init shrinks the activations layer by layer
     # the zero columns get gradients, so the latent starts to act after one step
     dec(latent, xyz).square().mean().backward()
-    assert dec.layers[0].weight.grad[:, :24 + 16].abs().sum() > 0
+    assert dec.layers[0].weight.grad[:, : 24 + 16].abs().sum() > 0
     assert dec.layers[3].weight.grad[:, 160:].abs().sum() > 0
     with pytest.raises(ValueError, match="init"):
         SDFDecoder(8, 16, 2, [1], init="sphere")
@@ -392,8 +409,9 @@ def test_paper_parameter_count():
     # the paper reports 4.5M for the network: the shared-trunk reading lands within 10%, separate heads do not
     assert abs(counts["main_total"] / 4.5e6 - 1) < 0.10
     assert abs(counts["main_total_separate_heads"] / 4.5e6 - 1) > 0.10
-    assert counts["canonicalizer"] == (3 * 64 + 64) + (64 * 128 + 128) + (128 * 1024 + 1024) + trunk + (256 * 256 + 256) \
-        + (256 * 256 + 256) + (256 * 512 + 512) + (512 * 6144 + 6144)
+    assert counts["canonicalizer"] == (3 * 64 + 64) + (64 * 128 + 128) + (128 * 1024 + 1024) + trunk + (
+        256 * 256 + 256
+    ) + (256 * 256 + 256) + (256 * 512 + 512) + (512 * 6144 + 6144)
 
 
 def test_presets_build_and_reject_unknown_keys():

@@ -96,7 +96,9 @@ def test_distance_loss_by_hand():
     style, residual, handles = _latents()
     w = t([0.5, 2.0])
     d_in = L.input_distance(*L.successive_pairs(t(SHAPES)))
-    d_out = L.output_distance(*L.successive_pairs(style), *L.successive_pairs(handles), w, *L.successive_pairs(residual))
+    d_out = L.output_distance(
+        *L.successive_pairs(style), *L.successive_pairs(handles), w, *L.successive_pairs(residual)
+    )
     expected = (0.05875 - 7.5) ** 2 + (0.08 - 8.0) ** 2  # a sum over the pairs, not a mean
     assert L.distance_loss(d_in, d_out).item() == pytest.approx(expected, rel=1e-6)
 
