@@ -57,7 +57,7 @@ train-airplanes: $(STAMP) ## Whole pipeline on procedural airplanes, cpu preset 
 	$(PY) -m experiments.cli train experiments/airplanes.yaml $(ARGS)
 
 # Chairs' thin legs grow with autoencoder steps (AMD: leg IoU 0.48 / 0.50 at 1496 / 1969 steps on one set of stages
-# 1-4, README "make train-chairs"), so the cpu run gives the autoencoder 26 minutes instead of 13 (the YAML stays
+# 1-4, docs/experiments/train-chairs-cpu.md), so the cpu run gives the autoencoder 26 minutes instead of 13 (the YAML stays
 # preset-neutral).
 train-chairs: $(STAMP) ## Whole pipeline on procedural chairs (autoencoder 26 minutes)
 	$(PY) -m experiments.cli train experiments/chairs.yaml autoencoder.max_minutes=26 $(ARGS)
@@ -94,7 +94,7 @@ REPORT_OUT ?= runs/report.md
 
 # The paper ablates its complete loss: the cpu preset plus L_d (in its relative form, which keeps the style
 # alive) weighted as L_ind, as the paper weights them alike (at a tenth of that, L_d is ~1% of the loss and the
-# failures it drives, no residual's and no style penalty's, do not show: README), each run 1100 autoencoder
+# failures it drives, no residual's and no style penalty's, do not show: docs/experiments/ablations-airplanes.md), each run 1100 autoencoder
 # steps whatever its speed, so the ablation that drops a costly loss does not win steps. Stages 1-4 come from
 # runs/airplanes when `make train-airplanes` made it; the no_d run is the cpu preset's own loss at the same
 # steps.
@@ -116,7 +116,7 @@ ablations-airplanes: $(STAMP) ## The complete loss + the paper's 4 ablations on 
 
 # The same study on the paper's decoder (the MLP reads the handles, no warp), where the named failures can show:
 # 800 steps per run, the lr drop and the weight average from step 600, protocol 1b left out, L_d at 1 as its
-# README table was measured.
+# table in docs/experiments/ablations-paper-decoder.md was measured.
 ABLATION_PAPER_DECODER ?= name=airplanes-paper_decoder shared_run=runs/airplanes $(RELATIVE_L_D) losses.lambda_d=1 \
 	autoencoder.max_steps=800 autoencoder.max_minutes=null autoencoder.milestones_time_fraction=null \
 	autoencoder.optim.lr_drop_epoch=600 autoencoder.ema_start_step=600 \

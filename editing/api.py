@@ -198,7 +198,7 @@ class ShapeEditor:
         DeepSDF's inference, beyond the paper's feed-forward encoder): `steps` Adam steps from learning
         rate `lr`. latent: start there instead of the encoding. Shapes as for `encode` except a Latent
         (it has no samples to fit to). A fit can grow small surface pieces where none of its samples lie
-        (the README's refine figures)."""
+        (the refine figures in docs/experiments/reconstruction-one-change-at-a-time.md)."""
         steps = check_integer("steps", steps, minimum=0)
         points = check_integer("points", points)
         lr = check_positive("lr", lr)

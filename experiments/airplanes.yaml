@@ -4,4 +4,4 @@ preset: cpu
 data:
   source: procedural
   family: airplanes
-  rare_share: 0.06  # a tail of one-off airplanes, each far from the rest (README "A tail of unique airplanes")
+  rare_share: 0.06  # a tail of one-off airplanes, each far from the rest (docs/experiments/rare-airplanes.md)

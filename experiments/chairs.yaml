@@ -10,5 +10,5 @@ losses:
   # add losses.lambda_ind=100.
   lambda_ind: 30.0
   # L_ind's style term off on chairs: with it (trained through the decoder) Chamfer x100 7.34 and leg IoU
-  # 0.27, without it 6.38 and 0.36 (README, "Keeping the style alive"); the handle term alone keeps the edits.
+  # 0.27, without it 6.38 and 0.36 (docs/experiments/style-collapse.md, "Keeping the style alive"); the handle term alone keeps the edits.
   ind_style_weight: 0.0

@@ -34,7 +34,7 @@ _STAGES = {
         # Surface-placed handles only need the canonicalizer's correspondence, not its detail: 3 minutes.
         "canonicalizer": {"max_epochs": 400, "max_minutes": 3.0, "batch_size": 32, "check_val_every_n_epoch": 20},
         # Handles on each shape's surface, in mirror pairs: what lets them follow the geometry and an edit
-        # reach the mirrored side (the README's editability table).
+        # reach the mirrored side (docs/experiments/editability-one-change-at-a-time.md).
         "handles": {"placement": "surface", "mirror_tolerance": 0.1},
         # An encoder that reads where the geometry is (translations, stretches, blends and per-handle
         # perturbations of the true SDF, resampled at the batch's positions), not just the mean shape;
@@ -47,14 +47,14 @@ _STAGES = {
         # Chamfer moved by up to 0.7 between steps 129 apart; the average's val L_rec is 4% lower.
         # A CPU without AMX (fp32, ~1/3 of the steps) reaches both at half the minutes instead.
         # The style pool's norm statistics recomputed for the averaged weights (the running averages belong to
-        # past weights): held-out Chamfer x100 6.79 -> 5.88 on the same weights (README, "Batch-norm statistics").
+        # past weights): held-out Chamfer x100 6.79 -> 5.88 on the same weights (docs/experiments/batch-norm-statistics.md).
         "autoencoder": {"max_epochs": 1000, "max_steps": 3000, "max_minutes": 13.0, "batch_size": 16,
                         "check_val_every_n_epoch": 25, "ema_decay": 0.995, "ema_start_step": 1000,
                         "milestones_time_fraction": 0.5, "refresh_batch_norm": True},
         "callbacks": {"mesh_every_n_epochs": 50, "mesh_resolution": 80, "projection_every_n_epochs": 25,
                       "segmentation_shifts": 64, "n_segmentation_shapes": 2},
         # Protocol 1b with 32 shapes per group (8 have a standard error as large as every gap measured), every
-        # shape the same shifts, and the paper's projection beside ours (README, "A tail of unique airplanes").
+        # shape the same shifts, and the paper's projection beside ours (docs/experiments/rare-airplanes.md).
         "evaluation": {"n_shapes": 16, "mesh_resolution": 128, "n_noise_trials": 50, "n_edit_trials": 32,
                        "segmentation_shifts": 256, "segmentation_shapes": 4, "uniqueness_group": 32,
                        "uniqueness_paired_draws": True, "uniqueness_plain_projection": True},

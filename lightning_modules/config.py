@@ -359,7 +359,7 @@ PRESETS: dict[str, dict] = {
             # weights of runs I / J (AMD): the symmetric first encoding cut the base re-encoding error
             # 0.038 -> 0.016 (airplanes) and 0.121 -> 0.016 (chairs, edit lost 58.0% -> 54.4%); keep 0.25
             # instead of 0.1 on top: edit lost 53.2% -> 45.5% / 54.4% -> 47.0%, mirror ratio 1.00 -> 0.94 /
-            # 0.99 -> 0.95, noise left unchanged (README, "Mirror filter: a symmetric first encoding").
+            # 0.99 -> 0.95, noise left unchanged (docs/experiments/mirror-filter.md).
             handle_mirror_keep=0.25,
             handle_mirror_keep_first=0.0,
             decoder_handle_warp=True,
@@ -368,13 +368,13 @@ PRESETS: dict[str, dict] = {
             decoder_fourier_bands=4,
             # An untrained decoder that is a sphere's SDF with live activations, not a near-constant: half the
             # loss over the first 50 steps, edit kept +0.02 in both airplane pairs measured, and chairs without
-            # the stray surface pieces that carried their Chamfer (README, "Initialising the decoder").
+            # the stray surface pieces that carried their Chamfer (docs/experiments/decoder-init.md).
             decoder_init="geometric",
             # The re-projection's handle fit stops halfway to convergence: from the encoder's answer, 10 steps
             # keep most of a shift the decoder can draw (edit kept 0.65 / 0.66, airplanes / chairs, on the same
             # weights as 20 steps' 0.71 / 0.74) and leave part of the encoder's pull toward its collection, which
             # 20 steps fit away: the most unique shapes keep less than the least unique, +0.014 +- 0.007 /
-            # +0.013 +- 0.006 (20 steps +0.001 / +0.005; README, "A tail of unique airplanes").
+            # +0.013 +- 0.006 (20 steps +0.001 / +0.005; docs/experiments/rare-airplanes.md).
             encode_fit_steps=10,
             style_pool_batch_norm=True,
             encode_fit_given_style=True,
@@ -389,7 +389,7 @@ PRESETS: dict[str, dict] = {
         # L_ind trained through the decoder only and no L_d: either of them through the style encoder (L_d at
         # the paper's scale: D_input ~0.09 per pair against a live style's distances ~1.4) collapses the
         # style to one point, and the decoder then returns the collection's average wherever the handles do
-        # not say what is there (README, "Keeping the style alive"). L_d's relative form kept the style but
+        # not say what is there (docs/experiments/style-collapse.md, "Keeping the style alive"). L_d's relative form kept the style but
         # cost reconstruction, so the preset leaves L_d out (the paper preset keeps it).
         "losses": as_plain_dict(LossConfig(lambda_ind=10.0, clamp=0.1, ind_points=512, ind_matched_targets=True,
                                            handle_weight_init=0.1, warmup_steps=400, ramp_steps=200,

@@ -13,7 +13,7 @@ metric:
   goal: minimize
 run_cap: 4
 parameters:
-  # The cpu preset leaves L_d out (it collapses the style, README "Keeping the style alive"); the sweep
+  # The cpu preset leaves L_d out (it collapses the style, docs/experiments/style-collapse.md, "Keeping the style alive"); the sweep
   # is over its weight, so it switches it on.
   losses.use_d:
     value: true

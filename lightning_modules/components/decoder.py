@@ -145,7 +145,7 @@ class SDFDecoder(nn.Module):
     #: Autograd path: `_forward_fused` (True, the MLP's backward written out) or the reference `_forward_plain`
     #: (bench/bench_training.py measures both; a test checks they agree in values and gradients). On the
     #: AMD machine (fp32) the written-out path kept the paper preset's step at 4.7 GiB peak against 6.1 and
-    #: ran at the same speed (README, "Training speed").
+    #: ran at the same speed (docs/experiments/training-speed.md).
     fused_training: bool = True
 
     def __init__(self, latent_dim: int, width: int, depth: int, skip_layers: list[int] | tuple[int, ...] = (4,),
