@@ -30,7 +30,6 @@ import copy
 
 import torch
 import torch.nn.functional as F
-
 from common import (
     ResultTable,
     bf16_matmul_gflops,
@@ -40,6 +39,7 @@ from common import (
     theoretical_fp32_peak,
     time_best_cpu,
 )
+
 from lightning_modules.components.decoder import SDFDecoder
 from lightning_modules.config import network_config
 
@@ -96,9 +96,9 @@ def gemm_only(dec: SDFDecoder, n: int):
     for i, layer in enumerate(dec.layers):
         w = layer.weight.detach()
         if i == 0:
-            ws.append(w[:, dec.code_dim:].contiguous())
+            ws.append(w[:, dec.code_dim :].contiguous())
         elif i in dec.skip_layers:
-            ws.append(torch.cat([w[:, : dec.width], w[:, dec.width + dec.code_dim:]], 1).contiguous())
+            ws.append(torch.cat([w[:, : dec.width], w[:, dec.width + dec.code_dim :]], 1).contiguous())
         else:
             ws.append(w.contiguous())
     ws.append(dec.output.weight.detach().contiguous())
@@ -125,30 +125,38 @@ def main() -> None:
     args = parser.parse_args()
     if args.quick:
         args.points, args.repeats = min(args.points, 16384), 2
-    print_header("bench_decoder: SDF decoder inference throughput (cached latent, one large point batch)",
-                 args.threads)
+    print_header("bench_decoder: SDF decoder inference throughput (cached latent, one large point batch)", args.threads)
     peak = theoretical_fp32_peak(torch.get_num_threads())
     print(f"theoretical fp32 peak: {peak.describe()}")
     threads = torch.get_num_threads()
     mm32, mm32_cpu = measured_matmul_gflops(torch.float32, n=2048 if args.quick else 4096)
     mm16, mm16_cpu, native = bf16_matmul_gflops(n=2048 if args.quick else 4096)
-    print(f"measured peak: fp32 4096^3 torch.matmul {mm32:.1f} GFLOP/s ({100 * mm32 / peak.gflops:.0f}% of theoretical; "
-          f"{mm32_cpu:.1f} by CPU time); bf16 matmul {mm16:.1f} GFLOP/s ({mm16_cpu:.1f} by CPU time; "
-          f"{mm16 / mm32:.1f}x fp32{'' if native else '; 256^3 probe, emulated: no AVX512-BF16 or AMX, bf16 modes skipped'})")
-    print("figures 'by CPU time' divide the work by process CPU seconds / threads: an estimate for dedicated cores "
-          "when other jobs share them (spinning OpenMP threads count as busy, so it errs low)")
+    print(
+        f"measured peak: fp32 4096^3 torch.matmul {mm32:.1f} GFLOP/s ({100 * mm32 / peak.gflops:.0f}% of theoretical; "
+        f"{mm32_cpu:.1f} by CPU time); bf16 matmul {mm16:.1f} GFLOP/s ({mm16_cpu:.1f} by CPU time; "
+        f"{mm16 / mm32:.1f}x fp32{'' if native else '; 256^3 probe, emulated: no AVX512-BF16 or AMX, bf16 modes skipped'})"
+    )
+    print(
+        "figures 'by CPU time' divide the work by process CPU seconds / threads: an estimate for dedicated cores "
+        "when other jobs share them (spinning OpenMP threads count as busy, so it errs low)"
+    )
     table = ResultTable("decoder throughput")
     table.add("theoretical fp32 peak", f"{peak.gflops:.1f} GFLOP/s", "")
-    table.add("measured fp32 matmul peak", f"{mm32:.1f} GFLOP/s ({100 * mm32 / peak.gflops:.0f}% of theoretical); "
-              f"by CPU time {mm32_cpu:.1f}", "")
+    table.add(
+        "measured fp32 matmul peak",
+        f"{mm32:.1f} GFLOP/s ({100 * mm32 / peak.gflops:.0f}% of theoretical); by CPU time {mm32_cpu:.1f}",
+        "",
+    )
     table.add("measured bf16 matmul peak", f"{mm16:.1f} GFLOP/s; by CPU time {mm16_cpu:.1f}", "")
 
     xyz = torch.rand(1, args.points, 3) * 2.2 - 1.1
     for preset in ("paper", "cpu"):
         dec, latent = build(preset)
         fpp = flop_per_point(dec)
-        print(f"\n[{preset}] decoder width {dec.width}, depth {dec.depth}, skips {dec.skip_layers}, latent {dec.latent_dim}: "
-              f"{fpp / 1e6:.3f} MFLOP/point (per-point part), batch {args.points} points")
+        print(
+            f"\n[{preset}] decoder width {dec.width}, depth {dec.depth}, skips {dec.skip_layers}, latent {dec.latent_dim}: "
+            f"{fpp / 1e6:.3f} MFLOP/point (per-point part), batch {args.points} points"
+        )
         reference = None
         fp32_rate = None
         for mode in ("fp32", "autocast-bf16", "bf16-weights") if native else ("fp32",):
@@ -162,35 +170,53 @@ def main() -> None:
             gflops, gflops_cpu = rate * fpp / 1e9, rate_cpu * fpp / 1e9
             fp32_rate = fp32_rate or rate
             frac_theo, frac_meas = gflops / peak.gflops, gflops / mm32
-            print(f"  {mode:14s} {rate:12,.0f} points/s  {gflops:7.1f} GFLOP/s  {100 * frac_theo:5.1f}% of theoretical "
-                  f"fp32 peak, {100 * frac_meas:5.1f}% of measured fp32 matmul  (x{rate / fp32_rate:.2f} vs fp32; "
-                  f"max |out - fp32| {err:.2e}); by CPU time {rate_cpu:,.0f} points/s = "
-                  f"{100 * gflops_cpu / peak.gflops:.1f}% of theoretical")
-            table.add(f"{preset} {mode} points/s", f"{rate:,.0f} ({gflops:.1f} GFLOP/s, x{rate / fp32_rate:.2f} vs fp32); "
-                      f"by CPU time {rate_cpu:,.0f}")
-            table.add(f"{preset} {mode} fraction of fp32 peak",
-                      f"{100 * frac_theo:.1f}% theoretical / {100 * frac_meas:.1f}% measured "
-                      f"(by CPU time {100 * gflops_cpu / peak.gflops:.1f}% / {100 * gflops_cpu / mm32_cpu:.1f}%)",
-                      ">= 50% of fp32 peak", frac_theo >= 0.5)
-            table.add(f"{preset} {mode} fraction of fp32 peak, dedicated-core estimate (CPU time)",
-                      f"{100 * gflops_cpu / peak.gflops:.1f}% of theoretical", ">= 50% of fp32 peak",
-                      gflops_cpu / peak.gflops >= 0.5)
+            print(
+                f"  {mode:14s} {rate:12,.0f} points/s  {gflops:7.1f} GFLOP/s  {100 * frac_theo:5.1f}% of theoretical "
+                f"fp32 peak, {100 * frac_meas:5.1f}% of measured fp32 matmul  (x{rate / fp32_rate:.2f} vs fp32; "
+                f"max |out - fp32| {err:.2e}); by CPU time {rate_cpu:,.0f} points/s = "
+                f"{100 * gflops_cpu / peak.gflops:.1f}% of theoretical"
+            )
+            table.add(
+                f"{preset} {mode} points/s",
+                f"{rate:,.0f} ({gflops:.1f} GFLOP/s, x{rate / fp32_rate:.2f} vs fp32); by CPU time {rate_cpu:,.0f}",
+            )
+            table.add(
+                f"{preset} {mode} fraction of fp32 peak",
+                f"{100 * frac_theo:.1f}% theoretical / {100 * frac_meas:.1f}% measured "
+                f"(by CPU time {100 * gflops_cpu / peak.gflops:.1f}% / {100 * gflops_cpu / mm32_cpu:.1f}%)",
+                ">= 50% of fp32 peak",
+                frac_theo >= 0.5,
+            )
+            table.add(
+                f"{preset} {mode} fraction of fp32 peak, dedicated-core estimate (CPU time)",
+                f"{100 * gflops_cpu / peak.gflops:.1f}% of theoretical",
+                ">= 50% of fp32 peak",
+                gflops_cpu / peak.gflops >= 0.5,
+            )
         # Where the fp32 time goes: GEMMs alone of the same shapes.
         seconds, cpu = time_best_cpu(gemm_only(dec, args.points), repeats=args.repeats, warmup=1)
         gflops, gflops_cpu = args.points * fpp / seconds / 1e9, args.points * fpp / (cpu / threads) / 1e9
-        print(f"  {'gemm-only fp32':14s} {args.points / seconds:12,.0f} points/s  {gflops:7.1f} GFLOP/s  "
-              f"(same GEMMs on the whole batch at once, no bias/activation/chunking); by CPU time {gflops_cpu:.1f} GFLOP/s")
-        table.add(f"{preset} fp32 GEMMs alone", f"{args.points / seconds:,.0f} points/s ({gflops:.1f} GFLOP/s; "
-                  f"by CPU time {gflops_cpu:.1f})")
+        print(
+            f"  {'gemm-only fp32':14s} {args.points / seconds:12,.0f} points/s  {gflops:7.1f} GFLOP/s  "
+            f"(same GEMMs on the whole batch at once, no bias/activation/chunking); by CPU time {gflops_cpu:.1f} GFLOP/s"
+        )
+        table.add(
+            f"{preset} fp32 GEMMs alone",
+            f"{args.points / seconds:,.0f} points/s ({gflops:.1f} GFLOP/s; by CPU time {gflops_cpu:.1f})",
+        )
         if not args.quick and preset == "paper":
             print("  batch-size sweep (fp32):")
             for n in (4096, 16384, 65536, 262144):
                 x = torch.rand(1, n, 3) * 2.2 - 1.1
                 fn = runner(dec, latent, x, "fp32")
                 seconds, cpu = time_best_cpu(fn, repeats=max(2, args.repeats - 1), warmup=1)
-                print(f"    {n:7d} points/call: {n / seconds:12,.0f} points/s ({n * fpp / seconds / 1e9:.1f} GFLOP/s); "
-                      f"by CPU time {n / (cpu / threads):,.0f} points/s")
-                table.add(f"paper fp32 points/s at batch {n}", f"{n / seconds:,.0f}; by CPU time {n / (cpu / threads):,.0f}")
+                print(
+                    f"    {n:7d} points/call: {n / seconds:12,.0f} points/s ({n * fpp / seconds / 1e9:.1f} GFLOP/s); "
+                    f"by CPU time {n / (cpu / threads):,.0f} points/s"
+                )
+                table.add(
+                    f"paper fp32 points/s at batch {n}", f"{n / seconds:,.0f}; by CPU time {n / (cpu / threads):,.0f}"
+                )
     table.print()
 
 

@@ -67,13 +67,19 @@ def main() -> None:
         editor.decode_mesh(result.latent, resolution=64)
         mesh_s.append(time.perf_counter() - t0)
     print(f"run {run}, {len(ids)} held-out shapes, {args.threads} torch thread(s)")
-    print(f"edit (<=10 rounds, stops early): median {statistics.median(edit_s):.3f} s, max {max(edit_s):.3f} s, "
-          f"rounds median {statistics.median(rounds)}  (goal <= 1 s)")
+    print(
+        f"edit (<=10 rounds, stops early): median {statistics.median(edit_s):.3f} s, max {max(edit_s):.3f} s, "
+        f"rounds median {statistics.median(rounds)}  (goal <= 1 s)"
+    )
     print(f"edit (min_progress=0):          median {statistics.median(edit10_s):.3f} s, max {max(edit10_s):.3f} s")
-    print(f"preview mesh at 64:             median {statistics.median(mesh_s):.3f} s, max {max(mesh_s):.3f} s  (goal <= 1 s)")
+    print(
+        f"preview mesh at 64:             median {statistics.median(mesh_s):.3f} s, max {max(mesh_s):.3f} s  (goal <= 1 s)"
+    )
     if ratios:
-        print(f"mirrored handle outward motion / edited handle outward motion: median {statistics.median(ratios):.2f}, "
-              f"mean {statistics.mean(ratios):.2f} over {len(ratios)} edits")
+        print(
+            f"mirrored handle outward motion / edited handle outward motion: median {statistics.median(ratios):.2f}, "
+            f"mean {statistics.mean(ratios):.2f} over {len(ratios)} edits"
+        )
 
 
 if __name__ == "__main__":

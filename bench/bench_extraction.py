@@ -33,12 +33,12 @@ from pathlib import Path
 import numpy as np
 import torch
 import trimesh
+from common import ResultTable, preset_config, print_header
 from scipy.spatial import cKDTree
 
-from common import ResultTable, preset_config, print_header
 from datamodules.procedural import make_shape
-from geometry.chamfer import chamfer_distance
 from geometry import primitives
+from geometry.chamfer import chamfer_distance
 from geometry.marching_cubes import coarse_stride, extract_mesh
 from geometry.sampling import near_surface_positions, sample_mesh_surface, uniform_positions
 from lightning_modules.components.decoder import SDFDecoder
@@ -66,8 +66,9 @@ def geometric_init(dec: SDFDecoder, radius: float = 0.5) -> None:
         torch.nn.init.constant_(dec.output.bias, -radius)
 
 
-def fit_decoder(family: str, index: int, seed: int, steps: int, max_seconds: float, batch: int,
-                refit: bool) -> tuple[SDFDecoder, torch.Tensor, dict]:
+def fit_decoder(
+    family: str, index: int, seed: int, steps: int, max_seconds: float, batch: int, refit: bool
+) -> tuple[SDFDecoder, torch.Tensor, dict]:
     """The cpu-preset decoder fitted to one procedural shape; (decoder, latent (1, L), info).
 
     ``steps`` Adam steps (lr 1e-3 cosine to 1e-4) of plain L1 on ``batch`` exact SDF samples (3/4
@@ -75,7 +76,9 @@ def fit_decoder(family: str, index: int, seed: int, steps: int, max_seconds: flo
     ``max_seconds`` (a loaded machine), in which case the fit is not cached.
     """
     dec = preset_decoder("cpu")
-    key = hashlib.sha256(f"{family}-{index}-{seed}-{steps}-{batch}-{dec.width}-{dec.depth}-geo-v2".encode()).hexdigest()[:12]
+    key = hashlib.sha256(
+        f"{family}-{index}-{seed}-{steps}-{batch}-{dec.width}-{dec.depth}-geo-v2".encode()
+    ).hexdigest()[:12]
     path = CACHE_DIR / f"fit-{key}.pt"
     if path.is_file() and not refit:
         state = torch.load(path, map_location="cpu", weights_only=True)
@@ -98,15 +101,22 @@ def fit_decoder(family: str, index: int, seed: int, steps: int, max_seconds: flo
     latent = 0.1 * torch.randn(1, dec.latent_dim, generator=gen)
     lr0, lr1 = 1e-3, 1e-4
     opt = torch.optim.Adam(dec.parameters(), lr=lr0)
-    print(f"fitting the cpu decoder to {family} {index} (seed {seed}): {steps} steps of {batch} points "
-          f"(stops after {max_seconds:.0f} s) ...", flush=True)
+    print(
+        f"fitting the cpu decoder to {family} {index} (seed {seed}): {steps} steps of {batch} points "
+        f"(stops after {max_seconds:.0f} s) ...",
+        flush=True,
+    )
     start, step, loss = time.perf_counter(), 0, float("nan")
     n_near_batch = batch * 3 // 4
     while step < steps and time.perf_counter() - start < max_seconds:
         for g in opt.param_groups:
             g["lr"] = lr1 + 0.5 * (lr0 - lr1) * (1 + math.cos(math.pi * step / steps))
-        idx = torch.cat([torch.randint(0, n_near, (n_near_batch,), generator=gen),
-                         torch.randint(n_near, pts.shape[0], (batch - n_near_batch,), generator=gen)])
+        idx = torch.cat(
+            [
+                torch.randint(0, n_near, (n_near_batch,), generator=gen),
+                torch.randint(n_near, pts.shape[0], (batch - n_near_batch,), generator=gen),
+            ]
+        )
         loss_t = (dec(latent, pts[idx].unsqueeze(0))[0] - sdf[idx]).abs().mean()
         opt.zero_grad(set_to_none=True)
         loss_t.backward()
@@ -156,9 +166,9 @@ def embed_decoder(small: SDFDecoder, latent: torch.Tensor, big: SDFDecoder) -> N
             sw = sl.weight
             # small layer b: hidden columns (none at layer 0), latent columns, xyz columns
             if b == 0:
-                s_hidden, s_lat, s_xyz = None, sw[:, :ls], sw[:, ls:ls + 3]
+                s_hidden, s_lat, s_xyz = None, sw[:, :ls], sw[:, ls : ls + 3]
             elif b in small.skip_layers:
-                s_hidden, s_lat, s_xyz = sw[:, :ws], sw[:, ws:ws + ls], sw[:, ws + ls:ws + ls + 3]
+                s_hidden, s_lat, s_xyz = sw[:, :ws], sw[:, ws : ws + ls], sw[:, ws + ls : ws + ls + 3]
             else:
                 s_hidden, s_lat, s_xyz = sw, None, None
             bias[:ws] = sl.bias + (s_lat @ lat if s_lat is not None else 0.0)
@@ -169,30 +179,30 @@ def embed_decoder(small: SDFDecoder, latent: torch.Tensor, big: SDFDecoder) -> N
                 cols = xyz_cols(b)
                 if s_xyz is not None:
                     W[:ws, cols] = s_xyz
-                W[ws:ws + 3, cols] = eye3
-                W[ws + 3:ws + 6, cols] = -eye3
+                W[ws : ws + 3, cols] = eye3
+                W[ws + 3 : ws + 6, cols] = -eye3
             else:
                 p, q = slice(ws, ws + 3), slice(ws + 3, ws + 6)
                 if s_xyz is not None:
                     W[:ws, p] = s_xyz * inv
                     W[:ws, q] = -s_xyz * inv
-                W[ws:ws + 3, p], W[ws:ws + 3, q] = eye3 * inv, -eye3 * inv
-                W[ws + 3:ws + 6, p], W[ws + 3:ws + 6, q] = -eye3 * inv, eye3 * inv
+                W[ws : ws + 3, p], W[ws : ws + 3, q] = eye3 * inv, -eye3 * inv
+                W[ws + 3 : ws + 6, p], W[ws + 3 : ws + 6, q] = -eye3 * inv, eye3 * inv
         else:
             # identity layers: carry the small net's last hidden state h as pairs (lrelu(h), lrelu(-h))
             eye = torch.eye(ws)
             if b == small.depth:  # input units [0, ws) hold h itself
-                W[:ws, :ws], W[ws:2 * ws, :ws] = eye, -eye
+                W[:ws, :ws], W[ws : 2 * ws, :ws] = eye, -eye
             else:
                 p, q = slice(0, ws), slice(ws, 2 * ws)
                 W[:ws, p], W[:ws, q] = eye * inv, -eye * inv
-                W[ws:2 * ws, p], W[ws:2 * ws, q] = -eye * inv, eye * inv
+                W[ws : 2 * ws, p], W[ws : 2 * ws, q] = -eye * inv, eye * inv
     big.output.weight.zero_()
     if big.depth == small.depth:
         big.output.weight[:, :ws] = small.output.weight
     else:
         big.output.weight[:, :ws] = small.output.weight * inv
-        big.output.weight[:, ws:2 * ws] = -small.output.weight * inv
+        big.output.weight[:, ws : 2 * ws] = -small.output.weight * inv
     big.output.bias.copy_(small.output.bias)
 
 
@@ -225,42 +235,62 @@ def voxel(resolution: int) -> float:
     return 2 * BOUND / (resolution - 1)
 
 
-def compare(table: ResultTable, label: str, sdf_fn, resolution: int, dense_seconds_estimate: float | None = None,
-            **hier_kwargs) -> dict:
+def compare(
+    table: ResultTable, label: str, sdf_fn, resolution: int, dense_seconds_estimate: float | None = None, **hier_kwargs
+) -> dict:
     """Run hierarchical then (unless an estimate is given) dense extraction; add the ratio rows."""
-    hier, hs = extract_mesh(sdf_fn, resolution, bound=BOUND, method="hierarchical", batch_size=BATCH,
-                            return_stats=True, **hier_kwargs)
-    print(f"  {label} hierarchical {resolution}^3: {hs['evaluations']:,} evaluations in {hs['seconds']:.1f} s "
-          f"(coarse stride {hs['coarse_stride']}, per level {[lv['evaluations'] for lv in hs['levels']]}), "
-          f"{len(hier.faces):,} faces", flush=True)
+    hier, hs = extract_mesh(
+        sdf_fn, resolution, bound=BOUND, method="hierarchical", batch_size=BATCH, return_stats=True, **hier_kwargs
+    )
+    print(
+        f"  {label} hierarchical {resolution}^3: {hs['evaluations']:,} evaluations in {hs['seconds']:.1f} s "
+        f"(coarse stride {hs['coarse_stride']}, per level {[lv['evaluations'] for lv in hs['levels']]}), "
+        f"{len(hier.faces):,} faces",
+        flush=True,
+    )
     dense_evals = resolution**3
     result = {"hier": hier, "hier_stats": hs}
     if dense_seconds_estimate is None:
         dense, ds = extract_mesh(sdf_fn, resolution, bound=BOUND, method="dense", batch_size=BATCH, return_stats=True)
-        print(f"  {label} dense {resolution}^3: {ds['evaluations']:,} evaluations in {ds['seconds']:.1f} s "
-              f"({ds['evaluations'] / ds['seconds']:,.0f} points/s incl. marching cubes), {len(dense.faces):,} faces",
-              flush=True)
+        print(
+            f"  {label} dense {resolution}^3: {ds['evaluations']:,} evaluations in {ds['seconds']:.1f} s "
+            f"({ds['evaluations'] / ds['seconds']:,.0f} points/s incl. marching cubes), {len(dense.faces):,} faces",
+            flush=True,
+        )
         result.update(dense=dense, dense_stats=ds)
         dense_seconds, tag = ds["seconds"], ""
     else:
-        dense_seconds, tag = dense_seconds_estimate, " (dense time ESTIMATED from dense throughput at a lower resolution)"
+        dense_seconds, tag = (
+            dense_seconds_estimate,
+            " (dense time ESTIMATED from dense throughput at a lower resolution)",
+        )
     eval_ratio = dense_evals / hs["evaluations"]
     time_ratio = dense_seconds / hs["seconds"]
     # The ratio goals are set at 256^3; coarser grids have fewer refinement levels to gain from.
     at_goal = resolution >= 256
-    table.add(f"{label} {resolution}^3 evaluations dense/hier",
-              f"{dense_evals:,} / {hs['evaluations']:,} = {eval_ratio:.1f}x", ">= 20x" if at_goal else "(>= 20x at 256^3)",
-              eval_ratio >= 20 if at_goal else None)
-    table.add(f"{label} {resolution}^3 wall time dense/hier",
-              f"{dense_seconds:.1f} s / {hs['seconds']:.1f} s = {time_ratio:.1f}x{tag}",
-              ">= 10x" if at_goal else "(>= 10x at 256^3)", time_ratio >= 10 if at_goal else None)
+    table.add(
+        f"{label} {resolution}^3 evaluations dense/hier",
+        f"{dense_evals:,} / {hs['evaluations']:,} = {eval_ratio:.1f}x",
+        ">= 20x" if at_goal else "(>= 20x at 256^3)",
+        eval_ratio >= 20 if at_goal else None,
+    )
+    table.add(
+        f"{label} {resolution}^3 wall time dense/hier",
+        f"{dense_seconds:.1f} s / {hs['seconds']:.1f} s = {time_ratio:.1f}x{tag}",
+        ">= 10x" if at_goal else "(>= 10x at 256^3)",
+        time_ratio >= 10 if at_goal else None,
+    )
     if "dense" in result:
         dense = result["dense"]
         hd = hausdorff(dense, hier) / voxel(resolution)
         area = abs(hier.area - dense.area) / dense.area
         table.add(f"{label} {resolution}^3 Hausdorff(hier, dense)", f"{hd:.3f} voxels", "<= 1 voxel", hd <= 1.0)
-        table.add(f"{label} {resolution}^3 area difference",
-                  f"{100 * area:.3f}% (hier {hier.area:.4f}, dense {dense.area:.4f})", "<= 1%", area <= 0.01)
+        table.add(
+            f"{label} {resolution}^3 area difference",
+            f"{100 * area:.3f}% (hier {hier.area:.4f}, dense {dense.area:.4f})",
+            "<= 1%",
+            area <= 0.01,
+        )
         result.update(hausdorff_voxels=hd, area_diff=area)
     return result
 
@@ -275,16 +305,21 @@ def thin_plate(table: ResultTable, resolution: int, tilted: bool) -> None:
     stride = coarse_stride(resolution)
     # Centred half-way between two coarse planes so the axis-aligned plate holds no coarse point.
     plane = (resolution // 2 // stride) * stride + stride // 2
-    sdf = box_sdf((0.013, -0.021, -BOUND + plane * h), (0.6, 0.5, 0.75 * h),
-                  primitives.rotation_about((1, 1, 0), 0.35) if tilted else None)
+    sdf = box_sdf(
+        (0.013, -0.021, -BOUND + plane * h),
+        (0.6, 0.5, 0.75 * h),
+        primitives.rotation_about((1, 1, 0), 0.35) if tilted else None,
+    )
     label = "thin plate " + ("tilted" if tilted else "axis-aligned")
     if not tilted:
         index = np.append(np.arange(0, resolution, stride), resolution - 1)
         axis = -BOUND + index * h
         g = np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), -1).reshape(-1, 3).astype(np.float32)
         missed = bool(np.all(sdf(g) > 0))
-        print(f"  {label}: 1.5 voxels = {1.5 * h:.4f} thick, coarse spacing {stride * h:.4f}; "
-              f"coarse grid alone sees no inside point: {missed}")
+        print(
+            f"  {label}: 1.5 voxels = {1.5 * h:.4f} thick, coarse spacing {stride * h:.4f}; "
+            f"coarse grid alone sees no inside point: {missed}"
+        )
     hier, hs = extract_mesh(sdf, resolution, bound=BOUND, return_stats=True)
     dense, ds = extract_mesh(sdf, resolution, bound=BOUND, method="dense", return_stats=True)
     analytic = 2 * (1.2 * 1.0) + 2 * (1.2 + 1.0) * 1.5 * h
@@ -292,19 +327,27 @@ def thin_plate(table: ResultTable, resolution: int, tilted: bool) -> None:
     rel_dense = abs(hier.area - dense.area) / dense.area
     rel_analytic = abs(hier.area - analytic) / analytic
     bounds_err = float(np.abs(hier.bounds - dense.bounds).max()) / h if len(hier.vertices) else float("inf")
-    print(f"  {label}: hierarchical {hs['evaluations']:,} evaluations ({resolution**3 / hs['evaluations']:.1f}x fewer), "
-          f"area hier {hier.area:.4f} / dense {dense.area:.4f} / analytic {analytic:.4f}, "
-          f"bounds differ by {bounds_err:.3f} voxels, {len(hier.faces):,} vs {len(dense.faces):,} faces")
+    print(
+        f"  {label}: hierarchical {hs['evaluations']:,} evaluations ({resolution**3 / hs['evaluations']:.1f}x fewer), "
+        f"area hier {hier.area:.4f} / dense {dense.area:.4f} / analytic {analytic:.4f}, "
+        f"bounds differ by {bounds_err:.3f} voxels, {len(hier.faces):,} vs {len(dense.faces):,} faces"
+    )
     ok = rel_dense <= 0.01 and hd <= 1.0 and bounds_err <= 1.0
-    table.add(f"{label} {resolution}^3 recovered (area vs dense, Hausdorff, bbox)",
-              f"area {100 * rel_dense:.3f}% off dense, {100 * rel_analytic:.2f}% off analytic; Hausdorff {hd:.3f} vox; "
-              f"bbox {bounds_err:.3f} vox", "fully recovered (<=1%, <=1 voxel)", ok)
+    table.add(
+        f"{label} {resolution}^3 recovered (area vs dense, Hausdorff, bbox)",
+        f"area {100 * rel_dense:.3f}% off dense, {100 * rel_analytic:.2f}% off analytic; Hausdorff {hd:.3f} vox; "
+        f"bbox {bounds_err:.3f} vox",
+        "fully recovered (<=1%, <=1 voxel)",
+        ok,
+    )
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--resolution", type=int, default=256)
-    parser.add_argument("--paper-resolution", type=int, default=128, help="grid of the paper decoder's dense comparison")
+    parser.add_argument(
+        "--paper-resolution", type=int, default=128, help="grid of the paper decoder's dense comparison"
+    )
     parser.add_argument("--fit-steps", type=int, default=400)
     parser.add_argument("--fit-batch", type=int, default=4096)
     parser.add_argument("--fit-max-seconds", type=float, default=300.0, help="stop the fit early on a loaded machine")
@@ -314,14 +357,20 @@ def main() -> None:
     args = parser.parse_args()
     if args.quick:
         args.resolution, args.paper_resolution, args.fit_steps = 128, 64, 200
-    print_header("bench_extraction: hierarchical vs dense extraction of a decoder SDF (same decoder, same batching)",
-                 args.threads)
+    print_header(
+        "bench_extraction: hierarchical vs dense extraction of a decoder SDF (same decoder, same batching)",
+        args.threads,
+    )
     started = time.perf_counter()
     table = ResultTable("mesh extraction")
-    small, latent, info = fit_decoder("airplanes", 0, 0, args.fit_steps, args.fit_max_seconds, args.fit_batch, args.refit)
-    table.add("fit of the cpu decoder to airplane 0",
-              f"{info['steps']:.0f} steps, {info['seconds']:.0f} s, near-surface MAE {info['near_mae']:.4f}"
-              + (" (cached)" if info.get("cached") else ""))
+    small, latent, info = fit_decoder(
+        "airplanes", 0, 0, args.fit_steps, args.fit_max_seconds, args.fit_batch, args.refit
+    )
+    table.add(
+        "fit of the cpu decoder to airplane 0",
+        f"{info['steps']:.0f} steps, {info['seconds']:.0f} s, near-surface MAE {info['near_mae']:.4f}"
+        + (" (cached)" if info.get("cached") else ""),
+    )
     big = preset_decoder("paper")
     embed_decoder(small, latent, big)
     big_latent = torch.zeros(1, big.latent_dim)
@@ -337,25 +386,44 @@ def main() -> None:
     print(f"\n[cpu decoder] {args.resolution}^3")
     cpu = compare(table, "cpu decoder", DecoderSDF(small, latent), args.resolution)
     cd = chamfer_distance(sample_mesh_surface(cpu["dense"], 30_000, seed=0)[0], surface)
-    table.add("cpu decoder dense mesh vs exact airplane (Chamfer)", f"{cd:.4f} ({cd / voxel(args.resolution):.2f} voxels)")
+    table.add(
+        "cpu decoder dense mesh vs exact airplane (Chamfer)", f"{cd:.4f} ({cd / voxel(args.resolution):.2f} voxels)"
+    )
     if cpu["hausdorff_voxels"] > 1.0 or cpu["area_diff"] > 0.01:
         print("  (goal missed with the defaults; trying dilate_all_levels=True)")
-        compare(table, "cpu decoder dilate_all_levels", DecoderSDF(small, latent), args.resolution,
-                dense_seconds_estimate=cpu["dense_stats"]["seconds"], dilate_all_levels=True)
+        compare(
+            table,
+            "cpu decoder dilate_all_levels",
+            DecoderSDF(small, latent),
+            args.resolution,
+            dense_seconds_estimate=cpu["dense_stats"]["seconds"],
+            dilate_all_levels=True,
+        )
 
     print(f"\n[paper decoder] {args.paper_resolution}^3 (dense {args.resolution}^3 would take minutes)")
     paper = compare(table, "paper decoder", DecoderSDF(big, big_latent), args.paper_resolution)
     rate = paper["dense_stats"]["evaluations"] / paper["dense_stats"]["seconds"]
     if args.resolution != args.paper_resolution:
-        print(f"\n[paper decoder] {args.resolution}^3 hierarchical; dense estimated at the measured {rate:,.0f} points/s")
-        compare(table, "paper decoder", DecoderSDF(big, big_latent), args.resolution,
-                dense_seconds_estimate=args.resolution**3 / rate)
+        print(
+            f"\n[paper decoder] {args.resolution}^3 hierarchical; dense estimated at the measured {rate:,.0f} points/s"
+        )
+        compare(
+            table,
+            "paper decoder",
+            DecoderSDF(big, big_latent),
+            args.resolution,
+            dense_seconds_estimate=args.resolution**3 / rate,
+        )
 
     print(f"\n[analytic thin plate] {args.resolution}^3")
     for tilted in (False, True):
         thin_plate(table, args.resolution, tilted)
-    table.add("whole benchmark wall time", f"{time.perf_counter() - started:.0f} s", "< 600 s",
-              time.perf_counter() - started < 600)
+    table.add(
+        "whole benchmark wall time",
+        f"{time.perf_counter() - started:.0f} s",
+        "< 600 s",
+        time.perf_counter() - started < 600,
+    )
     table.print()
 
 

@@ -72,7 +72,9 @@ def main() -> None:
     parser.add_argument("--family", default="airplanes")
     args = parser.parse_args()
     machine = platform.processor() or platform.machine()
-    print(f"machine: {machine}, {os.cpu_count()} cores, Python {platform.python_version()}, load {os.getloadavg()[0]:.1f}")
+    print(
+        f"machine: {machine}, {os.cpu_count()} cores, Python {platform.python_version()}, load {os.getloadavg()[0]:.1f}"
+    )
     defaults = DataConfig()
     print(f"samples per shape: {defaults.n_uniform} uniform, {defaults.n_near} near, {defaults.n_surface} surface")
     with tempfile.TemporaryDirectory() as tmp:

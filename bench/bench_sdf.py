@@ -39,9 +39,9 @@ from pathlib import Path
 
 import numpy as np
 import trimesh
+from common import ResultTable, print_header
 from scipy.spatial import cKDTree
 
-from common import ResultTable, print_header
 from geometry.mesh_sdf import MeshSignedDistance
 from geometry.sampling import near_surface_positions, uniform_positions
 
@@ -141,7 +141,15 @@ def run_mesh_to_sdf(mesh: trimesh.Trimesh, points: np.ndarray, site: str, timeou
         errors = []
         for method in ("scan", "sample"):
             out_path = Path(tmp) / f"out-{method}.npz"
-            cmd = [sys.executable, str(Path(__file__).resolve()), "--m2s-worker", str(in_path), str(out_path), method, site]
+            cmd = [
+                sys.executable,
+                str(Path(__file__).resolve()),
+                "--m2s-worker",
+                str(in_path),
+                str(out_path),
+                method,
+                site,
+            ]
             try:
                 proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
             except subprocess.TimeoutExpired:
@@ -155,14 +163,26 @@ def run_mesh_to_sdf(mesh: trimesh.Trimesh, points: np.ndarray, site: str, timeou
         return "unavailable", "; ".join(errors)
 
 
-def trimesh_baseline(table: ResultTable, mesh: trimesh.Trimesh, points: np.ndarray, ours_sdf: np.ndarray,
-                     exact: np.ndarray, keep: np.ndarray, args: argparse.Namespace, t_ours: float) -> None:
+def trimesh_baseline(
+    table: ResultTable,
+    mesh: trimesh.Trimesh,
+    points: np.ndarray,
+    ours_sdf: np.ndarray,
+    exact: np.ndarray,
+    keep: np.ndarray,
+    args: argparse.Namespace,
+    t_ours: float,
+) -> None:
     """trimesh.proximity.signed_distance on a subset of the points, extrapolated to all of them."""
     n = points.shape[0]
     rng = np.random.default_rng(3)
     half = args.trimesh_points // 2
-    sub = np.concatenate([rng.choice(args.uniform, half, replace=False),
-                          args.uniform + rng.choice(args.near, args.trimesh_points - half, replace=False)])
+    sub = np.concatenate(
+        [
+            rng.choice(args.uniform, half, replace=False),
+            args.uniform + rng.choice(args.near, args.trimesh_points - half, replace=False),
+        ]
+    )
     fresh = trimesh.Trimesh(mesh.vertices.copy(), mesh.faces.copy(), process=False)
     start = time.perf_counter()
     trimesh.proximity.signed_distance(fresh, points[:10])
@@ -174,12 +194,16 @@ def trimesh_baseline(table: ResultTable, mesh: trimesh.Trimesh, points: np.ndarr
     sub_keep = keep[sub]
     acc_tm = float(((tm_sdf < 0) == (exact[sub] < 0))[sub_keep].mean())
     acc_ours_sub = float(((ours_sdf[sub] < 0) == (exact[sub] < 0))[sub_keep].mean())
-    print(f"  trimesh.proximity.signed_distance: build {t_build:.2f} s + {t_sub:.2f} s for {len(sub)} points -> "
-          f"{t_trimesh:.1f} s/shape EXTRAPOLATED to {n} points; signs {100 * acc_tm:.2f}% correct on the subset "
-          f"(ours on the same subset {100 * acc_ours_sub:.2f}%)")
+    print(
+        f"  trimesh.proximity.signed_distance: build {t_build:.2f} s + {t_sub:.2f} s for {len(sub)} points -> "
+        f"{t_trimesh:.1f} s/shape EXTRAPOLATED to {n} points; signs {100 * acc_tm:.2f}% correct on the subset "
+        f"(ours on the same subset {100 * acc_ours_sub:.2f}%)"
+    )
     ratio = t_trimesh / t_ours
-    table.add("trimesh signed_distance shapes/s (extrapolated)",
-              f"{1 / t_trimesh:.4f} ({t_trimesh:.1f} s/shape; signs {100 * acc_tm:.2f}%)")
+    table.add(
+        "trimesh signed_distance shapes/s (extrapolated)",
+        f"{1 / t_trimesh:.4f} ({t_trimesh:.1f} s/shape; signs {100 * acc_tm:.2f}%)",
+    )
     table.add("speed ratio ours vs trimesh", f"{ratio:.0f}x", ">= 20x", ratio >= 20)
 
 
@@ -192,8 +216,11 @@ def main() -> None:
     parser.add_argument("--near", type=int, default=32768)
     parser.add_argument("--trimesh-points", type=int, default=2000)
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--extra-site", default=DEFAULT_SITE if Path(DEFAULT_SITE).is_dir() else "",
-                        help="directory holding rtree, mesh_to_sdf and pyrender (pip install --target)")
+    parser.add_argument(
+        "--extra-site",
+        default=DEFAULT_SITE if Path(DEFAULT_SITE).is_dir() else "",
+        help="directory holding rtree, mesh_to_sdf and pyrender (pip install --target)",
+    )
     parser.add_argument("--no-mesh-to-sdf", action="store_true")
     parser.add_argument("--m2s-timeout", type=float, default=300.0)
     parser.add_argument("--threads", type=int, default=2)
@@ -205,19 +232,24 @@ def main() -> None:
         sys.path.append(args.extra_site)
     print_header("bench_sdf: signed distance of a 20k-face open mesh (per-shape SDF preparation)", args.threads)
     mesh, hole_centres = make_open_mesh()
-    print(f"test mesh: {len(mesh.faces):,} faces, {len(mesh.vertices):,} vertices, watertight={mesh.is_watertight}, "
-          f"{len(hole_centres)} faces removed (hole); parts overlap (internal faces present)")
+    print(
+        f"test mesh: {len(mesh.faces):,} faces, {len(mesh.vertices):,} vertices, watertight={mesh.is_watertight}, "
+        f"{len(hole_centres)} faces removed (hole); parts overlap (internal faces present)"
+    )
     surface = exact_surface(20000, seed=0)
-    points = np.concatenate([uniform_positions(args.uniform, seed=1),
-                             near_surface_positions(surface, args.near, seed=2)]).astype(np.float32)
+    points = np.concatenate(
+        [uniform_positions(args.uniform, seed=1), near_surface_positions(surface, args.near, seed=2)]
+    ).astype(np.float32)
     n = points.shape[0]
     exact = exact_sdf(points.astype(np.float64))
     far_from_hole = cKDTree(hole_centres).query(points)[0] > 0.1
     off_surface = np.abs(exact) > 2e-3
     keep = far_from_hole & off_surface
-    print(f"query points: {args.uniform} uniform + {args.near} near = {n}; sign check on {keep.sum():,} "
-          f"({(~far_from_hole).sum():,} within 0.1 of the hole and {(far_from_hole & ~off_surface).sum():,} within 2e-3 "
-          f"of the surface excluded)")
+    print(
+        f"query points: {args.uniform} uniform + {args.near} near = {n}; sign check on {keep.sum():,} "
+        f"({(~far_from_hole).sum():,} within 0.1 of the hole and {(far_from_hole & ~off_surface).sum():,} within 2e-3 "
+        f"of the surface excluded)"
+    )
     table = ResultTable("SDF preparation")
 
     # ours
@@ -232,12 +264,18 @@ def main() -> None:
     t_ours = min(times)
     acc_ours, mae_ours = sign_stats(ours_sdf, exact, keep)
     acc_ours_all, _ = sign_stats(ours_sdf, exact, off_surface)
-    print(f"  ours (geometry/mesh_sdf): {t_ours:.3f} s/shape = {1 / t_ours:.2f} shapes/s, signs {100 * acc_ours:.3f}% "
-          f"correct away from the hole ({100 * acc_ours_all:.2f}% incl. near the hole), mean |error| {mae_ours:.2e}")
+    print(
+        f"  ours (geometry/mesh_sdf): {t_ours:.3f} s/shape = {1 / t_ours:.2f} shapes/s, signs {100 * acc_ours:.3f}% "
+        f"correct away from the hole ({100 * acc_ours_all:.2f}% incl. near the hole), mean |error| {mae_ours:.2e}"
+    )
 
     table.add("ours shapes/s (20k-face open mesh, 65536 points)", f"{1 / t_ours:.2f} ({t_ours:.2f} s/shape)")
-    table.add("ours sign accuracy away from the hole", f"{100 * acc_ours:.3f}% of {keep.sum():,} points", ">= 99.5%",
-              acc_ours >= 0.995)
+    table.add(
+        "ours sign accuracy away from the hole",
+        f"{100 * acc_ours:.3f}% of {keep.sum():,} points",
+        ">= 99.5%",
+        acc_ours >= 0.995,
+    )
     table.add("ours mean |sdf error| away from the hole", f"{mae_ours:.2e}")
     try:
         import rtree  # noqa: F401, PLC0415 (trimesh's proximity queries need it)
@@ -252,11 +290,15 @@ def main() -> None:
         if isinstance(res, dict):
             acc_m2s, mae_m2s = sign_stats(res["sdf"], exact, keep)
             note = f" (failed first: {'; '.join(res['errors'])})" if res["errors"] else ""
-            print(f"  mesh_to_sdf ({method}, sign normal): {res['seconds']:.2f} s/shape, signs {100 * acc_m2s:.2f}% correct "
-                  f"away from the hole, mean |error| {mae_m2s:.2e}{note}")
+            print(
+                f"  mesh_to_sdf ({method}, sign normal): {res['seconds']:.2f} s/shape, signs {100 * acc_m2s:.2f}% correct "
+                f"away from the hole, mean |error| {mae_m2s:.2e}{note}"
+            )
             r2 = res["seconds"] / t_ours
-            table.add(f"mesh_to_sdf ({method}) shapes/s", f"{1 / res['seconds']:.3f} ({res['seconds']:.1f} s/shape; "
-                      f"signs {100 * acc_m2s:.2f}%)")
+            table.add(
+                f"mesh_to_sdf ({method}) shapes/s",
+                f"{1 / res['seconds']:.3f} ({res['seconds']:.1f} s/shape; signs {100 * acc_m2s:.2f}%)",
+            )
             table.add(f"speed ratio ours vs mesh_to_sdf ({method})", f"{r2:.1f}x", ">= 20x", r2 >= 20)
         else:
             print(f"  mesh_to_sdf skipped: {res}")

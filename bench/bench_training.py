@@ -49,13 +49,20 @@ import time
 
 import numpy as np
 import torch
+from common import (
+    ResultTable,
+    bf16_matmul_gflops,
+    measured_matmul_gflops,
+    median,
+    preset_config,
+    print_header,
+    time_all,
+)
 
-from common import (ResultTable, bf16_matmul_gflops, measured_matmul_gflops, median, preset_config, print_header,
-                    time_all)
 from datamodules.procedural import make_shape
+from experiments.cli import tune_allocator
 from geometry import warp
 from geometry.sampling import near_surface_positions, uniform_positions
-from experiments.cli import tune_allocator
 from lightning_modules.components.decoder import SDFDecoder
 from lightning_modules.components.pointnet import PointNetEmbedding
 from lightning_modules.config import network_config
@@ -72,8 +79,10 @@ def make_batch(batch: int, n_uniform: int, n_near: int, seed: int = 0) -> dict[s
         p = near_surface_positions(surface, n_near, seed=i)
         uniform.append(np.concatenate([positions, shape.sdf(positions)[:, None]], 1))
         near.append(np.concatenate([p, shape.sdf(p)[:, None]], 1))
-    return {"uniform": torch.from_numpy(np.stack(uniform).astype(np.float32)),
-            "near": torch.from_numpy(np.stack(near).astype(np.float32))}
+    return {
+        "uniform": torch.from_numpy(np.stack(uniform).astype(np.float32)),
+        "near": torch.from_numpy(np.stack(near).astype(np.float32)),
+    }
 
 
 def optimizer_of(module: StyleAutoencoderModule) -> torch.optim.Optimizer:
@@ -97,9 +106,11 @@ def counted_gflop(preset: str, batch: int, n_uniform: int, n_near: int) -> float
     # f_S re-encode needs input gradients only, like f_H's.
     style_half = losses.get("ind_style_weight", 1.0) > 0
     f_s_factor = 2 if losses.get("ind_trains", "all") == "decoder" else 3
-    macs = (decoder * 3 * (batch * (n_uniform + n_near) + (2 if style_half else 1) * pairs * ind)  # L_rec, L_ind decodes
-            + pointnet * (3 * batch * n_uniform + batch * n_uniform)  # f_S trained, f_H forward only
-            + pointnet * ((f_s_factor if style_half else 0) * pairs * ind + 2 * pairs * ind))  # L_ind re-encodes
+    macs = (
+        decoder * 3 * (batch * (n_uniform + n_near) + (2 if style_half else 1) * pairs * ind)  # L_rec, L_ind decodes
+        + pointnet * (3 * batch * n_uniform + batch * n_uniform)  # f_S trained, f_H forward only
+        + pointnet * ((f_s_factor if style_half else 0) * pairs * ind + 2 * pairs * ind)
+    )  # L_ind re-encodes
     return 2.0 * macs / 1e9
 
 
@@ -118,7 +129,11 @@ PATHS = {
 def use_path(path: str) -> None:
     """Switch the code paths of `PATHS[path]` on (`use_path("default")` restores what training runs)."""
     decoder, layers, pool, blend = PATHS[path]
-    SDFDecoder.fused_training, PointNetEmbedding.fused_layers, PointNetEmbedding.fused_max_backward = decoder, layers, pool
+    SDFDecoder.fused_training, PointNetEmbedding.fused_layers, PointNetEmbedding.fused_max_backward = (
+        decoder,
+        layers,
+        pool,
+    )
     warp.blend_weights = FAST_BLEND_WEIGHTS if blend else warp.blend_weights_reference
 
 
@@ -138,8 +153,15 @@ def saved_for_backward_bytes(compute_losses, batch: dict, bf16: bool) -> int:
     return sum(storages.values())
 
 
-def bench(preset: str, batch: dict, bf16: bool, steps: int, warmup: int, paths: tuple[str, ...] = ("default",),
-          compiled: bool = False) -> dict[str, dict]:
+def bench(
+    preset: str,
+    batch: dict,
+    bf16: bool,
+    steps: int,
+    warmup: int,
+    paths: tuple[str, ...] = ("default",),
+    compiled: bool = False,
+) -> dict[str, dict]:
     """Steps of each of `paths` (PATHS, module docstring), taken in turn: step i of every path, then step i + 1,
     so that a machine whose speed drifts (a shared host) slows every path alike. Each path has its own module
     and optimiser, built from the same seed, and step i of every path draws from the same seed. compiled:
@@ -152,7 +174,14 @@ def bench(preset: str, batch: dict, bf16: bool, steps: int, warmup: int, paths: 
         module = StyleAutoencoderModule(network=cfg["network"], losses=cfg["losses"], optim=cfg["autoencoder"]["optim"])
         module.train()
         compute = torch.compile(module.compute_losses, dynamic=False) if compiled else module.compute_losses
-        runs[path] = {"optimizer": optimizer_of(module), "compute": compute, "walls": [], "cpus": [], "losses": [], "first": 0.0}
+        runs[path] = {
+            "optimizer": optimizer_of(module),
+            "compute": compute,
+            "walls": [],
+            "cpus": [],
+            "losses": [],
+            "first": 0.0,
+        }
     probe = [torch.randn(2048, 2048).to(torch.bfloat16 if bf16 else torch.float32) for _ in range(2)]
     rates = []  # the matmul rate between rounds: the FLOP rate's denominator at the time of the steps
     for i in range(warmup + steps):
@@ -179,9 +208,21 @@ def bench(preset: str, batch: dict, bf16: bool, steps: int, warmup: int, paths: 
         use_path(path)
         run["saved"] = saved_for_backward_bytes(run["compute"], batch, bf16)
     use_path("default")
-    return {path: {"saved_bytes": r["saved"], "matmul_rate": median(rates), "wall": median(r["walls"]),
-                   "wall_best": min(r["walls"]), "cpu": median(r["cpus"]), "loss_first": r["losses"][0], "first": r["first"], "finite": bool(np.isfinite(r["losses"]).all()),
-                   "loss_last": r["losses"][-1], "ind_points": cfg["losses"].get("ind_points")} for path, r in runs.items()}
+    return {
+        path: {
+            "saved_bytes": r["saved"],
+            "matmul_rate": median(rates),
+            "wall": median(r["walls"]),
+            "wall_best": min(r["walls"]),
+            "cpu": median(r["cpus"]),
+            "loss_first": r["losses"][0],
+            "first": r["first"],
+            "finite": bool(np.isfinite(r["losses"]).all()),
+            "loss_last": r["losses"][-1],
+            "ind_points": cfg["losses"].get("ind_points"),
+        }
+        for path, r in runs.items()
+    }
 
 
 def profile_parts(preset: str, batch: dict, bf16: bool, repeats: int = 3) -> dict[str, float]:
@@ -224,7 +265,14 @@ def profile_parts(preset: str, batch: dict, bf16: bool, repeats: int = 3) -> dic
         loss.backward()
 
     def cheap_terms():
-        from lightning_modules.losses import distance_loss, input_distance, output_distance, successive_pairs, vector_penalty
+        from lightning_modules.losses import (
+            distance_loss,
+            input_distance,
+            output_distance,
+            successive_pairs,
+            vector_penalty,
+        )
+
         s = style_fixed.clone().requires_grad_()
         d_in = input_distance(*successive_pairs(uniform[..., 3]))
         d_out = output_distance(*successive_pairs(s), *successive_pairs(handles), module.handle_weights)
@@ -242,8 +290,14 @@ def profile_parts(preset: str, batch: dict, bf16: bool, repeats: int = 3) -> dic
     def optimizer():
         opt.step()
 
-    parts = {"encoders": encoders, "decoder (L_rec)": decoder, "L_ind": independence, "L_d and penalties": cheap_terms,
-             "optimizer": optimizer, "step": step}
+    parts = {
+        "encoders": encoders,
+        "decoder (L_rec)": decoder,
+        "L_ind": independence,
+        "L_d and penalties": cheap_terms,
+        "optimizer": optimizer,
+        "step": step,
+    }
     times = {name: median(time_all(fn, repeats=repeats, warmup=1)) for name, fn in parts.items()}
     return times, matrix_products(step, repeats)
 
@@ -284,10 +338,14 @@ def main() -> None:
     parser.add_argument("--presets", default="cpu,paper")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--quick", action="store_true", help="batch 4, 1024 + 1024 points, 3 / 1 steps")
-    parser.add_argument("--profile", action="store_true",
-                        help="also time each part of a cpu-preset step (bf16 where native, else fp32)")
-    parser.add_argument("--compile", action="store_true",
-                        help="also the cpu preset's default path under torch.compile (fp32 and bf16; compile time counted)")
+    parser.add_argument(
+        "--profile", action="store_true", help="also time each part of a cpu-preset step (bf16 where native, else fp32)"
+    )
+    parser.add_argument(
+        "--compile",
+        action="store_true",
+        help="also the cpu preset's default path under torch.compile (fp32 and bf16; compile time counted)",
+    )
     args = parser.parse_args()
     if args.quick:
         args.batch, args.uniform, args.near, args.steps, args.paper_steps = 4, 1024, 1024, 3, 1
@@ -298,9 +356,15 @@ def main() -> None:
     print(f"batch: {args.batch} shapes x ({args.uniform} uniform + {args.near} near) = {points:,} SDF samples")
     bf16_rate, _, native = bf16_matmul_gflops()
     fp32_rate, _ = measured_matmul_gflops(torch.float32)
-    print(f"measured 4096^3 matmul: fp32 {fp32_rate:.0f} GFLOP/s, bf16 {bf16_rate:.1f} GFLOP/s"
-          + ("" if native else " (256^3 probe: no AVX512-BF16 or AMX, bf16 is emulated; bf16 steps skipped, "
-                               "the cpu preset trains in fp32 here and the goals apply to it)"))
+    print(
+        f"measured 4096^3 matmul: fp32 {fp32_rate:.0f} GFLOP/s, bf16 {bf16_rate:.1f} GFLOP/s"
+        + (
+            ""
+            if native
+            else " (256^3 probe: no AVX512-BF16 or AMX, bf16 is emulated; bf16 steps skipped, "
+            "the cpu preset trains in fp32 here and the goals apply to it)"
+        )
+    )
     # The goals apply to the precision the cpu preset trains in on this machine (trainer.precision=auto).
     precisions = (False, True) if native else (False,)
     table = ResultTable("autoencoder training throughput")
@@ -311,38 +375,63 @@ def main() -> None:
         for bf16 in precisions:
             mode = "bf16-autocast" if bf16 else "fp32"
             # The paper preset's step holds GiBs: every path in one process would crowd a 24 GiB machine.
-            runs = bench(preset, batch, bf16, steps, warmup=1, paths=tuple(PATHS) if preset != "paper" else ("reference", "default"))
+            runs = bench(
+                preset,
+                batch,
+                bf16,
+                steps,
+                warmup=1,
+                paths=tuple(PATHS) if preset != "paper" else ("reference", "default"),
+            )
             rate = runs["default"]["matmul_rate"]
             plain_runs[(preset, bf16)] = runs["default"]
             for name, r in runs.items():
                 rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
-                print(f"  {preset:5s} {mode:13s} {name:15s}: {r['wall']:.3f} s/step (best {r['wall_best']:.3f}, CPU {r['cpu']:.3f} "
-                      f"s/step over {steps} steps), {1 / r['wall']:.2f} steps/s, {points / r['wall']:,.0f} points/s, "
-                      f"{flop / r['wall']:.0f} counted GFLOP/s = {flop / r['wall'] / rate:.0%} of the {mode[:4]} matmul rate, "
-                      f"loss {r['loss_first']:.3f} -> {r['loss_last']:.3f}, L_ind points/pair {r['ind_points'] or args.uniform}, "
-                      f"kept for the backward pass {r['saved_bytes'] / 2**30:.2f} GiB, peak RSS {rss:.1f} GiB", flush=True)
+                print(
+                    f"  {preset:5s} {mode:13s} {name:15s}: {r['wall']:.3f} s/step (best {r['wall_best']:.3f}, CPU {r['cpu']:.3f} "
+                    f"s/step over {steps} steps), {1 / r['wall']:.2f} steps/s, {points / r['wall']:,.0f} points/s, "
+                    f"{flop / r['wall']:.0f} counted GFLOP/s = {flop / r['wall'] / rate:.0%} of the {mode[:4]} matmul rate, "
+                    f"loss {r['loss_first']:.3f} -> {r['loss_last']:.3f}, L_ind points/pair {r['ind_points'] or args.uniform}, "
+                    f"kept for the backward pass {r['saved_bytes'] / 2**30:.2f} GiB, peak RSS {rss:.1f} GiB",
+                    flush=True,
+                )
             ref = runs["reference"]["wall"]
             goal = bf16 == native and preset == "cpu"
             for name in list(runs)[1:]:
                 fast = runs[name]["wall"]
-                table.add(f"{preset} {mode} steps/s reference -> {name}", f"{1 / ref:.2f} -> {1 / fast:.2f} ({ref / fast:.2f}x)",
-                          "2x" if goal and name == "default" else "", ref / fast >= 2 if goal and name == "default" else None)
-            table.add(f"{preset} {mode} kept for the backward pass reference -> default",
-                      f"{runs['reference']['saved_bytes'] / 2**30:.2f} -> {runs['default']['saved_bytes'] / 2**30:.2f} GiB")
+                table.add(
+                    f"{preset} {mode} steps/s reference -> {name}",
+                    f"{1 / ref:.2f} -> {1 / fast:.2f} ({ref / fast:.2f}x)",
+                    "2x" if goal and name == "default" else "",
+                    ref / fast >= 2 if goal and name == "default" else None,
+                )
+            table.add(
+                f"{preset} {mode} kept for the backward pass reference -> default",
+                f"{runs['reference']['saved_bytes'] / 2**30:.2f} -> {runs['default']['saved_bytes'] / 2**30:.2f} GiB",
+            )
             fast = runs["default"]["wall"]
-            table.add(f"{preset} {mode} counted FLOP rate / matmul rate (default)", f"{flop / fast / rate:.0%} ({flop:.1f} GFLOP/step)",
-                      ">= 50%" if goal else "", flop / fast / rate >= 0.5 if goal else None)
+            table.add(
+                f"{preset} {mode} counted FLOP rate / matmul rate (default)",
+                f"{flop / fast / rate:.0%} ({flop:.1f} GFLOP/step)",
+                ">= 50%" if goal else "",
+                flop / fast / rate >= 0.5 if goal else None,
+            )
     if args.compile:
         for bf16 in precisions:
             mode = "bf16-autocast" if bf16 else "fp32"
             plain = plain_runs.get(("cpu", bf16)) or bench("cpu", batch, bf16, args.steps, warmup=1)["default"]
             compiled = bench("cpu", batch, bf16, args.steps, warmup=1, compiled=True)["default"]
-            print(f"  cpu   {mode:13s} torch.compile: first step (compiling) {compiled['first']:.1f} s, then "
-                  f"{1 / compiled['wall']:.2f} steps/s against {1 / plain['wall']:.2f} default; losses finite: {compiled['finite']}",
-                  flush=True)
-            table.add(f"cpu {mode} steps/s default -> torch.compile", f"{1 / plain['wall']:.2f} -> {1 / compiled['wall']:.2f} "
-                      f"({plain['wall'] / compiled['wall']:.2f}x; compile {compiled['first']:.0f} s"
-                      f"{'' if compiled['finite'] else '; NaN losses'})")
+            print(
+                f"  cpu   {mode:13s} torch.compile: first step (compiling) {compiled['first']:.1f} s, then "
+                f"{1 / compiled['wall']:.2f} steps/s against {1 / plain['wall']:.2f} default; losses finite: {compiled['finite']}",
+                flush=True,
+            )
+            table.add(
+                f"cpu {mode} steps/s default -> torch.compile",
+                f"{1 / plain['wall']:.2f} -> {1 / compiled['wall']:.2f} "
+                f"({plain['wall'] / compiled['wall']:.2f}x; compile {compiled['first']:.0f} s"
+                f"{'' if compiled['finite'] else '; NaN losses'})",
+            )
     if args.profile:
         mode = "bf16" if native else "fp32"
         parts, products = profile_parts("cpu", batch, bf16=native)
@@ -351,11 +440,15 @@ def main() -> None:
             table.add(f"cpu {mode} part: {name}", f"{seconds:.4f} s ({seconds / parts['step']:.0%} of the step)")
         probe_rate, _ = measured_matmul_gflops(torch.bfloat16 if native else torch.float32, n=2048, repeats=3)
         product_rate = products["gflop"] / products["seconds"]
-        table.add(f"cpu {mode} matrix products' share of the step (torch.profiler)",
-                  f"{products['share']:.0%} ({products['gflop']:.1f} GFLOP/step at {product_rate:.0f} GFLOP/s, "
-                  f"{product_rate / probe_rate:.0%} of a 2048^3 matmul's {probe_rate:.0f})")
-        table.add(f"cpu {mode} the most a rewrite at these FLOPs gains (nothing but the products, at their rate)",
-                  f"{1 / products['share']:.2f}x")
+        table.add(
+            f"cpu {mode} matrix products' share of the step (torch.profiler)",
+            f"{products['share']:.0%} ({products['gflop']:.1f} GFLOP/step at {product_rate:.0f} GFLOP/s, "
+            f"{product_rate / probe_rate:.0%} of a 2048^3 matmul's {probe_rate:.0f})",
+        )
+        table.add(
+            f"cpu {mode} the most a rewrite at these FLOPs gains (nothing but the products, at their rate)",
+            f"{1 / products['share']:.2f}x",
+        )
     table.print()
 
 

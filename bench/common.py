@@ -26,29 +26,12 @@ if str(REPO_ROOT) not in sys.path:  # scripts run as `python bench/x.py` from th
     sys.path.insert(0, str(REPO_ROOT))
 
 from experiments.config import preset_config  # noqa: E402,F401  (the benchmarks build their networks from presets)
+from experiments.environment import _cpuinfo, cpu_flags, cpu_kind, cpu_model  # noqa: E402,F401
 from lightning_modules.training import has_native_bf16  # noqa: E402
 
 # AVX-512 FMA: 2 FMA ports x 16 fp32 lanes x 2 FLOP per FMA (Sapphire Rapids / Ice Lake server).
 AVX512_FP32_FLOP_PER_CYCLE = 2 * 16 * 2
 AVX2_FP32_FLOP_PER_CYCLE = 2 * 8 * 2
-
-
-def _cpuinfo() -> str:
-    try:
-        return Path("/proc/cpuinfo").read_text()
-    except OSError:
-        return ""
-
-
-def cpu_model() -> str:
-    """CPU model name (from /proc/cpuinfo, else platform.processor())."""
-    m = re.search(r"^model name\s*:\s*(.+)$", _cpuinfo(), re.M)
-    return m.group(1).strip() if m else (platform.processor() or platform.machine())
-
-
-def cpu_flags() -> set[str]:
-    m = re.search(r"^flags\s*:\s*(.+)$", _cpuinfo(), re.M)
-    return set(m.group(1).split()) if m else set()
 
 
 def cpu_clock_ghz() -> tuple[float, str]:
@@ -93,8 +76,10 @@ class Peak:
         return self.cores * self.ghz * self.flop_per_cycle
 
     def describe(self) -> str:
-        return (f"{self.cores} cores x {self.ghz:.2f} GHz ({self.clock_source}) x {self.flop_per_cycle} "
-                f"FLOP/cycle ({self.isa}) = {self.gflops:.1f} GFLOP/s")
+        return (
+            f"{self.cores} cores x {self.ghz:.2f} GHz ({self.clock_source}) x {self.flop_per_cycle} "
+            f"FLOP/cycle ({self.isa}) = {self.gflops:.1f} GFLOP/s"
+        )
 
 
 def theoretical_fp32_peak(cores: int | None = None) -> Peak:
@@ -146,12 +131,18 @@ def print_header(title: str, threads: int = 2) -> None:
     ghz, source = cpu_clock_ghz()
     print("=" * 100)
     print(title)
-    print(f"machine: {cpu_model()}, {physical_cores()} cores ({os.cpu_count()} logical), {ghz:.2f} GHz ({source}), "
-          f"ISA: {' '.join(isa) or 'n/a'}")
-    print(f"python {platform.python_version()}, torch {torch.__version__}, numpy {np.__version__}, "
-          f"torch threads {torch.get_num_threads()}")
-    print(f"load average (1/5/15 min) at start: {load_average()}  "
-          f"(the machine is shared with other jobs; loads above {physical_cores()} mean noisy, slower timings)")
+    print(
+        f"machine: {cpu_model()} ({cpu_kind(flags)}), {physical_cores()} cores ({os.cpu_count()} logical), "
+        f"{ghz:.2f} GHz ({source}), ISA: {' '.join(isa) or 'n/a'}"
+    )
+    print(
+        f"python {platform.python_version()}, torch {torch.__version__}, numpy {np.__version__}, "
+        f"torch threads {torch.get_num_threads()}"
+    )
+    print(
+        f"load average (1/5/15 min) at start: {load_average()}  "
+        f"(the machine is shared with other jobs; loads above {physical_cores()} mean noisy, slower timings)"
+    )
     print("=" * 100)
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any
 
 from lightning.pytorch.callbacks import Callback
 
@@ -22,7 +22,7 @@ class PeriodicEditorCallback(Callback):
 
     name = "editor_callback"
 
-    def __init__(self, collection_root: str, every_n_epochs: int, n_shapes: int, out_dir: Optional[str] = None) -> None:
+    def __init__(self, collection_root: str, every_n_epochs: int, n_shapes: int, out_dir: str | None = None) -> None:
         self.collection_root = collection_root
         self.every_n_epochs = int(every_n_epochs)
         self.n_shapes = int(n_shapes)
@@ -58,9 +58,14 @@ class PeriodicEditorCallback(Callback):
 
         # The encoders see as many samples as in training (PointNet's max pool depends on the count).
         count = int(getattr(trainer.datamodule, "uniform_per_item", 4096) or 4096)
-        editor = ShapeEditor(pl_module, self.collection.uniform_positions, self.collection, n_encode_points=count,
-                             device=pl_module.device,
-                             encode_subset=getattr(trainer.datamodule, "encode_subset", "farthest"))
+        editor = ShapeEditor(
+            pl_module,
+            self.collection.uniform_positions,
+            self.collection,
+            n_encode_points=count,
+            device=pl_module.device,
+            encode_subset=getattr(trainer.datamodule, "encode_subset", "farthest"),
+        )
         metrics = self.measure(trainer, pl_module, editor, ids, final)
         self.last_metrics = metrics
         numeric = {k: float(v) for k, v in metrics.items() if isinstance(v, (int, float))}
@@ -70,11 +75,20 @@ class PeriodicEditorCallback(Callback):
         out = self._output_dir(trainer)
         out.mkdir(parents=True, exist_ok=True)
         with open(out / f"{self.name}.jsonl", "a") as fh:
-            fh.write(json.dumps({"epoch": trainer.current_epoch, "step": trainer.global_step, "final": final, **metrics},
-                                default=str) + "\n")
+            fh.write(
+                json.dumps(
+                    {"epoch": trainer.current_epoch, "step": trainer.global_step, "final": final, **metrics},
+                    default=str,
+                )
+                + "\n"
+            )
 
     def on_validation_epoch_end(self, trainer, pl_module) -> None:
-        if self.every_n_epochs > 0 and (trainer.current_epoch + 1) % self.every_n_epochs == 0 and trainer.state.fn == "fit":
+        if (
+            self.every_n_epochs > 0
+            and (trainer.current_epoch + 1) % self.every_n_epochs == 0
+            and trainer.state.fn == "fit"
+        ):
             self._run(trainer, pl_module, final=False)
 
     def on_train_end(self, trainer, pl_module) -> None:

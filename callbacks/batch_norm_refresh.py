@@ -29,8 +29,10 @@ class BatchNormRefresh(Callback):
 
     def setup(self, trainer, pl_module, stage: str) -> None:
         if not callable(getattr(pl_module, "refresh_batch_norm", None)):
-            raise ValueError(f"refresh_batch_norm: {type(pl_module).__name__} has no refresh_batch_norm(batches) "
-                             f"method (only the autoencoder stage supports it)")
+            raise ValueError(
+                f"refresh_batch_norm: {type(pl_module).__name__} has no refresh_batch_norm(batches) "
+                f"method (only the autoencoder stage supports it)"
+            )
 
     def _refresh(self, trainer, pl_module) -> None:
         datamodule = trainer.datamodule

@@ -23,8 +23,16 @@ class MeshExport(PeriodicEditorCallback):
 
     name = "mesh_export"
 
-    def __init__(self, out_dir: str, collection_root: str, every_n_epochs: int = 50, resolution: int = 96,
-                 level: float = 0.0, n_shapes: int = 3, max_faces: int = 20000) -> None:
+    def __init__(
+        self,
+        out_dir: str,
+        collection_root: str,
+        every_n_epochs: int = 50,
+        resolution: int = 96,
+        level: float = 0.0,
+        n_shapes: int = 3,
+        max_faces: int = 20000,
+    ) -> None:
         super().__init__(collection_root, every_n_epochs, n_shapes, out_dir=out_dir)
         self.resolution = int(resolution)
         self.level = float(level)

@@ -10,8 +10,9 @@ from callbacks.base import PeriodicEditorCallback
 from editing.measures import labelled_subset, score_segmentation
 
 
-def segment_and_score(editor, shape_id: str, truth: np.ndarray, n_shifts: int, seed: int = 0,
-                      points: np.ndarray | None = None) -> dict | None:
+def segment_and_score(
+    editor, shape_id: str, truth: np.ndarray, n_shifts: int, seed: int = 0, points: np.ndarray | None = None
+) -> dict | None:
     """Segment one shape into as many parts as its labels show and score it (None if < 2 parts present).
 
     truth: the labels `(M,)` of `points (M, 3)` (default: the shape's surface points, `editor.default_points`).
@@ -42,8 +43,15 @@ class SegmentationMetrics(PeriodicEditorCallback):
 
     name = "segmentation"
 
-    def __init__(self, collection_root: str, every_n_epochs: int = 0, n_shapes: int = 3, n_shifts: int = 128,
-                 seed: int = 0, n_points: int = 1024) -> None:
+    def __init__(
+        self,
+        collection_root: str,
+        every_n_epochs: int = 0,
+        n_shapes: int = 3,
+        n_shifts: int = 128,
+        seed: int = 0,
+        n_points: int = 1024,
+    ) -> None:
         super().__init__(collection_root, every_n_epochs, n_shapes)
         self.n_shifts, self.seed, self.n_points = int(n_shifts), int(seed), int(n_points)
 

@@ -67,8 +67,10 @@ class TimeMilestones(Callback):
                 moved.append(f"weight average start {callback.update_starting_at_step} -> {step}")
                 callback.update_starting_at_step = step
         if moved and trainer.is_global_zero:
-            print(f"{self.fraction:.0%} of the stage's {self.budget_seconds / 60:g} minutes passed at step {step}: "
-                  + ", ".join(moved))
+            print(
+                f"{self.fraction:.0%} of the stage's {self.budget_seconds / 60:g} minutes passed at step {step}: "
+                + ", ".join(moved)
+            )
 
     def state_dict(self) -> dict:
         return {"moved_at": self.moved_at}

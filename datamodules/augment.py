@@ -37,12 +37,14 @@ def principal_projection(handles: torch.Tensor, variance: float = 0.99) -> torch
     if variance >= 1.0 or flat.shape[0] < 2:
         return torch.eye(flat.shape[1])
     _, s, vh = torch.linalg.svd(flat - flat.mean(dim=0), full_matrices=False)
-    share = (s ** 2).cumsum(0) / (s ** 2).sum().clamp_min(1e-30)
+    share = (s**2).cumsum(0) / (s**2).sum().clamp_min(1e-30)
     basis = vh[: int((share < variance).sum()) + 1].T  # (3k, r)
     return (basis @ basis.T).float()
 
 
-def invert_warp(points: torch.Tensor, handles: torch.Tensor, offsets: torch.Tensor, sigma: float, iterations: int = 4) -> torch.Tensor:
+def invert_warp(
+    points: torch.Tensor, handles: torch.Tensor, offsets: torch.Tensor, sigma: float, iterations: int = 4
+) -> torch.Tensor:
     """x with handle_warp(x, handles, offsets, sigma) = points, by fixed-point iteration (the warp is a
     small smooth displacement). points `(B, N, 3)` -> `(B, N, 3)`."""
     x = points
@@ -63,8 +65,13 @@ class HandleAugmentation:
     2i's shape with the same transforms but no perturbation (source[2i + 1] = 2i; see `pair_index`).
     """
 
-    def __init__(self, cfg: AugmentConfig, positions: torch.Tensor, uniform_sdf: torch.Tensor,
-                 projection: torch.Tensor | None = None) -> None:
+    def __init__(
+        self,
+        cfg: AugmentConfig,
+        positions: torch.Tensor,
+        uniform_sdf: torch.Tensor,
+        projection: torch.Tensor | None = None,
+    ) -> None:
         self.cfg = cfg.validate()
         self.positions = torch.as_tensor(positions, dtype=torch.float32)
         self.uniform_sdf = uniform_sdf
@@ -76,8 +83,9 @@ class HandleAugmentation:
         c = self.cfg
         return max(c.translation, c.scale, c.blend, c.perturb, c.sdf_noise) > 0
 
-    def __call__(self, index: torch.Tensor, subset: torch.Tensor,
-                 handles: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def __call__(
+        self, index: torch.Tensor, subset: torch.Tensor, handles: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         c = self.cfg
         b, k = handles.shape[:2]
         pairs = self.pair_index(b) if c.paired else None

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Optional
 
 __all__ = ["AugmentConfig", "DataConfig", "SOURCES", "UP_AXES", "SIGN_TYPES", "ENCODE_SUBSETS"]
 
@@ -55,10 +54,10 @@ class DataConfig:
     seed: int = 0
     # Keyed only when set, so stages trained before the field existed keep their stage keys.
     rare_share: float = 0.0
-    root: Optional[str] = None
+    root: str | None = None
     max_meshes: int = 0
     up_axis: str = "auto"
-    ground_z: Optional[float] = None
+    ground_z: float | None = None
     cache_dir: str = "data_cache"
     n_uniform: int = 32768
     n_near: int = 32768
@@ -75,7 +74,7 @@ class DataConfig:
     surface_per_item: int = 2048
     encode_subset: str = "farthest"
 
-    def validate(self) -> "DataConfig":
+    def validate(self) -> DataConfig:
         """Raise ValueError naming the first bad field; returns self."""
         if self.source not in SOURCES:
             raise ValueError(f"data.source must be one of {SOURCES}, got {self.source!r}")
@@ -93,7 +92,9 @@ class DataConfig:
         if not 0.0 <= float(self.rare_share) <= 1.0:
             raise ValueError(f"data.rare_share must be in [0, 1], got {self.rare_share!r}")
         if self.source == "mesh_folder" and float(self.rare_share):
-            raise ValueError(f"data.rare_share is for procedural shapes; a mesh folder's shapes are its own, got {self.rare_share!r}")
+            raise ValueError(
+                f"data.rare_share is for procedural shapes; a mesh folder's shapes are its own, got {self.rare_share!r}"
+            )
         if int(self.max_meshes) < 0:
             raise ValueError(f"data.max_meshes must be >= 0 (0 = all), got {self.max_meshes!r}")
         if int(self.workers) < 0:
@@ -144,14 +145,31 @@ class AugmentConfig:
     sdf_noise: float = 0.0
     paired: bool = False
 
-    def validate(self) -> "AugmentConfig":
+    def validate(self) -> AugmentConfig:
         """Raise ValueError naming the bad values; returns self."""
-        rules = {"translation": ">= 0", "blend": ">= 0", "perturb": ">= 0", "sdf_noise": ">= 0",
-                 "scale": "in [0, 1)", "sigma": "> 0", "perturb_fraction": "in [0, 1]",
-                 "off_manifold_keep": "in [0, 1]", "subspace_variance": "in (0, 1]"}
-        ok = {">= 0": lambda v: v >= 0, "in [0, 1)": lambda v: 0 <= v < 1, "> 0": lambda v: v > 0,
-              "in [0, 1]": lambda v: 0 <= v <= 1, "in (0, 1]": lambda v: 0 < v <= 1}
-        bad = [f"{name}={getattr(self, name)} (must be {rule})" for name, rule in rules.items() if not ok[rule](getattr(self, name))]
+        rules = {
+            "translation": ">= 0",
+            "blend": ">= 0",
+            "perturb": ">= 0",
+            "sdf_noise": ">= 0",
+            "scale": "in [0, 1)",
+            "sigma": "> 0",
+            "perturb_fraction": "in [0, 1]",
+            "off_manifold_keep": "in [0, 1]",
+            "subspace_variance": "in (0, 1]",
+        }
+        ok = {
+            ">= 0": lambda v: v >= 0,
+            "in [0, 1)": lambda v: 0 <= v < 1,
+            "> 0": lambda v: v > 0,
+            "in [0, 1]": lambda v: 0 <= v <= 1,
+            "in (0, 1]": lambda v: 0 < v <= 1,
+        }
+        bad = [
+            f"{name}={getattr(self, name)} (must be {rule})"
+            for name, rule in rules.items()
+            if not ok[rule](getattr(self, name))
+        ]
         if bad:
             raise ValueError(f"augment config: {', '.join(bad)}")
         return self

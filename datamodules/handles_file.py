@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Optional, Sequence
 
 import numpy as np
 
 
-def load_handles(path: str | Path, shape_ids: Sequence[str], k: Optional[int] = None) -> np.ndarray:
+def load_handles(path: str | Path, shape_ids: Sequence[str], k: int | None = None) -> np.ndarray:
     """Handles (n_shapes, k, 3) float32 in the order of `shape_ids`.
 
     path: an .npz with an array `handles` (n, k, 3) and optionally `shape_ids` (n,) (then rows are matched by
@@ -36,8 +36,10 @@ def load_handles(path: str | Path, shape_ids: Sequence[str], k: Optional[int] = 
             raise ValueError(f"{file}: no handles for shapes {missing[:5]}")
         handles = handles[[position[s] for s in shape_ids]]
     elif handles.shape[0] != len(shape_ids):
-        raise ValueError(f"{file}: {handles.shape[0]} handle sets for {len(shape_ids)} shapes "
-                         "(one row of k points per shape of the collection)")
+        raise ValueError(
+            f"{file}: {handles.shape[0]} handle sets for {len(shape_ids)} shapes "
+            "(one row of k points per shape of the collection)"
+        )
     if k is not None and handles.shape[1] != k:
         raise ValueError(f"{file}: {handles.shape[1]} handles per shape, expected k={k} (network.n_handles)")
     if not np.isfinite(handles).all():

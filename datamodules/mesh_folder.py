@@ -151,8 +151,9 @@ def ignored_files(root: str | Path) -> list[str]:
     if detect_layout(folder) != "generic":
         return []
     listed = MESH_EXTENSIONS + UNSUPPORTED_MESH_EXTENSIONS
-    return sorted(p.relative_to(folder).as_posix() for p in folder.rglob("*")
-                  if p.suffix.lower() not in listed and p.is_file())
+    return sorted(
+        p.relative_to(folder).as_posix() for p in folder.rglob("*") if p.suffix.lower() not in listed and p.is_file()
+    )
 
 
 def _suffix_label(path: str) -> str:

@@ -282,8 +282,13 @@ def prepare_collection(
 
         console = Console(stderr=True)
         if ignored:
-            console.print(f"{ignored} (not a mesh format that is read; listed in {root / FAILURES_NAME})",
-                          style="yellow", markup=False, highlight=False, soft_wrap=True)
+            console.print(
+                f"{ignored} (not a mesh format that is read; listed in {root / FAILURES_NAME})",
+                style="yellow",
+                markup=False,
+                highlight=False,
+                soft_wrap=True,
+            )
         for described, reason in failures.values():
             line = f"skipped {described}: {reason} (failed before, file unchanged)"
             console.print(line, style="yellow", markup=False, highlight=False, soft_wrap=True)
@@ -358,8 +363,18 @@ def prepare_collection(
                 for i in source.items
                 if i.shape_id in failures
             ]
-            + ([{"file": source.root, "ignored": ignored_by_suffix(source.ignored), "count": len(source.ignored),
-                 "reason": ignored}] if ignored else []),
+            + (
+                [
+                    {
+                        "file": source.root,
+                        "ignored": ignored_by_suffix(source.ignored),
+                        "count": len(source.ignored),
+                        "reason": ignored,
+                    }
+                ]
+                if ignored
+                else []
+            ),
         )
     manifest = update_manifest(root, base, None, shape_ids=shape_ids, extra={UNIFORM_SHA_KEY: base[UNIFORM_SHA_KEY]})
     if not shape_ids:

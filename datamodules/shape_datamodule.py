@@ -33,7 +33,14 @@ from datamodules.handles_file import load_handles
 from geometry.io import atomic_save_arrays
 from geometry.sampling import farthest_point_sampling
 
-__all__ = ["ShapeDataModule", "ShapeDataset", "split_indices", "load_collection_arrays", "random_subsets", "gather_rows"]
+__all__ = [
+    "ShapeDataModule",
+    "ShapeDataset",
+    "split_indices",
+    "load_collection_arrays",
+    "random_subsets",
+    "gather_rows",
+]
 
 _MEMORY_LIMIT_BYTES = 2 * 1024**3
 
@@ -245,6 +252,7 @@ def random_subsets(rows: int, n_total: int, k: int) -> torch.Tensor:
     (k > n_total / 8, where the table is no cheaper than the keys) take the top k of random keys instead."""
     if not 0 <= k <= n_total:
         raise ValueError(f"random_subsets: need 0 <= k <= n_total, got k={k}, n_total={n_total}")
+
     def top_k_keys(n_rows: int) -> torch.Tensor:  # sorted keys: the subset in random order
         return torch.rand(n_rows, n_total).topk(k, dim=1).indices
 
@@ -268,8 +276,9 @@ def random_subsets(rows: int, n_total: int, k: int) -> torch.Tensor:
 _SUBSETS: dict[tuple, np.ndarray] = {}
 
 
-def fixed_uniform_subset(positions: np.ndarray, n: int, seed: int = 0, method: str = "farthest",
-                         cache_root: str | Path | None = None) -> np.ndarray:
+def fixed_uniform_subset(
+    positions: np.ndarray, n: int, seed: int = 0, method: str = "farthest", cache_root: str | Path | None = None
+) -> np.ndarray:
     """Sorted row indices `(min(n, N),)` of the fixed subset of the shared uniform positions `(N, 3)` that
     validation, evaluation and `ShapeEditor` encode from.
 
@@ -297,12 +306,17 @@ def fixed_uniform_subset(positions: np.ndarray, n: int, seed: int = 0, method: s
         return _SUBSETS[key].copy()
     if method not in ENCODE_SUBSETS:
         raise ValueError(f"encode_subset must be one of {ENCODE_SUBSETS}, got {method!r}")
-    stored = None if cache_root is None or method != "farthest" else \
-        Path(cache_root) / SUBSETS_DIR / f"{method}-{n}-{int(seed)}-{digest[:16]}.npz"
+    stored = (
+        None
+        if cache_root is None or method != "farthest"
+        else Path(cache_root) / SUBSETS_DIR / f"{method}-{n}-{int(seed)}-{digest[:16]}.npz"
+    )
     chosen = _read_subset(stored, n, n_total) if stored is not None and stored.is_file() else None
     if chosen is None:
         if method == "farthest":
-            chosen = farthest_point_sampling(np.asarray(positions, dtype=np.float64), n, start_index=int(seed) % n_total)
+            chosen = farthest_point_sampling(
+                np.asarray(positions, dtype=np.float64), n, start_index=int(seed) % n_total
+            )
         else:
             chosen = np.random.default_rng(int(seed)).choice(n_total, size=n, replace=False)
         chosen = np.sort(chosen).astype(np.int64)
@@ -323,8 +337,12 @@ def _read_subset(path: Path, n: int, n_total: int) -> np.ndarray | None:
             indices = np.asarray(stored["indices"])
     except (OSError, ValueError, KeyError, zipfile.BadZipFile):
         return None
-    valid = (indices.shape == (n,) and indices.dtype == np.int64 and (n == 0 or (indices[0] >= 0 and indices[-1] < n_total))
-             and bool(np.all(np.diff(indices) > 0)))
+    valid = (
+        indices.shape == (n,)
+        and indices.dtype == np.int64
+        and (n == 0 or (indices[0] >= 0 and indices[-1] < n_total))
+        and bool(np.all(np.diff(indices) > 0))
+    )
     return indices if valid else None
 
 
@@ -353,7 +371,11 @@ class UniformSubsetCollate:
 
     def __call__(self, items: list[dict[str, torch.Tensor]] | dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         """items: a list of per-item dicts, or one dict of them stacked (`ShapeDataset.__getitems__`)."""
-        batch = dict(items) if isinstance(items, dict) else {key: torch.stack([item[key] for item in items]) for key in items[0]}
+        batch = (
+            dict(items)
+            if isinstance(items, dict)
+            else {key: torch.stack([item[key] for item in items]) for key in items[0]}
+        )
         n_items = len(batch["index"])
         subset = self.fixed if self.fixed is not None else random_subsets(1, self.positions.shape[0], self.per_item)[0]
         xyz = self.positions[subset]  # (Nu, 3)
@@ -440,7 +462,7 @@ class ShapeDataModule(L.LightningDataModule):
         handles_path: str | None = None,
         num_workers: int = 0,
         augment: dict | None = None,
-    ) -> "ShapeDataModule":
+    ) -> ShapeDataModule:
         """A datamodule with the split and per-item sizes of a DataConfig."""
         return cls(
             collection_root=str(collection_root),
@@ -502,11 +524,16 @@ class ShapeDataModule(L.LightningDataModule):
         self.train_ids = [collection.shape_ids[i] for i in train]
         self.val_ids = [collection.shape_ids[i] for i in val]
         self.test_ids = [collection.shape_ids[i] for i in test]
-        self._fixed_uniform = torch.from_numpy(fixed_uniform_subset(
-            collection.uniform_positions, self.uniform_per_item, self.eval_seed, self.encode_subset, collection.root))
+        self._fixed_uniform = torch.from_numpy(
+            fixed_uniform_subset(
+                collection.uniform_positions, self.uniform_per_item, self.eval_seed, self.encode_subset, collection.root
+            )
+        )
         if self.augment_cfg is not None and self.handles is not None:
             projection = principal_projection(self.handles[train], self.augment_cfg.subspace_variance)
-            augmentation = HandleAugmentation(self.augment_cfg, self.data["uniform_positions"], self.data["uniform_sdf"], projection)
+            augmentation = HandleAugmentation(
+                self.augment_cfg, self.data["uniform_positions"], self.data["uniform_sdf"], projection
+            )
             self.augmentation = augmentation if augmentation.active else None
         self.collection = collection
 

@@ -152,13 +152,20 @@ def resolve_source(cfg: DataConfig) -> CollectionSource:
             procedural.check_rare_share(family, cfg.rare_share)
         except ValueError as exc:
             raise ValueError(f"data.rare_share: {exc}") from None
-        settings = GeometrySettings(seed=int(cfg.seed), up_axis="z", ground_z=ground_z, rare_share=float(cfg.rare_share))
+        settings = GeometrySettings(
+            seed=int(cfg.seed), up_axis="z", ground_z=ground_z, rare_share=float(cfg.rare_share)
+        )
         items = [
             SourceItem(shape_id=f"{family}_{i:05d}", kind="procedural", index=i, family=family)
             for i in range(int(cfg.n_shapes))
         ]
-        identity = {"source": "procedural", "family": family, "n_shapes": int(cfg.n_shapes), **_settings_identity(settings),
-                    **generator_identity(cfg.source, family)}
+        identity = {
+            "source": "procedural",
+            "family": family,
+            "n_shapes": int(cfg.n_shapes),
+            **_settings_identity(settings),
+            **generator_identity(cfg.source, family),
+        }
         return CollectionSource(
             family, items, settings, list(procedural.family_label_names(family)), {**identity, **counts}
         )
@@ -189,8 +196,9 @@ def resolve_source(cfg: DataConfig) -> CollectionSource:
         **_settings_identity(settings),
         **counts,
     }
-    return CollectionSource(root.resolve().name or "meshes", items, settings, None, identity, resolved_root,
-                            ignored_files(root))
+    return CollectionSource(
+        root.resolve().name or "meshes", items, settings, None, identity, resolved_root, ignored_files(root)
+    )
 
 
 def _procedural_geometry(item: SourceItem, settings: GeometrySettings) -> ShapeGeometry:

@@ -20,8 +20,9 @@ from __future__ import annotations
 
 import math
 import warnings
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import Any, Callable, Mapping, Optional, Sequence
+from typing import Any
 
 import numpy as np
 import torch
@@ -30,17 +31,45 @@ from scipy import sparse
 from datamodules.prepare import open_collection
 from datamodules.shape_datamodule import fixed_uniform_subset
 from editing import codec, measures
-from editing.codec import BOX_BOUND, MAX_POINTS_PER_PASS, Latent, inference, inference_mode, module_device, resolve_device
+from editing.codec import (
+    BOX_BOUND,
+    MAX_POINTS_PER_PASS,
+    Latent,
+    inference,
+    inference_mode,
+    module_device,
+    resolve_device,
+)
 from editing.measures import EditRetention, OutwardEdit, score_segmentation
-from editing.projection import (EditResult, MirrorPlane, check_integer, check_positive, gradual_edit, mirror_plane_of,
-                                mirror_symmetric, step_toward, validate_moves)
+from editing.projection import (
+    EditResult,
+    MirrorPlane,
+    check_integer,
+    check_positive,
+    gradual_edit,
+    mirror_plane_of,
+    mirror_symmetric,
+    step_toward,
+    validate_moves,
+)
 from editing.run_folder import collection_root, read_config_value, stage_file
 from editing.shape_inputs import MESH_SUFFIXES, ShapeInputs, ShapeLike
 from geometry.marching_cubes import extract_mesh
 from lightning_modules.style_autoencoder_module import StyleAutoencoderModule
 
-__all__ = ["BOX_BOUND", "MAX_POINTS_PER_PASS", "MESH_SUFFIXES", "EditResult", "EditRetention", "Latent", "OutwardEdit",
-           "ShapeEditor", "ShapeLike", "resolve_device", "score_segmentation"]
+__all__ = [
+    "BOX_BOUND",
+    "MAX_POINTS_PER_PASS",
+    "MESH_SUFFIXES",
+    "EditResult",
+    "EditRetention",
+    "Latent",
+    "OutwardEdit",
+    "ShapeEditor",
+    "ShapeLike",
+    "resolve_device",
+    "score_segmentation",
+]
 
 
 class ShapeEditor:
@@ -79,15 +108,16 @@ class ShapeEditor:
         self.collection = collection
         self.uniform_positions = positions
         # The subset validation encodes from too: the style pool's norm statistics are computed at it.
-        self.encode_index = fixed_uniform_subset(positions, int(n_encode_points), encode_seed, encode_subset,
-                                                 getattr(collection, "root", None))
+        self.encode_index = fixed_uniform_subset(
+            positions, int(n_encode_points), encode_seed, encode_subset, getattr(collection, "root", None)
+        )
         self.encode_positions = positions[self.encode_index]  # (n, 3)
         self._encode_positions_t: torch.Tensor | None = None
         self.inputs = ShapeInputs(collection, self.encode_positions, self.encode_index)
 
     # ------------------------------------------------------------------ construction
     @classmethod
-    def from_run(cls, run_dir: str | Path, device: str | torch.device | None = "auto", **kwargs: Any) -> "ShapeEditor":
+    def from_run(cls, run_dir: str | Path, device: str | torch.device | None = "auto", **kwargs: Any) -> ShapeEditor:
         """Load ``run_dir/autoencoder/autoencoder.ckpt`` onto ``device`` (:func:`resolve_device`; "auto":
         CUDA when available, else the CPU) and the collection named in
         ``run_dir/prepare/collection.json`` ({"root": path}). A stage the run reused from another run
@@ -101,7 +131,9 @@ class ShapeEditor:
         target = resolve_device(device)  # a bad device name fails before any file is read
         run_dir = Path(run_dir)
         if not run_dir.is_dir():
-            raise FileNotFoundError(f"run folder {run_dir} does not exist (expected a folder made by `shape-edit train`)")
+            raise FileNotFoundError(
+                f"run folder {run_dir} does not exist (expected a folder made by `shape-edit train`)"
+            )
         ckpt = stage_file(run_dir, "autoencoder", "autoencoder.ckpt")
         coll_json = stage_file(run_dir, "prepare", "collection.json")
         for needed, stage in ((ckpt, "autoencoder"), (coll_json, "prepare")):
@@ -156,8 +188,9 @@ class ShapeEditor:
         """handles (B, k, 3), style (B, S), xyz (N, 3) shared by all latents -> sdf (B, N) on self.device."""
         return codec.decode_batch(self.module, handles, style, xyz)
 
-    def _project(self, handles: torch.Tensor, style: torch.Tensor, fit_steps: int = 0,
-                 mirror: MirrorPlane | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    def _project(
+        self, handles: torch.Tensor, style: torch.Tensor, fit_steps: int = 0, mirror: MirrorPlane | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         """One decode/encode round, the paper's projection: (B,k,3), (B,S) -> re-encoded handles (B,k,3), style
         (B,S). The editor's inference-time options, off by default and in every measure: `fit_steps` > 0 fits
         the re-encoded handles through the decoder with the given style (`codec.fit_handles`);
@@ -207,8 +240,15 @@ class ShapeEditor:
             h, s = self._encode_cloud(value[None])
         return Latent(h[0], s[0])
 
-    def refine(self, shape: ShapeLike, steps: int = 300, lr: float = 0.005, points: int = 4096,
-               latent: Latent | None = None, seed: int = 0) -> Latent:
+    def refine(
+        self,
+        shape: ShapeLike,
+        steps: int = 300,
+        lr: float = 0.005,
+        points: int = 4096,
+        latent: Latent | None = None,
+        seed: int = 0,
+    ) -> Latent:
         """Encode a shape, then fit its latent (handles and style) to `points` near-surface and `points`
         uniform SDF samples of the shape through the decoder (`StyleAutoencoderModule.fit_latent`;
         DeepSDF's inference, beyond the paper's feed-forward encoder): `steps` Adam steps from learning
@@ -223,8 +263,9 @@ class ShapeEditor:
             return start.clone()
         samples = torch.from_numpy(self.inputs.fit_samples(shape, points, seed))[None].to(self.device)
         with self._inference_mode():
-            handles, style = self.module.fit_latent(samples, start.handles[None].to(self.device),
-                                                    start.style[None].to(self.device), steps, lr)
+            handles, style = self.module.fit_latent(
+                samples, start.handles[None].to(self.device), start.style[None].to(self.device), steps, lr
+            )
         return Latent(handles[0], style[0])
 
     def encode_many(self, shapes: Sequence[ShapeLike]) -> list[Latent]:
@@ -258,9 +299,7 @@ class ShapeEditor:
     def sdf_function(self, latent: Latent) -> Callable[[np.ndarray], np.ndarray]:
         """A numpy SDF callable (N,3) -> (N,) for the latent, with the decoder cache built once."""
         with self._inference_mode():
-            cache = self.module.decoder_cache(
-                latent.handles[None].to(self.device), latent.style[None].to(self.device)
-            )
+            cache = self.module.decoder_cache(latent.handles[None].to(self.device), latent.style[None].to(self.device))
 
         def sdf_fn(points: np.ndarray) -> np.ndarray:
             with self._inference_mode():
@@ -281,7 +320,9 @@ class ShapeEditor:
             raise ValueError(f"resolution must be >= 2 grid points per axis, got {resolution}")
         if not math.isfinite(float(level)):
             raise ValueError(f"level must be a finite number, got {level}")
-        return extract_mesh(self.sdf_function(latent), resolution=int(resolution), level=float(level), bound=BOX_BOUND, **extract_kwargs)
+        return extract_mesh(
+            self.sdf_function(latent), resolution=int(resolution), level=float(level), bound=BOX_BOUND, **extract_kwargs
+        )
 
     @inference
     def reencode(self, latent: Latent) -> Latent:
@@ -299,7 +340,7 @@ class ShapeEditor:
         max_rounds: int = 10,
         min_progress: float = 0.03,
         pin: bool = False,
-        on_round: Optional[Callable[[int, np.ndarray], None]] = None,
+        on_round: Callable[[int, np.ndarray], None] | None = None,
         fit_steps: int = 0,
         mirror: bool = False,
     ) -> EditResult:
@@ -342,8 +383,16 @@ class ShapeEditor:
         def project(h: torch.Tensor, s: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
             return self._project(h, s, fit_steps=fit_steps, mirror=plane)
 
-        return gradual_edit(project, latent, targets, step=step, max_rounds=max_rounds,
-                            min_progress=min_progress, pin=pin, on_round=on_round)
+        return gradual_edit(
+            project,
+            latent,
+            targets,
+            step=step,
+            max_rounds=max_rounds,
+            min_progress=min_progress,
+            pin=pin,
+            on_round=on_round,
+        )
 
     @inference
     def transfer_style(self, a: ShapeLike, b: ShapeLike) -> tuple[Latent, Latent]:

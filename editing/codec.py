@@ -10,8 +10,9 @@ from __future__ import annotations
 
 import contextlib
 import functools
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
-from typing import Any, Callable, Iterator
+from typing import Any
 
 import numpy as np
 import torch
@@ -49,7 +50,7 @@ class Latent:
         if self.style.ndim != 1:
             raise ValueError(f"Latent.style must have shape (S,), got {tuple(self.style.shape)}")
 
-    def clone(self) -> "Latent":
+    def clone(self) -> Latent:
         return Latent(self.handles.clone(), self.style.clone())
 
 
@@ -74,15 +75,19 @@ def resolve_device(device: str | torch.device | None = "auto") -> torch.device:
         raise ValueError(f"unknown device {device!r}: use auto, cpu, gpu, cuda, cuda:N or mps") from None
     if resolved.type == "cuda":
         if not torch.cuda.is_available():
-            raise ValueError(f"device {device!r} asks for CUDA, but torch sees no CUDA device here "
-                             f"(torch {torch.__version__}); use cpu or auto")
+            raise ValueError(
+                f"device {device!r} asks for CUDA, but torch sees no CUDA device here "
+                f"(torch {torch.__version__}); use cpu or auto"
+            )
         if resolved.index is not None and resolved.index >= torch.cuda.device_count():
             raise ValueError(f"device {device!r}: only {torch.cuda.device_count()} CUDA device(s) are visible")
     elif resolved.type == "mps":
         if not torch.backends.mps.is_available():
             raise ValueError(f"device {device!r} asks for Apple's MPS, which is not available here; use cpu or auto")
     elif resolved.type != "cpu":
-        raise ValueError(f"device {device!r} is not supported by the editing API: use auto, cpu, gpu, cuda, cuda:N or mps")
+        raise ValueError(
+            f"device {device!r} is not supported by the editing API: use auto, cpu, gpu, cuda, cuda:N or mps"
+        )
     return resolved
 
 
@@ -118,7 +123,9 @@ def inference(method: Callable) -> Callable:
     return wrapper
 
 
-def encode_sdf(module: torch.nn.Module, positions: torch.Tensor, sdf: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+def encode_sdf(
+    module: torch.nn.Module, positions: torch.Tensor, sdf: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
     """sdf (B, n) at positions (n, 3) -> handles (B, k, 3), style (B, S) on the module's device (the trained
     encoders).
 
@@ -144,8 +151,16 @@ def _cloud(positions: torch.Tensor, sdf: torch.Tensor) -> torch.Tensor:
     return torch.cat([positions.unsqueeze(0).expand(sdf.shape[0], -1, -1), sdf.unsqueeze(-1)], dim=-1)
 
 
-def fit_handles(module: torch.nn.Module, positions: torch.Tensor, sdf: torch.Tensor, handles: torch.Tensor,
-                style: torch.Tensor, steps: int, lr: float = FIT_LR, points: int = FIT_POINTS) -> torch.Tensor:
+def fit_handles(
+    module: torch.nn.Module,
+    positions: torch.Tensor,
+    sdf: torch.Tensor,
+    handles: torch.Tensor,
+    style: torch.Tensor,
+    steps: int,
+    lr: float = FIT_LR,
+    points: int = FIT_POINTS,
+) -> torch.Tensor:
     """An inference-time option beyond the paper's projection: handles (B, k, 3) moved for `steps` Adam steps so
     that the decoder with `style` (B, S) fits the `points` samples of sdf (B, n) at positions (n, 3) nearest the
     surface (`fit_latent`, the style held) -> fitted handles (B, k, 3) on the module's device. The fit's exact
@@ -157,8 +172,14 @@ def fit_handles(module: torch.nn.Module, positions: torch.Tensor, sdf: torch.Ten
         if points < cloud.shape[1]:
             near = cloud[..., 3].abs().topk(int(points), dim=1, largest=False).indices
             cloud = torch.gather(cloud, 1, near.unsqueeze(-1).expand(-1, -1, 4))
-        fitted, _ = module.fit_latent(cloud, handles.to(device, torch.float32), style.to(device, torch.float32),
-                                      int(steps), float(lr), fit_style=False)
+        fitted, _ = module.fit_latent(
+            cloud,
+            handles.to(device, torch.float32),
+            style.to(device, torch.float32),
+            int(steps),
+            float(lr),
+            fit_style=False,
+        )
         return fitted
 
 
@@ -169,8 +190,9 @@ def encode_cloud(module: torch.nn.Module, cloud: torch.Tensor) -> tuple[torch.Te
         return out["handles"].float(), out["style"].float()
 
 
-def decode_batch(module: torch.nn.Module, handles: torch.Tensor, style: torch.Tensor,
-                 xyz: torch.Tensor | np.ndarray) -> torch.Tensor:
+def decode_batch(
+    module: torch.nn.Module, handles: torch.Tensor, style: torch.Tensor, xyz: torch.Tensor | np.ndarray
+) -> torch.Tensor:
     """handles (B, k, 3), style (B, S), xyz (N, 3) shared by all latents -> sdf (B, N) on the module's device.
 
     The latent part of the decoder is computed once per latent (decoder_cache) and points go in large

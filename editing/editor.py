@@ -18,16 +18,16 @@ from __future__ import annotations
 
 import ipaddress
 import queue
+import sys
 import threading
 import time
-import sys
 import traceback
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import torch
-
 import trimesh
 from scipy.spatial import cKDTree
 
@@ -54,7 +54,9 @@ def _box_tuple(xyz: Any) -> tuple[float, float, float]:
 DEFAULT_MAX_FACES = 50_000
 
 
-def display_mesh(mesh: trimesh.Trimesh, colours: np.ndarray | None, max_faces: int) -> tuple[trimesh.Trimesh, np.ndarray | None]:
+def display_mesh(
+    mesh: trimesh.Trimesh, colours: np.ndarray | None, max_faces: int
+) -> tuple[trimesh.Trimesh, np.ndarray | None]:
     """The mesh the page draws: `mesh` decimated to at most `max_faces` faces (MeshLab quadric edge
     collapse, boundaries kept; 0: every face) and its (V', 3) uint8 part colours, each new vertex taking
     the colour of the nearest original vertex (so part colours stay discrete, never blended)."""
@@ -165,16 +167,23 @@ class EditorApp:
         self.message = gui.add_markdown("")
 
         with gui.add_folder("Shape"):
-            self.shape_dropdown = gui.add_dropdown("Shape", self.session.shape_ids, initial_value=self.session.shape_ids[0])
+            self.shape_dropdown = gui.add_dropdown(
+                "Shape", self.session.shape_ids, initial_value=self.session.shape_ids[0]
+            )
             self.upload = gui.add_upload_button(
                 f"Upload mesh ({' '.join(UPLOAD_SUFFIXES)}, ≤ {self.session.max_upload_bytes / 2**20:g} MB)",
-                icon=None, mime_type="*/*",
+                icon=None,
+                mime_type="*/*",
             )
 
         with gui.add_folder("Edit"):
-            self.apply_on_release = gui.add_checkbox("Apply on release", True, hint="run the edit when a dragged handle is released")
+            self.apply_on_release = gui.add_checkbox(
+                "Apply on release", True, hint="run the edit when a dragged handle is released"
+            )
             self.handle_index = gui.add_number("Handle index", 0, min=0, max=self.session.n_handles - 1, step=1)
-            self.target = gui.add_vector3("Target", (0.0, 0.0, 0.0), min=(-BOX_BOUND,) * 3, max=(BOX_BOUND,) * 3, step=0.01)
+            self.target = gui.add_vector3(
+                "Target", (0.0, 0.0, 0.0), min=(-BOX_BOUND,) * 3, max=(BOX_BOUND,) * 3, step=0.01
+            )
             self.stage_button = gui.add_button("Stage target", hint="stage the handle's target without applying")
             self.apply_button = gui.add_button("Apply edit", hint="apply the staged targets and the target above")
             self.discard_button = gui.add_button("Discard staged")
@@ -183,19 +192,29 @@ class EditorApp:
         with gui.add_folder("Projection", expand_by_default=False):
             self.rounds = gui.add_slider("Rounds", int(b["max_rounds"][0]), int(b["max_rounds"][1]), 1, s.max_rounds)
             self.step = gui.add_number("Step", s.step, min=b["step"][0], max=b["step"][1], step=0.005)
-            self.min_progress = gui.add_number("Min progress", s.min_progress, min=b["min_progress"][0], max=b["min_progress"][1], step=0.005)
+            self.min_progress = gui.add_number(
+                "Min progress", s.min_progress, min=b["min_progress"][0], max=b["min_progress"][1], step=0.005
+            )
             # Inference-time options beyond the paper's projection (off: what the model learned).
             self.mirror = gui.add_checkbox("Mirror (symmetric editing)", s.mirror)
-            self.fit_steps = gui.add_number("Decoder fit steps", s.fit_steps, min=b["fit_steps"][0], max=b["fit_steps"][1], step=1)
+            self.fit_steps = gui.add_number(
+                "Decoder fit steps", s.fit_steps, min=b["fit_steps"][0], max=b["fit_steps"][1], step=1
+            )
 
         with gui.add_folder("Meshing", expand_by_default=False):
-            self.preview_res = gui.add_slider("Preview res", int(b["preview_resolution"][0]), int(b["preview_resolution"][1]), 4, s.preview_resolution)
-            self.final_res = gui.add_slider("Final res", int(b["final_resolution"][0]), int(b["final_resolution"][1]), 16, s.final_resolution)
+            self.preview_res = gui.add_slider(
+                "Preview res", int(b["preview_resolution"][0]), int(b["preview_resolution"][1]), 4, s.preview_resolution
+            )
+            self.final_res = gui.add_slider(
+                "Final res", int(b["final_resolution"][0]), int(b["final_resolution"][1]), 16, s.final_resolution
+            )
             self.level = gui.add_number("Level", s.level, min=b["level"][0], max=b["level"][1], step=0.005)
             self.final_button = gui.add_button("Show final resolution")
 
         with gui.add_folder("Style transfer", expand_by_default=False):
-            self.style_dropdown = gui.add_dropdown("Style from", self.session.shape_ids, initial_value=self.session.shape_ids[-1])
+            self.style_dropdown = gui.add_dropdown(
+                "Style from", self.session.shape_ids, initial_value=self.session.shape_ids[-1]
+            )
             self.style_button = gui.add_button("Transfer style")
 
         with gui.add_folder("Segmentation", expand_by_default=False):
@@ -228,7 +247,9 @@ class EditorApp:
         @self.upload.on_upload
         def _(event: Any) -> None:
             f = event.target.value
-            self._submit(f"reading upload {f.name[:40]}", lambda: ses.load_upload(f.name, f.content), client=event.client)
+            self._submit(
+                f"reading upload {f.name[:40]}", lambda: ses.load_upload(f.name, f.content), client=event.client
+            )
 
         @self.handle_index.on_update
         def _(_: Any) -> None:
@@ -271,10 +292,16 @@ class EditorApp:
                 self._submit(f"setting {name}", job, client=event.client, quiet=not remeshing)
 
         for handle, name in (
-            (self.rounds, "max_rounds"), (self.step, "step"), (self.min_progress, "min_progress"),
-            (self.mirror, "mirror"), (self.fit_steps, "fit_steps"),
-            (self.preview_res, "preview_resolution"), (self.final_res, "final_resolution"), (self.level, "level"),
-            (self.n_parts, "n_parts"), (self.n_shifts, "n_shifts"),
+            (self.rounds, "max_rounds"),
+            (self.step, "step"),
+            (self.min_progress, "min_progress"),
+            (self.mirror, "mirror"),
+            (self.fit_steps, "fit_steps"),
+            (self.preview_res, "preview_resolution"),
+            (self.final_res, "final_resolution"),
+            (self.level, "level"),
+            (self.n_parts, "n_parts"),
+            (self.n_shifts, "n_shifts"),
         ):
             setting(handle, name)
 
@@ -296,8 +323,11 @@ class EditorApp:
             self._submit("clearing colours", ses.clear_colours, client=event.client, quiet=True)
 
         for button, label, fn in (
-            (self.undo_button, "undo", ses.undo), (self.redo_button, "redo", ses.redo), (self.reset_button, "reset", ses.reset),
+            (self.undo_button, "undo", ses.undo),
+            (self.redo_button, "redo", ses.redo),
+            (self.reset_button, "reset", ses.reset),
         ):
+
             def bind(button: Any = button, label: str = label, fn: Callable = fn) -> None:
                 @button.on_click
                 def _(event: Any) -> None:
@@ -307,10 +337,13 @@ class EditorApp:
             bind()
 
         for button, fmt in ((self.export_ply, "ply"), (self.export_obj, "obj"), (self.export_npz, "npz")):
+
             def bind_export(button: Any = button, fmt: str = fmt) -> None:
                 @button.on_click
                 def _(event: Any) -> None:
-                    self._submit(f"exporting {fmt.upper()}", lambda: self._export(fmt, event.client), client=event.client)
+                    self._submit(
+                        f"exporting {fmt.upper()}", lambda: self._export(fmt, event.client), client=event.client
+                    )
 
             bind_export()
 
@@ -450,7 +483,9 @@ class EditorApp:
                 raise ValueError("no shape selected yet")
             if only_if_moved:
                 i = self._gui_index()
-                if i is not None and np.allclose(np.asarray(target, dtype=np.float64), _box_tuple(ses.handles[i]), atol=1e-4):
+                if i is not None and np.allclose(
+                    np.asarray(target, dtype=np.float64), _box_tuple(ses.handles[i]), atol=1e-4
+                ):
                     with self._staged_lock:
                         if self._staged:
                             return True
@@ -544,8 +579,12 @@ class EditorApp:
         self.shown_faces = int(len(mesh.faces))
         if colours is None:
             self._mesh_handle = scene.add_mesh_simple(
-                "/shape", np.asarray(mesh.vertices, np.float32), np.asarray(mesh.faces, np.uint32), color=MESH_COLOUR,
-                flat_shading=False, side="double",
+                "/shape",
+                np.asarray(mesh.vertices, np.float32),
+                np.asarray(mesh.faces, np.uint32),
+                color=MESH_COLOUR,
+                flat_shading=False,
+                side="double",
             )
         else:
             coloured = trimesh.Trimesh(mesh.vertices, mesh.faces, process=False)
@@ -558,8 +597,13 @@ class EditorApp:
         while len(self._gizmos) < k:
             i = len(self._gizmos)
             g = scene.add_transform_controls(
-                f"/handles/{i}", scale=0.18, line_width=2.0, disable_rotations=True, depth_test=False,
-                translation_limits=((-BOX_BOUND, BOX_BOUND),) * 3, position=tuple(handles[i]),
+                f"/handles/{i}",
+                scale=0.18,
+                line_width=2.0,
+                disable_rotations=True,
+                depth_test=False,
+                translation_limits=((-BOX_BOUND, BOX_BOUND),) * 3,
+                position=tuple(handles[i]),
             )
             g.on_update(lambda event, i=i: self._on_gizmo(i, event))
             self._dots.append(scene.add_icosphere(f"/handles/{i}/dot", radius=0.025, color=HANDLE_COLOUR))
@@ -575,7 +619,9 @@ class EditorApp:
         for handle in self._target_markers:
             handle.remove()
         self._target_markers = [
-            self.server.scene.add_icosphere(f"/targets/{i}", radius=0.02, color=STAGED_COLOUR, position=tuple(t), opacity=0.8)
+            self.server.scene.add_icosphere(
+                f"/targets/{i}", radius=0.02, color=STAGED_COLOUR, position=tuple(t), opacity=0.8
+            )
             for i, t in sorted(targets.items())
         ]
 
@@ -587,7 +633,9 @@ class EditorApp:
         if before is None or before.shape != after.shape or np.allclose(before, after, atol=1e-6):
             return
         segs = np.stack([before, after], axis=1).astype(np.float32)
-        self._propagation = self.server.scene.add_line_segments("/propagation", segs, colors=(40, 60, 220), thickness=0.012)
+        self._propagation = self.server.scene.add_line_segments(
+            "/propagation", segs, colors=(40, 60, 220), thickness=0.012
+        )
 
     def _info_text(self, final: int | None = None) -> str:
         ses = self.session
@@ -634,6 +682,7 @@ class EditorApp:
         idx = self._gui_index()
         if idx is not None and idx not in staged and not force:
             self.target.value = _box_tuple(handles[idx])
+
 
 def run_editor(
     run_dir: str | Path,

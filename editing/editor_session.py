@@ -16,9 +16,10 @@ import re
 import tempfile
 import threading
 import time
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -41,8 +42,18 @@ MAX_HISTORY = 100
 #: Colours of segmentation parts (RGB, uint8), repeated when there are more parts.
 PART_COLOURS = np.array(
     [
-        [230, 85, 80], [80, 160, 230], [110, 200, 100], [240, 180, 60], [170, 110, 220], [60, 200, 200],
-        [240, 120, 180], [150, 150, 150], [200, 140, 90], [100, 120, 200], [190, 210, 80], [90, 90, 90],
+        [230, 85, 80],
+        [80, 160, 230],
+        [110, 200, 100],
+        [240, 180, 60],
+        [170, 110, 220],
+        [60, 200, 200],
+        [240, 120, 180],
+        [150, 150, 150],
+        [200, 140, 90],
+        [100, 120, 200],
+        [190, 210, 80],
+        [90, 90, 90],
     ],
     dtype=np.uint8,
 )
@@ -63,7 +74,15 @@ SETTING_BOUNDS: dict[str, tuple[float, float]] = {
     "fit_steps": (0, 100),
     "mirror": (0, 1),
 }
-_INT_SETTINGS = {"max_rounds", "preview_resolution", "final_resolution", "n_parts", "n_shifts", "segment_points", "fit_steps"}
+_INT_SETTINGS = {
+    "max_rounds",
+    "preview_resolution",
+    "final_resolution",
+    "n_parts",
+    "n_shifts",
+    "segment_points",
+    "fit_steps",
+}
 #: Settings that are switches (given as booleans, or 0 / 1 from the page).
 _BOOL_SETTINGS = {"mirror"}
 
@@ -94,7 +113,7 @@ class EditorSettings:
     fit_steps: int = 0
     mirror: bool = False
 
-    def validated(self) -> "EditorSettings":
+    def validated(self) -> EditorSettings:
         """A copy with every field checked (ValueError naming the field and its allowed range)."""
         return replace(self, **{f.name: check_setting(f.name, getattr(self, f.name)) for f in fields(self)})
 
@@ -179,7 +198,9 @@ def parse_upload(name: str, data: bytes, max_bytes: int) -> Any:
         )
     suffix = ("." + str(name).rsplit(".", 1)[-1].lower()) if "." in str(name) else ""
     if suffix not in UPLOAD_SUFFIXES:
-        raise ValueError(f"upload {label}: unsupported file type {suffix or '(none)'!r}; allowed: {', '.join(UPLOAD_SUFFIXES)}")
+        raise ValueError(
+            f"upload {label}: unsupported file type {suffix or '(none)'!r}; allowed: {', '.join(UPLOAD_SUFFIXES)}"
+        )
     if suffix == ".ply":
         for element, count in _ply_header_counts(data):
             limit = MAX_UPLOAD_FACES if element == "face" else MAX_UPLOAD_VERTICES
@@ -280,9 +301,17 @@ class EditorSession:
         self.lock = threading.RLock()
 
     @classmethod
-    def from_run(cls, run_dir: str | Path, settings: EditorSettings | None = None, max_upload_mb: float = 20.0, **editor_kwargs: Any) -> "EditorSession":
+    def from_run(
+        cls,
+        run_dir: str | Path,
+        settings: EditorSettings | None = None,
+        max_upload_mb: float = 20.0,
+        **editor_kwargs: Any,
+    ) -> EditorSession:
         """Load the run's ShapeEditor (FileNotFoundError naming a missing checkpoint) and make a session."""
-        return cls(ShapeEditor.from_run(run_dir, **editor_kwargs), run_dir, settings=settings, max_upload_mb=max_upload_mb)
+        return cls(
+            ShapeEditor.from_run(run_dir, **editor_kwargs), run_dir, settings=settings, max_upload_mb=max_upload_mb
+        )
 
     # ------------------------------------------------------------------ read-only views
     @property
@@ -433,7 +462,9 @@ class EditorSession:
             self._start(f"upload:{stem}", state)
             return state
 
-    def apply_moves(self, moves: Mapping[Any, Any], on_round: Callable[[int, np.ndarray], None] | None = None) -> EditResult:
+    def apply_moves(
+        self, moves: Mapping[Any, Any], on_round: Callable[[int, np.ndarray], None] | None = None
+    ) -> EditResult:
         """Edit the current shape: move handles toward targets with the paper's gradual projection
         (ShapeEditor.edit with the session's step / max_rounds / min_progress), then rebuild the preview
         mesh. The other handles take their re-encoded (propagated) positions. ValueError for bad input.
@@ -446,14 +477,25 @@ class EditorSession:
             clean = validate_moves(moves, self.n_handles, page_numbers=True)
             s = self.settings
             t = time.perf_counter()
-            result = self.editor.edit(current.latent, clean, step=s.step, max_rounds=s.max_rounds,
-                                      min_progress=s.min_progress, on_round=on_round, fit_steps=s.fit_steps,
-                                      mirror=s.mirror)
+            result = self.editor.edit(
+                current.latent,
+                clean,
+                step=s.step,
+                max_rounds=s.max_rounds,
+                min_progress=s.min_progress,
+                on_round=on_round,
+                fit_steps=s.fit_steps,
+                mirror=s.mirror,
+            )
             t_edit = time.perf_counter() - t
             mesh = self._mesh_of(result.latent)
             self.timings = Timings(edit=t_edit, mesh=self.timings.mesh)
             self.last_edit = result
-            desc = "move " + ", ".join(f"h{i}" for i in sorted(clean)) + f" ({result.rounds} round{'' if result.rounds == 1 else 's'}, {result.stopped_because})"
+            desc = (
+                "move "
+                + ", ".join(f"h{i}" for i in sorted(clean))
+                + f" ({result.rounds} round{'' if result.rounds == 1 else 's'}, {result.stopped_because})"
+            )
             self._commit(EditorState(result.latent, mesh, desc))
             return result
 
@@ -462,7 +504,9 @@ class EditorSession:
         with self.lock:
             current = self._require()
             if not isinstance(other_id, str) or other_id not in self.shape_ids:
-                raise ValueError(f"style source {other_id!r} is not in the run's collection (e.g. {self.shape_ids[:3]})")
+                raise ValueError(
+                    f"style source {other_id!r} is not in the run's collection (e.g. {self.shape_ids[:3]})"
+                )
             t = time.perf_counter()
             mixed, _ = self.editor.transfer_style(current.latent, other_id)
             self.timings = Timings(other=time.perf_counter() - t)
@@ -480,7 +524,9 @@ class EditorSession:
             n = self.settings.n_parts if n_parts is None else check_setting("n_parts", n_parts)
             verts = np.asarray(current.mesh.vertices, dtype=np.float32)
             if len(verts) < n:
-                raise ValueError(f"the mesh has {len(verts)} vertices, too few to segment into {n} parts (adjust the level)")
+                raise ValueError(
+                    f"the mesh has {len(verts)} vertices, too few to segment into {n} parts (adjust the level)"
+                )
             rng = np.random.default_rng(0)
             m = min(len(verts), self.settings.segment_points)
             pick = np.sort(rng.choice(len(verts), size=m, replace=False))
@@ -577,9 +623,12 @@ class EditorSession:
                 original_handles=self.original.latent.handles.numpy().astype(np.float32),
                 original_style=self.original.latent.style.numpy().astype(np.float32),
                 shape=np.array(self.shape_name or ""),
-                step=np.float32(s.step), max_rounds=np.int64(s.max_rounds),
-                min_progress=np.float32(s.min_progress), level=np.float32(s.level),
-                fit_steps=np.int64(s.fit_steps), mirror=np.bool_(s.mirror),
+                step=np.float32(s.step),
+                max_rounds=np.int64(s.max_rounds),
+                min_progress=np.float32(s.min_progress),
+                level=np.float32(s.level),
+                fit_steps=np.int64(s.fit_steps),
+                mirror=np.bool_(s.mirror),
             )
             return path
 

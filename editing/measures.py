@@ -123,8 +123,10 @@ def directed_kept(editor: Any, shape: Any, shifts: Any) -> np.ndarray:
     latent = editor.encode(shape)
     u = torch.as_tensor(np.asarray(shifts, dtype=np.float32))
     if u.ndim != 3 or tuple(u.shape[1:]) != tuple(latent.handles.shape):
-        raise ValueError(f"directed_kept: shifts must have shape (T, {', '.join(map(str, latent.handles.shape))}), "
-                         f"got {tuple(u.shape)}")
+        raise ValueError(
+            f"directed_kept: shifts must have shape (T, {', '.join(map(str, latent.handles.shape))}), "
+            f"got {tuple(u.shape)}"
+        )
     norm2 = (u * u).flatten(1).sum(1)
     if not bool((norm2 > 0).all()):
         raise ValueError("directed_kept: every shift must be non-zero")
@@ -170,7 +172,11 @@ def surface_follows_handle(editor: Any, shape: Any, distance: float = 0.15, samp
     inside = _ray_to_box(centroid.numpy(), direction.numpy(), BOX_BOUND)
     t = (inside + distance) * np.linspace(0.0, 1.0, int(samples))
     points = (centroid.numpy()[None] + t[:, None] * direction.numpy()[None]).astype(np.float32)
-    sdf = editor._decode_batch(torch.stack([latent.handles, moved]), latent.style[None].expand(2, -1), points).cpu().numpy()
+    sdf = (
+        editor._decode_batch(torch.stack([latent.handles, moved]), latent.style[None].expand(2, -1), points)
+        .cpu()
+        .numpy()
+    )
     in_box = t <= inside
     before, after = _outermost_crossing(t[in_box], sdf[0, in_box]), _outermost_crossing(t, sdf[1])
     return float((after - before) / distance)
@@ -196,7 +202,9 @@ def outward_edit(editor: Any, shape: Any, offset: float = 0.2, pin: bool = False
     mirror = torch.tensor([-1.0, 1.0, 1.0], dtype=torch.float64)
     m = int(torch.linalg.norm(h - h[j] * mirror, dim=-1).argmin())
     result = editor.edit(latent, {j: target.numpy()}, pin=pin, **edit_kwargs)
-    start_end, _ = editor._project(torch.stack([latent.handles, result.latent.handles]), latent.style[None].expand(2, -1))
+    start_end, _ = editor._project(
+        torch.stack([latent.handles, result.latent.handles]), latent.style[None].expand(2, -1)
+    )
     motion = (start_end[1] - start_end[0]).cpu().double()
     request = target - h[j]
     along = float(motion[j] @ request)
@@ -208,7 +216,9 @@ def outward_edit(editor: Any, shape: Any, offset: float = 0.2, pin: bool = False
 def _ray_to_box(origin: np.ndarray, direction: np.ndarray, bound: float) -> float:
     """Length t >= 0 at which origin + t * direction (unit) leaves the box [-bound, bound]^3 (origin inside)."""
     with np.errstate(divide="ignore"):
-        exits = np.where(direction > 0, (bound - origin) / direction, np.where(direction < 0, (-bound - origin) / direction, np.inf))
+        exits = np.where(
+            direction > 0, (bound - origin) / direction, np.where(direction < 0, (-bound - origin) / direction, np.inf)
+        )
     return float(max(0.0, exits.min()))
 
 

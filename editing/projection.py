@@ -7,8 +7,9 @@ option of the editor beyond the paper, which learns propagation instead of writi
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any, Callable, Mapping, Optional
+from typing import Any
 
 import numpy as np
 import torch
@@ -22,8 +23,13 @@ Project = Callable[[torch.Tensor, torch.Tensor], tuple[torch.Tensor, torch.Tenso
 
 def check_integer(name: str, value: Any, minimum: int = 1) -> int:
     """`value` as an int; ValueError naming `name` unless it is an integer (not a bool) >= minimum."""
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) \
-            or not math.isfinite(value) or int(value) != value or value < minimum:
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, (int, float, np.integer, np.floating))
+        or not math.isfinite(value)
+        or int(value) != value
+        or value < minimum
+    ):
         raise ValueError(f"{name} must be an integer >= {minimum}, got {value}")
     return int(value)
 
@@ -35,7 +41,9 @@ def check_positive(name: str, value: float) -> float:
     return float(value)
 
 
-def validate_moves(moves: Mapping[Any, Any], n_handles: int, page_numbers: bool = False) -> dict[int, tuple[float, float, float]]:
+def validate_moves(
+    moves: Mapping[Any, Any], n_handles: int, page_numbers: bool = False
+) -> dict[int, tuple[float, float, float]]:
     """Check handle moves {handle_index: (x, y, z) target} -> {int: (x, y, z)}.
 
     Indices must be integers in 0..n_handles-1; with ``page_numbers`` (the browser editor, whose page sends
@@ -44,8 +52,10 @@ def validate_moves(moves: Mapping[Any, Any], n_handles: int, page_numbers: bool 
     """
     k = int(n_handles)
     if not isinstance(moves, Mapping) or len(moves) == 0:
-        raise ValueError("no handle moves given: moves must be a non-empty mapping {handle_index: (x, y, z) target} "
-                         "(in the editor: drag a handle or set a target first)")
+        raise ValueError(
+            "no handle moves given: moves must be a non-empty mapping {handle_index: (x, y, z) target} "
+            "(in the editor: drag a handle or set a target first)"
+        )
     out: dict[int, tuple[float, float, float]] = {}
     for key, target in moves.items():
         if page_numbers and isinstance(key, str) and key.strip().lstrip("-").isdigit():
@@ -64,10 +74,14 @@ def validate_moves(moves: Mapping[Any, Any], n_handles: int, page_numbers: bool 
         if t.shape != (3,):
             raise ValueError(f"target for handle {idx} must be 3 numbers (x, y, z), got shape {t.shape}")
         if not np.all(np.isfinite(t)):
-            raise ValueError(f"target for handle {idx} is {t.tolist()}: NaN and infinite coordinates are not allowed "
-                             "(each must be finite)")
+            raise ValueError(
+                f"target for handle {idx} is {t.tolist()}: NaN and infinite coordinates are not allowed "
+                "(each must be finite)"
+            )
         if np.any(np.abs(t) > BOX_BOUND):
-            raise ValueError(f"target for handle {idx} is {t.tolist()}: outside the allowed box [-{BOX_BOUND}, {BOX_BOUND}]^3")
+            raise ValueError(
+                f"target for handle {idx} is {t.tolist()}: outside the allowed box [-{BOX_BOUND}, {BOX_BOUND}]^3"
+            )
         out[idx] = (float(t[0]), float(t[1]), float(t[2]))
     return out
 
@@ -131,9 +145,16 @@ def step_toward(current: torch.Tensor, target: torch.Tensor, step: float) -> tor
     return current + delta * torch.clamp(step / torch.clamp(norm, min=1e-12), max=1.0)
 
 
-def gradual_edit(project: Project, latent: Latent, targets: Mapping[int, tuple[float, float, float]], step: float,
-                 max_rounds: int, min_progress: float, pin: bool = False,
-                 on_round: Optional[Callable[[int, np.ndarray], None]] = None) -> EditResult:
+def gradual_edit(
+    project: Project,
+    latent: Latent,
+    targets: Mapping[int, tuple[float, float, float]],
+    step: float,
+    max_rounds: int,
+    min_progress: float,
+    pin: bool = False,
+    on_round: Callable[[int, np.ndarray], None] | None = None,
+) -> EditResult:
     """Move handles toward targets with the paper's gradual projection.
 
     targets: validated {handle_index: (x, y, z)} (:func:`validate_moves`). Each round moves every edited
@@ -153,13 +174,17 @@ def gradual_edit(project: Project, latent: Latent, targets: Mapping[int, tuple[f
     def distances(h: torch.Tensor) -> torch.Tensor:
         return torch.linalg.norm(h[idx] - tgt, dim=-1)  # (m,)
 
-    def record(r: int, h: torch.Tensor, d: torch.Tensor, progress: float | None, requested: torch.Tensor | None) -> dict:
+    def record(
+        r: int, h: torch.Tensor, d: torch.Tensor, progress: float | None, requested: torch.Tensor | None
+    ) -> dict:
         return {
             "round": r,
             "handles": h.tolist(),
             "distance_to_target": {int(i): float(v) for i, v in zip(idx.tolist(), d.tolist())},
             "progress": progress,
-            "requested": None if requested is None else {int(i): requested[j].tolist() for j, i in enumerate(idx.tolist())},
+            "requested": None
+            if requested is None
+            else {int(i): requested[j].tolist() for j, i in enumerate(idx.tolist())},
         }
 
     dist = distances(handles)

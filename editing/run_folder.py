@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any
 
 from omegaconf import OmegaConf
 
@@ -32,7 +32,7 @@ class SharedStageMismatch(ValueError):
     """A stage of the shared run finished with a config hash other than this run's."""
 
 
-def read_state(stage_dir: Path) -> Optional[dict]:
+def read_state(stage_dir: Path) -> dict | None:
     """A stage folder's stage.json, or None when it is missing or torn (the stage did not finish)."""
     path = Path(stage_dir) / STATE_FILE
     if not path.is_file():
@@ -43,7 +43,7 @@ def read_state(stage_dir: Path) -> Optional[dict]:
         return None
 
 
-def is_done(state: Optional[dict], key: str) -> bool:
+def is_done(state: dict | None, key: str) -> bool:
     """Whether a stage state says: finished with config hash `key`."""
     return bool(state and state.get("status") == "done" and state.get("key") == key)
 
@@ -65,7 +65,7 @@ def shared_runs(shared_run: Any) -> list[Path]:
     return chain
 
 
-def shared_stage_dir(shared_run: Any, stage: str, key: str, artifact: Optional[str]) -> Optional[Path]:
+def shared_stage_dir(shared_run: Any, stage: str, key: str, artifact: str | None) -> Path | None:
     """The folder of `stage` in the nearest run of `shared_runs(shared_run)` where it finished with config
     hash `key` and holds `artifact` (None: the stage leaves none); else None."""
     for run in shared_runs(shared_run):
@@ -83,7 +83,7 @@ def write_run_record(run_dir: Path, config_yaml: str, keys: dict[str, str]) -> N
     atomic_write_json(run_dir / KEYS_FILE, dict(keys))
 
 
-def read_keys(run_dir: Path) -> Optional[dict[str, str]]:
+def read_keys(run_dir: Path) -> dict[str, str] | None:
     """The stage hashes recorded beside a run's config.yaml; None for a run that has none (older runs)."""
     path = Path(run_dir) / KEYS_FILE
     if not path.is_file():

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any, Union
+from typing import Any
 
 import numpy as np
 import torch
@@ -27,7 +27,7 @@ from geometry.sampling import sample_mesh_surface, uniform_positions
 #: File suffixes treated as mesh paths even when the file is missing (to name the missing file).
 MESH_SUFFIXES = (".obj", ".ply", ".off", ".stl", ".glb", ".gltf")
 
-ShapeLike = Union[str, int, Path, np.ndarray, torch.Tensor, Latent]
+ShapeLike = str | int | Path | np.ndarray | torch.Tensor | Latent
 
 
 def describe(shape: Any) -> str:
@@ -78,7 +78,9 @@ class ShapeInputs:
         if is_index(shape):
             i = int(shape)
             if not 0 <= i < len(ids):
-                raise ValueError(f"shape index {i} is out of range: the collection has {len(ids)} shapes (0..{len(ids) - 1})")
+                raise ValueError(
+                    f"shape index {i} is out of range: the collection has {len(ids)} shapes (0..{len(ids) - 1})"
+                )
             return ids[i]
         if shape in ids:
             return str(shape)
@@ -189,8 +191,10 @@ class ShapeInputs:
                 self.resolve(shape)  # raises the error that names what the shape is not
             mesh = self.load_mesh(shape)  # type: ignore[arg-type]
             vertices, faces = np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces)
-            geometry = ShapeGeometry(lambda p: mesh_signed_distance(vertices, faces, p),
-                                     lambda m, s: (*sample_mesh_surface(mesh, m, s)[:2], None))
+            geometry = ShapeGeometry(
+                lambda p: mesh_signed_distance(vertices, faces, p),
+                lambda m, s: (*sample_mesh_surface(mesh, m, s)[:2], None),
+            )
             positions = uniform_positions(n, seed=seed)
             data = compute_samples(geometry, positions, n_near=n, n_surface=1, seed=seed)
         rng = np.random.default_rng(seed)
@@ -210,4 +214,6 @@ class ShapeInputs:
             mesh = self.load_mesh(shape)
             pts, _, _ = sample_mesh_surface(mesh, 2048, seed)
             return np.asarray(pts, dtype=np.float32)
-        raise ValueError(f"segment needs points (M, 3) for {describe(shape)}: only collection shapes and mesh files have default surface points")
+        raise ValueError(
+            f"segment needs points (M, 3) for {describe(shape)}: only collection shapes and mesh files have default surface points"
+        )

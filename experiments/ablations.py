@@ -20,8 +20,8 @@ table says so under its rows.
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Optional, Sequence
 
 from omegaconf import DictConfig, OmegaConf
 
@@ -56,8 +56,9 @@ def already_ablated(cfg: DictConfig) -> dict[str, str]:
     return out
 
 
-def ablation_configs(yaml_path: str | Path, overrides: Sequence[str] = (),
-                     only: Optional[Sequence[str]] = None) -> list[tuple[str, DictConfig]]:
+def ablation_configs(
+    yaml_path: str | Path, overrides: Sequence[str] = (), only: Sequence[str] | None = None
+) -> list[tuple[str, DictConfig]]:
     """The (ablation name, config) pairs, full model first: five, less those the full run already is
     (`already_ablated`).
 
@@ -89,8 +90,9 @@ def ablation_configs(yaml_path: str | Path, overrides: Sequence[str] = (),
     return out
 
 
-def run_ablations(yaml_path: str | Path, overrides: Sequence[str] = (), only: Optional[Sequence[str]] = None,
-                  console=None) -> dict:
+def run_ablations(
+    yaml_path: str | Path, overrides: Sequence[str] = (), only: Sequence[str] | None = None, console=None
+) -> dict:
     """Run (or resume) the five runs, then write and return the ablation table."""
     from rich.console import Console
 
@@ -146,7 +148,7 @@ def _paired_column(key: str, value: str) -> str:
     return f"{key}_{value}_vs_full"
 
 
-def _paired_vs_full(draws: dict, name: str, key: str, value: str) -> Optional[list[float]]:
+def _paired_vs_full(draws: dict, name: str, key: str, value: str) -> list[float] | None:
     """[mean, s.e.] of this run's draws minus the full run's over the same draws; None where either run
     lacks them (evaluated before they were recorded) or they are not the same draws."""
     full, own = draws.get("full", {}).get(key), draws.get(name, {}).get(key)
@@ -158,7 +160,7 @@ def _paired_vs_full(draws: dict, name: str, key: str, value: str) -> Optional[li
         return None
 
 
-def _paired_cell(value: Optional[list[float]], name: str) -> str:
+def _paired_cell(value: list[float] | None, name: str) -> str:
     if name == "full":
         return "(reference)"
     return "n/a" if value is None else f"{value[0]:+.4f} +- {value[1]:.4f}"
@@ -172,7 +174,9 @@ def _cell(value: object) -> str:
     return str(value)
 
 
-def write_ablation_table(runs: Sequence[tuple[str, Path]], out_dir: Path, not_run: Optional[dict[str, str]] = None) -> dict:
+def write_ablation_table(
+    runs: Sequence[tuple[str, Path]], out_dir: Path, not_run: dict[str, str] | None = None
+) -> dict:
     """Markdown + JSON table of the ablation measures of finished runs: rows = runs, columns = measures.
 
     not_run: {ablation: why} listed under the table (ablations the full run already is)."""
@@ -180,32 +184,42 @@ def write_ablation_table(runs: Sequence[tuple[str, Path]], out_dir: Path, not_ru
     rows = []
     for name, run_dir in runs:
         metrics = _load_metrics(run_dir)
-        rows.append({"ablation": name, "run": str(run_dir), **{key: metrics.get(key) for key, _, _ in ABLATION_COLUMNS}})
+        rows.append(
+            {"ablation": name, "run": str(run_dir), **{key: metrics.get(key) for key, _, _ in ABLATION_COLUMNS}}
+        )
     draws = {name: _load_draws(run_dir) for name, run_dir in runs}
     for row in rows:
         for key, value, _ in PAIRED_COLUMNS:
             row[_paired_column(key, value)] = _paired_vs_full(draws, row["ablation"], key, value)
-    header = (["ablation"] + [f"{title} ({better})" if better != "-" else title for _, title, better in ABLATION_COLUMNS]
-              + [title for _, _, title in PAIRED_COLUMNS])
+    header = (
+        ["ablation"]
+        + [f"{title} ({better})" if better != "-" else title for _, title, better in ABLATION_COLUMNS]
+        + [title for _, _, title in PAIRED_COLUMNS]
+    )
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for row in rows:
         cells = [row["ablation"]] + [_cell(row[k]) for k, _, _ in ABLATION_COLUMNS]
         cells += [_paired_cell(row[_paired_column(key, value)], row["ablation"]) for key, value, _ in PAIRED_COLUMNS]
         lines.append("| " + " | ".join(cells) + " |")
-    markdown = "\n".join([
-        "# Ablations",
-        "",
-        "Five runs sharing stages 1-4; measures from each run's evaluate stage "
-        "(definitions in experiments/protocols/ablation_measures.py).",
-        "",
-        *lines,
-        "",
-        *[f"Not run: {name} ({why})." for name, why in not_run.items()],
-        *([""] if not_run else []),
-    ])
+    markdown = "\n".join(
+        [
+            "# Ablations",
+            "",
+            "Five runs sharing stages 1-4; measures from each run's evaluate stage "
+            "(definitions in experiments/protocols/ablation_measures.py).",
+            "",
+            *lines,
+            "",
+            *[f"Not run: {name} ({why})." for name, why in not_run.items()],
+            *([""] if not_run else []),
+        ]
+    )
     out_dir.mkdir(parents=True, exist_ok=True)
     atomic_write_bytes(out_dir / "ablations.md", markdown.encode())
-    payload = {"columns": [{"key": k, "title": t, "better": b} for k, t, b in ABLATION_COLUMNS], "rows": rows,
-               "not_run": not_run}
+    payload = {
+        "columns": [{"key": k, "title": t, "better": b} for k, t, b in ABLATION_COLUMNS],
+        "rows": rows,
+        "not_run": not_run,
+    }
     atomic_write_json(out_dir / "ablations.json", payload)
     return {"markdown": markdown, "rows": rows, "path": str(out_dir / "ablations.md")}

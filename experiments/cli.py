@@ -119,8 +119,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("config", help="experiment YAML")
     p.add_argument("overrides", nargs="*", help="key=value overrides")
     p.add_argument("--stages", default=None, help="comma-separated subset of stages to run")
-    p.add_argument("--dry-run", action="store_true", dest="dry_run",
-                   help="print which stages would run, resume or be skipped and why; run and write nothing")
+    p.add_argument(
+        "--dry-run",
+        action="store_true",
+        dest="dry_run",
+        help="print which stages would run, resume or be skipped and why; run and write nothing",
+    )
     p.set_defaults(func=_cmd_train)
 
     p = sub.add_parser("evaluate", help="evaluate a trained run (writes evaluate/metrics.json)")

@@ -12,7 +12,7 @@ from __future__ import annotations
 import difflib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import ConfigKeyError, OmegaConfBaseException, ValidationError
@@ -28,28 +28,38 @@ class StageConfig:
 
     max_epochs: int = 100  # epochs of this stage's Trainer fit
     max_steps: int = -1  # optimiser steps cap (-1: only max_epochs counts)
-    max_minutes: Optional[float] = None  # wall-clock cap of the fit in minutes (None: no cap)
+    max_minutes: float | None = None  # wall-clock cap of the fit in minutes (None: no cap)
     batch_size: int = 16  # shapes per batch
     check_val_every_n_epoch: int = 10  # validation frequency in epochs
     optim: OptimConfig = field(default_factory=OptimConfig)  # optimiser of this stage
-    ema_decay: Optional[float] = None  # exponential moving average of the weights with this decay per step, used for validation and saved as the stage's weights (None: off, the paper)
-    ema_start_step: int = 0  # optimiser step from which the average is taken (the weights before it are not averaged in)
+    ema_decay: float | None = (
+        None  # exponential moving average of the weights with this decay per step, used for validation and saved as the stage's weights (None: off, the paper)
+    )
+    ema_start_step: int = (
+        0  # optimiser step from which the average is taken (the weights before it are not averaged in)
+    )
     refresh_batch_norm: bool = False  # recompute the module's batch-norm statistics (the style pool's) for the weights in place, from one pass over the training set, before every validation and at the end (False: the running averages of training, the paper)
-    milestones_time_fraction: Optional[float] = None  # with max_minutes: once this fraction of the minutes has passed, the lr drop and the average's start still ahead move to the next step (None: steps only)
+    milestones_time_fraction: float | None = (
+        None  # with max_minutes: once this fraction of the minutes has passed, the lr drop and the average's start still ahead move to the next step (None: steps only)
+    )
 
 
 @dataclass
 class HandleEncoderStageConfig(StageConfig):
     """The handle encoder stage: a training stage with geometric augmentation of its batches."""
 
-    augment: AugmentConfig = field(default_factory=AugmentConfig)  # translations, stretches, warps of the training clouds
+    augment: AugmentConfig = field(
+        default_factory=AugmentConfig
+    )  # translations, stretches, warps of the training clouds
 
 
 @dataclass
 class HandlesConfig:
     """How stage 3 places the canonical handles on every shape."""
 
-    mirror_tolerance: Optional[float] = None  # take handles in mirror pairs about x = 0 when the mean shape is symmetric to within this distance (None: plain farthest point sampling, the paper)
+    mirror_tolerance: float | None = (
+        None  # take handles in mirror pairs about x = 0 when the mean shape is symmetric to within this distance (None: plain farthest point sampling, the paper)
+    )
     placement: str = "decoded"  # "decoded": the canonicalizer's output points (paper); "surface": those clouds refined onto each shape's surface, the handles snapped to it
     refine_steps: int = 60  # "surface": Adam steps fitting each decoded cloud to its surface
     refine_smoothness: float = 3.0  # "surface": weight of the displacement's graph Laplacian (keeps the correspondence)
@@ -67,7 +77,7 @@ class TrainerConfig:
     precision: str = "32-true"  # "32-true", "bf16-mixed", "16-mixed", or "auto": bf16-mixed where the device does bf16 in hardware (CUDA, AVX512-BF16/AMX CPUs), else 32-true
     deterministic: bool = False  # torch deterministic algorithms and seeded workers
     log_every_n_steps: int = 10  # logging frequency in steps
-    gradient_clip_val: Optional[float] = None  # clip gradients by norm (None: off)
+    gradient_clip_val: float | None = None  # clip gradients by norm (None: off)
     num_threads: int = 0  # torch intra-op threads on CPU (0: leave torch's default)
     enable_progress_bar: bool = True  # rich progress bar per stage
 
@@ -78,10 +88,12 @@ class LoggerConfig:
 
     mode: str = "offline"  # "offline" (default, no account), "online", or "disabled"
     project: str = "latent-shape-edit"  # wandb project
-    entity: Optional[str] = None  # wandb entity (team or user), online only
+    entity: str | None = None  # wandb entity (team or user), online only
     tags: list[str] = field(default_factory=list)  # extra tags for every stage's run
-    group: Optional[str] = None  # wandb group of every stage's run (None: the run name; sweeps set the sweep name)
-    log_model: Optional[bool] = None  # log each training stage's final checkpoint (+ config.yaml) as a wandb model artifact (None: only when mode is online, since offline runs copy every checkpoint into wandb's staging folder)
+    group: str | None = None  # wandb group of every stage's run (None: the run name; sweeps set the sweep name)
+    log_model: bool | None = (
+        None  # log each training stage's final checkpoint (+ config.yaml) as a wandb model artifact (None: only when mode is online, since offline runs copy every checkpoint into wandb's staging folder)
+    )
 
 
 @dataclass
@@ -109,7 +121,9 @@ class EvaluationConfig:
     surface_points: int = 30000  # points per shape for reconstruction Chamfer (DeepSDF: 30k)
     mesh_resolution: int = 128  # marching-cubes grid for reconstructions
     mesh_level: float = 0.0  # marching-cubes level
-    refine_steps: int = 0  # also score reconstructions from latents fitted to the shape's samples (ShapeEditor.refine; 0: off)
+    refine_steps: int = (
+        0  # also score reconstructions from latents fitted to the shape's samples (ShapeEditor.refine; 0: off)
+    )
     refine_lr: float = 0.005  # that fit's Adam learning rate
     refine_points: int = 4096  # near-surface and as many uniform samples it fits to
     n_noise_trials: int = 50  # noise re-projection trials (paper: 1000)
@@ -125,12 +139,12 @@ class EvaluationConfig:
     uniqueness_group: int = 8  # 1b: shapes in the most- and in the least-unique group (paper 100)
     uniqueness_shifts: int = 10  # 1b: random handle shifts per shape (paper 10)
     uniqueness_shift: float = 0.1  # 1b: shift U[-s, s] per handle coordinate (paper 0.1)
-    uniqueness_pool: Optional[int] = None  # 1b: shapes ranked by uniqueness (None: the whole collection)
+    uniqueness_pool: int | None = None  # 1b: shapes ranked by uniqueness (None: the whole collection)
     uniqueness_paired_draws: bool = False  # 1b: the same shifts for every shape, so the groups differ by the model, not by their draws (False: each shape its own, the paper)
     cov_a: int = 4  # 2: shapes in A (paper 500); 0 disables COV/MMD
     cov_variations: int = 20  # 2: variations per A shape (paper 20)
     cov_rounds: int = 4  # 2: projection rounds per variation (paper 4)
-    cov_b: Optional[int] = 32  # 2: shapes in B, drawn from the rest (None: the whole rest, as the paper)
+    cov_b: int | None = 32  # 2: shapes in B, drawn from the rest (None: the whole rest, as the paper)
     cov_points: int = 4096  # 2: surface points per cloud (paper 4096)
     cov_mesh_resolution: int = 64  # 2: marching-cubes grid of the variations (paper 200)
     cov_rescale_points: int = 30000  # 2: larger count the 4096-point Chamfer is rescaled to (paper 100000; 0: off)
@@ -140,10 +154,16 @@ class EvaluationConfig:
     ablation_shapes: int = 4  # ablation measures: shapes probed (0: off)
     ablation_step: float = 0.02  # ablation measures: finite-difference latent step
     ablation_directions: int = 1  # ablation measures: random directions per handle
-    ablation_topology_shapes: int = 8  # ablation measures: held-out shapes whose mesh topology is checked under small handle steps (0: off)
+    ablation_topology_shapes: int = (
+        8  # ablation measures: held-out shapes whose mesh topology is checked under small handle steps (0: off)
+    )
     ablation_topology_steps: int = 4  # ablation measures: small handle steps per shape of that check
-    ablation_swap_shapes: Optional[int] = None  # ablation measures: held-out shapes paired for the handle/style swaps (None: ablation_shapes)
-    ablation_style_shapes: Optional[int] = None  # ablation measures: held-out shapes warped with their handles (4 warps each) for the style's shift (None: ablation_shapes; 0: off)
+    ablation_swap_shapes: int | None = (
+        None  # ablation measures: held-out shapes paired for the handle/style swaps (None: ablation_shapes)
+    )
+    ablation_style_shapes: int | None = (
+        None  # ablation measures: held-out shapes warped with their handles (4 warps each) for the style's shift (None: ablation_shapes; 0: off)
+    )
     saved_reconstructions: int = 4  # reconstructions written as PLY for the report
 
 
@@ -154,11 +174,13 @@ class ExperimentConfig:
     name: str = "experiment"  # run name; the run folder is <runs_dir>/<name>
     runs_dir: str = "runs"  # parent folder of run folders
     preset: str = "cpu"  # a file of experiments/configs/presets/: paper, paper-small, cpu or tiny
-    composed_from: list[str] = field(default_factory=list)  # the config files merged into this config, in order (set when loaded)
+    composed_from: list[str] = field(
+        default_factory=list
+    )  # the config files merged into this config, in order (set when loaded)
     ablation: str = "full"  # name of the ablation, a tag in wandb
     seed: int = 0  # global seed of every stage
-    handles_file: Optional[str] = None  # user-given handles (npz `handles (n_shapes,k,3)` or .npy): skips stage 2
-    shared_run: Optional[str] = None  # another run folder whose finished stages with the same config hash are reused
+    handles_file: str | None = None  # user-given handles (npz `handles (n_shapes,k,3)` or .npy): skips stage 2
+    shared_run: str | None = None  # another run folder whose finished stages with the same config hash are reused
     data: DataConfig = field(default_factory=DataConfig)
     network: NetworkConfig = field(default_factory=NetworkConfig)
     losses: LossConfig = field(default_factory=LossConfig)
@@ -193,7 +215,11 @@ def _explain(exc: OmegaConfBaseException, schema: DictConfig, origin: str) -> Co
         near = difflib.get_close_matches(key, valid, n=3, cutoff=0.5)
         if not near:
             leaf = key.split(".")[-1]
-            near = [k for k in valid if k.split(".")[-1] in difflib.get_close_matches(leaf, [v.split(".")[-1] for v in valid], n=3)]
+            near = [
+                k
+                for k in valid
+                if k.split(".")[-1] in difflib.get_close_matches(leaf, [v.split(".")[-1] for v in valid], n=3)
+            ]
         hint = f"; nearest valid names: {', '.join(near[:3])}" if near else ""
         return ConfigError(f"{origin}: unknown config key '{key}'{hint}")
     expected = ""
@@ -270,13 +296,20 @@ def load_config(yaml_path: str | Path | None = None, overrides: list[str] | None
     origin = str(yaml_path or "config")
     _merge(schema, file_cfg, origin)
     _merge(schema, cli_cfg, "command line")
-    preset = OmegaConf.select(cli_cfg, "preset", default=None) or OmegaConf.select(file_cfg, "preset", default=None) or schema.preset
-    family = OmegaConf.select(cli_cfg, "data.family", default=None) or OmegaConf.select(file_cfg, "data.family", default=None) \
+    preset = (
+        OmegaConf.select(cli_cfg, "preset", default=None)
+        or OmegaConf.select(file_cfg, "preset", default=None)
+        or schema.preset
+    )
+    family = (
+        OmegaConf.select(cli_cfg, "data.family", default=None)
+        or OmegaConf.select(file_cfg, "data.family", default=None)
         or schema.data.family
+    )
     try:
         preset_part = compose_preset(str(preset))
         before = _expand(preset_part.layers, preset_part.collections.get(str(family), []) + defaults)
-        after = _expand(before, extra)[len(before):]
+        after = _expand(before, extra)[len(before) :]
     except (CompositionError, ValueError) as exc:
         raise ConfigError(str(exc)) from exc
     cfg = schema
@@ -286,8 +319,9 @@ def load_config(yaml_path: str | Path | None = None, overrides: list[str] | None
     for layer in after:
         cfg = _merge(cfg, layer.values, f"config file {layer.name}")
     cfg = _merge(cfg, cli_cfg, "command line")
-    cfg.composed_from = [layer.name for layer in before] + ([origin] if yaml_path is not None else []) + \
-        [layer.name for layer in after]
+    cfg.composed_from = (
+        [layer.name for layer in before] + ([origin] if yaml_path is not None else []) + [layer.name for layer in after]
+    )
     validate(cfg)
     return cfg
 
@@ -303,8 +337,15 @@ def validate(cfg: DictConfig) -> None:
         value = OmegaConf.select(cfg, key)
         if value not in allowed:
             raise ConfigError(f"bad value for '{key}': {value!r}; allowed: {', '.join(allowed)}")
-    positive = ["network.n_handles", "canonicalizer.batch_size", "handle_encoder.batch_size", "autoencoder.batch_size",
-                "evaluation.surface_points", "evaluation.mesh_resolution", "callbacks.mesh_resolution"]
+    positive = [
+        "network.n_handles",
+        "canonicalizer.batch_size",
+        "handle_encoder.batch_size",
+        "autoencoder.batch_size",
+        "evaluation.surface_points",
+        "evaluation.mesh_resolution",
+        "callbacks.mesh_resolution",
+    ]
     for key in positive:
         value = OmegaConf.select(cfg, key)
         if value is not None and value <= 0:
@@ -318,7 +359,9 @@ def validate(cfg: DictConfig) -> None:
             raise ConfigError(f"bad value for '{stage}.ema_start_step': {start}; must be >= 0")
         fraction = OmegaConf.select(cfg, f"{stage}.milestones_time_fraction")
         if fraction is not None and not 0.0 < fraction < 1.0:
-            raise ConfigError(f"bad value for '{stage}.milestones_time_fraction': {fraction}; must lie in (0, 1) or be null")
+            raise ConfigError(
+                f"bad value for '{stage}.milestones_time_fraction': {fraction}; must lie in (0, 1) or be null"
+            )
         if fraction is not None and not OmegaConf.select(cfg, f"{stage}.max_minutes"):
             raise ConfigError(f"'{stage}.milestones_time_fraction' needs '{stage}.max_minutes' (a time-capped stage)")
     for key in ("callbacks.mesh_max_faces",):

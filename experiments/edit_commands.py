@@ -16,8 +16,9 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -28,8 +29,16 @@ MESH_OUT_SUFFIXES = (".ply", ".obj", ".off", ".stl")
 #: Distinct colours for segmentation parts (RGBA, uint8), cycled beyond 10 parts.
 PART_COLOURS = np.array(
     [
-        [228, 26, 28], [55, 126, 184], [77, 175, 74], [152, 78, 163], [255, 127, 0],
-        [255, 255, 51], [166, 86, 40], [247, 129, 191], [153, 153, 153], [0, 206, 209],
+        [228, 26, 28],
+        [55, 126, 184],
+        [77, 175, 74],
+        [152, 78, 163],
+        [255, 127, 0],
+        [255, 255, 51],
+        [166, 86, 40],
+        [247, 129, 191],
+        [153, 153, 153],
+        [0, 206, 209],
     ],
     dtype=np.uint8,
 )
@@ -109,7 +118,9 @@ def _finite_float(name: str, positive: bool = False) -> Callable[[str], float]:
         except ValueError:
             raise argparse.ArgumentTypeError(f"{name} must be a number, got {text!r}") from None
         if not math.isfinite(value) or (positive and value <= 0):
-            raise argparse.ArgumentTypeError(f"{name} must be a finite{' positive' if positive else ''} number, got {text!r}")
+            raise argparse.ArgumentTypeError(
+                f"{name} must be a finite{' positive' if positive else ''} number, got {text!r}"
+            )
         return value
 
     return parse
@@ -158,8 +169,15 @@ def cmd_edit(args: argparse.Namespace) -> int:
     editor = _load_editor(args)
     shape = resolve_shape(editor, args.shape)
     before = editor.refine(shape, steps=args.refine) if args.refine else editor.encode(shape)
-    result = editor.edit(before, moves, step=args.step, max_rounds=args.rounds, min_progress=args.min_progress,
-                         fit_steps=args.fit_steps or 0, mirror=args.mirror)
+    result = editor.edit(
+        before,
+        moves,
+        step=args.step,
+        max_rounds=args.rounds,
+        min_progress=args.min_progress,
+        fit_steps=args.fit_steps or 0,
+        mirror=args.mirror,
+    )
     mesh_before = _mesh_or_error(editor, before, args, "shape before the edit")
     mesh_after = _mesh_or_error(editor, result.latent, args, "edited shape")
     record = {
@@ -263,7 +281,9 @@ def cmd_segment(args: argparse.Namespace) -> int:
     counts = np.bincount(labels, minlength=args.parts).tolist()
     print(f"segmented {len(labels)} points into {args.parts} parts (points per part: {counts})")
     if "score" in record:
-        print(f"against the part labels: accuracy {record['score']['accuracy']:.3f}, mean IoU {record['score']['mean_iou']:.3f}")
+        print(
+            f"against the part labels: accuracy {record['score']['accuracy']:.3f}, mean IoU {record['score']['mean_iou']:.3f}"
+        )
     print(f"wrote {out}, {_sibling(out, '_points')}, {_sibling(out, '_labels', '.json')}")
     return 0
 
@@ -286,10 +306,15 @@ def _guarded(command: Callable[[argparse.Namespace], int]) -> Callable[[argparse
 
 def _common(p: argparse.ArgumentParser, mesh_defaults: bool = True) -> None:
     p.add_argument("run", help="run folder (made by `shape-edit train`)")
-    p.add_argument("--device", default="auto",
-                   help="torch device: auto (default: CUDA when available, else cpu), cpu, cuda, cuda:N or mps")
+    p.add_argument(
+        "--device",
+        default="auto",
+        help="torch device: auto (default: CUDA when available, else cpu), cpu, cuda, cuda:N or mps",
+    )
     if mesh_defaults:
-        p.add_argument("--resolution", type=_positive_int("--resolution"), default=128, help="marching-cubes grid points per axis")
+        p.add_argument(
+            "--resolution", type=_positive_int("--resolution"), default=128, help="marching-cubes grid points per axis"
+        )
         p.add_argument("--level", type=_finite_float("--level"), default=0.0, help="iso level (paper: 0 to 0.05)")
 
 
@@ -304,20 +329,50 @@ def register(subparsers: Any) -> None:
     p = subparsers.add_parser("edit", help="move handles with the paper's gradual projection")
     _common(p)
     p.add_argument("--shape", required=True, help="collection shape id, index, or mesh file")
-    p.add_argument("--move", action="append", required=True, metavar="INDEX:X,Y,Z",
-                   help="move handle INDEX toward (X,Y,Z) in [-1.1,1.1]^3; repeatable")
-    p.add_argument("--out", required=True, help="edited mesh (.ply/.obj/.off/.stl); also writes <stem>_before and <stem>_trajectory.json")
-    p.add_argument("--step", type=_finite_float("--step", positive=True), default=0.075, help="max handle move per round")
+    p.add_argument(
+        "--move",
+        action="append",
+        required=True,
+        metavar="INDEX:X,Y,Z",
+        help="move handle INDEX toward (X,Y,Z) in [-1.1,1.1]^3; repeatable",
+    )
+    p.add_argument(
+        "--out",
+        required=True,
+        help="edited mesh (.ply/.obj/.off/.stl); also writes <stem>_before and <stem>_trajectory.json",
+    )
+    p.add_argument(
+        "--step", type=_finite_float("--step", positive=True), default=0.075, help="max handle move per round"
+    )
     p.add_argument("--rounds", type=_positive_int("--rounds"), default=10, help="max projection rounds")
-    p.add_argument("--min-progress", type=_finite_float("--min-progress"), default=0.03, dest="min_progress",
-                   help="stop when a round brings the handle less than this closer")
-    p.add_argument("--refine", type=_positive_int("--refine"), default=None, metavar="STEPS",
-                   help="start from the encoding fitted to the shape's SDF samples for STEPS steps (ShapeEditor.refine)")
-    p.add_argument("--fit-steps", type=_positive_int("--fit-steps"), default=None, dest="fit_steps", metavar="STEPS",
-                   help="an option beyond the paper's projection: fit each round's re-encoded handles through the "
-                        "decoder for STEPS steps, so the edit keeps what the decoder draws")
-    p.add_argument("--mirror", action="store_true",
-                   help="symmetric editing (beyond the paper): make each round's handles mirror symmetric about x")
+    p.add_argument(
+        "--min-progress",
+        type=_finite_float("--min-progress"),
+        default=0.03,
+        dest="min_progress",
+        help="stop when a round brings the handle less than this closer",
+    )
+    p.add_argument(
+        "--refine",
+        type=_positive_int("--refine"),
+        default=None,
+        metavar="STEPS",
+        help="start from the encoding fitted to the shape's SDF samples for STEPS steps (ShapeEditor.refine)",
+    )
+    p.add_argument(
+        "--fit-steps",
+        type=_positive_int("--fit-steps"),
+        default=None,
+        dest="fit_steps",
+        metavar="STEPS",
+        help="an option beyond the paper's projection: fit each round's re-encoded handles through the "
+        "decoder for STEPS steps, so the edit keeps what the decoder draws",
+    )
+    p.add_argument(
+        "--mirror",
+        action="store_true",
+        help="symmetric editing (beyond the paper): make each round's handles mirror symmetric about x",
+    )
     p.set_defaults(func=_guarded(cmd_edit), command="edit")
 
     p = subparsers.add_parser("transfer", help="combine one shape's handles with another's style")
@@ -332,7 +387,9 @@ def register(subparsers: Any) -> None:
     p.add_argument("--shape", required=True, help="collection shape id, index, or mesh file")
     p.add_argument("-n", type=_positive_int("-n"), default=20, help="number of variations")
     p.add_argument("--rounds", type=_positive_int("--rounds"), default=4, help="projection rounds per variation")
-    p.add_argument("--step", type=_finite_float("--step", positive=True), default=0.075, help="max handle move per round")
+    p.add_argument(
+        "--step", type=_finite_float("--step", positive=True), default=0.075, help="max handle move per round"
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True, help="folder for variation_NNN.ply and variations.json")
     p.set_defaults(func=_guarded(cmd_variations), command="variations")
@@ -341,7 +398,11 @@ def register(subparsers: Any) -> None:
     _common(p)
     p.add_argument("--shape", required=True, help="collection shape id, index, or mesh file")
     p.add_argument("--parts", type=_positive_int("--parts"), required=True, help="number of parts")
-    p.add_argument("--shifts", type=_positive_int("--shifts"), default=1024, help="random shifts per handle (paper: 1024)")
+    p.add_argument(
+        "--shifts", type=_positive_int("--shifts"), default=1024, help="random shifts per handle (paper: 1024)"
+    )
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", required=True, help="mesh with vertex colours per part; also <stem>_points.ply, <stem>_labels.json")
+    p.add_argument(
+        "--out", required=True, help="mesh with vertex colours per part; also <stem>_points.ply, <stem>_labels.json"
+    )
     p.set_defaults(func=_guarded(cmd_segment), command="segment")

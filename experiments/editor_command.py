@@ -21,7 +21,9 @@ def _cmd_editor(args: argparse.Namespace) -> int:
     import importlib.util
 
     if importlib.util.find_spec("viser") is None:
-        raise ValueError("the browser editor needs viser, the `editor` extra: pip install -e '.[editor]' (make venv installs it)")
+        raise ValueError(
+            "the browser editor needs viser, the `editor` extra: pip install -e '.[editor]' (make venv installs it)"
+        )
 
     if not 0 <= args.port <= 65535:
         raise ValueError(f"--port must be in 0..65535, got {args.port}")
@@ -35,8 +37,17 @@ def _cmd_editor(args: argparse.Namespace) -> int:
         preview_resolution=args.preview_resolution, final_resolution=args.final_resolution, level=args.level
     ).validated()
     print(f"loading run {args.run} ...", flush=True)
-    run_editor(args.run, host=args.host, port=args.port, max_upload_mb=args.max_upload_mb, settings=settings,
-               threads=args.threads, device=args.device, max_faces=args.max_faces, block=True)
+    run_editor(
+        args.run,
+        host=args.host,
+        port=args.port,
+        max_upload_mb=args.max_upload_mb,
+        settings=settings,
+        threads=args.threads,
+        device=args.device,
+        max_faces=args.max_faces,
+        block=True,
+    )
     return 0
 
 
@@ -46,19 +57,29 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("run", help="run folder (with prepare/collection.json and autoencoder/autoencoder.ckpt)")
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1; others print a warning)")
     p.add_argument("--port", type=int, default=8080, help="port (default 8080; 0 picks a free one)")
-    p.add_argument("--max-upload-mb", type=float, default=20.0, help="largest mesh upload accepted, in MiB (default 20)")
+    p.add_argument(
+        "--max-upload-mb", type=float, default=20.0, help="largest mesh upload accepted, in MiB (default 20)"
+    )
     p.add_argument("--preview-resolution", type=int, default=49, help="marching-cubes points per axis after each edit")
     p.add_argument("--final-resolution", type=int, default=129, help="points per axis for 'show final' and exports")
     p.add_argument("--level", type=float, default=0.0, help="iso-level to mesh (default 0)")
     # One thread: on the 2-core CPU, edit + preview took 0.41 s with 1 thread and 1.49 s with 2 while
     # other jobs shared the cores (OpenMP threads wait on each other), and it leaves a core to the server.
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1; 0 = torch's default)")
-    p.add_argument("--device", default="auto",
-                   help="torch device: auto (default: CUDA when available, else cpu), cpu, cuda, cuda:N or mps")
+    p.add_argument(
+        "--device",
+        default="auto",
+        help="torch device: auto (default: CUDA when available, else cpu), cpu, cuda, cuda:N or mps",
+    )
     # The page redraws the whole mesh after each edit: a final-resolution airplane (~100k faces) is decimated
     # so the websocket message and the browser's redraw stay small; exports keep every face.
-    p.add_argument("--max-faces", type=int, default=50000, dest="max_faces",
-                   help="faces drawn in the page at most (MeshLab quadric edge collapse; 0 = every face; "
-                        "exported meshes keep every face)")
+    p.add_argument(
+        "--max-faces",
+        type=int,
+        default=50000,
+        dest="max_faces",
+        help="faces drawn in the page at most (MeshLab quadric edge collapse; 0 = every face; "
+        "exported meshes keep every face)",
+    )
     p.set_defaults(func=_cmd_editor)
     return p

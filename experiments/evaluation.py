@@ -24,9 +24,10 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import torch
@@ -36,10 +37,16 @@ from datamodules.shape_datamodule import split_indices
 from datamodules.sources import load_geometry, resolve_source
 from editing.api import ShapeEditor, resolve_device
 from editing.run_folder import stage_file
+from experiments.environment import environment
 from experiments.protocols.ablation_measures import ablation_measures
 from experiments.protocols.cov_mmd import cov_mmd_protocol
 from experiments.protocols.handle_geometry import collection_extent_metrics, handle_encoder_response
-from experiments.protocols.latent_properties import EDIT_OPTIONS, editability, noise_reprojection, uniqueness_editability
+from experiments.protocols.latent_properties import (
+    EDIT_OPTIONS,
+    editability,
+    noise_reprojection,
+    uniqueness_editability,
+)
 from experiments.protocols.segmentation_protocol import segmentation_protocol
 from geometry.chamfer import chamfer_distance, normalize_to_unit_sphere
 from geometry.io import atomic_export_mesh, atomic_write_json
@@ -89,7 +96,9 @@ def _hausdorff_floor_x100(a: np.ndarray, b: np.ndarray) -> float:
 def _splits(cfg: DictConfig, collection) -> tuple[list[str], list[str], list[str]]:
     """The DataModule's seeded (train, val, test) split of the collection, as shape ids."""
     ids = list(collection.shape_ids)
-    parts = split_indices(len(ids), float(cfg.data.val_fraction), float(cfg.data.test_fraction), int(cfg.data.split_seed))
+    parts = split_indices(
+        len(ids), float(cfg.data.val_fraction), float(cfg.data.test_fraction), int(cfg.data.split_seed)
+    )
     return tuple([ids[i] for i in part] for part in parts)  # type: ignore[return-value]
 
 
@@ -118,8 +127,16 @@ def surface_sampler(cfg: DictConfig, geometry=None):
     return sample
 
 
-def part_iou(decoded_sdf, true_sdf, surface_points: np.ndarray, surface_labels: np.ndarray, label: int,
-             n_points: int = 20000, margin: float = 0.05, seed: int = 0) -> float:
+def part_iou(
+    decoded_sdf,
+    true_sdf,
+    surface_points: np.ndarray,
+    surface_labels: np.ndarray,
+    label: int,
+    n_points: int = 20000,
+    margin: float = 0.05,
+    seed: int = 0,
+) -> float:
     """Volumetric IoU of {sdf < 0} between a reconstruction and the truth in one labelled part's region.
 
     The region: points drawn uniformly in the part's surface-point bounding box grown by `margin`, kept
@@ -143,8 +160,15 @@ def part_iou(decoded_sdf, true_sdf, surface_points: np.ndarray, surface_labels: 
     return float(np.sum(truth & pred) / union) if union else float("nan")
 
 
-def reconstruction_metrics(editor, collection, cfg: DictConfig, test_ids: list[str], train_ids: list[str],
-                           mesh_dir: Path | None = None, geometry=None) -> dict:
+def reconstruction_metrics(
+    editor,
+    collection,
+    cfg: DictConfig,
+    test_ids: list[str],
+    train_ids: list[str],
+    mesh_dir: Path | None = None,
+    geometry=None,
+) -> dict:
     """Held-out reconstruction Chamfer and Hausdorff beside the sampling floor and the retrieval baseline
     (all x100); geometry: a `geometry_loader` to share (None: a new one).
 
@@ -181,8 +205,14 @@ def reconstruction_metrics(editor, collection, cfg: DictConfig, test_ids: list[s
             data = collection.load(shape_id)
             decoded = editor.sdf_function(latent)
             for label, name in enumerate(label_names):
-                out[f"iou_{name}{suffix}"] = part_iou(decoded, geometry(shape_id).signed_distance, data["surface_points"],
-                                                      data["surface_labels"], label, seed=position)
+                out[f"iou_{name}{suffix}"] = part_iou(
+                    decoded,
+                    geometry(shape_id).signed_distance,
+                    data["surface_points"],
+                    data["surface_labels"],
+                    label,
+                    seed=position,
+                )
         return out
 
     for position, shape_id in enumerate(test_ids):
@@ -193,15 +223,23 @@ def reconstruction_metrics(editor, collection, cfg: DictConfig, test_ids: list[s
         scored = score(latent, shape_id, truth, position, "", save)
         if refine_steps > 0:
             start = time.perf_counter()
-            refined = editor.refine(shape_id, steps=refine_steps, lr=float(ev.refine_lr), points=int(ev.refine_points),
-                                    latent=latent)
+            refined = editor.refine(
+                shape_id, steps=refine_steps, lr=float(ev.refine_lr), points=int(ev.refine_points), latent=latent
+            )
             refine_seconds.append(time.perf_counter() - start)
             scored.update(score(refined, shape_id, truth, position, "_refined", None))
         sdf = collection.load(shape_id)["uniform_sdf"]
         candidates = np.argsort(np.abs(train_sdf - sdf[None]).mean(axis=1))[:RETRIEVAL_CANDIDATES]
         retrieval = min(_chamfer_x100(sampler(train_ids[c], n_points, 1), truth) for c in candidates)
-        rows.append({"shape": shape_id, **scored, "floor": _chamfer_x100(truth_again, truth),
-                     "floor_hausdorff": _hausdorff_floor_x100(truth_again, truth), "retrieval": retrieval})
+        rows.append(
+            {
+                "shape": shape_id,
+                **scored,
+                "floor": _chamfer_x100(truth_again, truth),
+                "floor_hausdorff": _hausdorff_floor_x100(truth_again, truth),
+                "retrieval": retrieval,
+            }
+        )
     recon = np.array([r["recon"] for r in rows])
     hausdorff = np.array([r["hausdorff"] for r in rows])
     retrieval = np.array([r["retrieval"] for r in rows])
@@ -211,16 +249,23 @@ def reconstruction_metrics(editor, collection, cfg: DictConfig, test_ids: list[s
     for suffix in ("", "_refined") if refine_steps > 0 else ("",):
         for name in label_names:
             values = np.array([r[f"iou_{name}{suffix}"] for r in rows], dtype=np.float64)
-            part_ious[f"recon{suffix}_iou_{name}"] = float(np.nanmean(values)) if np.isfinite(values).any() else float("nan")
+            part_ious[f"recon{suffix}_iou_{name}"] = (
+                float(np.nanmean(values)) if np.isfinite(values).any() else float("nan")
+            )
     refined = {}
     if refine_steps > 0:
         values = np.array([r["recon_refined"] for r in rows], dtype=np.float64)
         fine = np.isfinite(values)
-        refined = {"recon_refined_chamfer_x100": float(np.mean(values[fine])) if fine.any() else float("nan"),
-                   "recon_refined_chamfer_x100_median": float(np.median(values[fine])) if fine.any() else float("nan"),
-                   "recon_refined_minus_retrieval_x100": float(np.mean(values[fine] - retrieval[fine])) if fine.any() else float("nan"),
-                   "recon_refined_empty_meshes": int((~fine).sum()),
-                   "refine_steps": refine_steps, "refine_seconds_per_shape": float(np.mean(refine_seconds))}
+        refined = {
+            "recon_refined_chamfer_x100": float(np.mean(values[fine])) if fine.any() else float("nan"),
+            "recon_refined_chamfer_x100_median": float(np.median(values[fine])) if fine.any() else float("nan"),
+            "recon_refined_minus_retrieval_x100": float(np.mean(values[fine] - retrieval[fine]))
+            if fine.any()
+            else float("nan"),
+            "recon_refined_empty_meshes": int((~fine).sum()),
+            "refine_steps": refine_steps,
+            "refine_seconds_per_shape": float(np.mean(refine_seconds)),
+        }
     return {
         **part_ious,
         **refined,
@@ -243,9 +288,20 @@ def reconstruction_metrics(editor, collection, cfg: DictConfig, test_ids: list[s
 def latent_metrics(editor, cfg: DictConfig, ids: list[str], seed: int = 0) -> dict:
     """Noise re-projection (protocol 1a) and editability (1c) on held-out shapes."""
     ev = cfg.evaluation
-    out = noise_reprojection(editor, ids, int(ev.n_noise_trials), noise=float(ev.get("noise_amplitude", 0.03)), seed=seed)
-    out.update(editability(editor, ids, int(ev.n_edit_trials), shift=float(ev.uniqueness_shift),
-                           surface_distance=float(ev.surface_follow_distance), edit_offset=float(ev.edit_offset), seed=seed))
+    out = noise_reprojection(
+        editor, ids, int(ev.n_noise_trials), noise=float(ev.get("noise_amplitude", 0.03)), seed=seed
+    )
+    out.update(
+        editability(
+            editor,
+            ids,
+            int(ev.n_edit_trials),
+            shift=float(ev.uniqueness_shift),
+            surface_distance=float(ev.surface_follow_distance),
+            edit_offset=float(ev.edit_offset),
+            seed=seed,
+        )
+    )
     return out
 
 
@@ -275,8 +331,11 @@ def handle_metrics(editor, cfg: DictConfig, run_dir: Path, collection, ids: list
     n = int(ev.encoder_response_shapes)
     if n > 0:
         geometry = geometry or geometry_loader(cfg)
-        out.update(handle_encoder_response(editor, lambda i: geometry(i).signed_distance, ids[:n],
-                                           mesh_resolution=int(ev.mesh_resolution)))
+        out.update(
+            handle_encoder_response(
+                editor, lambda i: geometry(i).signed_distance, ids[:n], mesh_resolution=int(ev.mesh_resolution)
+            )
+        )
     return out
 
 
@@ -285,9 +344,16 @@ def uniqueness_metrics(editor, collection, cfg: DictConfig, seed: int = 0) -> di
     ev = cfg.evaluation
     if int(ev.uniqueness_group) <= 0 or len(collection.shape_ids) < 2:
         return {}
-    return uniqueness_editability(editor, list(collection.shape_ids), int(ev.uniqueness_group),
-                                  n_shifts=int(ev.uniqueness_shifts), shift=float(ev.uniqueness_shift), seed=seed,
-                                  pool=ev.uniqueness_pool, paired_draws=bool(ev.uniqueness_paired_draws))
+    return uniqueness_editability(
+        editor,
+        list(collection.shape_ids),
+        int(ev.uniqueness_group),
+        n_shifts=int(ev.uniqueness_shifts),
+        shift=float(ev.uniqueness_shift),
+        seed=seed,
+        pool=ev.uniqueness_pool,
+        paired_draws=bool(ev.uniqueness_paired_draws),
+    )
 
 
 def cov_mmd_metrics(editor, collection, cfg: DictConfig, seed: int = 0, geometry=None) -> dict:
@@ -297,10 +363,21 @@ def cov_mmd_metrics(editor, collection, cfg: DictConfig, seed: int = 0, geometry
     n_a = min(int(ev.cov_a), len(ids) - 1)
     if n_a <= 0:
         return {}
-    return cov_mmd_protocol(editor, ids, surface_sampler(cfg, geometry), n_a=n_a, n_variations=int(ev.cov_variations),
-                            n_b=ev.cov_b, n_points=int(ev.cov_points), rounds=int(ev.cov_rounds),
-                            mesh_resolution=int(ev.cov_mesh_resolution), mesh_level=float(ev.mesh_level),
-                            rescale_points=int(ev.cov_rescale_points), rescale_pairs=int(ev.cov_rescale_pairs), seed=seed)
+    return cov_mmd_protocol(
+        editor,
+        ids,
+        surface_sampler(cfg, geometry),
+        n_a=n_a,
+        n_variations=int(ev.cov_variations),
+        n_b=ev.cov_b,
+        n_points=int(ev.cov_points),
+        rounds=int(ev.cov_rounds),
+        mesh_resolution=int(ev.cov_mesh_resolution),
+        mesh_level=float(ev.mesh_level),
+        rescale_points=int(ev.cov_rescale_points),
+        rescale_pairs=int(ev.cov_rescale_pairs),
+        seed=seed,
+    )
 
 
 def segmentation_metrics(editor, collection, cfg: DictConfig, ids: list[str], seed: int = 0) -> dict:
@@ -309,9 +386,16 @@ def segmentation_metrics(editor, collection, cfg: DictConfig, ids: list[str], se
     if not collection.label_names:
         return {}
     ev = cfg.evaluation
-    return segmentation_protocol(editor, collection, ids, n_shapes=int(ev.segmentation_shapes),
-                                 n_shifts=int(ev.segmentation_shifts), n_points=int(ev.segmentation_points),
-                                 engine_to=str(ev.segmentation_engine_to), seed=seed)
+    return segmentation_protocol(
+        editor,
+        collection,
+        ids,
+        n_shapes=int(ev.segmentation_shapes),
+        n_shifts=int(ev.segmentation_shifts),
+        n_points=int(ev.segmentation_points),
+        engine_to=str(ev.segmentation_engine_to),
+        seed=seed,
+    )
 
 
 def ablation_metrics(editor, cfg: DictConfig, ids: list[str], seed: int = 0, geometry=None) -> dict:
@@ -320,12 +404,19 @@ def ablation_metrics(editor, cfg: DictConfig, ids: list[str], seed: int = 0, geo
     if int(ev.ablation_shapes) <= 0:
         return {}
     geometry = geometry or geometry_loader(cfg)
-    return ablation_measures(editor, ids, int(ev.ablation_shapes), step=float(ev.ablation_step),
-                             directions=int(ev.ablation_directions), seed=seed,
-                             topology_shapes=int(ev.ablation_topology_shapes), topology_steps=int(ev.ablation_topology_steps),
-                             swap_shapes=None if ev.ablation_swap_shapes is None else int(ev.ablation_swap_shapes),
-                             signed_distance_of=lambda shape_id: geometry(shape_id).signed_distance,
-                             style_shapes=None if ev.ablation_style_shapes is None else int(ev.ablation_style_shapes))
+    return ablation_measures(
+        editor,
+        ids,
+        int(ev.ablation_shapes),
+        step=float(ev.ablation_step),
+        directions=int(ev.ablation_directions),
+        seed=seed,
+        topology_shapes=int(ev.ablation_topology_shapes),
+        topology_steps=int(ev.ablation_topology_steps),
+        swap_shapes=None if ev.ablation_swap_shapes is None else int(ev.ablation_swap_shapes),
+        signed_distance_of=lambda shape_id: geometry(shape_id).signed_distance,
+        style_shapes=None if ev.ablation_style_shapes is None else int(ev.ablation_style_shapes),
+    )
 
 
 def save_ground_truth_meshes(cfg: DictConfig, ids: list[str], out_dir: Path, resolution: int = 96) -> None:
@@ -336,12 +427,15 @@ def save_ground_truth_meshes(cfg: DictConfig, ids: list[str], out_dir: Path, res
         if shape_id not in items:
             continue
         geometry = load_geometry(items[shape_id], source.settings)
-        mesh = extract_mesh(lambda p: np.asarray(geometry.signed_distance(p), dtype=np.float32), resolution=resolution)
+        mesh = extract_mesh(
+            lambda p, g=geometry: np.asarray(g.signed_distance(p), dtype=np.float32), resolution=resolution
+        )
         atomic_export_mesh(mesh, out_dir / f"gt_{shape_id}.ply")
 
 
-def near_surface_motion(before, after, handle_start: np.ndarray, handle_moved: float,
-                        fraction: float = 0.01) -> tuple[float, float]:
+def near_surface_motion(
+    before, after, handle_start: np.ndarray, handle_moved: float, fraction: float = 0.01
+) -> tuple[float, float]:
     """How far the surface next to a moved handle followed it: (motion ratio, mean distance of that surface).
 
     The `fraction` of 20,000 before-surface samples closest to the handle's start stand for "the surface
@@ -362,8 +456,9 @@ def near_surface_motion(before, after, handle_start: np.ndarray, handle_moved: f
     return float(dist.mean() / handle_moved), float(to_handle[nearest].mean())
 
 
-def support_motion(before, after, handle_start: np.ndarray, direction: np.ndarray, handle_moved: float,
-                   radius: float = 0.2) -> float:
+def support_motion(
+    before, after, handle_start: np.ndarray, direction: np.ndarray, handle_moved: float, radius: float = 0.2
+) -> float:
     """How far the surface reaches further along a handle's move (an extension, e.g. a longer wing):
     among 20,000 surface samples of each mesh, those within `radius` of the line through the handle's
     start along `direction` (unit), the largest projection on `direction`; returns (after - before) /
@@ -409,24 +504,47 @@ def demo_edit(editor, cfg: DictConfig, shape_id: str, out_dir: Path) -> dict:
     paths = {"edit_before": out_dir / "edit_before.ply", "edit_after": out_dir / "edit_after.ply"}
     atomic_export_mesh(before, paths["edit_before"])
     atomic_export_mesh(after, paths["edit_after"])
-    atomic_write_json(out_dir / "edit_trajectory.json", {"shape": shape_id, "handle": idx, "target": outward.target,
-                                                         "mirror_handle": mirror, "trajectory": result.trajectory})
+    atomic_write_json(
+        out_dir / "edit_trajectory.json",
+        {
+            "shape": shape_id,
+            "handle": idx,
+            "target": outward.target,
+            "mirror_handle": mirror,
+            "trajectory": result.trajectory,
+        },
+    )
     if len(before.faces) and len(after.faces):
         # One view for both, so the edit shows as a change of size, not a rescaled picture.
-        extent = 1.05 * float(max(np.linalg.norm(np.concatenate([before.vertices, after.vertices, handles, new]), axis=1).max(), 1e-6))
-        save_png(np.concatenate([render_mesh(before, handles, extent=extent), render_mesh(after, new, extent=extent)], axis=1),
-                 out_dir / "edit.png")
-    surface_ratio, surface_distance = near_surface_motion(before, after, handles[idx],
-                                                          float(np.linalg.norm(new[idx] - handles[idx])))
+        extent = 1.05 * float(
+            max(np.linalg.norm(np.concatenate([before.vertices, after.vertices, handles, new]), axis=1).max(), 1e-6)
+        )
+        save_png(
+            np.concatenate(
+                [render_mesh(before, handles, extent=extent), render_mesh(after, new, extent=extent)], axis=1
+            ),
+            out_dir / "edit.png",
+        )
+    surface_ratio, surface_distance = near_surface_motion(
+        before, after, handles[idx], float(np.linalg.norm(new[idx] - handles[idx]))
+    )
     extension = support_motion(before, after, handles[idx], direction, moved)
     return {
-        "edit_shape": shape_id, "edit_handle": idx, "edit_rounds": result.rounds, "edit_seconds": edit_seconds,
-        "edit_handle_moved": moved, "edit_mirror_handle": mirror, "edit_mirror_moved": mirror_moved,
+        "edit_shape": shape_id,
+        "edit_handle": idx,
+        "edit_rounds": result.rounds,
+        "edit_seconds": edit_seconds,
+        "edit_handle_moved": moved,
+        "edit_mirror_handle": mirror,
+        "edit_mirror_moved": mirror_moved,
         "edit_mirror_ratio": mirror_moved / moved if abs(moved) > 1e-9 else float("nan"),
-        "edit_kept": outward.kept, "edit_reencoded_mirror_ratio": outward.mirror_ratio,
-        "edit_surface_motion_ratio": surface_ratio, "edit_surface_distance": surface_distance,
+        "edit_kept": outward.kept,
+        "edit_reencoded_mirror_ratio": outward.mirror_ratio,
+        "edit_surface_motion_ratio": surface_ratio,
+        "edit_surface_distance": surface_distance,
         "edit_surface_extension_ratio": extension,
-        "edit_before_mesh": str(paths["edit_before"]), "edit_after_mesh": str(paths["edit_after"]),
+        "edit_before_mesh": str(paths["edit_before"]),
+        "edit_after_mesh": str(paths["edit_after"]),
     }
 
 
@@ -480,26 +598,54 @@ class Protocol:
 #: The evaluation protocols in the order they run: a new protocol is a module in experiments/protocols/
 #: with a function of an EvaluationContext (its sizes as `evaluation.*` fields) and one entry here.
 PROTOCOLS: tuple[Protocol, ...] = (
-    Protocol("reconstruction", lambda c: reconstruction_metrics(c.editor, c.collection, c.cfg, c.held, c.train_ids,
-                                                                mesh_dir=c.out_dir / "meshes", geometry=c.geometry), details=("per_shape",)),
-    Protocol("latent", lambda c: latent_metrics(c.editor, c.cfg, c.held, seed=c.seed),
-             params={"noise_params": "noise_reprojection", "editability_params": "editability"},
-             details=("noise_left_values", "editability_rows", "edit_draws")),
-    Protocol("handles", lambda c: handle_metrics(c.editor, c.cfg, c.run_dir, c.collection, c.held, geometry=c.geometry),
-             params={"encoder_response_params": "handle_encoder_response"}),
-    Protocol("uniqueness", lambda c: uniqueness_metrics(c.editor, c.collection, c.cfg, seed=c.seed),
-             params={"uniqueness_params": "uniqueness_editability"}, details=("uniqueness_rows",)),
-    Protocol("cov_mmd", lambda c: cov_mmd_metrics(c.editor, c.collection, c.cfg, seed=c.seed, geometry=c.geometry),
-             params={"cov_params": "cov_mmd"}, details=("cov_rescale_pairs_x100",)),
-    Protocol("segmentation", lambda c: segmentation_metrics(c.editor, c.collection, c.cfg, c.held_out, seed=c.seed),
-             params={"segmentation_params": "segmentation"}, details=("segmentation_per_shape",)),
-    Protocol("ablation_measures", lambda c: ablation_metrics(c.editor, c.cfg, c.held_out, seed=c.seed, geometry=c.geometry),
-             params={"ablation_params": "ablation_measures"},
-             details=("abl_handle_sensitivity_per_handle", "topology_draws", "locality_draws", "swap_draws",
-                      "style_draws")),
+    Protocol(
+        "reconstruction",
+        lambda c: reconstruction_metrics(
+            c.editor, c.collection, c.cfg, c.held, c.train_ids, mesh_dir=c.out_dir / "meshes", geometry=c.geometry
+        ),
+        details=("per_shape",),
+    ),
+    Protocol(
+        "latent",
+        lambda c: latent_metrics(c.editor, c.cfg, c.held, seed=c.seed),
+        params={"noise_params": "noise_reprojection", "editability_params": "editability"},
+        details=("noise_left_values", "editability_rows", "edit_draws"),
+    ),
+    Protocol(
+        "handles",
+        lambda c: handle_metrics(c.editor, c.cfg, c.run_dir, c.collection, c.held, geometry=c.geometry),
+        params={"encoder_response_params": "handle_encoder_response"},
+    ),
+    Protocol(
+        "uniqueness",
+        lambda c: uniqueness_metrics(c.editor, c.collection, c.cfg, seed=c.seed),
+        params={"uniqueness_params": "uniqueness_editability"},
+        details=("uniqueness_rows",),
+    ),
+    Protocol(
+        "cov_mmd",
+        lambda c: cov_mmd_metrics(c.editor, c.collection, c.cfg, seed=c.seed, geometry=c.geometry),
+        params={"cov_params": "cov_mmd"},
+        details=("cov_rescale_pairs_x100",),
+    ),
+    Protocol(
+        "segmentation",
+        lambda c: segmentation_metrics(c.editor, c.collection, c.cfg, c.held_out, seed=c.seed),
+        params={"segmentation_params": "segmentation"},
+        details=("segmentation_per_shape",),
+    ),
+    Protocol(
+        "ablation_measures",
+        lambda c: ablation_metrics(c.editor, c.cfg, c.held_out, seed=c.seed, geometry=c.geometry),
+        params={"ablation_params": "ablation_measures"},
+        details=("abl_handle_sensitivity_per_handle", "topology_draws", "locality_draws", "swap_draws", "style_draws"),
+    ),
     Protocol("demo_edit", lambda c: demo_edit(c.editor, c.cfg, c.held[0], c.out_dir)),
-    Protocol("demo_transfer", lambda c: demo_transfer(c.editor, c.cfg, c.held[0], c.held[1], c.out_dir),
-             when=lambda c: len(c.held) > 1),
+    Protocol(
+        "demo_transfer",
+        lambda c: demo_transfer(c.editor, c.cfg, c.held[0], c.held[1], c.out_dir),
+        when=lambda c: len(c.held) > 1,
+    ),
 )
 #: Per-shape / per-row lists: kept in evaluate/metrics.json and evaluate/details.json, not in the flat summary.
 DETAIL_KEYS = tuple(key for protocol in PROTOCOLS for key in protocol.details)
@@ -521,9 +667,18 @@ def evaluate_run(run_dir: Path, cfg: DictConfig) -> dict[str, Any]:
     train_ids, val_ids, test_ids = _splits(cfg, collection)
     held_out = test_ids or val_ids
     held = held_out[: int(cfg.evaluation.n_shapes)]
-    ctx = EvaluationContext(editor=editor, collection=collection, cfg=cfg, run_dir=run_dir, out_dir=out_dir,
-                            train_ids=train_ids, held_out=held_out, held=held, seed=int(cfg.seed),
-                            geometry=geometry_loader(cfg))
+    ctx = EvaluationContext(
+        editor=editor,
+        collection=collection,
+        cfg=cfg,
+        run_dir=run_dir,
+        out_dir=out_dir,
+        train_ids=train_ids,
+        held_out=held_out,
+        held=held,
+        seed=int(cfg.seed),
+        geometry=geometry_loader(cfg),
+    )
     t0 = time.perf_counter()
     metrics: dict[str, Any] = {}
     timings: dict[str, float] = {}
@@ -543,6 +698,7 @@ def evaluate_run(run_dir: Path, cfg: DictConfig) -> dict[str, Any]:
         timings["ground_truth_meshes"] = time.perf_counter() - t
     metrics["evaluation_seconds"] = time.perf_counter() - t0
     metrics["evaluation_device"] = str(editor.device)
+    metrics["environment"] = environment()
     metrics["evaluation_timings"] = timings
     metrics["evaluation_config"] = OmegaConf.to_container(cfg.evaluation, resolve=True)
     metrics["protocols"] = {name: metrics.pop(key) for key, name in PARAM_KEYS.items() if key in metrics}
@@ -573,10 +729,16 @@ def metrics_table_row(cfg: DictConfig, metrics: dict) -> dict:
     """The run's row of the `eval/metrics` wandb table: who it is (run, group, ablation, preset, collection),
     then every scalar metric by name. A dashboard concatenates these one-row tables of the runs it shows,
     so runs and ablations compare in one table."""
-    row: dict[str, Any] = {"run": str(cfg.name), "group": wandb_group(cfg), "ablation": str(cfg.ablation),
-                           "preset": str(cfg.preset), "collection": _collection_name(cfg)}
-    row.update({k: float(v) for k, v in sorted(metrics.items())
-                if isinstance(v, (int, float)) and not isinstance(v, bool)})
+    row: dict[str, Any] = {
+        "run": str(cfg.name),
+        "group": wandb_group(cfg),
+        "ablation": str(cfg.ablation),
+        "preset": str(cfg.preset),
+        "collection": _collection_name(cfg),
+    }
+    row.update(
+        {k: float(v) for k, v in sorted(metrics.items()) if isinstance(v, (int, float)) and not isinstance(v, bool)}
+    )
     return row
 
 
@@ -586,24 +748,47 @@ def _log_to_wandb(run_dir: Path, cfg: DictConfig, metrics: dict) -> None:
     import wandb
 
     collection = _collection_name(cfg)
-    run = wandb.init(project=cfg.logger.project, entity=cfg.logger.entity, group=wandb_group(cfg), job_type="evaluate",
-                     name=f"{cfg.name}-evaluate", dir=str(run_dir), mode=cfg.logger.mode, reinit="finish_previous",
-                     tags=[f"collection:{collection}", f"preset:{cfg.preset}", f"ablation:{cfg.ablation}", "stage:evaluate",
-                           *list(cfg.logger.tags)],
-                     config={**OmegaConf.to_container(cfg, resolve=True), "protocols": metrics.get("protocols", {})})
+    run = wandb.init(
+        project=cfg.logger.project,
+        entity=cfg.logger.entity,
+        group=wandb_group(cfg),
+        job_type="evaluate",
+        name=f"{cfg.name}-evaluate",
+        dir=str(run_dir),
+        mode=cfg.logger.mode,
+        reinit="finish_previous",
+        tags=[
+            f"collection:{collection}",
+            f"preset:{cfg.preset}",
+            f"ablation:{cfg.ablation}",
+            "stage:evaluate",
+            *list(cfg.logger.tags),
+        ],
+        config={**OmegaConf.to_container(cfg, resolve=True), "protocols": metrics.get("protocols", {})},
+    )
     flat = {f"eval/{k}": v for k, v in metrics.items() if isinstance(v, (int, float)) and not isinstance(v, bool)}
     run.log(flat)
     for k, v in flat.items():
         run.summary[k] = v
     run.summary["eval/protocols"] = metrics.get("protocols", {})
     run.log({"eval/metrics": _table(wandb, [metrics_table_row(cfg, metrics)])})
-    tables = {"eval/reconstruction": metrics.get("per_shape"), "eval/segmentation": metrics.get("segmentation_per_shape"),
-              "eval/uniqueness": metrics.get("uniqueness_rows"), "eval/cov_rescale_pairs": metrics.get("cov_rescale_pairs_x100")}
+    tables = {
+        "eval/reconstruction": metrics.get("per_shape"),
+        "eval/segmentation": metrics.get("segmentation_per_shape"),
+        "eval/uniqueness": metrics.get("uniqueness_rows"),
+        "eval/cov_rescale_pairs": metrics.get("cov_rescale_pairs_x100"),
+    }
     if "cov_percent" in metrics:
         tables["eval/cov_mmd"] = [
-            {"generated": name, "cov_percent": metrics.get(f"{p}cov_percent"), "mmd_x100": metrics.get(f"{p}mmd_x100"),
-             "mmd_x100_rescaled": metrics.get(f"{p}mmd_x100_rescaled"), "floor_x100": metrics.get("cov_floor_x100")}
-            for name, p in (("variations", ""), ("no edit (A reconstructed)", "noedit_"), ("A ground truth", "gtA_"))]
+            {
+                "generated": name,
+                "cov_percent": metrics.get(f"{p}cov_percent"),
+                "mmd_x100": metrics.get(f"{p}mmd_x100"),
+                "mmd_x100_rescaled": metrics.get(f"{p}mmd_x100_rescaled"),
+                "floor_x100": metrics.get("cov_floor_x100"),
+            }
+            for name, p in (("variations", ""), ("no edit (A reconstructed)", "noedit_"), ("A ground truth", "gtA_"))
+        ]
     for key, rows in tables.items():
         if rows:
             run.log({key: _table(wandb, rows)})
@@ -616,6 +801,7 @@ def _log_to_wandb(run_dir: Path, cfg: DictConfig, metrics: dict) -> None:
 
 def format_summary(metrics: dict, run_dir: Path) -> str:
     """The end-of-run summary lines."""
+
     def f(key: str, fmt: str = "{:.3f}") -> str:
         v = metrics.get(key)
         return fmt.format(v) if isinstance(v, (int, float)) and not math.isnan(v) else "n/a"
@@ -626,8 +812,11 @@ def format_summary(metrics: dict, run_dir: Path) -> str:
         f"Chamfer {f('recon_chamfer_x100')}, Hausdorff {f('recon_hausdorff_x100')}  | sampling floor: Chamfer "
         f"{f('floor_chamfer_x100')}, Hausdorff {f('floor_hausdorff_x100')}  | retrieval baseline Chamfer "
         f"{f('retrieval_chamfer_x100')}  | mean paired difference {f('recon_minus_retrieval_x100')}"
-        + (f"  | {metrics['recon_empty_meshes']} empty reconstruction(s): Hausdorff inf, left out of the means"
-           if metrics.get("recon_empty_meshes") else ""),
+        + (
+            f"  | {metrics['recon_empty_meshes']} empty reconstruction(s): Hausdorff inf, left out of the means"
+            if metrics.get("recon_empty_meshes")
+            else ""
+        ),
         "through the paper's projection (decode, encode; the trained encoders only):",
         f"  toward a shape (every handle 0.3 of the way to another's): kept {f('toward_shape_kept_mean')} +- "
         f"{f('toward_shape_kept_se')} | handle noise U[-0.03, 0.03] left {f('handle_noise_left_mean')} +- "
@@ -638,67 +827,100 @@ def format_summary(metrics: dict, run_dir: Path) -> str:
         f"  learned propagation (full 0.2 edit, gradual rounds): kept {f('full_edit_kept_median')}, mirrored handle "
         f"{f('full_edit_mirror_ratio_median')} x | asymmetric input (x > 0 half stretched): stretched tip "
         f"{f('asymmetric_stretched_tip')}, other tip {f('asymmetric_other_tip')}",
-        "editor options (inference time, not learned): " + " | ".join(
+        "editor options (inference time, not learned): "
+        + " | ".join(
             f"{name.replace('_', ' ')}: kept {f(f'full_edit_{name}_kept_median')}, mirrored "
-            f"{f(f'full_edit_{name}_mirror_ratio_median')} x" for name in EDIT_OPTIONS),
+            f"{f(f'full_edit_{name}_mirror_ratio_median')} x"
+            for name in EDIT_OPTIONS
+        ),
         f"surface follows a moved handle: {f('surface_follows_median')} x"
-        + (" (by construction: the decoder reads the handles only through its warp)"
-           if metrics.get("surface_follows_by_construction") else ""),
+        + (
+            " (by construction: the decoder reads the handles only through its warp)"
+            if metrics.get("surface_follows_by_construction")
+            else ""
+        ),
     ]
     if "canonical_extent_x_correlation" in metrics or "encoder_translation_response" in metrics:
-        lines.append(f"handles vs half extent x: canonical corr {f('canonical_extent_x_correlation')} slope "
-                     f"{f('canonical_extent_x_slope')}, encoded corr {f('encoded_extent_x_correlation')} slope "
-                     f"{f('encoded_extent_x_slope')} | encoder response: translation {f('encoder_translation_response')}, "
-                     f"stretch {f('encoder_stretch_response')}, per-handle warps read {f('encoder_warp_read')}")
-    part_fits = sorted({k[len("canonical_extent_part_"):-len("_correlation")] for k in metrics
-                        if k.startswith("canonical_extent_part_") and k.endswith("_correlation")})
+        lines.append(
+            f"handles vs half extent x: canonical corr {f('canonical_extent_x_correlation')} slope "
+            f"{f('canonical_extent_x_slope')}, encoded corr {f('encoded_extent_x_correlation')} slope "
+            f"{f('encoded_extent_x_slope')} | encoder response: translation {f('encoder_translation_response')}, "
+            f"stretch {f('encoder_stretch_response')}, per-handle warps read {f('encoder_warp_read')}"
+        )
+    part_fits = sorted(
+        {
+            k[len("canonical_extent_part_") : -len("_correlation")]
+            for k in metrics
+            if k.startswith("canonical_extent_part_") and k.endswith("_correlation")
+        }
+    )
     if part_fits:
-        lines.append("canonical handles vs part half extents (corr / slope): " + ", ".join(
-            f"{fit.replace('_', ' ')} {f(f'canonical_extent_part_{fit}_correlation')} / "
-            f"{f(f'canonical_extent_part_{fit}_slope')}" for fit in part_fits))
+        lines.append(
+            "canonical handles vs part half extents (corr / slope): "
+            + ", ".join(
+                f"{fit.replace('_', ' ')} {f(f'canonical_extent_part_{fit}_correlation')} / "
+                f"{f(f'canonical_extent_part_{fit}_slope')}"
+                for fit in part_fits
+            )
+        )
     if "style_spread" in metrics:
-        lines.append(f"style of the held-out shapes: spread {f('style_spread', '{:.4f}')} (std over shapes, mean over "
-                     f"entries; near 0: every shape gets the same style), mean norm {f('style_norm', '{:.4f}')}")
+        lines.append(
+            f"style of the held-out shapes: spread {f('style_spread', '{:.4f}')} (std over shapes, mean over "
+            f"entries; near 0: every shape gets the same style), mean norm {f('style_norm', '{:.4f}')}"
+        )
     if "recon_refined_chamfer_x100" in metrics:
-        lines.append(f"refined latents ({metrics.get('refine_steps')} fit steps, {f('refine_seconds_per_shape', '{:.1f}')} s "
-                     f"per shape): Chamfer {f('recon_refined_chamfer_x100')} (median {f('recon_refined_chamfer_x100_median')}), "
-                     f"mean paired difference to retrieval {f('recon_refined_minus_retrieval_x100')}")
+        lines.append(
+            f"refined latents ({metrics.get('refine_steps')} fit steps, {f('refine_seconds_per_shape', '{:.1f}')} s "
+            f"per shape): Chamfer {f('recon_refined_chamfer_x100')} (median {f('recon_refined_chamfer_x100_median')}), "
+            f"mean paired difference to retrieval {f('recon_refined_minus_retrieval_x100')}"
+        )
     for prefix in ("recon_iou_", "recon_refined_iou_"):
         ious = [k for k in metrics if k.startswith(prefix)]
         if ious:
-            lines.append(("refined " if "refined" in prefix else "") + "reconstruction part IoU: "
-                         + ", ".join(f"{k[len(prefix):]} {f(k, '{:.2f}')}" for k in ious))
+            lines.append(
+                ("refined " if "refined" in prefix else "")
+                + "reconstruction part IoU: "
+                + ", ".join(f"{k[len(prefix) :]} {f(k, '{:.2f}')}" for k in ious)
+            )
     if "unique_edit_lost_mean" in metrics:
-        lines.append(f"uniqueness vs editability ({metrics.get('uniqueness_group')} shapes per group): edit kept "
-                     f"most unique {f('unique_edit_kept_median')}, least unique {f('common_edit_kept_median')} (medians), gap of the "
-                     f"means {f('uniqueness_kept_gap', '{:+.3f}')} +- {f('uniqueness_kept_gap_se', '{:.3f}')} (s.e.); "
-                     f"edit lost most unique {f('unique_edit_lost_mean', '{:.1%}')}, least unique "
-                     f"{f('common_edit_lost_mean', '{:.1%}')}, gap {f('uniqueness_lost_gap', '{:+.3f}')} +- "
-                     f"{f('uniqueness_lost_gap_se', '{:.3f}')} (paper, chairs: 75% / 58%)")
+        lines.append(
+            f"uniqueness vs editability ({metrics.get('uniqueness_group')} shapes per group): edit kept "
+            f"most unique {f('unique_edit_kept_median')}, least unique {f('common_edit_kept_median')} (medians), gap of the "
+            f"means {f('uniqueness_kept_gap', '{:+.3f}')} +- {f('uniqueness_kept_gap_se', '{:.3f}')} (s.e.); "
+            f"edit lost most unique {f('unique_edit_lost_mean', '{:.1%}')}, least unique "
+            f"{f('common_edit_lost_mean', '{:.1%}')}, gap {f('uniqueness_lost_gap', '{:+.3f}')} +- "
+            f"{f('uniqueness_lost_gap_se', '{:.3f}')} (paper, chairs: 75% / 58%)"
+        )
     if "unique_boundary_gap" in metrics:
-        lines.append(f"collection boundary: a shift away from / toward the mean handles kept {f('unique_outward_kept_mean')} / "
-                     f"{f('unique_inward_kept_mean')} by the most unique shapes (paired gap {f('unique_boundary_gap', '{:+.3f}')} +- "
-                     f"{f('unique_boundary_gap_se', '{:.3f}')}), {f('common_outward_kept_mean')} / {f('common_inward_kept_mean')} by "
-                     f"the least unique ({f('common_boundary_gap', '{:+.3f}')} +- {f('common_boundary_gap_se', '{:.3f}')})")
+        lines.append(
+            f"collection boundary: a shift away from / toward the mean handles kept {f('unique_outward_kept_mean')} / "
+            f"{f('unique_inward_kept_mean')} by the most unique shapes (paired gap {f('unique_boundary_gap', '{:+.3f}')} +- "
+            f"{f('unique_boundary_gap_se', '{:.3f}')}), {f('common_outward_kept_mean')} / {f('common_inward_kept_mean')} by "
+            f"the least unique ({f('common_boundary_gap', '{:+.3f}')} +- {f('common_boundary_gap_se', '{:.3f}')})"
+        )
     if "cov_percent" in metrics:
-        lines.append(f"COV/MMD (4096 pts): variations COV {f('cov_percent', '{:.1f}')}%, MMD x100 {f('mmd_x100')} "
-                     f"(rescaled {f('mmd_x100_rescaled')}, coef {f('cov_rescale_coefficient')}) | sampling floor {f('cov_floor_x100')}"
-                     f" | no edit: COV {f('noedit_cov_percent', '{:.1f}')}%, MMD {f('noedit_mmd_x100')}"
-                     f" | ground-truth A: COV {f('gtA_cov_percent', '{:.1f}')}%, MMD {f('gtA_mmd_x100')}")
+        lines.append(
+            f"COV/MMD (4096 pts): variations COV {f('cov_percent', '{:.1f}')}%, MMD x100 {f('mmd_x100')} "
+            f"(rescaled {f('mmd_x100_rescaled')}, coef {f('cov_rescale_coefficient')}) | sampling floor {f('cov_floor_x100')}"
+            f" | no edit: COV {f('noedit_cov_percent', '{:.1f}')}%, MMD {f('noedit_mmd_x100')}"
+            f" | ground-truth A: COV {f('gtA_cov_percent', '{:.1f}')}%, MMD {f('gtA_mmd_x100')}"
+        )
     lines += [
         f"segmentation ({metrics.get('segmentation_class', '?')}, {metrics.get('segmentation_parts', '?')} parts): "
         f"accuracy {f('segmentation_accuracy', '{:.1%}')}, mean IoU {f('segmentation_miou', '{:.3f}')}",
     ]
     if "abl_handle_sensitivity" in metrics:
-        lines.append(f"latent probes: dSDF/step handles {f('abl_handle_sensitivity')} (CV {f('abl_handle_sensitivity_cv')}), "
-                     f"style {f('abl_style_sensitivity')} | edit output change {f('abl_edit_output_change', '{:.4f}')}, "
-                     f"shortfall {f('abl_edit_shortfall', '{:.1%}')}, change away / at the moved handles "
-                     f"{f('abl_edit_collateral')} | swap errors: handles {f('abl_swap_handle_error')}, "
-                     f"style {f('abl_swap_style_error')}, handles' share of the change {f('abl_swap_handle_share')} | "
-                     f"single steps: dSDF/step p95 / median {f('abl_handle_sensitivity_p95_median')}, "
-                     f"topology changed {f('abl_topology_changes', '{:.1%}')}, away from its handle "
-                     f"{f('abl_step_far_share')} | handle warps: style shift {f('abl_warp_style_shift')} of the shapes' "
-                     f"style distance, the style's share of the change {f('abl_warp_style_share')}")
+        lines.append(
+            f"latent probes: dSDF/step handles {f('abl_handle_sensitivity')} (CV {f('abl_handle_sensitivity_cv')}), "
+            f"style {f('abl_style_sensitivity')} | edit output change {f('abl_edit_output_change', '{:.4f}')}, "
+            f"shortfall {f('abl_edit_shortfall', '{:.1%}')}, change away / at the moved handles "
+            f"{f('abl_edit_collateral')} | swap errors: handles {f('abl_swap_handle_error')}, "
+            f"style {f('abl_swap_style_error')}, handles' share of the change {f('abl_swap_handle_share')} | "
+            f"single steps: dSDF/step p95 / median {f('abl_handle_sensitivity_p95_median')}, "
+            f"topology changed {f('abl_topology_changes', '{:.1%}')}, away from its handle "
+            f"{f('abl_step_far_share')} | handle warps: style shift {f('abl_warp_style_shift')} of the shapes' "
+            f"style distance, the style's share of the change {f('abl_warp_style_share')}"
+        )
     lines += [
         f"demo edit: handle {metrics.get('edit_handle')} moved {f('edit_handle_moved')}, mirrored handle ratio "
         f"{f('edit_mirror_ratio')}, surface next to it (mean {f('edit_surface_distance')} away) moved "

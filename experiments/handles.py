@@ -8,8 +8,9 @@ import torch
 from geometry.sampling import farthest_point_sampling, mirror_partners, symmetric_farthest_point_sampling
 
 
-def canonical_handles(decoded: np.ndarray | torch.Tensor, k: int, start_index: int = 0,
-                      mirror_tolerance: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def canonical_handles(
+    decoded: np.ndarray | torch.Tensor, k: int, start_index: int = 0, mirror_tolerance: float | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Canonical handles from the canonicalizer's decoded clouds (paper Section 3.4).
 
     decoded `(n, P, 3)`: every shape's decoded points (point j is the same output neuron triplet for

@@ -110,9 +110,11 @@ def split_composition(values: dict, origin: str) -> tuple[list[str], dict[str, l
     if not isinstance(defaults, list) or not all(isinstance(d, str) for d in defaults):
         raise CompositionError(f"{origin}: 'defaults' must be a list of config file names, got {defaults!r}")
     if not isinstance(collections, dict) or not all(
-            isinstance(v, list) and all(isinstance(f, str) for f in v) for v in collections.values()):
-        raise CompositionError(f"{origin}: 'collections' must map a data.family to a list of config file names, "
-                               f"got {collections!r}")
+        isinstance(v, list) and all(isinstance(f, str) for f in v) for v in collections.values()
+    ):
+        raise CompositionError(
+            f"{origin}: 'collections' must map a data.family to a list of config file names, got {collections!r}"
+        )
     return defaults, {str(k): list(v) for k, v in collections.items()}, values
 
 
@@ -141,7 +143,7 @@ PRESET_NAMES = tuple(name.split("/", 1)[1] for name in available("presets"))
 
 
 def preset_reference(name: str) -> str:
-    """"presets/<name>" for a preset name; ValueError naming the presets there are when it is unknown."""
+    """ "presets/<name>" for a preset name; ValueError naming the presets there are when it is unknown."""
     if name not in PRESET_NAMES:
         raise ValueError(f"unknown preset {name!r}; available: {', '.join(PRESET_NAMES)}")
     return f"presets/{name}"

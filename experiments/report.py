@@ -18,9 +18,10 @@ from __future__ import annotations
 import csv
 import json
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Optional, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -56,7 +57,11 @@ REPORT_METRICS: list[tuple[str, str, str]] = [
     ("common_edit_lost_mean", "edit lost, least unique shapes", "%"),
     ("uniqueness_lost_gap", "  gap of the means, most minus least unique (s.e. below)", "f"),
     ("uniqueness_lost_gap_se", "  standard error of that gap", "f"),
-    ("surface_follows_median", "surface follows a moved handle (x the move), median; by construction under the warp", "f"),
+    (
+        "surface_follows_median",
+        "surface follows a moved handle (x the move), median; by construction under the warp",
+        "f",
+    ),
     ("full_edit_kept_median", "learned propagation, full 0.2 edit: fraction kept, median", "f"),
     ("full_edit_mirror_ratio_median", "  mirrored handle / edited, median", "f"),
     ("asymmetric_stretched_tip", "asymmetric input (x > 0 stretched 15%): stretched tip's share read", "f"),
@@ -139,12 +144,21 @@ def load_run(run_dir: str | Path) -> RunInfo:
         raise FileNotFoundError(f"{path}: no metrics.json; run its evaluate stage first (`shape-edit evaluate {path}`)")
     config = yaml.safe_load(cfg_path.read_text()) or {}
     data = config.get("data", {})
-    family = data.get("family") if data.get("source", "procedural") == "procedural" else Path(str(data.get("root"))).name
+    family = (
+        data.get("family") if data.get("source", "procedural") == "procedural" else Path(str(data.get("root"))).name
+    )
     details_path = path / "evaluate" / "details.json"
     details = json.loads(details_path.read_text()) if details_path.is_file() else {}
-    return RunInfo(path=path, name=str(config.get("name", path.name)), family=str(family), preset=str(config.get("preset")),
-                   ablation=str(config.get("ablation", "full")), config=config, metrics=json.loads(metrics_path.read_text()),
-                   details=details)
+    return RunInfo(
+        path=path,
+        name=str(config.get("name", path.name)),
+        family=str(family),
+        preset=str(config.get("preset")),
+        ablation=str(config.get("ablation", "full")),
+        config=config,
+        metrics=json.loads(metrics_path.read_text()),
+        details=details,
+    )
 
 
 def _fmt(value: Any, kind: str) -> str:
@@ -205,7 +219,7 @@ def read_csv_log(path: Path) -> dict[str, list[tuple[float, float]]]:
     return series
 
 
-def stage_csv(run: RunInfo, stage: str) -> Optional[Path]:
+def stage_csv(run: RunInfo, stage: str) -> Path | None:
     """The stage's CSV log: in the run folder, or in the run it shared the stage from."""
     own = run.path / stage / "csv" / "metrics.csv"
     if own.is_file():
@@ -275,22 +289,40 @@ def plot_loss_curves(runs: Sequence[RunInfo], out_dir: Path) -> list[Path]:
         for key in terms:
             x, y = zip(*series[key])
             ax.plot(x, np.maximum(np.asarray(y), 1e-12), label=key)
-        written.append(_save_log_plot(plt, fig, ax, f"{r.name}: autoencoder loss terms (unweighted)",
-                                      out_dir / f"terms_{_safe(r.name)}.png"))
+        written.append(
+            _save_log_plot(
+                plt, fig, ax, f"{r.name}: autoencoder loss terms (unweighted)", out_dir / f"terms_{_safe(r.name)}.png"
+            )
+        )
     return written
 
 
-def plot_metrics(runs: Sequence[RunInfo], out_dir: Path) -> Optional[Path]:
+def plot_metrics(runs: Sequence[RunInfo], out_dir: Path) -> Path | None:
     """`metrics.png`: bar charts of the main metrics across runs (references as lines)."""
     plt = _pyplot()
-    panels = [("reconstruction Chamfer x100", ["recon_chamfer_x100", "recon_refined_chamfer_x100", "floor_chamfer_x100",
-                                                     "retrieval_chamfer_x100"]),
-              ("latent space (fractions)", ["noise_left_mean", "edit_kept_median", "edit_lost_mean", "surface_follows_median",
-                                            "full_edit_kept_median", "full_edit_mirror_ratio_median"]),
-              ("COV %", ["cov_percent", "noedit_cov_percent", "gtA_cov_percent"]),
-              ("MMD x100 (4096 pts)", ["mmd_x100", "noedit_mmd_x100", "gtA_mmd_x100", "cov_floor_x100"]),
-              ("segmentation", ["segmentation_accuracy", "segmentation_miou"])]
-    panels = [(t, [k for k in keys if any(isinstance(r.metrics.get(k), (int, float)) for r in runs)]) for t, keys in panels]
+    panels = [
+        (
+            "reconstruction Chamfer x100",
+            ["recon_chamfer_x100", "recon_refined_chamfer_x100", "floor_chamfer_x100", "retrieval_chamfer_x100"],
+        ),
+        (
+            "latent space (fractions)",
+            [
+                "noise_left_mean",
+                "edit_kept_median",
+                "edit_lost_mean",
+                "surface_follows_median",
+                "full_edit_kept_median",
+                "full_edit_mirror_ratio_median",
+            ],
+        ),
+        ("COV %", ["cov_percent", "noedit_cov_percent", "gtA_cov_percent"]),
+        ("MMD x100 (4096 pts)", ["mmd_x100", "noedit_mmd_x100", "gtA_mmd_x100", "cov_floor_x100"]),
+        ("segmentation", ["segmentation_accuracy", "segmentation_miou"]),
+    ]
+    panels = [
+        (t, [k for k in keys if any(isinstance(r.metrics.get(k), (int, float)) for r in runs)]) for t, keys in panels
+    ]
     panels = [(t, keys) for t, keys in panels if keys]
     if not panels:
         return None
@@ -302,7 +334,9 @@ def plot_metrics(runs: Sequence[RunInfo], out_dir: Path) -> Optional[Path]:
             values = [r.metrics.get(k) if isinstance(r.metrics.get(k), (int, float)) else np.nan for k in keys]
             ax.bar(x + i * width, values, width, label=r.name)
         ax.set_xticks(x + 0.4 - width / 2)
-        ax.set_xticklabels([k.replace("_x100", "").replace("_", " ") for k in keys], rotation=30, ha="right", fontsize=7)
+        ax.set_xticklabels(
+            [k.replace("_x100", "").replace("_", " ") for k in keys], rotation=30, ha="right", fontsize=7
+        )
         ax.set_title(title, fontsize=9)
     axes[0][0].legend(fontsize=7)
     fig.tight_layout()
@@ -338,7 +372,7 @@ def _label(image: np.ndarray, text: str) -> np.ndarray:
     return np.asarray(canvas, dtype=np.uint8).copy()
 
 
-def render_reconstructions(run: RunInfo, out_dir: Path) -> Optional[Path]:
+def render_reconstructions(run: RunInfo, out_dir: Path) -> Path | None:
     """Ground truth (top) over reconstruction (bottom) of the saved held-out shapes."""
     mesh_dir = run.path / "evaluate" / "meshes"
     recons = sorted(mesh_dir.glob("recon_*.ply"))
@@ -346,7 +380,7 @@ def render_reconstructions(run: RunInfo, out_dir: Path) -> Optional[Path]:
         return None
     columns = []
     for p in recons:
-        shape_id = p.stem[len("recon_"):]
+        shape_id = p.stem[len("recon_") :]
         gt = _load_mesh(mesh_dir / f"gt_{shape_id}.ply")
         top = _label(_render(gt), f"truth {shape_id}")
         bottom = _label(_render(_load_mesh(p)), "reconstruction")
@@ -356,7 +390,7 @@ def render_reconstructions(run: RunInfo, out_dir: Path) -> Optional[Path]:
     return path
 
 
-def render_edit(run: RunInfo, out_dir: Path) -> Optional[Path]:
+def render_edit(run: RunInfo, out_dir: Path) -> Path | None:
     """The demo edit before / after with the handles (before: encoded, after: re-encoded)."""
     ev = run.path / "evaluate"
     before, after = _load_mesh(ev / "edit_before.ply"), _load_mesh(ev / "edit_after.ply")
@@ -368,31 +402,39 @@ def render_edit(run: RunInfo, out_dir: Path) -> Optional[Path]:
         traj = json.loads(traj_path.read_text()).get("trajectory") or []
         if traj:
             h0, h1 = np.asarray(traj[0]["handles"]), np.asarray(traj[-1]["handles"])
-    image = np.concatenate([_label(_render(before, h0, 256), "before"), _label(_render(after, h1, 256), "after edit")], axis=1)
+    image = np.concatenate(
+        [_label(_render(before, h0, 256), "before"), _label(_render(after, h1, 256), "after edit")], axis=1
+    )
     path = out_dir / f"edit_{_safe(run.name)}.png"
     save_png(image, path)
     return path
 
 
-def render_transfer(run: RunInfo, out_dir: Path) -> Optional[Path]:
+def render_transfer(run: RunInfo, out_dir: Path) -> Path | None:
     """A, B (reconstructions), handles of A + style of B, handles of B + style of A."""
     ev = run.path / "evaluate"
     a, b = run.metrics.get("transfer_a"), run.metrics.get("transfer_b")
     ab, ba = ev / "transfer_handles_a_style_b.ply", ev / "transfer_handles_b_style_a.ply"
     if not (a and b and ab.is_file() and ba.is_file()):
         return None
-    tiles = [_label(_render(_load_mesh(ev / "meshes" / f"recon_{a}.ply")), f"A {a}"),
-             _label(_render(_load_mesh(ev / "meshes" / f"recon_{b}.ply")), f"B {b}"),
-             _label(_render(_load_mesh(ab)), "handles A + style B"),
-             _label(_render(_load_mesh(ba)), "handles B + style A")]
+    tiles = [
+        _label(_render(_load_mesh(ev / "meshes" / f"recon_{a}.ply")), f"A {a}"),
+        _label(_render(_load_mesh(ev / "meshes" / f"recon_{b}.ply")), f"B {b}"),
+        _label(_render(_load_mesh(ab)), "handles A + style B"),
+        _label(_render(_load_mesh(ba)), "handles B + style A"),
+    ]
     path = out_dir / f"transfer_{_safe(run.name)}.png"
     save_png(np.concatenate(tiles, axis=1), path)
     return path
 
 
 # ------------------------------------------------------------------------------------------------ report
-def build_report(run_dirs: Sequence[str | Path], out: str | Path = "report.md", wandb_mode: str = "offline",
-                 wandb_project: str = "latent-shape-edit") -> dict:
+def build_report(
+    run_dirs: Sequence[str | Path],
+    out: str | Path = "report.md",
+    wandb_mode: str = "offline",
+    wandb_project: str = "latent-shape-edit",
+) -> dict:
     """Write the Markdown report and its PNGs; log the table to a wandb run. Returns paths and the table."""
     if not run_dirs:
         raise ValueError("report needs at least one run folder")
@@ -405,20 +447,29 @@ def build_report(run_dirs: Sequence[str | Path], out: str | Path = "report.md", 
     header, rows = metrics_table(runs)
     curves = plot_loss_curves(runs, files)
     metric_plot = plot_metrics(runs, files)
-    renders = {kind: [p for p in (fn(r, files) for r in runs) if p is not None]
-               for kind, fn in (("recon", render_reconstructions), ("edit", render_edit), ("transfer", render_transfer))}
+    renders = {
+        kind: [p for p in (fn(r, files) for r in runs) if p is not None]
+        for kind, fn in (("recon", render_reconstructions), ("edit", render_edit), ("transfer", render_transfer))
+    }
 
     def rel(p: Path) -> str:
         return p.relative_to(out.parent).as_posix()
 
-    lines = ["# Latent shape editing: comparison report", "",
-             "Our numbers are on procedural collections (airplanes, chairs, tables, cars made by `datamodules/procedural`); "
-             "the paper's are on ShapeNet (Tables 1 and 2, Section 4.3), so they compare methods' behaviour, not "
-             "the same data. The paper's MMD is its 4096-point Chamfer rescaled to approximate 100k points; our "
-             "`rescaled` row does the same toward `evaluation.cov_rescale_points` (100k in the paper preset, 30k in "
-             "the cpu preset) with a coefficient estimated on our collection.", "",
-             "## Runs", ""]
-    lines += [f"- **{r.name}**: `{r.path}`, collection {r.family}, preset {r.preset}, ablation {r.ablation}" for r in runs]
+    lines = [
+        "# Latent shape editing: comparison report",
+        "",
+        "Our numbers are on procedural collections (airplanes, chairs, tables, cars made by `datamodules/procedural`); "
+        "the paper's are on ShapeNet (Tables 1 and 2, Section 4.3), so they compare methods' behaviour, not "
+        "the same data. The paper's MMD is its 4096-point Chamfer rescaled to approximate 100k points; our "
+        "`rescaled` row does the same toward `evaluation.cov_rescale_points` (100k in the paper preset, 30k in "
+        "the cpu preset) with a coefficient estimated on our collection.",
+        "",
+        "## Runs",
+        "",
+    ]
+    lines += [
+        f"- **{r.name}**: `{r.path}`, collection {r.family}, preset {r.preset}, ablation {r.ablation}" for r in runs
+    ]
     lines += ["", "## Metrics", "", _markdown_table(header, rows), ""]
     if curves or metric_plot:
         lines += ["## Loss curves and metrics", ""]
@@ -426,19 +477,28 @@ def build_report(run_dirs: Sequence[str | Path], out: str | Path = "report.md", 
         if metric_plot:
             lines += ["", f"![metrics]({rel(metric_plot)})"]
         lines.append("")
-    for kind, title in (("recon", "Reconstructions (truth above, ours below)"), ("edit", "Edits (before / after, handles drawn)"),
-                        ("transfer", "Style transfers")):
+    for kind, title in (
+        ("recon", "Reconstructions (truth above, ours below)"),
+        ("edit", "Edits (before / after, handles drawn)"),
+        ("transfer", "Style transfers"),
+    ):
         if renders[kind]:
             lines += [f"## {title}", ""] + [f"![{p.stem}]({rel(p)})" for p in renders[kind]] + [""]
     markdown = "\n".join(lines)
     atomic_write_bytes(out, markdown.encode())
     pngs = [*curves, *([metric_plot] if metric_plot else []), *(p for v in renders.values() for p in v)]
     wandb_dir = _log_report_to_wandb(runs, header, rows, pngs, files, wandb_mode, wandb_project)
-    return {"markdown": str(out), "files": str(files), "pngs": [str(p) for p in pngs], "header": header, "rows": rows,
-            "wandb_dir": wandb_dir}
+    return {
+        "markdown": str(out),
+        "files": str(files),
+        "pngs": [str(p) for p in pngs],
+        "header": header,
+        "rows": rows,
+        "wandb_dir": wandb_dir,
+    }
 
 
-def _log_report_to_wandb(runs, header, rows, pngs, files: Path, mode: str, project: str) -> Optional[str]:
+def _log_report_to_wandb(runs, header, rows, pngs, files: Path, mode: str, project: str) -> str | None:
     if mode == "disabled":
         return None
     import os
@@ -446,9 +506,17 @@ def _log_report_to_wandb(runs, header, rows, pngs, files: Path, mode: str, proje
     import wandb
 
     os.environ.setdefault("WANDB_SILENT", "true")
-    run = wandb.init(project=project, name="report", job_type="report", group="report", dir=str(files), mode=mode,
-                     reinit="finish_previous", tags=["report", *sorted({f"collection:{r.family}" for r in runs})],
-                     config={"runs": [str(r.path) for r in runs]})
+    run = wandb.init(
+        project=project,
+        name="report",
+        job_type="report",
+        group="report",
+        dir=str(files),
+        mode=mode,
+        reinit="finish_previous",
+        tags=["report", *sorted({f"collection:{r.family}" for r in runs})],
+        config={"runs": [str(r.path) for r in runs]},
+    )
     run.log({"report/metrics": wandb.Table(columns=header, data=rows)})
     for p in pngs:
         run.log({f"report/{p.stem}": wandb.Image(str(p))})

@@ -6,7 +6,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any
 
 from lightning.fabric.plugins.environments import (
     LightningEnvironment,
@@ -46,7 +46,7 @@ class StageResult:
     seconds: float
     skipped: bool
     metrics: dict[str, Any] = field(default_factory=dict)
-    main_metric: Optional[str] = None
+    main_metric: str | None = None
 
 
 @dataclass
@@ -56,7 +56,7 @@ class RunContext:
     cfg: DictConfig
     run_dir: Path
     keys: dict[str, str]
-    collection_root: Optional[Path] = None
+    collection_root: Path | None = None
     # Stages reused from `cfg.shared_run` (same config hash, see editing.run_folder) live in that run's folder.
     shared_dirs: dict[str, Path] = field(default_factory=dict)
 

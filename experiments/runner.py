@@ -19,7 +19,7 @@ import shutil
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any
 
 import numpy as np
 import torch
@@ -69,7 +69,7 @@ def stage_keys(cfg: DictConfig) -> dict[str, str]:
     return keys
 
 
-def _finished_after(state: dict, since: Optional[float]) -> bool:
+def _finished_after(state: dict, since: float | None) -> bool:
     if since is None:
         return True
     try:
@@ -78,7 +78,7 @@ def _finished_after(state: dict, since: Optional[float]) -> bool:
         return False
 
 
-def _wait_for_stage(stage_dir: Path, key: str, timeout_s: float = 3600.0, since: Optional[float] = None) -> dict:
+def _wait_for_stage(stage_dir: Path, key: str, timeout_s: float = 3600.0, since: float | None = None) -> dict:
     """Non-zero DDP ranks wait here for rank zero to finish a non-training stage (`since`: a state finished
     before this time is a stale one that rank zero is about to replace)."""
     deadline = time.monotonic() + timeout_s
@@ -87,15 +87,17 @@ def _wait_for_stage(stage_dir: Path, key: str, timeout_s: float = 3600.0, since:
         if is_done(state, key) and _finished_after(state, since):
             return state
         time.sleep(0.5)
-    raise TimeoutError(f"a non-zero rank gave up waiting for rank zero to finish stage {stage_dir.name} ({timeout_s:.0f} s)")
+    raise TimeoutError(
+        f"a non-zero rank gave up waiting for rank zero to finish stage {stage_dir.name} ({timeout_s:.0f} s)"
+    )
 
 
-def _shared_stage(cfg: DictConfig, stage: str, key: str) -> Optional[Path]:
+def _shared_stage(cfg: DictConfig, stage: str, key: str) -> Path | None:
     """The finished stage folder of `cfg.shared_run` with the same config hash and its artifact, if any."""
     return shared_stage_dir(cfg.shared_run, stage, key, stage_artifact(cfg, stage))
 
 
-def stage_artifact(cfg: DictConfig, stage: str) -> Optional[str]:
+def stage_artifact(cfg: DictConfig, stage: str) -> str | None:
     """The artifact file of a stage inside its folder (None: the stage leaves none, e.g. the canonicalizer
     when `handles_file` gives the handles)."""
     if stage == "canonicalizer" and cfg.handles_file:
@@ -139,7 +141,7 @@ def _changed_keys(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
     return changes
 
 
-def _previous_sections(state: dict, run_dir: Path, stage: str) -> Optional[dict[str, Any]]:
+def _previous_sections(state: dict, run_dir: Path, stage: str) -> dict[str, Any] | None:
     """The sections a stage last ran with: recorded in its stage.json, else (older runs) read from the run's
     config.yaml, which holds the config of the last `train`."""
     if isinstance(state.get("sections"), dict):
@@ -153,14 +155,14 @@ def _previous_sections(state: dict, run_dir: Path, stage: str) -> Optional[dict[
         return None
 
 
-def _checkpoint_step(path: Path) -> Optional[int]:
+def _checkpoint_step(path: Path) -> int | None:
     try:
         return int(torch.load(path, map_location="cpu", weights_only=False).get("global_step", 0))
     except Exception:  # a torn checkpoint: Lightning reports it when the stage resumes
         return None
 
 
-def plan_stages(cfg: DictConfig, stages: Optional[list[str]] = None) -> list[StagePlan]:
+def plan_stages(cfg: DictConfig, stages: list[str] | None = None) -> list[StagePlan]:
     """What `run_experiment(cfg, stages)` would do with every stage, read from the run folder (writes nothing).
 
     A stage is skipped when it finished with the same config hash and its artifact is there; it runs again
@@ -172,8 +174,8 @@ def plan_stages(cfg: DictConfig, stages: Optional[list[str]] = None) -> list[Sta
     keys = stage_keys(cfg)
     selected = list(stages) if stages else list(STAGES)
     plans: list[StagePlan] = []
-    changed_in: Optional[str] = None  # the first stage whose own sections changed
-    runs_again: Optional[str] = None  # the first selected stage that runs (the later ones must follow it)
+    changed_in: str | None = None  # the first stage whose own sections changed
+    runs_again: str | None = None  # the first selected stage that runs (the later ones must follow it)
     for stage in STAGES:
         folder = run_dir / stage
         state = read_state(folder)
@@ -194,8 +196,9 @@ def plan_stages(cfg: DictConfig, stages: Optional[list[str]] = None) -> list[Sta
         if done and not missing and not runs_again:
             plan = StagePlan(stage, "skip", "finished with this config")
         elif (shared := _shared_stage(cfg, stage, keys[stage])) is not None:
-            plan = StagePlan(stage, "reuse", f"finished with this config in the shared run {shared.parent}",
-                             fresh=done)  # a stale copy of its own gives way to the shared one
+            plan = StagePlan(
+                stage, "reuse", f"finished with this config in the shared run {shared.parent}", fresh=done
+            )  # a stale copy of its own gives way to the shared one
         elif missing:
             plan = StagePlan(stage, "run", f"missing artifact {stage}/{artifact}", fresh=True)
         elif done:
@@ -214,27 +217,30 @@ def plan_stages(cfg: DictConfig, stages: Optional[list[str]] = None) -> list[Sta
             last = folder / "checkpoints" / "last.ckpt"
             if stage in TRAINING_STAGES and last.is_file():
                 step = _checkpoint_step(last)
-                plan = StagePlan(stage, "resume", "interrupted; resumes from checkpoints/last.ckpt"
-                                 + (f" (step {step})" if step is not None else ""))
+                plan = StagePlan(
+                    stage,
+                    "resume",
+                    "interrupted; resumes from checkpoints/last.ckpt" + (f" (step {step})" if step is not None else ""),
+                )
             else:
                 plan = StagePlan(stage, "run", "interrupted before it finished")
         if runs_again and plan.action == "resume":  # its checkpoint was trained on the old artifacts
             plan = StagePlan(stage, "run", f"follows {runs_again}, which runs again", fresh=True)
         if plan.action in ("run", "resume") and folder.is_symlink():  # a stage linked from another run by hand
-            plan = StagePlan(stage, "run", f"{plan.reason}; its folder links to another run's, so it gets its own",
-                             fresh=True)
+            plan = StagePlan(
+                stage, "run", f"{plan.reason}; its folder links to another run's, so it gets its own", fresh=True
+            )
         if plan.action in ("run", "resume") and runs_again is None:
             runs_again = stage
         plans.append(plan)
     return plans
 
 
-def missing_shared_run(cfg: DictConfig) -> Optional[str]:
+def missing_shared_run(cfg: DictConfig) -> str | None:
     """The note for a `shared_run` that is not a folder (e.g. an ablation study started before
     `make train-airplanes`): every stage is then made in this run, which the user should know; else None."""
     if cfg.shared_run and not Path(str(cfg.shared_run)).is_dir():
-        return (f"shared_run {cfg.shared_run} is not a run folder: nothing is reused, "
-                "this run makes its own stages")
+        return f"shared_run {cfg.shared_run} is not a run folder: nothing is reused, this run makes its own stages"
     return None
 
 
@@ -249,7 +255,7 @@ def format_plan(cfg: DictConfig, plans: list[StagePlan]) -> str:
     return "\n".join(lines)
 
 
-def run_experiment(cfg: DictConfig, stages: Optional[list[str]] = None, console=None) -> list[StageResult]:
+def run_experiment(cfg: DictConfig, stages: list[str] | None = None, console=None) -> list[StageResult]:
     """Run (or resume) every stage of an experiment; returns one result per stage."""
     console = console or Console()
     run_dir = Path(cfg.runs_dir) / cfg.name
@@ -290,31 +296,52 @@ def run_experiment(cfg: DictConfig, stages: Optional[list[str]] = None, console=
             state = read_state(shared)
             console.print(f"{stage}: reusing {shared}")
         if is_done(state, keys[stage]):
-            results.append(StageResult(stage, state.get("seconds", 0.0), True, state.get("metrics", {}), STAGE_SPECS[stage].main_metric))
+            results.append(
+                StageResult(
+                    stage, state.get("seconds", 0.0), True, state.get("metrics", {}), STAGE_SPECS[stage].main_metric
+                )
+            )
             continue
         if not rank_zero and stage not in TRAINING_STAGES:
             if stage == "evaluate":
                 break
             state = _wait_for_stage(stage_dir, keys[stage], since=started if fresh else None)
-            results.append(StageResult(stage, state.get("seconds", 0.0), True, state.get("metrics", {}), STAGE_SPECS[stage].main_metric))
+            results.append(
+                StageResult(
+                    stage, state.get("seconds", 0.0), True, state.get("metrics", {}), STAGE_SPECS[stage].main_metric
+                )
+            )
             continue
         if rank_zero:
             if state and state.get("key") != keys[stage] and stage_dir.exists():
                 console.print(f"[yellow]{stage}: config changed since the last run, starting it again[/yellow]")
                 shutil.rmtree(stage_dir)
             stage_dir.mkdir(parents=True, exist_ok=True)
-            atomic_write_json(stage_dir / "stage.json", {"key": keys[stage], "status": "running",
-                                                         "started": datetime.datetime.now().isoformat(),
-                                                         "sections": stage_sections(cfg, stage)})
+            atomic_write_json(
+                stage_dir / "stage.json",
+                {
+                    "key": keys[stage],
+                    "status": "running",
+                    "started": datetime.datetime.now().isoformat(),
+                    "sections": stage_sections(cfg, stage),
+                },
+            )
         console.rule(f"[bold]{stage}")
         t0 = time.perf_counter()
         metrics = STAGE_SPECS[stage].run(ctx) or {}
         seconds = time.perf_counter() - t0
         if rank_zero:
-            atomic_write_json(stage_dir / "stage.json", {"key": keys[stage], "status": "done", "seconds": seconds,
-                                                         "finished": datetime.datetime.now().isoformat(),
-                                                         "sections": stage_sections(cfg, stage),
-                                                         "metrics": _jsonable(metrics)})
+            atomic_write_json(
+                stage_dir / "stage.json",
+                {
+                    "key": keys[stage],
+                    "status": "done",
+                    "seconds": seconds,
+                    "finished": datetime.datetime.now().isoformat(),
+                    "sections": stage_sections(cfg, stage),
+                    "metrics": _jsonable(metrics),
+                },
+            )
         results.append(StageResult(stage, seconds, False, metrics, STAGE_SPECS[stage].main_metric))
     if rank_zero:
         _print_summary(console, results, run_dir)

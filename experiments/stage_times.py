@@ -13,9 +13,9 @@ from __future__ import annotations
 import re
 import time
 from collections import defaultdict
+from collections.abc import Iterator
 from contextlib import contextmanager
-from functools import lru_cache
-from typing import Iterator, Optional
+from functools import cache
 
 from lightning.pytorch.profilers import Profiler
 
@@ -25,8 +25,8 @@ STEP_PARTS = ("training steps", "data loading")
 _CALLBACK = re.compile(r"^\[Callback\]([A-Za-z_][A-Za-z0-9_]*)")
 
 
-@lru_cache(maxsize=None)  # a stage names a few dozen actions, asked for at every hook of every step
-def part_of(action: str) -> Optional[str]:
+@cache  # a stage names a few dozen actions, asked for at every hook of every step
+def part_of(action: str) -> str | None:
     """The part of a stage a Lightning profiler action belongs to, None for a container that only holds
     other actions (the epoch loop).
 
@@ -63,9 +63,9 @@ class StageProfiler(Profiler):
         self.seconds: dict[str, float] = defaultdict(float)
         self.calls: dict[str, int] = defaultdict(int)
         self.actions: dict[str, float] = defaultdict(float)  # the same seconds by Lightning's action name
-        self._open: list[tuple[str, Optional[str], float]] = []  # (action, its part, start)
+        self._open: list[tuple[str, str | None, float]] = []  # (action, its part, start)
 
-    def start(self, action_name: str, part: Optional[str] = None) -> None:
+    def start(self, action_name: str, part: str | None = None) -> None:
         """Open an action; it counts toward `part` (default: `part_of(action_name)`)."""
         self._open.append((action_name, part or part_of(action_name), time.perf_counter()))
 
@@ -95,8 +95,13 @@ class StageProfiler(Profiler):
             self.stop(part)
 
 
-def stage_times(seconds: dict[str, float], calls: dict[str, int], wall_seconds: float, steps: int,
-                actions: dict[str, float] | None = None) -> dict:
+def stage_times(
+    seconds: dict[str, float],
+    calls: dict[str, int],
+    wall_seconds: float,
+    steps: int,
+    actions: dict[str, float] | None = None,
+) -> dict:
     """The stage's time budget, for `<stage>/stage_times.json`.
 
     seconds / calls: per part (`StageProfiler`); actions: the same seconds by action name (the 12 largest
@@ -111,16 +116,27 @@ def stage_times(seconds: dict[str, float], calls: dict[str, int], wall_seconds: 
     fixed = max(wall_seconds - step_seconds, 0.0)
     spent = dict(seconds)
     spent["loop, logging and progress bar"] = max(wall_seconds - sum(seconds.values()), 0.0)
-    parts = {p: {"seconds": round(s, 3), "calls": int(calls.get(p, 0))} for p, s in sorted(spent.items(), key=lambda kv: -kv[1])}
-    return {"wall_seconds": round(wall_seconds, 3), "steps": int(steps), "step_seconds": round(step_seconds, 3),
-            "seconds_per_step": round(seconds.get("training steps", 0.0) / steps, 4) if steps else None,
-            "fixed_seconds": round(fixed, 3), "fixed_share": round(fixed / wall_seconds, 4), "parts": parts,
-            "largest_actions": {a: round(t, 3) for a, t in sorted((actions or {}).items(), key=lambda kv: -kv[1])[:12]}}
+    parts = {
+        p: {"seconds": round(s, 3), "calls": int(calls.get(p, 0))}
+        for p, s in sorted(spent.items(), key=lambda kv: -kv[1])
+    }
+    return {
+        "wall_seconds": round(wall_seconds, 3),
+        "steps": int(steps),
+        "step_seconds": round(step_seconds, 3),
+        "seconds_per_step": round(seconds.get("training steps", 0.0) / steps, 4) if steps else None,
+        "fixed_seconds": round(fixed, 3),
+        "fixed_share": round(fixed / wall_seconds, 4),
+        "parts": parts,
+        "largest_actions": {a: round(t, 3) for a, t in sorted((actions or {}).items(), key=lambda kv: -kv[1])[:12]},
+    }
 
 
 def describe(times: dict, stage: str) -> str:
     """One line for the console: the fixed share and its three largest parts."""
     fixed = [(p, v["seconds"]) for p, v in times["parts"].items() if p not in STEP_PARTS][:3]
     top = ", ".join(f"{p} {s:.1f} s" for p, s in fixed)
-    return (f"{stage}: {times['wall_seconds']:.0f} s, {times['steps']} steps; fixed costs {times['fixed_seconds']:.1f} s "
-            f"= {times['fixed_share']:.1%} of the stage ({top})")
+    return (
+        f"{stage}: {times['wall_seconds']:.0f} s, {times['steps']} steps; fixed costs {times['fixed_seconds']:.1f} s "
+        f"= {times['fixed_share']:.1%} of the stage ({top})"
+    )

@@ -11,9 +11,10 @@ import io
 import os
 import re
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Optional
+from typing import Any
 
 import numpy as np
 import torch
@@ -52,7 +53,7 @@ def _data_config(ctx: RunContext):
     return OmegaConf.to_object(ctx.cfg.data)
 
 
-def make_datamodule(ctx: RunContext, stage: str, handles_path: Optional[Path] = None, augment: Optional[dict] = None):
+def make_datamodule(ctx: RunContext, stage: str, handles_path: Path | None = None, augment: dict | None = None):
     """The ShapeDataModule for one training stage (batch size from that stage's config; `augment`: the
     handle encoder's AugmentConfig fields).
 
@@ -61,9 +62,13 @@ def make_datamodule(ctx: RunContext, stage: str, handles_path: Optional[Path] = 
     if corrupt:
         print(f"{stage}: {len(corrupt)} corrupt or missing cache files ({', '.join(corrupt[:3])}); rebuilding them")
         prepare_collection(_data_config(ctx), progress=False)
-    return ShapeDataModule.from_config(_data_config(ctx), collection_root=str(ctx.collection.root),
-                                       batch_size=int(ctx.cfg[stage].batch_size),
-                                       handles_path=str(handles_path) if handles_path else None, augment=augment)
+    return ShapeDataModule.from_config(
+        _data_config(ctx),
+        collection_root=str(ctx.collection.root),
+        batch_size=int(ctx.cfg[stage].batch_size),
+        handles_path=str(handles_path) if handles_path else None,
+        augment=augment,
+    )
 
 
 def make_loggers(ctx: RunContext, stage: str) -> list:
@@ -78,22 +83,30 @@ def make_loggers(ctx: RunContext, stage: str) -> list:
     from lightning.pytorch.loggers import WandbLogger
 
     collection = cfg.data.family if cfg.data.source == "procedural" else Path(str(cfg.data.root)).name
-    tags = [f"collection:{collection}", f"preset:{cfg.preset}", f"ablation:{cfg.ablation}", f"stage:{stage}",
-            *list(cfg.logger.tags)]
+    tags = [
+        f"collection:{collection}",
+        f"preset:{cfg.preset}",
+        f"ablation:{cfg.ablation}",
+        f"stage:{stage}",
+        *list(cfg.logger.tags),
+    ]
     os.environ.setdefault("WANDB_SILENT", "true")
-    loggers.insert(0, WandbLogger(
-        project=cfg.logger.project,
-        entity=cfg.logger.entity,
-        name=f"{cfg.name}-{stage}",
-        group=cfg.logger.group or cfg.name,
-        job_type=stage,
-        tags=tags,
-        save_dir=str(ctx.run_dir),
-        mode=cfg.logger.mode,
-        id=f"{cfg.name}-{stage}-{ctx.keys[stage]}".replace("/", "-")[:120],
-        resume="allow",
-        config={**OmegaConf.to_container(cfg, resolve=True), "stage": stage, "collection": collection},
-    ))
+    loggers.insert(
+        0,
+        WandbLogger(
+            project=cfg.logger.project,
+            entity=cfg.logger.entity,
+            name=f"{cfg.name}-{stage}",
+            group=cfg.logger.group or cfg.name,
+            job_type=stage,
+            tags=tags,
+            save_dir=str(ctx.run_dir),
+            mode=cfg.logger.mode,
+            id=f"{cfg.name}-{stage}-{ctx.keys[stage]}".replace("/", "-")[:120],
+            resume="allow",
+            config={**OmegaConf.to_container(cfg, resolve=True), "stage": stage, "collection": collection},
+        ),
+    )
     return loggers
 
 
@@ -110,7 +123,7 @@ def artifact_name(cfg, stage: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.-]", "-", f"{cfg.name}-{stage}")
 
 
-def log_stage_artifact(ctx: RunContext, stage: str, loggers: list, checkpoint: Path, metrics: dict) -> Optional[str]:
+def log_stage_artifact(ctx: RunContext, stage: str, loggers: list, checkpoint: Path, metrics: dict) -> str | None:
     """Log a finished stage's checkpoint and the run's config.yaml as a wandb "model" artifact of the stage's
     run (aliases "latest" and "key-<config hash>"), so the run can be resumed or evaluated elsewhere
     (`wandb artifact get <entity>/<project>/<name>:latest`). Returns "<name>:key-<hash>", or None when
@@ -123,9 +136,17 @@ def log_stage_artifact(ctx: RunContext, stage: str, loggers: list, checkpoint: P
     import wandb
 
     name, key = artifact_name(ctx.cfg, stage), ctx.keys[stage]
-    artifact = wandb.Artifact(name, type="model", description=f"{stage} checkpoint of run {ctx.cfg.name}",
-                              metadata={"stage": stage, "run": str(ctx.cfg.name), "config_key": key,
-                                        "metrics": {k: v for k, v in metrics.items() if isinstance(v, (int, float))}})
+    artifact = wandb.Artifact(
+        name,
+        type="model",
+        description=f"{stage} checkpoint of run {ctx.cfg.name}",
+        metadata={
+            "stage": stage,
+            "run": str(ctx.cfg.name),
+            "config_key": key,
+            "metrics": {k: v for k, v in metrics.items() if isinstance(v, (int, float))},
+        },
+    )
     artifact.add_file(str(checkpoint), name=checkpoint.name)
     config = ctx.run_dir / "config.yaml"
     if config.is_file():
@@ -164,8 +185,14 @@ def make_trainer(ctx: RunContext, stage: str, loggers: list, extra_callbacks: li
     if scfg.milestones_time_fraction is not None:
         callbacks.append(TimeMilestones(float(scfg.milestones_time_fraction), float(scfg.max_minutes)))
     callbacks += [
-        ModelCheckpoint(dirpath=str(stage_dir / "checkpoints"), filename="epoch{epoch:04d}", auto_insert_metric_name=False,
-                        save_last=True, save_top_k=1, every_n_epochs=1),
+        ModelCheckpoint(
+            dirpath=str(stage_dir / "checkpoints"),
+            filename="epoch{epoch:04d}",
+            auto_insert_metric_name=False,
+            save_last=True,
+            save_top_k=1,
+            every_n_epochs=1,
+        ),
         NanGuard(stage=stage),
         EpochSeed(int(cfg.seed)),  # epoch randomness = f(seed, epoch): a resumed stage repeats a straight one
     ]
@@ -206,11 +233,15 @@ def trainer_precision(precision: str, accelerator: str, stage: str) -> str:
     device = resolve_device(accelerator)
     resolved = resolve_precision(precision, device)
     if precision == "auto":  # auto resolves to bf16 exactly where the device has it natively
-        print(f"{stage}: trainer.precision=auto -> {resolved} ({'native' if resolved.startswith('bf16') else 'no native'} "
-              f"bf16 on {device.type})")
+        print(
+            f"{stage}: trainer.precision=auto -> {resolved} ({'native' if resolved.startswith('bf16') else 'no native'} "
+            f"bf16 on {device.type})"
+        )
     elif resolved.startswith("bf16") and device.type == "cpu" and not has_native_bf16(device):
-        print(f"warning: {stage}: trainer.precision={resolved} on a CPU without AVX512-BF16 or AMX: its bf16 matrix "
-              f"products are emulated, 100-300x slower than fp32; trainer.precision=auto picks 32-true here")
+        print(
+            f"warning: {stage}: trainer.precision={resolved} on a CPU without AVX512-BF16 or AMX: its bf16 matrix "
+            f"products are emulated, 100-300x slower than fp32; trainer.precision=auto picks 32-true here"
+        )
     return resolved
 
 
@@ -233,7 +264,7 @@ def _write_csv_rows(path: Path, fieldnames: list[str], rows: list[dict]) -> None
     atomic_write_bytes(path, buffer.getvalue().encode())
 
 
-def _row_step(row: dict) -> Optional[float]:
+def _row_step(row: dict) -> float | None:
     """A CSV row's step, None for a row without one."""
     return None if row.get("step") in (None, "") else float(row["step"])
 
@@ -296,8 +327,13 @@ def fit_stage(ctx: RunContext, stage: str, module, datamodule, extra_callbacks: 
         metrics["resumed_from_step"] = resumed_from_step
         if trainer.is_global_zero:
             os.replace(tmp, final)
-            times = stage_times(profiler.seconds, profiler.calls, time.perf_counter() - started,
-                                trainer.global_step - resumed_from_step, profiler.actions)
+            times = stage_times(
+                profiler.seconds,
+                profiler.calls,
+                time.perf_counter() - started,
+                trainer.global_step - resumed_from_step,
+                profiler.actions,
+            )
             atomic_write_json(ctx.stage_dir(stage) / "stage_times.json", times)
             metrics["fixed_share"] = times["fixed_share"]
             print(describe(times, stage))
@@ -330,18 +366,28 @@ def seed_stage(ctx: RunContext) -> None:
 def run_prepare(ctx: RunContext) -> dict:
     collection = prepare_collection(_data_config(ctx), progress=bool(ctx.cfg.trainer.enable_progress_bar))
     ctx.collection_root = Path(collection.root)
-    atomic_write_json(ctx.stage_dir("prepare") / "collection.json",
-                      {"root": str(Path(collection.root).resolve()), "n_shapes": len(collection.shape_ids),
-                       "label_names": collection.label_names,
-                       "failures": [list(f) for f in collection.failures]})
+    atomic_write_json(
+        ctx.stage_dir("prepare") / "collection.json",
+        {
+            "root": str(Path(collection.root).resolve()),
+            "n_shapes": len(collection.shape_ids),
+            "label_names": collection.label_names,
+            "failures": [list(f) for f in collection.failures],
+        },
+    )
     for item, reason in collection.failures:
         print(f"skipped {item}: {reason}")
     if collection.ignored:
         print(f"prepare: {collection.ignored} (listed in {Path(collection.root) / 'failures.json'})")
     if not collection.shape_ids:
-        raise ValueError(f"no shape could be prepared from {ctx.cfg.data.source} data; see {collection.root}/failures.json")
-    return {"n_shapes": len(collection.shape_ids), "n_failed": len(collection.failures),
-            "n_prepared_now": collection.n_prepared_now}
+        raise ValueError(
+            f"no shape could be prepared from {ctx.cfg.data.source} data; see {collection.root}/failures.json"
+        )
+    return {
+        "n_shapes": len(collection.shape_ids),
+        "n_failed": len(collection.failures),
+        "n_prepared_now": collection.n_prepared_now,
+    }
 
 
 def run_canonicalizer(ctx: RunContext) -> dict:
@@ -367,7 +413,7 @@ def decode_canonical_clouds(module, collection, n_points: int, batch_size: int =
     outputs = []
     ids = list(collection.shape_ids)
     for start in range(0, len(ids), batch_size):
-        clouds = [collection.load(i)["surface_points"][:n_points] for i in ids[start:start + batch_size]]
+        clouds = [collection.load(i)["surface_points"][:n_points] for i in ids[start : start + batch_size]]
         x = torch.from_numpy(np.stack(clouds)).float().to(device)
         outputs.append(module(x).float().cpu().numpy())
     return np.concatenate(outputs)
@@ -382,20 +428,32 @@ def run_handles(ctx: RunContext) -> dict:
         indices, mean_shape = np.arange(k), handles.mean(axis=0)
     else:
         device = stage_device(ctx)
-        module = CanonicalizerModule.load_from_checkpoint(ctx.stage_dir("canonicalizer") / "canonicalizer.ckpt",
-                                                          map_location=device)
+        module = CanonicalizerModule.load_from_checkpoint(
+            ctx.stage_dir("canonicalizer") / "canonicalizer.ckpt", map_location=device
+        )
         decoded = decode_canonical_clouds(module, collection, int(ctx.cfg.data.surface_per_item))
         tolerance = ctx.cfg.handles.mirror_tolerance
-        indices, handles, mean_shape = canonical_handles(decoded, k, mirror_tolerance=float(tolerance) if tolerance else None)
+        indices, handles, mean_shape = canonical_handles(
+            decoded, k, mirror_tolerance=float(tolerance) if tolerance else None
+        )
         if ctx.cfg.handles.placement == "surface":
             hc = ctx.cfg.handles
             surfaces = np.stack([collection.load(i)["surface_points"] for i in collection.shape_ids])
-            refined = refine_correspondences(decoded, surfaces[:, : int(hc.refine_surface_points)],
-                                             steps=int(hc.refine_steps), smoothness=float(hc.refine_smoothness),
-                                             device=device)
+            refined = refine_correspondences(
+                decoded,
+                surfaces[:, : int(hc.refine_surface_points)],
+                steps=int(hc.refine_steps),
+                smoothness=float(hc.refine_smoothness),
+                device=device,
+            )
             handles = snap_to_surface(refined[:, indices], surfaces)
-    atomic_save_npz(out, handles=handles.astype(np.float32), indices=np.asarray(indices), mean_shape=mean_shape.astype(np.float32),
-                    shape_ids=np.asarray(collection.shape_ids))
+    atomic_save_npz(
+        out,
+        handles=handles.astype(np.float32),
+        indices=np.asarray(indices),
+        mean_shape=mean_shape.astype(np.float32),
+        shape_ids=np.asarray(collection.shape_ids),
+    )
     spacing = np.linalg.norm(mean_shape[indices][:, None] - mean_shape[indices][None], axis=-1)
     spacing = spacing[~np.eye(k, dtype=bool)].min() if k > 1 else 0.0
     metrics = {"n_shapes": int(handles.shape[0]), "k": k, "min_handle_spacing": float(spacing)}
@@ -414,8 +472,12 @@ def mean_canonical_handles(ctx: RunContext) -> torch.Tensor:
 def run_handle_encoder(ctx: RunContext) -> dict:
     seed_stage(ctx)
     module = HandleEncoderModule(network=section(ctx.cfg, "network"), optim=section(ctx.cfg, "handle_encoder.optim"))
-    dm = make_datamodule(ctx, "handle_encoder", handles_path=ctx.stage_dir("handles") / "handles.npz",
-                         augment=section(ctx.cfg, "handle_encoder.augment"))
+    dm = make_datamodule(
+        ctx,
+        "handle_encoder",
+        handles_path=ctx.stage_dir("handles") / "handles.npz",
+        augment=section(ctx.cfg, "handle_encoder.augment"),
+    )
     return fit_stage(ctx, "handle_encoder", module, dm)
 
 
@@ -424,16 +486,31 @@ def autoencoder_callbacks(ctx: RunContext) -> list:
     collection = ctx.collection
     out = ctx.stage_dir("autoencoder")
     cbs = [
-        MeshExport(out_dir=str(out / "meshes"), collection_root=str(collection.root), every_n_epochs=int(c.mesh_every_n_epochs),
-                   resolution=int(c.mesh_resolution), level=float(c.mesh_level), n_shapes=int(c.n_mesh_shapes),
-                   max_faces=int(c.mesh_max_faces)),
-        EditProjectionCheck(collection_root=str(collection.root), every_n_epochs=int(c.projection_every_n_epochs),
-                            n_shapes=int(c.n_projection_shapes)),
+        MeshExport(
+            out_dir=str(out / "meshes"),
+            collection_root=str(collection.root),
+            every_n_epochs=int(c.mesh_every_n_epochs),
+            resolution=int(c.mesh_resolution),
+            level=float(c.mesh_level),
+            n_shapes=int(c.n_mesh_shapes),
+            max_faces=int(c.mesh_max_faces),
+        ),
+        EditProjectionCheck(
+            collection_root=str(collection.root),
+            every_n_epochs=int(c.projection_every_n_epochs),
+            n_shapes=int(c.n_projection_shapes),
+        ),
     ]
     if collection.label_names:
-        cbs.append(SegmentationMetrics(collection_root=str(collection.root), every_n_epochs=int(c.segmentation_every_n_epochs),
-                                       n_shapes=int(c.n_segmentation_shapes), n_shifts=int(c.segmentation_shifts),
-                                       n_points=int(c.segmentation_points)))
+        cbs.append(
+            SegmentationMetrics(
+                collection_root=str(collection.root),
+                every_n_epochs=int(c.segmentation_every_n_epochs),
+                n_shapes=int(c.n_segmentation_shapes),
+                n_shifts=int(c.segmentation_shifts),
+                n_points=int(c.segmentation_points),
+            )
+        )
     return cbs
 
 
@@ -452,7 +529,6 @@ def run_autoencoder(ctx: RunContext) -> dict:
 
 def run_evaluate(ctx: RunContext) -> dict[str, Any]:
     return evaluate_run(ctx.run_dir, ctx.cfg)
-
 
 
 # ------------------------------------------------------------------------------------------------ registry
@@ -479,12 +555,32 @@ class Stage:
 # produces, so they key no stage.
 STAGE_REGISTRY: tuple[Stage, ...] = (
     Stage("prepare", run_prepare, ("data",), "collection.json", "n_shapes"),
-    Stage("canonicalizer", run_canonicalizer, ("seed", "network.canonicalizer", "canonicalizer"), "canonicalizer.ckpt",
-          "val/chamfer", trains=True),
-    Stage("handles", run_handles, ("handles_file", "network.n_handles", "handles"), "handles.npz", "min_handle_spacing"),
-    Stage("handle_encoder", run_handle_encoder, ("network.encoder", "handle_encoder"), "handle_encoder.ckpt",
-          "val/handle_l2", trains=True),
-    Stage("autoencoder", run_autoencoder, ("network.decoder", "losses", "autoencoder"), "autoencoder.ckpt",
-          "val/loss_rec", trains=True),
+    Stage(
+        "canonicalizer",
+        run_canonicalizer,
+        ("seed", "network.canonicalizer", "canonicalizer"),
+        "canonicalizer.ckpt",
+        "val/chamfer",
+        trains=True,
+    ),
+    Stage(
+        "handles", run_handles, ("handles_file", "network.n_handles", "handles"), "handles.npz", "min_handle_spacing"
+    ),
+    Stage(
+        "handle_encoder",
+        run_handle_encoder,
+        ("network.encoder", "handle_encoder"),
+        "handle_encoder.ckpt",
+        "val/handle_l2",
+        trains=True,
+    ),
+    Stage(
+        "autoencoder",
+        run_autoencoder,
+        ("network.decoder", "losses", "autoencoder"),
+        "autoencoder.ckpt",
+        "val/loss_rec",
+        trains=True,
+    ),
     Stage("evaluate", run_evaluate, ("evaluation",), "metrics.json", "recon_chamfer_x100"),
 )

@@ -35,24 +35,38 @@ import itertools
 import json
 import math
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Optional, Sequence
+from typing import Any
 
 import numpy as np
 import yaml
 from omegaconf import DictConfig
 
 from experiments.config import load_config
+from experiments.results import effects_table, load_run, measure_table
 from experiments.runner import run_experiment
 from geometry.io import atomic_write_bytes, atomic_write_json
 
 BASE_STAGES = ["prepare", "canonicalizer", "handles", "handle_encoder"]
 METHODS = ("grid", "random")
 #: Columns of the results table besides the swept parameters and the sweep metric.
-RESULT_KEYS = ("recon_chamfer_x100", "recon_refined_chamfer_x100", "noise_left_mean", "edit_kept_median", "edit_lost_mean",
-               "surface_follows_median", "full_edit_kept_median", "cov_percent", "mmd_x100",
-               "segmentation_accuracy", "abl_handle_sensitivity_cv")
+RESULT_KEYS = (
+    "recon_chamfer_x100",
+    "recon_refined_chamfer_x100",
+    "toward_shape_kept_mean",
+    "handle_noise_left_mean",
+    "noise_left_mean",
+    "edit_kept_median",
+    "edit_lost_mean",
+    "surface_follows_median",
+    "full_edit_kept_median",
+    "cov_percent",
+    "mmd_x100",
+    "segmentation_accuracy",
+    "abl_handle_sensitivity_cv",
+)
 _AGENT_ENV = ("WANDB_RUN_ID", "WANDB_SWEEP_ID", "WANDB_SWEEP_PARAM_PATH")
 
 
@@ -69,7 +83,7 @@ class SweepSpec:
     method: str
     metric_name: str
     goal: str
-    run_cap: Optional[int]
+    run_cap: int | None
     swept: dict[str, dict]
     fixed: dict[str, Any]
     experiment: Path
@@ -88,6 +102,8 @@ def _format(value: Any) -> str:
         return "null"
     if isinstance(value, (list, tuple)):
         return "[" + ",".join(_format(v) for v in value) + "]"
+    if isinstance(value, dict):  # a group of keys swept together, e.g. `losses: {lambda_d: 3.0}`
+        return "{" + ", ".join(f"{k}: {_format(v)}" for k, v in value.items()) + "}"
     return str(value)
 
 
@@ -149,8 +165,18 @@ def load_sweep_spec(path: str | Path) -> SweepSpec:
             raise ValueError(f"{path}: a grid sweep needs 'values' lists; parameters {bad} have distributions")
     command = [str(c) for c in raw.get("command") or []]
     experiment = _experiment_from_command(path, command)
-    return SweepSpec(path=path, name=str(raw.get("name") or path.stem), method=method, metric_name=str(metric["name"]),
-                     goal=goal, run_cap=run_cap, swept=swept, fixed=fixed, experiment=experiment, command=command)
+    return SweepSpec(
+        path=path,
+        name=str(raw.get("name") or path.stem),
+        method=method,
+        metric_name=str(metric["name"]),
+        goal=goal,
+        run_cap=run_cap,
+        swept=swept,
+        fixed=fixed,
+        experiment=experiment,
+        command=command,
+    )
 
 
 def _experiment_from_command(spec_path: Path, command: list[str]) -> Path:
@@ -167,8 +193,10 @@ def _experiment_from_command(spec_path: Path, command: list[str]) -> Path:
                 if (parent / candidate).is_file():
                     return parent / candidate
             return candidate
-    raise ValueError(f"{spec_path}: 'command' must name the experiment YAML (e.g. experiments/airplanes.yaml) "
-                     f"besides the spec; got {command!r}")
+    raise ValueError(
+        f"{spec_path}: 'command' must name the experiment YAML (e.g. experiments/airplanes.yaml) "
+        f"besides the spec; got {command!r}"
+    )
 
 
 def _sample(rng: np.random.Generator, key: str, p: dict) -> Any:
@@ -200,10 +228,10 @@ def _sample(rng: np.random.Generator, key: str, p: dict) -> Any:
     raise ValueError(f"parameter {key!r}: distribution {dist!r} is not supported locally")
 
 
-def generate_trials(spec: SweepSpec, seed: int = 0, max_trials: Optional[int] = None) -> list[dict[str, Any]]:
+def generate_trials(spec: SweepSpec, seed: int = 0, max_trials: int | None = None) -> list[dict[str, Any]]:
     """The trials' swept parameter values: grid (cartesian product, spec order) or seeded random draws;
     at most run_cap (and max_trials) of them."""
-    cap = min(x for x in (spec.run_cap, max_trials, 10 ** 9) if x is not None)
+    cap = min(x for x in (spec.run_cap, max_trials, 10**9) if x is not None)
     if spec.method == "grid":
         keys = list(spec.swept)
         combos = itertools.product(*(spec.swept[k]["values"] for k in keys))
@@ -222,7 +250,7 @@ def _dotlist(params: dict[str, Any]) -> list[str]:
     return [f"{k}={_format(v)}" for k, v in params.items()]
 
 
-def base_config(spec: SweepSpec, overrides: Sequence[str] = (), base_run: Optional[str] = None) -> DictConfig:
+def base_config(spec: SweepSpec, overrides: Sequence[str] = (), base_run: str | None = None) -> DictConfig:
     """Config of the base run whose stages 1-4 every trial shares."""
     items = _dotlist(spec.fixed) + list(overrides)
     if base_run is None:
@@ -250,8 +278,14 @@ def _metrics(run_dir: Path) -> dict:
     return json.loads(path.read_text()) if path.is_file() else {}
 
 
-def run_sweep(spec_path: str | Path, overrides: Sequence[str] = (), seed: int = 0, max_trials: Optional[int] = None,
-              base_run: Optional[str] = None, console=None) -> dict:
+def run_sweep(
+    spec_path: str | Path,
+    overrides: Sequence[str] = (),
+    seed: int = 0,
+    max_trials: int | None = None,
+    base_run: str | None = None,
+    console=None,
+) -> dict:
     """Run every trial of a sweep locally; returns {"rows", "markdown", "path", "base"}."""
     from rich.console import Console
 
@@ -298,8 +332,14 @@ def _stage_home(cfg: DictConfig, run_dir: Path) -> Path:
 def _row(spec: SweepSpec, index: int, params: dict, run_dir: Path, results) -> dict:
     metrics = _metrics(run_dir)
     shared = [r.name for r in results if r.skipped and not (run_dir / r.name / "stage.json").is_file()]
-    return {"trial": index, "run": str(run_dir), **params, spec.metric_key: metrics.get(spec.metric_key),
-            **{k: metrics.get(k) for k in RESULT_KEYS if k != spec.metric_key}, "shared_stages": shared}
+    return {
+        "trial": index,
+        "run": str(run_dir),
+        **params,
+        spec.metric_key: metrics.get(spec.metric_key),
+        **{k: metrics.get(k) for k in RESULT_KEYS if k != spec.metric_key},
+        "shared_stages": shared,
+    }
 
 
 def write_results(spec: SweepSpec, rows: list[dict], out_dir: Path, base_dir: Path, console=None) -> dict:
@@ -316,16 +356,43 @@ def write_results(spec: SweepSpec, rows: list[dict], out_dir: Path, base_dir: Pa
     def cell(v: Any) -> str:
         return f"{v:.4g}" if isinstance(v, float) else str(v)
 
-    lines = [f"# Sweep {spec.name}", "",
-             f"method {spec.method}, metric {spec.metric_name} ({spec.goal}), {len(rows)} trials, "
-             f"stages 1-4 shared from {base_dir}; fixed: {spec.fixed}", "",
-             "| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
+    lines = [
+        f"# Sweep {spec.name}",
+        "",
+        f"method {spec.method}, metric {spec.metric_name} ({spec.goal}), {len(rows)} trials, "
+        f"stages 1-4 shared from {base_dir}; fixed: {spec.fixed}",
+        "",
+        "| " + " | ".join(columns) + " |",
+        "|" + "---|" * len(columns),
+    ]
     lines += ["| " + " | ".join(cell(r.get(c)) for c in columns) + " |" for r in ranked]
+    figures = _trial_figures(spec, rows)
+    if figures:
+        lines += [
+            "",
+            "Every measure of the results table, one column per trial (in trial order):",
+            "",
+            measure_table(figures),
+            "",
+            f"Paired effects against trial 0 ({figures[0].title}), over the held-out shapes and draws both "
+            "evaluated alike (± s.e.; bold: beyond 2 s.e.):",
+            "",
+            effects_table([(f, figures[0]) for f in figures[1:]]),
+        ]
     markdown = "\n".join(lines) + "\n"
     out_dir.mkdir(parents=True, exist_ok=True)
     atomic_write_bytes(out_dir / "sweep_results.md", markdown.encode())
-    atomic_write_json(out_dir / "sweep_results.json", {"sweep": spec.name, "method": spec.method, "metric": spec.metric_name,
-                                                       "goal": spec.goal, "base_run": str(base_dir), "rows": ranked})
+    atomic_write_json(
+        out_dir / "sweep_results.json",
+        {
+            "sweep": spec.name,
+            "method": spec.method,
+            "metric": spec.metric_name,
+            "goal": spec.goal,
+            "base_run": str(base_dir),
+            "rows": ranked,
+        },
+    )
     if console is not None:
         from rich.table import Table
 
@@ -339,7 +406,19 @@ def write_results(spec: SweepSpec, rows: list[dict], out_dir: Path, base_dir: Pa
     return {"rows": ranked, "markdown": markdown, "path": str(out_dir / "sweep_results.md"), "base": str(base_dir)}
 
 
-def parse_trial_args(args: Sequence[str]) -> tuple[Optional[str], list[str]]:
+def _trial_figures(spec: SweepSpec, rows: list[dict]) -> list:
+    """The finished trials' figures in trial order, titled by their swept values."""
+    figures = []
+    for row in sorted(rows, key=lambda r: r["trial"]):
+        try:
+            title = ", ".join(f"{_format(row.get(k))}" for k in spec.swept) or f"trial {row['trial']}"
+            figures.append(load_run(Path(row["run"]), f"{row['trial']}: {title}"))
+        except FileNotFoundError:
+            continue
+    return figures
+
+
+def parse_trial_args(args: Sequence[str]) -> tuple[str | None, list[str]]:
     """`[EXPERIMENT.yaml] key=value ...` (what `wandb agent` passes) -> (experiment or None, overrides)."""
     args = list(args)
     experiment = args.pop(0) if args and args[0].endswith((".yaml", ".yml")) and "=" not in args[0] else None
@@ -381,6 +460,12 @@ def run_trial(spec_path: str | Path, args: Sequence[str], console=None) -> dict:
         import wandb
 
         run = wandb.init(config=params)
-        run.log({f"eval/{k}": v for k, v in _metrics(run_dir).items() if isinstance(v, (int, float)) and not isinstance(v, bool)})
+        run.log(
+            {
+                f"eval/{k}": v
+                for k, v in _metrics(run_dir).items()
+                if isinstance(v, (int, float)) and not isinstance(v, bool)
+            }
+        )
         run.finish()
     return row

@@ -71,7 +71,9 @@ def _matrix_torch(pa: list[np.ndarray], pb: list[np.ndarray], device: torch.devi
     """Batched torch.cdist over blocks of (a_i, b_j) pairs (for GPUs); equal sizes within each list."""
     for name, clouds in (("clouds_a", pa), ("clouds_b", pb)):
         if len({len(c) for c in clouds}) != 1:
-            raise ValueError(f"{name}: the torch backend needs clouds of one size, got {sorted({len(c) for c in clouds})}")
+            raise ValueError(
+                f"{name}: the torch backend needs clouds of one size, got {sorted({len(c) for c in clouds})}"
+            )
     ta = torch.as_tensor(np.stack(pa), dtype=torch.float32, device=device)
     tb = torch.as_tensor(np.stack(pb), dtype=torch.float32, device=device)
     na, n = ta.shape[:2]
@@ -82,17 +84,23 @@ def _matrix_torch(pa: list[np.ndarray], pb: list[np.ndarray], device: torch.devi
     cols = nb if per_block >= nb else per_block
     for i0 in range(0, na, rows):
         for j0 in range(0, nb, cols):
-            xa = ta[i0:i0 + rows]
-            xb = tb[j0:j0 + cols]
-            d = torch.cdist(xa[:, None].expand(-1, xb.shape[0], -1, -1).reshape(-1, n, 3),
-                            xb[None].expand(xa.shape[0], -1, -1, -1).reshape(-1, m, 3))  # (pairs, n, m)
+            xa = ta[i0 : i0 + rows]
+            xb = tb[j0 : j0 + cols]
+            d = torch.cdist(
+                xa[:, None].expand(-1, xb.shape[0], -1, -1).reshape(-1, n, 3),
+                xb[None].expand(xa.shape[0], -1, -1, -1).reshape(-1, m, 3),
+            )  # (pairs, n, m)
             value = d.min(dim=2).values.mean(dim=1) + d.min(dim=1).values.mean(dim=1)
-            out[i0:i0 + xa.shape[0], j0:j0 + xb.shape[0]] = value.reshape(xa.shape[0], xb.shape[0]).double()
+            out[i0 : i0 + xa.shape[0], j0 : j0 + xb.shape[0]] = value.reshape(xa.shape[0], xb.shape[0]).double()
     return out.cpu().numpy()
 
 
-def chamfer_matrix(clouds_a: Sequence[np.ndarray], clouds_b: Sequence[np.ndarray], backend: str = "auto",
-                   device: torch.device | str | None = None) -> np.ndarray:
+def chamfer_matrix(
+    clouds_a: Sequence[np.ndarray],
+    clouds_b: Sequence[np.ndarray],
+    backend: str = "auto",
+    device: torch.device | str | None = None,
+) -> np.ndarray:
     """All pairwise Chamfer distances, ``out[i, j] = chamfer_distance(clouds_a[i], clouds_b[j])``.
 
     Args:
@@ -111,7 +119,9 @@ def chamfer_matrix(clouds_a: Sequence[np.ndarray], clouds_b: Sequence[np.ndarray
         raise ValueError(f"backend must be 'auto', 'kdtree' or 'torch', got {backend!r}")
     pa = [_cloud(c, f"clouds_a[{i}]") for i, c in enumerate(clouds_a)]
     pb = [_cloud(c, f"clouds_b[{j}]") for j, c in enumerate(clouds_b)]
-    target = torch.device(device) if device is not None else torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    target = (
+        torch.device(device) if device is not None else torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    )
     if backend == "auto":
         backend = "torch" if target.type == "cuda" else "kdtree"
     if backend == "kdtree":
@@ -143,7 +153,7 @@ def nearest_indices(x: torch.Tensor, y: torch.Tensor, max_elements: int = 1 << 2
     step = max(1, max_elements // max(1, n * m))
     xy, yx = [], []
     for i in range(0, b, step):
-        d = _pairwise_sq(x[i:i + step], y[i:i + step])
+        d = _pairwise_sq(x[i : i + step], y[i : i + step])
         xy.append(d.min(dim=2).indices)  # min() with indices is ~2x faster than argmin() on CPU
         yx.append(d.min(dim=1).indices)
     return torch.cat(xy), torch.cat(yx)

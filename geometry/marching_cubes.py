@@ -255,9 +255,7 @@ def _hierarchical_volume(
     return volume, ~unknown.reshape(volume.shape)
 
 
-def _marching_cubes(
-    volume: np.ndarray, level: float, bound: float, mask: np.ndarray | None = None
-) -> trimesh.Trimesh:
+def _marching_cubes(volume: np.ndarray, level: float, bound: float, mask: np.ndarray | None = None) -> trimesh.Trimesh:
     """Marching cubes of a (res, res, res) volume; ``mask`` limits the work to evaluated points."""
     res = volume.shape[0]
     step = 2.0 * bound / (res - 1)
@@ -267,7 +265,10 @@ def _marching_cubes(
     # With this grid orientation "descent" yields faces whose normals point toward increasing values,
     # i.e. outward for an SDF that is negative inside.
     verts, faces, _, _ = measure.marching_cubes(
-        volume, level=level, spacing=(step, step, step), gradient_direction="descent",
+        volume,
+        level=level,
+        spacing=(step, step, step),
+        gradient_direction="descent",
         allow_degenerate=False,
         mask=mask,
     )

@@ -55,8 +55,12 @@ def _collapse(mesh: trimesh.Trimesh, target: int, preserve_boundary: bool) -> tr
     meshes = pymeshlab.MeshSet()
     meshes.add_mesh(_meshlab_mesh(mesh.vertices, mesh.faces, colours))
     meshes.meshing_decimation_quadric_edge_collapse(
-        targetfacenum=int(target), preserveboundary=bool(preserve_boundary), boundaryweight=1.0,
-        preservenormal=True, optimalplacement=True, autoclean=True,
+        targetfacenum=int(target),
+        preserveboundary=bool(preserve_boundary),
+        boundaryweight=1.0,
+        preservenormal=True,
+        optimalplacement=True,
+        autoclean=True,
     )
     out = meshes.current_mesh()
     result = trimesh.Trimesh(out.vertex_matrix(), out.face_matrix(), process=False)
@@ -119,8 +123,15 @@ def one_sided_hausdorff(points: np.ndarray, target: trimesh.Trimesh | np.ndarray
     meshes.add_mesh(target_mesh)
     # Samples farther than maxdist are dropped by the filter: allow the whole joint bounding box.
     reach = 2.0 * float(np.linalg.norm(extent)) + 1.0
-    result = meshes.get_hausdorff_distance(sampledmesh=0, targetmesh=1, samplevert=True, sampleedge=False,
-                                           sampleface=False, samplenum=len(query), maxdist=pymeshlab.PureValue(reach))
+    result = meshes.get_hausdorff_distance(
+        sampledmesh=0,
+        targetmesh=1,
+        samplevert=True,
+        sampleedge=False,
+        sampleface=False,
+        samplenum=len(query),
+        maxdist=pymeshlab.PureValue(reach),
+    )
     if int(result["n_samples"]) != len(query):
         raise RuntimeError(f"Hausdorff filter measured {result['n_samples']} of {len(query)} points")
     return float(result["max"]), float(result["mean"])
@@ -143,13 +154,14 @@ class HausdorffDistance:
     empty: bool
 
     @classmethod
-    def of_empty_mesh(cls) -> "HausdorffDistance":
+    def of_empty_mesh(cls) -> HausdorffDistance:
         inf, nan = float("inf"), float("nan")
         return cls(inf, inf, inf, nan, nan, True)
 
 
-def hausdorff_distance(mesh: trimesh.Trimesh, reference: trimesh.Trimesh | np.ndarray, n_samples: int = 30000,
-                       seed: int = 0) -> HausdorffDistance:
+def hausdorff_distance(
+    mesh: trimesh.Trimesh, reference: trimesh.Trimesh | np.ndarray, n_samples: int = 30000, seed: int = 0
+) -> HausdorffDistance:
     """Symmetric Hausdorff distance of `mesh` to `reference` (a mesh or surface points (M, 3)).
 
     mesh -> reference: `n_samples` points sampled on the mesh (seeded, area-weighted) against the reference

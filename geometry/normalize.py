@@ -62,7 +62,7 @@ class Normalization:
         return {"scale": self.scale, "offset": [float(v) for v in self.offset]}
 
     @classmethod
-    def from_dict(cls, data: dict) -> "Normalization":
+    def from_dict(cls, data: dict) -> Normalization:
         """Inverse of :meth:`to_dict`."""
         return cls(scale=float(data["scale"]), offset=np.asarray(data["offset"], dtype=np.float64))
 

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -171,7 +171,7 @@ class Primitive(ABC):
         """``n`` area-uniform surface points ``(n, 3)`` and their outward unit normals ``(n, 3)``."""
 
     @abstractmethod
-    def mirrored_x(self) -> "Primitive":
+    def mirrored_x(self) -> Primitive:
         """The mirror image across the x = 0 plane (bit-exact: its SDF at (-x, y, z) equals ours at (x, y, z))."""
 
 
@@ -523,8 +523,9 @@ class RoundCone(Primitive):
         d, s, c, u = self._frame()
         ra, rb = self.radius_a, self.radius_b
         e1, e2 = _perpendicular_frame(u)
-        areas = np.array([2.0 * math.pi * ra * ra * (1.0 + s), 2.0 * math.pi * rb * rb * (1.0 - s),
-                          math.pi * c * c * d * (ra + rb)])
+        areas = np.array(
+            [2.0 * math.pi * ra * ra * (1.0 + s), 2.0 * math.pi * rb * rb * (1.0 - s), math.pi * c * c * d * (ra + rb)]
+        )
         n_a, n_b, n_side = rng.multinomial(n, areas / areas.sum())
         pts, nrm = [], []
         for m, center, radius, lo, hi in ((n_a, self.a, ra, -1.0, s), (n_b, self.b, rb, s, 1.0)):
@@ -655,7 +656,13 @@ class Prism(Primitive):
     def area(self) -> float:
         h, r = self.half_height, self.radius
         perimeter = float(self._lengths.sum())
-        return 2.0 * self._area2d + 2.0 * h * perimeter + 4.0 * math.pi * r * h + math.pi * r * perimeter + 4.0 * math.pi * r * r
+        return (
+            2.0 * self._area2d
+            + 2.0 * h * perimeter
+            + 4.0 * math.pi * r * h
+            + math.pi * r * perimeter
+            + 4.0 * math.pi * r * r
+        )
 
     @property
     def min_thickness(self) -> float:
@@ -670,9 +677,7 @@ class Prism(Primitive):
         angles = self._vertex_angles()
         k = len(poly)
         # fan triangulation for uniform points on the flat caps
-        tri_a = np.array(
-            [0.5 * abs(np.cross(poly[i] - poly[0], poly[i + 1] - poly[0])) for i in range(1, k - 1)]
-        )
+        tri_a = np.array([0.5 * abs(np.cross(poly[i] - poly[0], poly[i + 1] - poly[0])) for i in range(1, k - 1)])
         areas = np.concatenate(
             [
                 [2.0 * self._area2d],  # top + bottom caps

@@ -43,9 +43,7 @@ def project_points(points: np.ndarray, elev: float, azim: float) -> tuple[np.nda
     return np.stack((pts @ right, pts @ up), axis=1), pts @ toward
 
 
-def _rasterise(
-    screen: np.ndarray, depth: np.ndarray, faces: np.ndarray, size: int
-) -> np.ndarray:
+def _rasterise(screen: np.ndarray, depth: np.ndarray, faces: np.ndarray, size: int) -> np.ndarray:
     """Index of the nearest face per pixel, (size*size,) int64 with -1 for background.
 
     Args:

@@ -85,7 +85,9 @@ def mirror_partners(points: np.ndarray, tolerance: float) -> np.ndarray | None:
     return partner
 
 
-def symmetric_farthest_point_sampling(points: np.ndarray, k: int, partners: np.ndarray, start_index: int = 0) -> np.ndarray:
+def symmetric_farthest_point_sampling(
+    points: np.ndarray, k: int, partners: np.ndarray, start_index: int = 0
+) -> np.ndarray:
     """Farthest-point sampling that takes points together with their mirror partners.
 
     Like :func:`farthest_point_sampling`, but a chosen point whose partner (``partners``, from
@@ -122,9 +124,7 @@ def symmetric_farthest_point_sampling(points: np.ndarray, k: int, partners: np.n
     return np.asarray(chosen, dtype=np.int64)
 
 
-def sample_mesh_surface(
-    mesh: trimesh.Trimesh, n: int, seed: int
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def sample_mesh_surface(mesh: trimesh.Trimesh, n: int, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Area-weighted uniform samples on a triangle mesh's surface.
 
     Args:

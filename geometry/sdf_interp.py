@@ -40,8 +40,10 @@ class ScatteredSDF:
         span = pos.max(axis=0) - pos.min(axis=0)
         self.cells = int(max(1, round(len(pos) ** (1.0 / 3.0))))
         self.cell_size = torch.from_numpy(np.maximum(span, 1e-6) / self.cells)
-        g = (np.arange(self.cells) + 0.5)
-        centres = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3) * self.cell_size.numpy() + pos.min(axis=0)
+        g = np.arange(self.cells) + 0.5
+        centres = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3) * self.cell_size.numpy() + pos.min(
+            axis=0
+        )
         _, table = cKDTree(pos).query(centres, k=self.k)
         self.table = torch.from_numpy(np.asarray(table, dtype=np.int64).reshape(-1, self.k))  # (cells^3, k)
 
@@ -51,9 +53,16 @@ class ScatteredSDF:
 
     def fit(self, values: torch.Tensor, queries: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """values `(B, M)`, queries `(B, Q, 3)` -> (values `(B, Q)`, fitted gradients `(B, Q, 3)`)."""
-        if values.dim() != 2 or values.shape[1] != len(self.positions) or queries.dim() != 3 or queries.shape[0] != values.shape[0]:
-            raise ValueError(f"ScatteredSDF: expected values (B, {len(self.positions)}) and queries (B, Q, 3), got "
-                             f"{tuple(values.shape)}, {tuple(queries.shape)}")
+        if (
+            values.dim() != 2
+            or values.shape[1] != len(self.positions)
+            or queries.dim() != 3
+            or queries.shape[0] != values.shape[0]
+        ):
+            raise ValueError(
+                f"ScatteredSDF: expected values (B, {len(self.positions)}) and queries (B, Q, 3), got "
+                f"{tuple(values.shape)}, {tuple(queries.shape)}"
+            )
         b, q = queries.shape[:2]
         query = queries.detach().float().reshape(-1, 3)  # (P, 3), P = B * Q
         cell = ((query - self.low) / self.cell_size).long().clamp_(0, self.cells - 1)
@@ -77,7 +86,11 @@ class ScatteredSDF:
         axx, ayy, azz = syy * szz - syz * syz, sxx * szz - sxz * sxz, sxx * syy - sxy * sxy
         axy, axz, ayz = sxz * syz - sxy * szz, sxy * syz - sxz * syy, sxy * sxz - sxx * syz
         det = (sxx * axx + sxy * axy + sxz * axz).clamp_min(1e-30)
-        gx, gy, gz = (axx * tx + axy * ty + axz * tz) / det, (axy * tx + ayy * ty + ayz * tz) / det, (axz * tx + ayz * ty + azz * tz) / det
+        gx, gy, gz = (
+            (axx * tx + axy * ty + axz * tz) / det,
+            (axy * tx + ayy * ty + ayz * tz) / det,
+            (axz * tx + ayz * ty + azz * tz) / det,
+        )
         value = md[:, 0] - (gx * mx[:, 0] + gy * my[:, 0] + gz * mz[:, 0])
         grad = torch.stack([gx, gy, gz], dim=-1)
         return value.view(b, q).to(values.dtype), grad.view(b, q, 3).to(values.dtype)

@@ -35,9 +35,13 @@ def blend_weights_reference(points: torch.Tensor, handles: torch.Tensor, sigma: 
     return torch.softmax(-sq / (2 * sigma * sigma), dim=-1)
 
 
-def handle_warp(points: torch.Tensor, handles: torch.Tensor, offsets: torch.Tensor, sigma: float | torch.Tensor) -> torch.Tensor:
+def handle_warp(
+    points: torch.Tensor, handles: torch.Tensor, offsets: torch.Tensor, sigma: float | torch.Tensor
+) -> torch.Tensor:
     """points `(B, N, 3)` moved by the blend of offsets `(B, k, 3)` attached to handles `(B, k, 3)` -> `(B, N, 3)`."""
     if points.dim() != 3 or handles.dim() != 3 or handles.shape != offsets.shape or points.shape[0] != handles.shape[0]:
-        raise ValueError(f"handle_warp: expected points (B, N, 3), handles and offsets (B, k, 3), got "
-                         f"{tuple(points.shape)}, {tuple(handles.shape)}, {tuple(offsets.shape)}")
+        raise ValueError(
+            f"handle_warp: expected points (B, N, 3), handles and offsets (B, k, 3), got "
+            f"{tuple(points.shape)}, {tuple(handles.shape)}, {tuple(offsets.shape)}"
+        )
     return points + blend_weights(points, handles, sigma) @ offsets

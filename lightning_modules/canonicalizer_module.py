@@ -1,8 +1,8 @@
 """Stage 2: the canonicalizer (point-cloud autoencoder, Chamfer loss); the handles it leads to are
 experiments/handles.py's."""
 
+from collections.abc import Iterable
 from dataclasses import asdict
-from typing import Iterable
 
 import lightning as L
 import torch
@@ -12,6 +12,7 @@ from geometry.chamfer import chamfer_euclidean, chamfer_squared
 from lightning_modules.components.canonicalizer_net import CanonicalizerNet
 from lightning_modules.config import network_config, optim_config
 from lightning_modules.training import SPLITS, SplitSteps, configure_adamw
+
 
 class CanonicalizerModule(SplitSteps, L.LightningModule):
     """PointNet point-cloud autoencoder trained with the (squared) Chamfer distance.

@@ -8,12 +8,11 @@ and residual", Appendix A): the reading whose parameter count is nearest the pap
 """
 
 from dataclasses import asdict, dataclass, field, fields
-from typing import Any, Optional
+from typing import Any
 
 from lightning_modules.components.canonicalizer_net import CanonicalizerNet
 from lightning_modules.components.decoder import DECODER_INITS, SDFDecoder
 from lightning_modules.components.encoders import HandleEncoderNet, StyleResidualEncoderNet
-
 
 #: The parts of NetworkConfig whose fields key one stage each (the runner's config hash, see
 #: experiments/stages.py): "canonicalizer" (stage 2), "n_handles" (stage 3), "encoder" (the handle
@@ -102,8 +101,12 @@ class NetworkConfig:
     style_pool_batch_norm: bool = field(default=False, metadata=_part("decoder"))
     negative_slope: float = field(default=0.01, metadata=_part("canonicalizer"))
     canonicalizer_points: int = field(default=2048, metadata=_part("canonicalizer"))
-    canonicalizer_embed_widths: list[int] = field(default_factory=lambda: [64, 128, 1024], metadata=_part("canonicalizer"))
-    canonicalizer_encoder_widths: list[int] = field(default_factory=lambda: [512, 256, 256], metadata=_part("canonicalizer"))
+    canonicalizer_embed_widths: list[int] = field(
+        default_factory=lambda: [64, 128, 1024], metadata=_part("canonicalizer")
+    )
+    canonicalizer_encoder_widths: list[int] = field(
+        default_factory=lambda: [512, 256, 256], metadata=_part("canonicalizer")
+    )
     canonicalizer_decoder_widths: list[int] = field(default_factory=lambda: [256, 512], metadata=_part("canonicalizer"))
 
 
@@ -157,8 +160,8 @@ class LossConfig:
     use_ind: bool = True
     use_spen: bool = True
     use_d: bool = True
-    clamp: Optional[float] = None
-    ind_points: Optional[int] = None
+    clamp: float | None = None
+    ind_points: int | None = None
     ind_matched_targets: bool = False
     handle_weight_init: float = 1.0
     warmup_steps: int = 0
@@ -183,7 +186,7 @@ class OptimConfig:
 
     lr: float = 1e-3
     lr_after: float = 2e-4
-    lr_drop_epoch: Optional[int] = 500
+    lr_drop_epoch: int | None = 500
     lr_drop_unit: str = "epoch"
     weight_decay: float = 0.005
     amsgrad: bool = True
@@ -209,12 +212,18 @@ def network_config(values: dict | NetworkConfig | None) -> NetworkConfig:
     if cfg.n_handles <= 0:
         raise ValueError(f"network config: n_handles must be > 0, got {cfg.n_handles}")
     if cfg.style_dim <= 0 or cfg.residual_dim < 0:
-        raise ValueError(f"network config: style_dim must be > 0 and residual_dim >= 0, got {cfg.style_dim}, {cfg.residual_dim}")
+        raise ValueError(
+            f"network config: style_dim must be > 0 and residual_dim >= 0, got {cfg.style_dim}, {cfg.residual_dim}"
+        )
     if cfg.decoder_depth < 1 or cfg.decoder_width < 1:
-        raise ValueError(f"network config: decoder_depth/decoder_width must be >= 1, got {cfg.decoder_depth}, {cfg.decoder_width}")
+        raise ValueError(
+            f"network config: decoder_depth/decoder_width must be >= 1, got {cfg.decoder_depth}, {cfg.decoder_width}"
+        )
     for s in cfg.decoder_skip_layers:
         if not 1 <= s < cfg.decoder_depth:
-            raise ValueError(f"network config: decoder_skip_layers entry {s} must lie in [1, decoder_depth={cfg.decoder_depth})")
+            raise ValueError(
+                f"network config: decoder_skip_layers entry {s} must lie in [1, decoder_depth={cfg.decoder_depth})"
+            )
     for name in ("embed_widths", "canonicalizer_embed_widths", "canonicalizer_encoder_widths"):
         if len(getattr(cfg, name)) == 0:
             raise ValueError(f"network config: {name} must not be empty")
@@ -222,11 +231,17 @@ def network_config(values: dict | NetworkConfig | None) -> NetworkConfig:
         raise ValueError(f"network config: decoder_init must be one of {DECODER_INITS}, got {cfg.decoder_init!r}")
     if cfg.canonicalizer_points <= 0:
         raise ValueError(f"network config: canonicalizer_points must be > 0, got {cfg.canonicalizer_points}")
-    if cfg.handle_refine_rounds < 0 or cfg.handle_refine_neighbours < 1 or cfg.handle_refine_radius <= 0 \
-            or not cfg.handle_refine_widths:
-        raise ValueError(f"network config: handle_refine_rounds must be >= 0, handle_refine_neighbours >= 1, "
-                         f"handle_refine_radius > 0 and handle_refine_widths non-empty, got {cfg.handle_refine_rounds}, "
-                         f"{cfg.handle_refine_neighbours}, {cfg.handle_refine_radius}, {cfg.handle_refine_widths}")
+    if (
+        cfg.handle_refine_rounds < 0
+        or cfg.handle_refine_neighbours < 1
+        or cfg.handle_refine_radius <= 0
+        or not cfg.handle_refine_widths
+    ):
+        raise ValueError(
+            f"network config: handle_refine_rounds must be >= 0, handle_refine_neighbours >= 1, "
+            f"handle_refine_radius > 0 and handle_refine_widths non-empty, got {cfg.handle_refine_rounds}, "
+            f"{cfg.handle_refine_neighbours}, {cfg.handle_refine_radius}, {cfg.handle_refine_widths}"
+        )
     return cfg
 
 
@@ -236,7 +251,9 @@ def loss_config(values: dict | LossConfig | None) -> LossConfig:
     if cfg.clamp is not None and cfg.clamp <= 0:
         raise ValueError(f"loss config: clamp must be > 0 or None, got {cfg.clamp}")
     if cfg.warmup_steps < 0 or cfg.ramp_steps < 0:
-        raise ValueError(f"loss config: warmup_steps and ramp_steps must be >= 0, got {cfg.warmup_steps}, {cfg.ramp_steps}")
+        raise ValueError(
+            f"loss config: warmup_steps and ramp_steps must be >= 0, got {cfg.warmup_steps}, {cfg.ramp_steps}"
+        )
     if cfg.ind_points is not None and cfg.ind_points <= 0:
         raise ValueError(f"loss config: ind_points must be > 0 or None, got {cfg.ind_points}")
     if cfg.ind_style_weight < 0:
@@ -269,6 +286,7 @@ def count_parameters(cfg: NetworkConfig) -> dict[str, int]:
     handle weights: the paper's "our network", 4.5M) and `main_total_separate_heads` (the same with separate
     style and residual MLP heads instead of the shared trunk, for comparison).
     """
+
     def n(module) -> int:
         return sum(p.numel() for p in module.parameters())
 

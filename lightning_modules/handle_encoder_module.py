@@ -42,7 +42,9 @@ class HandleEncoderModule(SplitSteps, L.LightningModule):
             raise ValueError("HandleEncoderModule: the batch has no 'handles' (give the datamodule a handles_path)")
         uniform, target = batch["uniform"], batch["handles"]
         if target.shape[1:] != (self.net_cfg.n_handles, 3):
-            raise ValueError(f"HandleEncoderModule: batch['handles'] must be (B, {self.net_cfg.n_handles}, 3), got {tuple(target.shape)}")
+            raise ValueError(
+                f"HandleEncoderModule: batch['handles'] must be (B, {self.net_cfg.n_handles}, 3), got {tuple(target.shape)}"
+            )
         pred = self.net(uniform)
         loss, dist = handle_l2(pred, target)
         if "pair_index" in batch:  # the perturbation read as the difference of the pair's readings

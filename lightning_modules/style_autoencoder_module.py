@@ -1,8 +1,8 @@
 """Stage 5: style/residual encoders and the SDF decoder, with the frozen handle encoder (Section 3)."""
 
+from collections.abc import Iterable
 from dataclasses import asdict
 from pathlib import Path
-from typing import Iterable
 
 import lightning as L
 import torch
@@ -13,6 +13,7 @@ from lightning_modules.components.decoder import DecoderCache, SDFDecoder
 from lightning_modules.components.encoders import HandleEncoderNet, StyleResidualEncoderNet
 from lightning_modules.config import loss_config, network_config, optim_config
 from lightning_modules.losses import (
+    distance_loss,
     handle_weights_from_raw,
     independence_loss,
     input_distance,
@@ -21,7 +22,6 @@ from lightning_modules.losses import (
     reconstruction_loss,
     style_spread,
     successive_pairs,
-    distance_loss,
     vector_penalty,
     weighted_l1,
 )
@@ -42,7 +42,7 @@ def load_handle_encoder_weights(path: str | Path, net: HandleEncoderNet) -> None
     state = ckpt.get("state_dict", ckpt) if isinstance(ckpt, dict) else None
     if not isinstance(state, dict):
         raise ValueError(f"{path}: not a checkpoint with a state_dict")
-    sub = {k[len("net."):]: v for k, v in state.items() if k.startswith("net.")}
+    sub = {k[len("net.") :]: v for k, v in state.items() if k.startswith("net.")}
     if not sub:
         raise ValueError(f"{path}: no 'net.*' weights; is it a HandleEncoderModule checkpoint?")
     try:
@@ -82,8 +82,14 @@ class StyleAutoencoderModule(SplitSteps, L.LightningModule):
         super().__init__()
         net_cfg, loss_cfg, opt_cfg = network_config(network), loss_config(losses), optim_config(optim)
         source = str(handle_encoder_checkpoint) if handle_encoder_checkpoint is not None else handle_encoder_source
-        self.save_hyperparameters({"network": asdict(net_cfg), "losses": asdict(loss_cfg), "optim": asdict(opt_cfg),
-                                   "handle_encoder_source": source})
+        self.save_hyperparameters(
+            {
+                "network": asdict(net_cfg),
+                "losses": asdict(loss_cfg),
+                "optim": asdict(opt_cfg),
+                "handle_encoder_source": source,
+            }
+        )
         self.net_cfg, self.loss_cfg, self.optim_cfg = net_cfg, loss_cfg, opt_cfg
         self.n_handles = net_cfg.n_handles
 
@@ -98,7 +104,8 @@ class StyleAutoencoderModule(SplitSteps, L.LightningModule):
         self.decoder = SDFDecoder.from_config(net_cfg)
         self.handle_weight_raw = nn.Parameter(
             torch.full((net_cfg.n_handles,), raw_from_handle_weight(loss_cfg.handle_weight_init)),
-            requires_grad=loss_cfg.use_d)  # only L_d uses them; an unused trainable parameter breaks DDP
+            requires_grad=loss_cfg.use_d,
+        )  # only L_d uses them; an unused trainable parameter breaks DDP
         for split in SPLITS:
             setattr(self, f"{split}_sdf_mae", MeanMetric())
 
@@ -130,8 +137,15 @@ class StyleAutoencoderModule(SplitSteps, L.LightningModule):
         device = self.handle_weight_raw.device
         return self.style_encoder.recompute_pool_statistics(batch["uniform"].to(device) for batch in batches)
 
-    def fit_latent(self, samples: torch.Tensor, handles: torch.Tensor, style: torch.Tensor, steps: int, lr: float,
-                   fit_style: bool = True) -> tuple[torch.Tensor, torch.Tensor]:
+    def fit_latent(
+        self,
+        samples: torch.Tensor,
+        handles: torch.Tensor,
+        style: torch.Tensor,
+        steps: int,
+        lr: float,
+        fit_style: bool = True,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         """Fit a latent to SDF samples through the decoder (DeepSDF's inference, beyond the paper's encoder):
         Adam moves handles `(B, k, 3)` and, with fit_style, style `(B, S)` for `steps` steps (learning
         rate `lr`, decaying linearly to 0) to minimise the weighted L1 of L_rec between the decoded latent
@@ -157,7 +171,9 @@ class StyleAutoencoderModule(SplitSteps, L.LightningModule):
     def latent(self, handles: torch.Tensor, style: torch.Tensor) -> torch.Tensor:
         """handles `(B, k, 3)`, style `(B, S)` -> decoder latent `(B, 3k + S)` (handles flattened first)."""
         if handles.dim() != 3 or handles.shape[1:] != (self.n_handles, 3):
-            raise ValueError(f"StyleAutoencoderModule: expected handles (B, {self.n_handles}, 3), got {tuple(handles.shape)}")
+            raise ValueError(
+                f"StyleAutoencoderModule: expected handles (B, {self.n_handles}, 3), got {tuple(handles.shape)}"
+            )
         return torch.cat([handles.flatten(1), style.to(handles.dtype)], dim=-1)
 
     def decoder_cache(self, handles: torch.Tensor, style: torch.Tensor) -> DecoderCache:
@@ -192,7 +208,11 @@ class StyleAutoencoderModule(SplitSteps, L.LightningModule):
         s_i, s_j = successive_pairs(style)
         target_h, target_s = h_i, s_i
         if m is not None and m < n:
-            sel = torch.randperm(n, device=uniform.device)[:m] if self.training else torch.arange(m, device=uniform.device)
+            sel = (
+                torch.randperm(n, device=uniform.device)[:m]
+                if self.training
+                else torch.arange(m, device=uniform.device)
+            )
             pts = uniform[:-1, sel]
             if self.loss_cfg.ind_matched_targets:
                 # Targets read from the true SDF at the same m points: PointNet's count-dependent pooling
@@ -260,8 +280,10 @@ class StyleAutoencoderModule(SplitSteps, L.LightningModule):
         ramp = self.pairwise_weight()
         if cfg.use_d and b >= 2 and ramp > 0:
             if not torch.equal(uniform[:1, :, :3].expand(b, -1, -1), uniform[..., :3]):
-                raise ValueError("StyleAutoencoderModule: D_input needs batch['uniform'] at the SAME positions for "
-                                 "every item of the batch (a shared subset of the collection's uniform positions)")
+                raise ValueError(
+                    "StyleAutoencoderModule: D_input needs batch['uniform'] at the SAME positions for "
+                    "every item of the batch (a shared subset of the collection's uniform positions)"
+                )
             d_in = input_distance(*successive_pairs(d_u))
             res = successive_pairs(residual) if cfg.use_residual and residual.shape[-1] > 0 else (None, None)
             d_out = output_distance(*successive_pairs(style), *successive_pairs(handles), self.handle_weights, *res)

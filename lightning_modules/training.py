@@ -38,7 +38,9 @@ def configure_adamw(param_groups: list[dict], optim: OptimConfig) -> dict | torc
     opt = torch.optim.AdamW(groups, lr=optim.lr, weight_decay=optim.weight_decay, amsgrad=optim.amsgrad)
     if optim.lr_drop_epoch is None:
         return opt
-    sched = torch.optim.lr_scheduler.MultiStepLR(opt, milestones=[int(optim.lr_drop_epoch)], gamma=optim.lr_after / optim.lr)
+    sched = torch.optim.lr_scheduler.MultiStepLR(
+        opt, milestones=[int(optim.lr_drop_epoch)], gamma=optim.lr_after / optim.lr
+    )
     return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": optim.lr_drop_unit, "frequency": 1}}
 
 

@@ -64,8 +64,8 @@ def _build_tiny_run(base: Path) -> Path:
     from datamodules.config import DataConfig
     from datamodules.prepare import prepare_collection
     from datamodules.shape_datamodule import ShapeDataModule
-    from geometry.io import atomic_write_json
     from experiments.config import preset_config
+    from geometry.io import atomic_write_json
     from lightning_modules.style_autoencoder_module import StyleAutoencoderModule
 
     cfg = DataConfig(

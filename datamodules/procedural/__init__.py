@@ -18,12 +18,27 @@ import numpy as np
 from datamodules.procedural import airplanes, cars, chairs, tables
 from datamodules.procedural.base import Family, Part, ProceduralShape
 
-__all__ = ["FAMILIES", "Family", "Part", "ProceduralShape", "check_rare_share", "family_ground_z", "family_label_names",
-           "family_version", "make_shape"]
+__all__ = [
+    "FAMILIES",
+    "Family",
+    "Part",
+    "ProceduralShape",
+    "check_rare_share",
+    "family_ground_z",
+    "family_label_names",
+    "family_version",
+    "make_shape",
+]
 
 FAMILIES: dict[str, Family] = {
-    "airplanes": Family("airplanes", airplanes.LABEL_NAMES, airplanes.GROUND_Z, airplanes.build_airplane, airplanes.SEGMENTATION_PARTS,
-                        airplanes.RARE_DESIGNS),
+    "airplanes": Family(
+        "airplanes",
+        airplanes.LABEL_NAMES,
+        airplanes.GROUND_Z,
+        airplanes.build_airplane,
+        airplanes.SEGMENTATION_PARTS,
+        airplanes.RARE_DESIGNS,
+    ),
     "chairs": Family("chairs", chairs.LABEL_NAMES, chairs.GROUND_Z, chairs.build_chair, chairs.SEGMENTATION_PARTS),
     "tables": Family("tables", tables.LABEL_NAMES, tables.GROUND_Z, tables.build_table, tables.SEGMENTATION_PARTS),
     "cars": Family("cars", cars.LABEL_NAMES, cars.GROUND_Z, cars.build_car, cars.SEGMENTATION_PARTS),
@@ -61,8 +76,10 @@ def check_rare_share(family: str, rare_share: float) -> None:
         raise ValueError(f"procedural rare_share must be in [0, 1], got {rare_share!r}")
     designed = [name for name, fam in FAMILIES.items() if fam.rare_designs]
     if rare_share and family not in designed:
-        raise ValueError(f"procedural family {family!r} has no rare designs (families with some: {designed}); "
-                         f"rare_share must be 0, got {rare_share!r}")
+        raise ValueError(
+            f"procedural family {family!r} has no rare designs (families with some: {designed}); "
+            f"rare_share must be 0, got {rare_share!r}"
+        )
 
 
 def make_shape(family: str, index: int, seed: int, rare_share: float = 0.0) -> ProceduralShape:

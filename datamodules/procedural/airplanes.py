@@ -18,7 +18,8 @@ unique shapes a real collection has (the paper's star destroyers).
 from __future__ import annotations
 
 import math
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -38,8 +39,14 @@ RARE_DESIGNS: tuple[str, ...] = ("one_off",)
 # fuselage length, angles in degrees. Every design draws the same sequence of numbers from them, so the common
 # airplanes stay as they were whatever the rare ones do.
 _COMMON_RANGES: dict[str, tuple[float, float]] = {
-    "length": (1.7, 2.3), "span": (1.4, 2.4), "radius": (0.042, 0.065), "wing_chord": (0.12, 0.22), "wing_taper": (0.25, 0.8),
-    "wing_sweep": (0.0, 38.0), "wing_pos": (0.38, 0.55), "wing_dihedral": (-3.0, 7.0),
+    "length": (1.7, 2.3),
+    "span": (1.4, 2.4),
+    "radius": (0.042, 0.065),
+    "wing_chord": (0.12, 0.22),
+    "wing_taper": (0.25, 0.8),
+    "wing_sweep": (0.0, 38.0),
+    "wing_pos": (0.38, 0.55),
+    "wing_dihedral": (-3.0, 7.0),
 }
 #: Below and above each common range: a one-off draws ``_ONE_OFF_EXTREMES`` of these, each from one side.
 _EXTREME_RANGES: dict[str, tuple[tuple[float, float], tuple[float, float]]] = {
@@ -133,8 +140,9 @@ def build_airplane(rng: np.random.Generator, design: str = "common") -> tuple[li
     raise RuntimeError("no fitting one-off airplane in 100 draws")  # pragma: no cover
 
 
-def _build_airplane(rng: np.random.Generator, ranges: dict[str, tuple[float, float]],
-                    design: str) -> tuple[list[Part], dict[str, Any]]:
+def _build_airplane(
+    rng: np.random.Generator, ranges: dict[str, tuple[float, float]], design: str
+) -> tuple[list[Part], dict[str, Any]]:
     parts = PartList(LABEL_NAMES)
     engine_count = int(rng.choice([0, 2, 4], p=[0.2, 0.5, 0.3]))
     placement = "none"

@@ -14,8 +14,9 @@ toward +y, cars drive toward +y, chairs face -y with their back at +y).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -242,8 +243,9 @@ class Family:
     #: the stage keys an older generator made go stale. Version 1 enters neither (they predate the field).
     version: int = 1
 
-    def make(self, rng: np.random.Generator, extra_params: dict[str, Any] | None = None,
-             design: str | None = None) -> ProceduralShape:
+    def make(
+        self, rng: np.random.Generator, extra_params: dict[str, Any] | None = None, design: str | None = None
+    ) -> ProceduralShape:
         """One shape; ``design`` names one of ``rare_designs`` (None: the common design)."""
         if design is None:
             parts, params = self.build(rng)

@@ -75,8 +75,14 @@ def build_car(rng: np.random.Generator) -> tuple[list[Part], dict[str, Any]]:
     overlap = 0.06
     y0, y1, c = -0.5 * length, 0.5 * length, 0.04  # c: bottom chamfer
     body = [
-        (y0 + c, clearance), (y1 - c, clearance), (y1, clearance + c), (y1, clearance + nose_h),
-        (y1 - nose_run, z_top), (y0 + tail_run, z_top), (y0, z_top - tail_drop), (y0, clearance + c),
+        (y0 + c, clearance),
+        (y1 - c, clearance),
+        (y1, clearance + c),
+        (y1, clearance + nose_h),
+        (y1 - nose_run, z_top),
+        (y0 + tail_run, z_top),
+        (y0, z_top - tail_drop),
+        (y0, clearance + c),
     ]
     parts.add("body", _side_prism(body, 0.5 * width, body_round))
 
@@ -149,7 +155,9 @@ def build_car(rng: np.random.Generator) -> tuple[list[Part], dict[str, Any]]:
             y_s = y0 + tail_run + 0.5 * chord + 0.02
             parts.add(
                 "body",
-                Box([0.0, y_s, z_top + lift], [0.5 * width * _u(rng, 0.75, 0.9), 0.5 * chord, 0.5 * thick], 0.2 * thick),
+                Box(
+                    [0.0, y_s, z_top + lift], [0.5 * width * _u(rng, 0.75, 0.9), 0.5 * chord, 0.5 * thick], 0.2 * thick
+                ),
             )
             parts.add_mirrored(
                 "body",

@@ -53,7 +53,7 @@ All SDF changes are mean absolute differences of the decoded SDF at the editor's
 from __future__ import annotations
 
 import time
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 import torch
@@ -111,7 +111,9 @@ def latent_sensitivity(editor, ids: Sequence[str], step: float = 0.02, direction
         "abl_handle_sensitivity_cv": float(handle_means.std() / max(handle_means.mean(), 1e-12)),
         "abl_handle_sensitivity_max_min": float(handle_means.max() / max(handle_means.min(), 1e-12)),
         "abl_style_sensitivity": float(np.mean(style_values)),
-        "abl_handle_sensitivity_p95_median": float(np.percentile(single_steps, 95) / max(np.median(single_steps), 1e-12)),
+        "abl_handle_sensitivity_p95_median": float(
+            np.percentile(single_steps, 95) / max(np.median(single_steps), 1e-12)
+        ),
         "abl_handle_sensitivity_per_handle": handle_means.tolist(),
     }
 
@@ -147,8 +149,9 @@ def _single_handle_steps(editor, ids: Sequence[str], step: float, steps: int, se
         yield shape_id, latent, stepped
 
 
-def topology_changes(editor, ids: Sequence[str], step: float = 0.02, steps: int = 4,
-                     resolution: int = TOPOLOGY_RESOLUTION, seed: int = 0) -> dict:
+def topology_changes(
+    editor, ids: Sequence[str], step: float = 0.02, steps: int = 4, resolution: int = TOPOLOGY_RESOLUTION, seed: int = 0
+) -> dict:
     """Share of single-handle latent steps of norm `step` (random handle, random direction) that change the
     decoded mesh's topology (`mesh_topology`), over `steps` steps on each shape of `ids`; `topology_draws`:
     one row per step (shape, seed = the step's index on it, changed 0/1)."""
@@ -158,8 +161,11 @@ def topology_changes(editor, ids: Sequence[str], step: float = 0.02, steps: int 
         for i, _, stepped in stepped_latents:
             changed = mesh_topology(editor.decode_mesh(stepped, resolution=resolution)) != base
             draws.append({"shape": shape_id, "seed": i, "changed": float(changed)})
-    return {"abl_topology_changes": float(np.mean([d["changed"] for d in draws])) if draws else float("nan"),
-            "abl_topology_steps": len(draws), "topology_draws": draws}
+    return {
+        "abl_topology_changes": float(np.mean([d["changed"] for d in draws])) if draws else float("nan"),
+        "abl_topology_steps": len(draws),
+        "topology_draws": draws,
+    }
 
 
 def step_locality(editor, ids: Sequence[str], step: float = 0.02, steps: int = 4, seed: int = 0) -> dict:
@@ -175,15 +181,24 @@ def step_locality(editor, ids: Sequence[str], step: float = 0.02, steps: int = 4
         base = editor.decode_sdf(latent, pos)
         handles = latent.handles.numpy().astype(np.float64)
         for i, j, stepped in stepped_latents:
-            near, far = change_near_and_far(pos, base, editor.decode_sdf(stepped, pos), handles,
-                                            np.arange(len(handles)) == j)
+            near, far = change_near_and_far(
+                pos, base, editor.decode_sdf(stepped, pos), handles, np.arange(len(handles)) == j
+            )
             defined = np.isfinite(near) and np.isfinite(far) and near + far > 0
-            draws.append({"shape": shape_id, "seed": i, "far_share": float(far / (near + far)) if defined else float("nan")})
+            draws.append(
+                {"shape": shape_id, "seed": i, "far_share": float(far / (near + far)) if defined else float("nan")}
+            )
     return {"abl_step_far_share": _finite_mean([d["far_share"] for d in draws]), "locality_draws": draws}
 
 
-def change_near_and_far(positions: np.ndarray, base_sdf: np.ndarray, edited_sdf: np.ndarray, handles: np.ndarray,
-                        moved: np.ndarray, band: float = NEAR_SURFACE) -> tuple[float, float]:
+def change_near_and_far(
+    positions: np.ndarray,
+    base_sdf: np.ndarray,
+    edited_sdf: np.ndarray,
+    handles: np.ndarray,
+    moved: np.ndarray,
+    band: float = NEAR_SURFACE,
+) -> tuple[float, float]:
     """Mean |SDF change| of an edit on the surface in the moved handles' cells and in the others'.
 
     positions (N, 3), base_sdf / edited_sdf (N,) before and after the edit, handles (k, 3) before it, moved
@@ -217,20 +232,22 @@ def edit_effect(editor, ids: Sequence[str], seed: int = 0) -> dict:
         change = float(np.abs(edited_sdf - base_sdf).mean())
         moved = float(np.linalg.norm(new[j] - h[j]))
         if moved > 1e-9:
-            near, far = change_near_and_far(pos, base_sdf, edited_sdf, h,
-                                            np.linalg.norm(new - h, axis=1) >= MOVED_SHARE * moved)
+            near, far = change_near_and_far(
+                pos, base_sdf, edited_sdf, h, np.linalg.norm(new - h, axis=1) >= MOVED_SHARE * moved
+            )
             near_per_unit.append(near / moved)
             far_per_unit.append(far / moved)
         requested = float(np.linalg.norm(target - h[j]))
         changes.append(change)
         per_unit.append(change / moved if moved > 1e-9 else float("nan"))
-        shortfall.append(1.0 - float(np.dot(new[j] - h[j], target - h[j])) / max(requested ** 2, 1e-12))
+        shortfall.append(1.0 - float(np.dot(new[j] - h[j], target - h[j])) / max(requested**2, 1e-12))
     near_mean, far_mean = _finite_mean(near_per_unit), _finite_mean(far_per_unit)
     return {
         "abl_edit_output_change": float(np.mean(changes)),
         "abl_edit_output_per_unit": _finite_mean(per_unit),
         "abl_edit_shortfall": float(np.mean(shortfall)),
-        "abl_edit_change_near": near_mean, "abl_edit_change_far": far_mean,
+        "abl_edit_change_near": near_mean,
+        "abl_edit_change_far": far_mean,
         "abl_edit_collateral": far_mean / near_mean if near_mean > 0 else float("nan"),
     }
 
@@ -254,20 +271,38 @@ def swap_consistency(editor, ids: Sequence[str]) -> dict:
             style_abs.append(float(torch.linalg.norm(re.style - y.style)))
             handle_err.append(handle_abs[-1] / max(gap_h, 1e-12))
             style_err.append(style_abs[-1] / max(gap_s, 1e-12))
-            draws.append({"shape": x_id, "seed": y_id, "handle_share": handle_share[-1],
-                          "handle_error": handle_err[-1], "style_error": style_err[-1]})
+            draws.append(
+                {
+                    "shape": x_id,
+                    "seed": y_id,
+                    "handle_share": handle_share[-1],
+                    "handle_error": handle_err[-1],
+                    "style_error": style_err[-1],
+                }
+            )
     if not handle_err:
         return {}
     # The relative errors are ill-conditioned for near-identical pairs: the absolute ones are kept beside.
-    return {"abl_swap_handle_error": float(np.mean(handle_err)), "abl_swap_style_error": float(np.mean(style_err)),
-            "abl_swap_handle_error_abs": float(np.mean(handle_abs)), "abl_swap_style_error_abs": float(np.mean(style_abs)),
-            "abl_swap_handle_share": float(np.mean(handle_share)), "abl_swap_pairs": len(handle_err) // 2,
-            "swap_draws": draws}
+    return {
+        "abl_swap_handle_error": float(np.mean(handle_err)),
+        "abl_swap_style_error": float(np.mean(style_err)),
+        "abl_swap_handle_error_abs": float(np.mean(handle_abs)),
+        "abl_swap_style_error_abs": float(np.mean(style_abs)),
+        "abl_swap_handle_share": float(np.mean(handle_share)),
+        "abl_swap_pairs": len(handle_err) // 2,
+        "swap_draws": draws,
+    }
 
 
-def style_under_handle_warps(editor, signed_distance_of: Callable[[str], Callable[[np.ndarray], np.ndarray]],
-                             ids: Sequence[str], shift: float = EDIT_DISTANCE, warps: int = STYLE_WARPS,
-                             sigma: float = WARP_SIGMA, seed: int = 0) -> dict:
+def style_under_handle_warps(
+    editor,
+    signed_distance_of: Callable[[str], Callable[[np.ndarray], np.ndarray]],
+    ids: Sequence[str],
+    shift: float = EDIT_DISTANCE,
+    warps: int = STYLE_WARPS,
+    sigma: float = WARP_SIGMA,
+    seed: int = 0,
+) -> dict:
     """The style's shift and its share of the output change when a shape is warped with its handles (module
     docstring); signed_distance_of(shape_id) -> the exact SDF `(N, 3) -> (N,)`. {} for fewer than 2 shapes
     (no style distance to scale by)."""
@@ -294,18 +329,38 @@ def style_under_handle_warps(editor, signed_distance_of: Callable[[str], Callabl
             by_style = np.abs(editor.decode_sdf(warped, pos) - kept_style)[on_surface].sum()
             by_handles = np.abs(kept_style - own)[on_surface].sum()
             shifted = float(np.linalg.norm(warped.style.numpy().astype(np.float64) - style))
-            draws.append({"shape": shape_id, "seed": i, "style_shift": shifted / scale if scale > 0 else float("nan"),
-                          "style_share": float(by_style / (by_style + by_handles)) if by_style + by_handles > 0 else float("nan")})
-    return {"abl_warp_style_shift": _finite_mean([d["style_shift"] for d in draws]),
-            "abl_warp_style_share": _finite_mean([d["style_share"] for d in draws]),
-            "abl_style_distance": scale, "style_draws": draws}
+            draws.append(
+                {
+                    "shape": shape_id,
+                    "seed": i,
+                    "style_shift": shifted / scale if scale > 0 else float("nan"),
+                    "style_share": float(by_style / (by_style + by_handles))
+                    if by_style + by_handles > 0
+                    else float("nan"),
+                }
+            )
+    return {
+        "abl_warp_style_shift": _finite_mean([d["style_shift"] for d in draws]),
+        "abl_warp_style_share": _finite_mean([d["style_share"] for d in draws]),
+        "abl_style_distance": scale,
+        "style_draws": draws,
+    }
 
 
-def ablation_measures(editor, ids: Sequence[str], n_shapes: int, step: float = 0.02, directions: int = 2,
-                      edit_trials: int = 4, seed: int = 0, topology_shapes: int = 8, topology_steps: int = 4,
-                      swap_shapes: int | None = None,
-                      signed_distance_of: Callable[[str], Callable[[np.ndarray], np.ndarray]] | None = None,
-                      style_shapes: int | None = None) -> dict:
+def ablation_measures(
+    editor,
+    ids: Sequence[str],
+    n_shapes: int,
+    step: float = 0.02,
+    directions: int = 2,
+    edit_trials: int = 4,
+    seed: int = 0,
+    topology_shapes: int = 8,
+    topology_steps: int = 4,
+    swap_shapes: int | None = None,
+    signed_distance_of: Callable[[str], Callable[[np.ndarray], np.ndarray]] | None = None,
+    style_shapes: int | None = None,
+) -> dict:
     """Every measure above on held-out `ids`: the sensitivity, edit and edit-lost measures on the first n_shapes,
     the topology measure on the first topology_shapes (x topology_steps steps each; 0: off), the swaps on the
     first swap_shapes (None: n_shapes), the style under handle warps on the first style_shapes (None: n_shapes;
@@ -321,24 +376,38 @@ def ablation_measures(editor, ids: Sequence[str], n_shapes: int, step: float = 0
     out: dict = {}
     out.update(latent_sensitivity(editor, probed, step=step, directions=directions, seed=seed))
     out.update(edit_effect(editor, probed, seed=seed))
-    lost = [editor.edit_lost(s, shift=EDIT_DISTANCE, seed=seed + i, n_trials=int(edit_trials)) for i, s in enumerate(probed)]
+    lost = [
+        editor.edit_lost(s, shift=EDIT_DISTANCE, seed=seed + i, n_trials=int(edit_trials)) for i, s in enumerate(probed)
+    ]
     out["abl_edit_lost"] = float(np.mean(lost))
     out.update(swap_consistency(editor, swap_ids))
     if topology_shapes > 0:
-        out.update(topology_changes(editor, ids[: int(topology_shapes)], step=step, steps=int(topology_steps), seed=seed))
+        out.update(
+            topology_changes(editor, ids[: int(topology_shapes)], step=step, steps=int(topology_steps), seed=seed)
+        )
         out.update(step_locality(editor, ids[: int(topology_shapes)], step=step, steps=int(topology_steps), seed=seed))
     style_ids = ids[: int(n_shapes if style_shapes is None else style_shapes)]
     if signed_distance_of is not None and style_ids:
         out.update(style_under_handle_warps(editor, signed_distance_of, style_ids, seed=seed))
     out["ablation_seconds"] = time.perf_counter() - t0
-    out["ablation_params"] = {"shapes": len(probed), "step": float(step), "directions": int(directions),
-                              "edit_distance": EDIT_DISTANCE, "edit_trials": int(edit_trials), "seed": int(seed),
-                              "swap_shapes": len(swap_ids),
-                              "style_shapes": len(style_ids) if signed_distance_of is not None else 0,
-                              "style_warps": STYLE_WARPS, "warp_sigma": WARP_SIGMA,
-                              "topology_shapes": min(int(topology_shapes), len(ids)), "topology_steps": int(topology_steps),
-                              "topology_resolution": TOPOLOGY_RESOLUTION, "min_piece_share": MIN_PIECE_SHARE,
-                              "near_surface": NEAR_SURFACE, "moved_share": MOVED_SHARE}
+    out["ablation_params"] = {
+        "shapes": len(probed),
+        "step": float(step),
+        "directions": int(directions),
+        "edit_distance": EDIT_DISTANCE,
+        "edit_trials": int(edit_trials),
+        "seed": int(seed),
+        "swap_shapes": len(swap_ids),
+        "style_shapes": len(style_ids) if signed_distance_of is not None else 0,
+        "style_warps": STYLE_WARPS,
+        "warp_sigma": WARP_SIGMA,
+        "topology_shapes": min(int(topology_shapes), len(ids)),
+        "topology_steps": int(topology_steps),
+        "topology_resolution": TOPOLOGY_RESOLUTION,
+        "min_piece_share": MIN_PIECE_SHARE,
+        "near_surface": NEAR_SURFACE,
+        "moved_share": MOVED_SHARE,
+    }
     return out
 
 

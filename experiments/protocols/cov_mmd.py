@@ -23,7 +23,7 @@ Both MMDs are returned; the rescaled one is the one compared with the paper's nu
 from __future__ import annotations
 
 import time
-from typing import Callable, Optional, Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 import torch
@@ -50,7 +50,7 @@ def coverage_mmd(dist: np.ndarray) -> tuple[float, float]:
     return float(len(matched) / dist.shape[1]), float(np.mean(np.min(dist, axis=0)))
 
 
-def split_a_b(ids: Sequence[str], n_a: int, n_b: Optional[int], seed: int) -> tuple[list[str], list[str]]:
+def split_a_b(ids: Sequence[str], n_a: int, n_b: int | None, seed: int) -> tuple[list[str], list[str]]:
     """Seeded split of a collection into A (n_a shapes) and B (the rest, capped at n_b when given)."""
     ids = list(ids)
     if n_a < 1 or n_a >= len(ids):
@@ -61,7 +61,7 @@ def split_a_b(ids: Sequence[str], n_a: int, n_b: Optional[int], seed: int) -> tu
     return a, rest if n_b is None else rest[: max(1, int(n_b))]
 
 
-def mesh_cloud(mesh, n_points: int, seed: int) -> Optional[np.ndarray]:
+def mesh_cloud(mesh, n_points: int, seed: int) -> np.ndarray | None:
     """n_points prepared surface points of a mesh, None when it is empty."""
     if mesh is None or len(mesh.faces) == 0:
         return None
@@ -69,8 +69,9 @@ def mesh_cloud(mesh, n_points: int, seed: int) -> Optional[np.ndarray]:
     return prepare_cloud(points)
 
 
-def rescale_coefficient(sampler: Callable[[str, int, int], np.ndarray], ids: Sequence[str], n_points: int,
-                        n_large: int, n_pairs: int) -> dict:
+def rescale_coefficient(
+    sampler: Callable[[str, int, int], np.ndarray], ids: Sequence[str], n_points: int, n_large: int, n_pairs: int
+) -> dict:
     """Coefficient c with CD(n_large) ~ c * CD(n_points), estimated on `n_pairs` successive pairs of distinct
     ground-truth shapes: c = mean CD_large / mean CD_small. Also the per-pair values."""
     pairs = [(ids[i], ids[i + 1]) for i in range(0, min(len(ids) - 1, 2 * n_pairs), 2)][:n_pairs]
@@ -85,8 +86,9 @@ def rescale_coefficient(sampler: Callable[[str, int, int], np.ndarray], ids: Seq
     return {"coefficient": coef, "pairs": rows}
 
 
-def sampling_floor(sampler: Callable[[str, int, int], np.ndarray], ids: Sequence[str], n_points: int,
-                   n_shapes: int = 8) -> float:
+def sampling_floor(
+    sampler: Callable[[str, int, int], np.ndarray], ids: Sequence[str], n_points: int, n_shapes: int = 8
+) -> float:
     """Mean Chamfer x100 between two independent n_points samplings of the same ground-truth surface."""
     values = []
     for shape_id in list(ids)[:n_shapes]:
@@ -96,21 +98,46 @@ def sampling_floor(sampler: Callable[[str, int, int], np.ndarray], ids: Sequence
     return float(np.mean(values)) if values else float("nan")
 
 
-def _scores(prefix: str, clouds: list[np.ndarray], b_clouds: list[np.ndarray], coef: float, backend: str,
-            device: torch.device | None = None) -> tuple[dict, np.ndarray]:
+def _scores(
+    prefix: str,
+    clouds: list[np.ndarray],
+    b_clouds: list[np.ndarray],
+    coef: float,
+    backend: str,
+    device: torch.device | None = None,
+) -> tuple[dict, np.ndarray]:
     if not clouds:
-        return {f"{prefix}cov_percent": float("nan"), f"{prefix}mmd_x100": float("nan"),
-                f"{prefix}mmd_x100_rescaled": float("nan")}, np.zeros((0, len(b_clouds)))
+        return {
+            f"{prefix}cov_percent": float("nan"),
+            f"{prefix}mmd_x100": float("nan"),
+            f"{prefix}mmd_x100_rescaled": float("nan"),
+        }, np.zeros((0, len(b_clouds)))
     dist = chamfer_matrix(clouds, b_clouds, backend=backend, device=device)
     cov, mmd = coverage_mmd(dist)
-    return {f"{prefix}cov_percent": 100 * cov, f"{prefix}mmd_x100": 100 * mmd,
-            f"{prefix}mmd_x100_rescaled": 100 * mmd * coef if np.isfinite(coef) else float("nan")}, dist
+    return {
+        f"{prefix}cov_percent": 100 * cov,
+        f"{prefix}mmd_x100": 100 * mmd,
+        f"{prefix}mmd_x100_rescaled": 100 * mmd * coef if np.isfinite(coef) else float("nan"),
+    }, dist
 
 
-def cov_mmd_protocol(editor, ids: Sequence[str], sampler: Callable[[str, int, int], np.ndarray], *, n_a: int,
-                     n_variations: int = 20, n_b: Optional[int] = None, n_points: int = 4096, rounds: int = 4,
-                     mesh_resolution: int = 64, mesh_level: float = 0.0, rescale_points: int = 100000,
-                     rescale_pairs: int = 3, seed: int = 0, backend: str = "auto") -> dict:
+def cov_mmd_protocol(
+    editor,
+    ids: Sequence[str],
+    sampler: Callable[[str, int, int], np.ndarray],
+    *,
+    n_a: int,
+    n_variations: int = 20,
+    n_b: int | None = None,
+    n_points: int = 4096,
+    rounds: int = 4,
+    mesh_resolution: int = 64,
+    mesh_level: float = 0.0,
+    rescale_points: int = 100000,
+    rescale_pairs: int = 3,
+    seed: int = 0,
+    backend: str = "auto",
+) -> dict:
     """The whole COV/MMD protocol on a trained editor; returns flat metrics plus `cov_params`.
 
     ids: the collection's shape ids; sampler(shape_id, n, seed) -> (n, 3) ground-truth surface points.
@@ -129,12 +156,18 @@ def cov_mmd_protocol(editor, ids: Sequence[str], sampler: Callable[[str, int, in
         pool = [s for s in a_ids if s != shape_id] or list(a_ids)
         latents = editor.variations(shape_id, int(n_variations), pool=pool, rounds=int(rounds), seed=seed * 100003 + i)
         for j, latent in enumerate(latents):
-            cloud = mesh_cloud(editor.decode_mesh(latent, resolution=mesh_resolution, level=mesh_level), n_points, seed=1000 * i + j)
+            cloud = mesh_cloud(
+                editor.decode_mesh(latent, resolution=mesh_resolution, level=mesh_level), n_points, seed=1000 * i + j
+            )
             if cloud is None:
                 empty += 1
             else:
                 variation_clouds.append(cloud)
-        cloud = mesh_cloud(editor.decode_mesh(editor.encode(shape_id), resolution=mesh_resolution, level=mesh_level), n_points, seed=7 + i)
+        cloud = mesh_cloud(
+            editor.decode_mesh(editor.encode(shape_id), resolution=mesh_resolution, level=mesh_level),
+            n_points,
+            seed=7 + i,
+        )
         if cloud is not None:
             recon_clouds.append(cloud)
     t_meshes = time.perf_counter() - t0
@@ -147,22 +180,33 @@ def cov_mmd_protocol(editor, ids: Sequence[str], sampler: Callable[[str, int, in
     out.update(_scores("noedit_", recon_clouds, b_clouds, coef, backend, device)[0])
     gt_clouds = [prepare_cloud(sampler(s, n_points, 3)) for s in a_ids]
     out.update(_scores("gtA_", gt_clouds, b_clouds, coef, backend, device)[0])
-    out.update({
-        "cov_floor_x100": sampling_floor(sampler, b_ids, n_points),
-        "cov_rescale_coefficient": coef,
-        "cov_rescale_pairs_x100": rescale["pairs"],
-        "cov_empty_meshes": empty,
-        "cov_noedit_empty_meshes": len(a_ids) - len(recon_clouds),
-        "cov_n_variations_scored": len(variation_clouds),
-        "cov_reported": f"mmd_x100_rescaled (4096-point Chamfer rescaled to ~{int(rescale_points)} points); "
-                        "mmd_x100 is the raw 4096-point value, with cov_floor_x100 its sampling floor",
-        "cov_mesh_seconds": t_meshes,
-        "cov_seconds": time.perf_counter() - t0,
-    })
-    out["cov_params"] = {"a": len(a_ids), "b": len(b_ids), "variations": int(n_variations), "rounds": int(rounds),
-                         "points": int(n_points), "mesh_resolution": int(mesh_resolution), "mesh_level": float(mesh_level),
-                         "rescale_points": int(rescale_points), "rescale_pairs": int(rescale_pairs), "seed": int(seed),
-                         "device": str(device) if device is not None else "cpu",
-                         "normalisation": "unit sphere (bbox centre, max norm 1), then min z = 0",
-                         "chamfer": "mean Euclidean nearest distance, both directions summed, x100"}
+    out.update(
+        {
+            "cov_floor_x100": sampling_floor(sampler, b_ids, n_points),
+            "cov_rescale_coefficient": coef,
+            "cov_rescale_pairs_x100": rescale["pairs"],
+            "cov_empty_meshes": empty,
+            "cov_noedit_empty_meshes": len(a_ids) - len(recon_clouds),
+            "cov_n_variations_scored": len(variation_clouds),
+            "cov_reported": f"mmd_x100_rescaled (4096-point Chamfer rescaled to ~{int(rescale_points)} points); "
+            "mmd_x100 is the raw 4096-point value, with cov_floor_x100 its sampling floor",
+            "cov_mesh_seconds": t_meshes,
+            "cov_seconds": time.perf_counter() - t0,
+        }
+    )
+    out["cov_params"] = {
+        "a": len(a_ids),
+        "b": len(b_ids),
+        "variations": int(n_variations),
+        "rounds": int(rounds),
+        "points": int(n_points),
+        "mesh_resolution": int(mesh_resolution),
+        "mesh_level": float(mesh_level),
+        "rescale_points": int(rescale_points),
+        "rescale_pairs": int(rescale_pairs),
+        "seed": int(seed),
+        "device": str(device) if device is not None else "cpu",
+        "normalisation": "unit sphere (bbox centre, max norm 1), then min z = 0",
+        "chamfer": "mean Euclidean nearest distance, both directions summed, x100",
+    }
     return out

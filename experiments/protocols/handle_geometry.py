@@ -29,10 +29,9 @@
 
 from __future__ import annotations
 
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
-
 import torch
 
 from datamodules.augment import invert_warp
@@ -50,7 +49,9 @@ def extent_fit(handles: np.ndarray, surface_points: Sequence[np.ndarray], axis: 
     """
     h = np.asarray(handles, dtype=np.float64)
     if h.ndim != 3 or h.shape[2] != 3 or len(h) != len(surface_points):
-        raise ValueError(f"extent_fit: expected handles (n, k, 3) and n surface clouds, got {h.shape} and {len(surface_points)}")
+        raise ValueError(
+            f"extent_fit: expected handles (n, k, 3) and n surface clouds, got {h.shape} and {len(surface_points)}"
+        )
     if len(h) < 3:
         raise ValueError(f"extent_fit needs at least 3 shapes, got {len(h)}")
     coord = np.abs(h[:, :, axis])  # (n, k)
@@ -59,8 +60,15 @@ def extent_fit(handles: np.ndarray, surface_points: Sequence[np.ndarray], axis: 
     x, y = extent, coord[:, j]
     slope, intercept = np.polyfit(x, y, 1) if np.ptp(x) > 0 else (float("nan"), float("nan"))
     corr = float(np.corrcoef(x, y)[0, 1]) if np.std(x) > 0 and np.std(y) > 0 else float("nan")
-    return {"handle": j, "correlation": corr, "slope": float(slope), "intercept": float(intercept), "n": int(len(h)),
-            "extent_min": float(x.min()), "extent_max": float(x.max())}
+    return {
+        "handle": j,
+        "correlation": corr,
+        "slope": float(slope),
+        "intercept": float(intercept),
+        "n": int(len(h)),
+        "extent_min": float(x.min()),
+        "extent_max": float(x.max()),
+    }
 
 
 def extent_metrics(prefix: str, handles: np.ndarray, surface_points: Sequence[np.ndarray], axes: str = "xy") -> dict:
@@ -68,19 +76,27 @@ def extent_metrics(prefix: str, handles: np.ndarray, surface_points: Sequence[np
     out = {}
     for name in axes:
         fit = extent_fit(handles, surface_points, AXES.index(name))
-        out.update({f"{prefix}_{name}_correlation": fit["correlation"], f"{prefix}_{name}_slope": fit["slope"],
-                    f"{prefix}_{name}_handle": fit["handle"]})
+        out.update(
+            {
+                f"{prefix}_{name}_correlation": fit["correlation"],
+                f"{prefix}_{name}_slope": fit["slope"],
+                f"{prefix}_{name}_handle": fit["handle"],
+            }
+        )
     return out
 
 
-def handle_parts(handles: np.ndarray, surface_points: Sequence[np.ndarray],
-                 surface_labels: Sequence[np.ndarray]) -> np.ndarray:
+def handle_parts(
+    handles: np.ndarray, surface_points: Sequence[np.ndarray], surface_labels: Sequence[np.ndarray]
+) -> np.ndarray:
     """handles `(n, k, 3)`, per shape surface points `(M_i, 3)` and their labels `(M_i,)` -> `(k,)` the part
     of each handle: the label of its nearest surface point, the most frequent over the n shapes."""
     h = np.asarray(handles, dtype=np.float64)
     if h.ndim != 3 or h.shape[2] != 3 or not len(h) == len(surface_points) == len(surface_labels):
-        raise ValueError(f"handle_parts: expected handles (n, k, 3) and n labelled surface clouds, got {h.shape}, "
-                         f"{len(surface_points)} clouds and {len(surface_labels)} label arrays")
+        raise ValueError(
+            f"handle_parts: expected handles (n, k, 3) and n labelled surface clouds, got {h.shape}, "
+            f"{len(surface_points)} clouds and {len(surface_labels)} label arrays"
+        )
     votes = []
     for hs, pts, labels in zip(h, surface_points, surface_labels):
         pts, labels = np.asarray(pts, dtype=np.float64), np.asarray(labels)
@@ -91,9 +107,15 @@ def handle_parts(handles: np.ndarray, surface_points: Sequence[np.ndarray],
     return np.array([np.bincount(column).argmax() for column in votes.T])
 
 
-def part_extent_metrics(prefix: str, handles: np.ndarray, surface_points: Sequence[np.ndarray],
-                        surface_labels: Sequence[np.ndarray], label_names: Sequence[str], axes: str = "xy",
-                        min_points: int = 10) -> dict:
+def part_extent_metrics(
+    prefix: str,
+    handles: np.ndarray,
+    surface_points: Sequence[np.ndarray],
+    surface_labels: Sequence[np.ndarray],
+    label_names: Sequence[str],
+    axes: str = "xy",
+    min_points: int = 10,
+) -> dict:
     """`extent_fit` of each part's outermost handle against the part's half extent (module docstring), over
     the shapes with at least `min_points` surface points of the part, flattened to
     `{prefix}_{part}_{axis}_correlation` / `_slope` / `_handle` (the handle's index among all k). Parts no
@@ -111,8 +133,13 @@ def part_extent_metrics(prefix: str, handles: np.ndarray, surface_points: Sequen
         for axis_name in axes:
             fit = extent_fit(h[shapes][:, members], clouds, AXES.index(axis_name))
             key = f"{prefix}_{name}_{axis_name}"
-            out.update({f"{key}_correlation": fit["correlation"], f"{key}_slope": fit["slope"],
-                        f"{key}_handle": int(members[fit["handle"]])})
+            out.update(
+                {
+                    f"{key}_correlation": fit["correlation"],
+                    f"{key}_slope": fit["slope"],
+                    f"{key}_handle": int(members[fit["handle"]]),
+                }
+            )
     return out
 
 
@@ -123,8 +150,11 @@ def collection_extent_metrics(prefix: str, handles: np.ndarray, collection, shap
     surfaces = [d["surface_points"] for d in data]
     out = extent_metrics(prefix, handles, surfaces)
     if collection.label_names and all("surface_labels" in d for d in data):
-        out.update(part_extent_metrics(f"{prefix}_part", handles, surfaces, [d["surface_labels"] for d in data],
-                                       list(collection.label_names)))
+        out.update(
+            part_extent_metrics(
+                f"{prefix}_part", handles, surfaces, [d["surface_labels"] for d in data], list(collection.label_names)
+            )
+        )
     return out
 
 
@@ -133,8 +163,9 @@ def sdf_cloud(positions: np.ndarray, sdf: np.ndarray) -> np.ndarray:
     return np.concatenate([positions, np.asarray(sdf, dtype=np.float32)[:, None]], axis=1)
 
 
-def warped_clouds(sdf: Callable[[np.ndarray], np.ndarray], positions: np.ndarray, handles, shifts,
-                  sigma: float = WARP_SIGMA) -> list[np.ndarray]:
+def warped_clouds(
+    sdf: Callable[[np.ndarray], np.ndarray], positions: np.ndarray, handles, shifts, sigma: float = WARP_SIGMA
+) -> list[np.ndarray]:
     """The shape of `sdf` warped with its handles, once per set of handle moves: handles `(k, 3)`, shifts
     `(T, k, 3)` -> T clouds `(n, 4)` at positions `(n, 3)`; a warped shape's SDF at p is the shape's at the
     warp's preimage of p (`geometry.warp`, width `sigma`)."""
@@ -145,10 +176,19 @@ def warped_clouds(sdf: Callable[[np.ndarray], np.ndarray], positions: np.ndarray
     return [sdf_cloud(positions, sdf(q)) for q in preimage]
 
 
-def handle_encoder_response(editor, signed_distance_of: Callable[[str], Callable[[np.ndarray], np.ndarray]],
-                            ids: Sequence[str], translation: float = 0.08, stretch: float = 0.15,
-                            mesh_resolution: int = 96, bound: float = 1.1, warp_shift: float = 0.1,
-                            warp_sigma: float = WARP_SIGMA, warp_trials: int = 4, seed: int = 0) -> dict:
+def handle_encoder_response(
+    editor,
+    signed_distance_of: Callable[[str], Callable[[np.ndarray], np.ndarray]],
+    ids: Sequence[str],
+    translation: float = 0.08,
+    stretch: float = 0.15,
+    mesh_resolution: int = 96,
+    bound: float = 1.1,
+    warp_shift: float = 0.1,
+    warp_sigma: float = WARP_SIGMA,
+    warp_trials: int = 4,
+    seed: int = 0,
+) -> dict:
     """Translation and stretch responses of the editor's handle encoder (see the module docstring).
 
     signed_distance_of(shape_id) -> an exact SDF callable `(N, 3) -> (N,)` of the ground-truth shape.
@@ -165,14 +205,18 @@ def handle_encoder_response(editor, signed_distance_of: Callable[[str], Callable
         clouds = [sdf_cloud(pos, sdf(pos))]
         shifts = translation * np.eye(3)
         clouds += [sdf_cloud(pos, sdf(pos - t)) for t in shifts]
-        mesh = extract_mesh(lambda p: np.asarray(sdf(p), dtype=np.float32), resolution=int(mesh_resolution), bound=bound)
+        mesh = extract_mesh(
+            lambda p, sdf=sdf: np.asarray(sdf(p), dtype=np.float32), resolution=int(mesh_resolution), bound=bound
+        )
         v, f = np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces)
         fits = len(f) > 0 and np.abs(v[:, 0]).max() * (1.0 + stretch) < bound
         if fits:
             one_sided = v.copy()
             one_sided[:, 0] = np.where(v[:, 0] > 0, (1.0 + stretch) * v[:, 0], v[:, 0])
-            clouds += [sdf_cloud(pos, mesh_signed_distance(m, f, pos))
-                       for m in (v, v * np.array([1.0 + stretch, 1.0, 1.0]), one_sided)]
+            clouds += [
+                sdf_cloud(pos, mesh_signed_distance(m, f, pos))
+                for m in (v, v * np.array([1.0 + stretch, 1.0, 1.0]), one_sided)
+            ]
         latents = editor.encode_many(clouds)
         h = [lat.handles.numpy().astype(np.float64) for lat in latents]
         trans += [float(((h[1 + a] - h[0]) @ shifts[a]).mean() / translation**2) for a in range(3)]
@@ -181,15 +225,19 @@ def handle_encoder_response(editor, signed_distance_of: Callable[[str], Callable
             warped = editor.encode_many(warped_clouds(sdf, pos, h[0], u, warp_sigma))
             moved = np.stack([lat.handles.numpy().astype(np.float64) for lat in warped]) - h[0]
             read_num.append(float((moved * u).sum()))
-            read_den.append(float((u ** 2).sum()))
+            read_den.append(float((u**2).sum()))
         if fits:
             h_mesh, h_long, h_one = h[4], h[5], h[6]
             outer = np.argsort(-np.abs(h_mesh[:, 0]))[:2]
-            stretched += [float((np.abs(h_long[j, 0]) - np.abs(h_mesh[j, 0])) / (stretch * np.abs(h_mesh[j, 0]))) for j in outer]
+            stretched += [
+                float((np.abs(h_long[j, 0]) - np.abs(h_mesh[j, 0])) / (stretch * np.abs(h_mesh[j, 0]))) for j in outer
+            ]
             tip, other = int(h_mesh[:, 0].argmax()), int(h_mesh[:, 0].argmin())
             if h_mesh[tip, 0] > 0 > h_mesh[other, 0]:
                 stretched_tip.append(float((h_one[tip, 0] - h_mesh[tip, 0]) / (stretch * h_mesh[tip, 0])))
-                other_tip.append(float((abs(h_one[other, 0]) - abs(h_mesh[other, 0])) / (stretch * abs(h_mesh[other, 0]))))
+                other_tip.append(
+                    float((abs(h_one[other, 0]) - abs(h_mesh[other, 0])) / (stretch * abs(h_mesh[other, 0])))
+                )
         else:
             skipped += 1
     return {
@@ -200,8 +248,14 @@ def handle_encoder_response(editor, signed_distance_of: Callable[[str], Callable
         "asymmetric_stretched_tip": float(np.median(stretched_tip)) if stretched_tip else float("nan"),
         "asymmetric_other_tip": float(np.median(other_tip)) if other_tip else float("nan"),
         "encoder_warp_read": float(sum(read_num) / sum(read_den)) if read_den else float("nan"),
-        "encoder_response_params": {"translation": float(translation), "stretch": float(stretch),
-                                    "warp_shift": float(warp_shift), "warp_sigma": float(warp_sigma),
-                                    "warp_trials": int(warp_trials), "warp_statistic": "pooled ratio of sums",
-                                    "mesh_resolution": int(mesh_resolution), "statistic": "median"},
+        "encoder_response_params": {
+            "translation": float(translation),
+            "stretch": float(stretch),
+            "warp_shift": float(warp_shift),
+            "warp_sigma": float(warp_sigma),
+            "warp_trials": int(warp_trials),
+            "warp_statistic": "pooled ratio of sums",
+            "mesh_resolution": int(mesh_resolution),
+            "statistic": "median",
+        },
     }

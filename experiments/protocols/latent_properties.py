@@ -32,7 +32,7 @@
 from __future__ import annotations
 
 import time
-from typing import Optional, Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -54,8 +54,13 @@ def noise_reprojection(editor, ids: Sequence[str], n_trials: int, noise: float =
         "noise_trials": int(n_trials),
         "noise_left_values": values.tolist(),
         "noise_seconds": time.perf_counter() - t0,
-        "noise_params": {"trials": int(n_trials), "amplitude": float(noise), "seed": int(seed), "shapes": len(ids),
-                         "reference": "reconstruction of the clean cloud"},
+        "noise_params": {
+            "trials": int(n_trials),
+            "amplitude": float(noise),
+            "seed": int(seed),
+            "shapes": len(ids),
+            "reference": "reconstruction of the clean cloud",
+        },
     }
 
 
@@ -89,8 +94,16 @@ def mean_se(values: Sequence[float]) -> tuple[float, float]:
     return float(values.mean()), float(values.std(ddof=1) / np.sqrt(len(values))) if len(values) > 1 else float("nan")
 
 
-def uniqueness_editability(editor, ids: Sequence[str], group: int, n_shifts: int = 10, shift: float = 0.1,
-                           seed: int = 0, pool: Optional[int] = None, paired_draws: bool = False) -> dict:
+def uniqueness_editability(
+    editor,
+    ids: Sequence[str],
+    group: int,
+    n_shifts: int = 10,
+    shift: float = 0.1,
+    seed: int = 0,
+    pool: int | None = None,
+    paired_draws: bool = False,
+) -> dict:
     """Protocol 1b. ``paired_draws``: every shape gets the same ``n_shifts`` shifts (False: its own), so the
     groups differ by the model alone, not by their draws. Returns unique_/common_edit_lost_mean/median and
     _edit_kept_mean/median, the gaps of the groups' means with their standard errors (`uniqueness_kept_gap` /
@@ -103,7 +116,9 @@ def uniqueness_editability(editor, ids: Sequence[str], group: int, n_shifts: int
         order = np.random.default_rng(seed).permutation(len(ids))[: int(pool)]
         ids = [ids[i] for i in sorted(order)]
     if len(ids) < 2 or group < 1:
-        raise ValueError(f"uniqueness_editability needs >= 2 shapes and group >= 1, got {len(ids)} shapes, group {group}")
+        raise ValueError(
+            f"uniqueness_editability needs >= 2 shapes and group >= 1, got {len(ids)} shapes, group {group}"
+        )
     t0 = time.perf_counter()
     group = min(int(group), len(ids) // 2)  # the two groups must not overlap
     latents = editor.encode_many(ids)
@@ -132,9 +147,19 @@ def uniqueness_editability(editor, ids: Sequence[str], group: int, n_shifts: int
             r = editor.edit_retention(latents[int(i)], shift=float(shift), seed=draw_seed, n_trials=int(n_shifts))
             lost.append(r.lost)
             kept.append(r.kept)
-            rows.append({"group": name, "rank": rank, "shape": ids[int(i)], "uniqueness": float(uniq[i]),
-                         "edit_lost": r.lost, "edit_kept": r.kept, "edit_base_error": r.base_error,
-                         "outward_kept": out_kept, "inward_kept": in_kept})
+            rows.append(
+                {
+                    "group": name,
+                    "rank": rank,
+                    "shape": ids[int(i)],
+                    "uniqueness": float(uniq[i]),
+                    "edit_lost": r.lost,
+                    "edit_kept": r.kept,
+                    "edit_base_error": r.base_error,
+                    "outward_kept": out_kept,
+                    "inward_kept": in_kept,
+                }
+            )
         out[f"{name}_edit_lost_mean"] = float(np.mean(lost))
         out[f"{name}_edit_lost_median"] = float(np.median(lost))
         out[f"{name}_edit_kept_mean"] = float(np.mean(kept))
@@ -149,18 +174,30 @@ def uniqueness_editability(editor, ids: Sequence[str], group: int, n_shifts: int
         out[f"{name}_boundary_gap"], out[f"{name}_boundary_gap_se"] = mean_se(inward_a[probed] - outward_a[probed])
         kept_by_group[name] = kept
         lost_by_group[name] = lost
-    out["uniqueness_kept_gap"], out["uniqueness_kept_gap_se"] = mean_gap(kept_by_group["common"], kept_by_group["unique"])
-    out["uniqueness_lost_gap"], out["uniqueness_lost_gap_se"] = mean_gap(lost_by_group["unique"], lost_by_group["common"])
-    out.update({
-        "uniqueness_group": group,
-        "uniqueness_shifts": int(n_shifts),
-        "uniqueness_rows": rows,
-        "uniqueness_seconds": time.perf_counter() - t0,
-        "uniqueness_params": {"group": group, "shifts": int(n_shifts), "shift": float(shift), "pool": len(ids),
-                              "seed": int(seed), "paired_draws": bool(paired_draws),
-                              "uniqueness": "L2 distance of flattened handles to the nearest other shape",
-                              "boundary_shift": "along +-(h - the pool's mean handles), norm shift * sqrt(k)"},
-    })
+    out["uniqueness_kept_gap"], out["uniqueness_kept_gap_se"] = mean_gap(
+        kept_by_group["common"], kept_by_group["unique"]
+    )
+    out["uniqueness_lost_gap"], out["uniqueness_lost_gap_se"] = mean_gap(
+        lost_by_group["unique"], lost_by_group["common"]
+    )
+    out.update(
+        {
+            "uniqueness_group": group,
+            "uniqueness_shifts": int(n_shifts),
+            "uniqueness_rows": rows,
+            "uniqueness_seconds": time.perf_counter() - t0,
+            "uniqueness_params": {
+                "group": group,
+                "shifts": int(n_shifts),
+                "shift": float(shift),
+                "pool": len(ids),
+                "seed": int(seed),
+                "paired_draws": bool(paired_draws),
+                "uniqueness": "L2 distance of flattened handles to the nearest other shape",
+                "boundary_shift": "along +-(h - the pool's mean handles), norm shift * sqrt(k)",
+            },
+        }
+    )
     return out
 
 
@@ -175,8 +212,10 @@ def _retention_draws(editor, ids: Sequence[str], n_trials: int, shift: float, se
     for key in ("kept", "base_error", "lost"):
         values = np.array([getattr(d, key) for d in draws])
         out[f"edit_{key}_mean"], out[f"edit_{key}_median"] = float(values.mean()), float(np.median(values))
-    out["edit_draws"] = [{"shape": shape, "seed": s, "kept": float(d.kept), "base_error": float(d.base_error),
-                          "lost": float(d.lost)} for (shape, s), d in zip(picks, draws)]
+    out["edit_draws"] = [
+        {"shape": shape, "seed": s, "kept": float(d.kept), "base_error": float(d.base_error), "lost": float(d.lost)}
+        for (shape, s), d in zip(picks, draws)
+    ]
     return out
 
 
@@ -192,12 +231,25 @@ def paired_difference(draws_a: Sequence[dict], draws_b: Sequence[dict], key: str
 
 #: The editor's inference-time options, measured on the full edit beside what was learned (`full_edit_*`), each in
 #: its own row (`full_edit_<name>_*`): name -> ShapeEditor.edit keywords.
-EDIT_OPTIONS: dict[str, dict] = {"with_fit": {"fit_steps": 10}, "with_mirror": {"mirror": True}, "pinned": {"pin": True}}
+EDIT_OPTIONS: dict[str, dict] = {
+    "with_fit": {"fit_steps": 10},
+    "with_mirror": {"mirror": True},
+    "pinned": {"pin": True},
+}
 
 
-def editability(editor, ids: Sequence[str], n_trials: int, shift: float = 0.1, surface_distance: float = 0.15,
-                edit_offset: float = 0.2, toward_fraction: float = 0.3, handle_noise: float = 0.03,
-                handle_noise_trials: int = 4, seed: int = 0) -> dict:
+def editability(
+    editor,
+    ids: Sequence[str],
+    n_trials: int,
+    shift: float = 0.1,
+    surface_distance: float = 0.15,
+    edit_offset: float = 0.2,
+    toward_fraction: float = 0.3,
+    handle_noise: float = 0.03,
+    handle_noise_trials: int = 4,
+    seed: int = 0,
+) -> dict:
     """Protocol 1c (see the module docstring): `edit_kept_*`, `edit_base_error_*`, `edit_lost_*` over n_trials
     random (shape, shift) draws; `toward_shape_kept_mean` / `_se` (every shape moved `toward_fraction` of the way
     to another held-out shape's handles, drawn with the seed) and `handle_noise_left_mean` / `_se` (handle
@@ -217,8 +269,12 @@ def editability(editor, ids: Sequence[str], n_trials: int, shift: float = 0.1, s
         toward = [editor.toward_shape_kept(i, o, fraction=float(toward_fraction)) for i, o in zip(ids, others)]
         out["toward_shape_kept_mean"], out["toward_shape_kept_se"] = mean_se(toward)
         rows += [{"shape": i, "toward": o, "toward_shape_kept": float(v)} for i, o, v in zip(ids, others, toward)]
-    noise = [editor.handle_noise_left(i, amplitude=float(handle_noise), seed=int(seed) * 31 + j,
-                                      n_trials=int(handle_noise_trials)) for j, i in enumerate(ids)]
+    noise = [
+        editor.handle_noise_left(
+            i, amplitude=float(handle_noise), seed=int(seed) * 31 + j, n_trials=int(handle_noise_trials)
+        )
+        for j, i in enumerate(ids)
+    ]
     out["handle_noise_left_mean"], out["handle_noise_left_se"] = mean_se(noise)
     rows += [{"shape": i, "handle_noise_left": float(v)} for i, v in zip(ids, noise)]
     follows = np.array([editor.surface_follows_handle(i, distance=float(surface_distance)) for i in ids])
@@ -232,12 +288,22 @@ def editability(editor, ids: Sequence[str], n_trials: int, shift: float = 0.1, s
         ratio = np.array([e.mirror_ratio for e in edits])
         out[f"{prefix}_kept_median"] = float(np.median(kept))
         out[f"{prefix}_mirror_ratio_median"] = float(np.nanmedian(ratio)) if np.isfinite(ratio).any() else float("nan")
-        rows += [{"shape": i, "edit": name or "learned", "kept": float(k), "mirror_ratio": float(m)}
-                 for i, k, m in zip(ids, kept, ratio)]
+        rows += [
+            {"shape": i, "edit": name or "learned", "kept": float(k), "mirror_ratio": float(m)}
+            for i, k, m in zip(ids, kept, ratio)
+        ]
     out["editability_rows"] = rows + [{"shape": i, "surface_follows": float(f)} for i, f in zip(ids, follows)]
     out["editability_seconds"] = time.perf_counter() - t0
-    out["editability_params"] = {"trials": int(n_trials), "shift": float(shift), "surface_distance": float(surface_distance),
-                                 "edit_offset": float(edit_offset), "toward_fraction": float(toward_fraction),
-                                 "handle_noise": float(handle_noise), "handle_noise_trials": int(handle_noise_trials),
-                                 "shapes": len(ids), "seed": int(seed), "options": EDIT_OPTIONS}
+    out["editability_params"] = {
+        "trials": int(n_trials),
+        "shift": float(shift),
+        "surface_distance": float(surface_distance),
+        "edit_offset": float(edit_offset),
+        "toward_fraction": float(toward_fraction),
+        "handle_noise": float(handle_noise),
+        "handle_noise_trials": int(handle_noise_trials),
+        "shapes": len(ids),
+        "seed": int(seed),
+        "options": EDIT_OPTIONS,
+    }
     return out

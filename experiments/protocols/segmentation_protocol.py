@@ -12,7 +12,7 @@ prediction and the truth scores 1; both averaged over shapes.
 from __future__ import annotations
 
 import time
-from typing import Optional, Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -26,7 +26,7 @@ PAPER_PARTS: dict[str, list[str]] = {
 }
 
 
-def class_of(family_or_names) -> Optional[str]:
+def class_of(family_or_names) -> str | None:
     """'airplanes' / 'chair' / label-name lists -> 'airplane' | 'chair' | 'table' | None."""
     if isinstance(family_or_names, str):
         name = family_or_names.lower().rstrip("s")
@@ -72,8 +72,17 @@ def apply_remap(labels: np.ndarray, mapping: np.ndarray) -> np.ndarray:
     return np.where(labels >= 0, mapping[np.clip(labels, 0, None)], -1)
 
 
-def segmentation_protocol(editor, collection, ids: Sequence[str], *, n_shapes: int, n_shifts: int, n_points: int,
-                          engine_to: str = "wing", seed: int = 0) -> dict:
+def segmentation_protocol(
+    editor,
+    collection,
+    ids: Sequence[str],
+    *,
+    n_shapes: int,
+    n_shifts: int,
+    n_points: int,
+    engine_to: str = "wing",
+    seed: int = 0,
+) -> dict:
     """Segment up to n_shapes labelled shapes into the paper's part count and score them."""
     names = list(collection.label_names or [])
     if not names:
@@ -93,8 +102,14 @@ def segmentation_protocol(editor, collection, ids: Sequence[str], *, n_shapes: i
         truth = truth_all[pick]
         pred = editor.segment(shape_id, n_parts, points=points, n_shifts=int(n_shifts), seed=seed)
         score = score_segmentation(pred, truth, n_parts)
-        rows.append({"shape": shape_id, "accuracy": score["accuracy"], "mean_iou": score["mean_iou"],
-                     **{f"iou_{p}": score["per_part_iou"][j] for j, p in enumerate(parts)}})
+        rows.append(
+            {
+                "shape": shape_id,
+                "accuracy": score["accuracy"],
+                "mean_iou": score["mean_iou"],
+                **{f"iou_{p}": score["per_part_iou"][j] for j, p in enumerate(parts)},
+            }
+        )
         for j, p in enumerate(parts):
             per_part[p].append(score["per_part_iou"][j])
     if not rows:
@@ -110,10 +125,19 @@ def segmentation_protocol(editor, collection, ids: Sequence[str], *, n_shapes: i
         **{f"segmentation_iou_{p}": float(np.mean(v)) for p, v in per_part.items()},
         "segmentation_per_shape": rows,
         "segmentation_seconds": time.perf_counter() - t0,
-        "segmentation_params": {"class": cls, "parts": parts, "label_names": names, "remap": mapping.tolist(),
-                                "engine_to": engine_to if "engine" in names else None, "shapes": len(rows),
-                                "shifts": int(n_shifts), "points": int(n_points), "knn_fraction": 0.05,
-                                "seed": int(seed), "device": str(getattr(editor, "device", "cpu")),
-                                "iou": "BAE-Net: a part absent from prediction and truth scores 1"},
+        "segmentation_params": {
+            "class": cls,
+            "parts": parts,
+            "label_names": names,
+            "remap": mapping.tolist(),
+            "engine_to": engine_to if "engine" in names else None,
+            "shapes": len(rows),
+            "shifts": int(n_shifts),
+            "points": int(n_points),
+            "knn_fraction": 0.05,
+            "seed": int(seed),
+            "device": str(getattr(editor, "device", "cpu")),
+            "iou": "BAE-Net: a part absent from prediction and truth scores 1",
+        },
     }
     return out

@@ -1,36 +1,48 @@
-# Loss-weight sweep on procedural airplanes (cpu preset), in W&B's sweep format.
+# The five loss weights of the cpu preset on procedural airplanes, one at a time, at 0.3x and 3x (and the preset
+# itself, the first trial, every other trial's pair), in W&B's sweep format:
 #   local, offline:  shape-edit sweep experiments/sweeps/airplanes_lambdas.yaml      (or `make sweep-airplanes`)
 #   online:          wandb sweep experiments/sweeps/airplanes_lambdas.yaml && wandb agent <entity/project/id>
-# Stages 1-4 (prepare .. handle encoder) do not depend on the lambdas: they are trained once in the base run
-# runs/airplanes-lambdas-base and shared by every trial. Each trial trains a shortened autoencoder (6 min) and
-# runs a lighter evaluation; 4 trials + the base fit in about an hour on 2 cores.
+# Stages 1-4 do not depend on the lambdas: the base run trains them once and every trial shares them. Each trial
+# trains the autoencoder for the same 1200 steps and runs the evaluation without COV/MMD and the ablation probes.
+# Results: docs/experiments/sweep-airplanes.md
 name: airplanes-lambdas
-description: lambda_d (Lipschitz-inspired L_d) x lambda_ind (independence L_ind) on procedural airplanes
+description: lambda_1..lambda_5 (L_rec, L_d, L_ind, L_rpen, L_spen) one at a time, x0.3 and x3 around the cpu preset
 program: experiments/cli.py
 method: grid
 metric:
-  name: eval/recon_chamfer_x100
-  goal: minimize
-run_cap: 4
+  name: eval/toward_shape_kept_mean
+  goal: maximize
+run_cap: 11
 parameters:
-  # The cpu preset leaves L_d out (it collapses the style, docs/experiments/style-collapse.md, "Keeping the style alive"); the sweep
-  # is over its weight, so it switches it on.
-  losses.use_d:
-    value: true
-  losses.lambda_d:
-    values: [10.0, 100.0]
-  losses.lambda_ind:
-    values: [10.0, 100.0]
-  autoencoder.max_minutes:
-    value: 6.0
+  losses:
+    values:
+      - {}
+      - {lambda_rec: 30.0}
+      - {lambda_rec: 300.0}
+      - {lambda_d: 3.0}
+      - {lambda_d: 30.0}
+      - {lambda_ind: 3.0}
+      - {lambda_ind: 30.0}
+      - {lambda_rpen: 0.3}
+      - {lambda_rpen: 3.0}
+      - {lambda_spen: 0.03}
+      - {lambda_spen: 0.3}
   autoencoder.max_steps:
-    value: 1500
-  evaluation.n_shapes:
-    value: 16
+    value: 1200
+  autoencoder.max_minutes:
+    value: null
+  autoencoder.milestones_time_fraction:
+    value: null
+  autoencoder.ema_start_step:
+    value: 800
+  autoencoder.optim.lr_drop_epoch:
+    value: 800
   evaluation.cov_a:
-    value: 4
-  evaluation.segmentation_shapes:
-    value: 4
+    value: 0
+  evaluation.ablation_shapes:
+    value: 0
+  evaluation.ablation_topology_shapes:
+    value: 0
 command:
   - ${env}
   - ${interpreter}

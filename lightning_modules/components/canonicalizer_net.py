@@ -26,7 +26,9 @@ class CanonicalizerNet(nn.Module):
     ) -> None:
         super().__init__()
         if n_points <= 0 or len(encoder_widths) == 0:
-            raise ValueError(f"CanonicalizerNet: need n_points > 0 and encoder widths, got {n_points}, {encoder_widths}")
+            raise ValueError(
+                f"CanonicalizerNet: need n_points > 0 and encoder widths, got {n_points}, {encoder_widths}"
+            )
         self.n_points = int(n_points)
         self.embedding = PointNetEmbedding(3, embed_widths, negative_slope)
         self.encoder = MLP(self.embedding.out_dim, list(encoder_widths[:-1]), int(encoder_widths[-1]), negative_slope)
@@ -36,8 +38,13 @@ class CanonicalizerNet(nn.Module):
     @classmethod
     def from_config(cls, cfg) -> "CanonicalizerNet":
         """Build from a NetworkConfig."""
-        return cls(cfg.canonicalizer_points, cfg.canonicalizer_embed_widths, cfg.canonicalizer_encoder_widths,
-                   cfg.canonicalizer_decoder_widths, cfg.negative_slope)
+        return cls(
+            cfg.canonicalizer_points,
+            cfg.canonicalizer_embed_widths,
+            cfg.canonicalizer_encoder_widths,
+            cfg.canonicalizer_decoder_widths,
+            cfg.negative_slope,
+        )
 
     def encode(self, points: torch.Tensor) -> torch.Tensor:
         """points `(B, N, 3)` -> code `(B, encoder_widths[-1])`."""

@@ -1,8 +1,7 @@
 """DeepSDF-style decoder g(handles, style, xyz) -> signed distance."""
 
-from dataclasses import dataclass
-
 import math
+from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
@@ -55,7 +54,7 @@ class _FusedMLP(torch.autograd.Function):
         for i in range(1, len(hidden) // 2 + 1):
             weight, bias = hidden[2 * i - 2], hidden[2 * i - 1]
             if i in skips:
-                h = torch.addmm(terms[:, block * width:(block + 1) * width], h, weight.t())
+                h = torch.addmm(terms[:, block * width : (block + 1) * width], h, weight.t())
                 block += 1
             else:
                 h = torch.addmm(bias, h, weight.t())
@@ -82,7 +81,7 @@ class _FusedMLP(torch.autograd.Function):
         d_hidden: list = [None] * (2 * (depth - 1))
         for i in range(depth - 1, -1, -1):
             # d/dpre leaky_relu from its output (the slope is positive): into dT's block or over g itself.
-            target = d_terms[:, blocks[i] * width:(blocks[i] + 1) * width] if i in blocks else g
+            target = d_terms[:, blocks[i] * width : (blocks[i] + 1) * width] if i in blocks else g
             g_pre = torch.ops.aten.leaky_relu_backward.grad_input(g, kept[i], slope, True, grad_input=target)
             if i == 0:
                 break
@@ -138,27 +137,43 @@ class SDFDecoder(nn.Module):
     #: measures both; a test checks they agree in values and gradients).
     fused_training: bool = True
 
-    def __init__(self, latent_dim: int, width: int, depth: int, skip_layers: list[int] | tuple[int, ...] = (4,),
-                 negative_slope: float = 0.01, n_warp_handles: int = 0, warp_sigma: float = 0.3,
-                 handle_input: bool = True, fourier_bands: int = 0, init: str = "default") -> None:
+    def __init__(
+        self,
+        latent_dim: int,
+        width: int,
+        depth: int,
+        skip_layers: list[int] | tuple[int, ...] = (4,),
+        negative_slope: float = 0.01,
+        n_warp_handles: int = 0,
+        warp_sigma: float = 0.3,
+        handle_input: bool = True,
+        fourier_bands: int = 0,
+        init: str = "default",
+    ) -> None:
         super().__init__()
         if fourier_bands < 0:
             raise ValueError(f"SDFDecoder: fourier_bands must be >= 0, got {fourier_bands}")
         self.fourier_bands = int(fourier_bands)
         self.xyz_dim = 3 + 6 * self.fourier_bands
         if n_warp_handles < 0 or 3 * n_warp_handles > latent_dim or warp_sigma <= 0:
-            raise ValueError(f"SDFDecoder: need 0 <= 3 * n_warp_handles <= latent_dim and warp_sigma > 0, got "
-                             f"{n_warp_handles}, {latent_dim}, {warp_sigma}")
+            raise ValueError(
+                f"SDFDecoder: need 0 <= 3 * n_warp_handles <= latent_dim and warp_sigma > 0, got "
+                f"{n_warp_handles}, {latent_dim}, {warp_sigma}"
+            )
         if not handle_input and not n_warp_handles:
-            raise ValueError("SDFDecoder: handle_input=False needs the handle warp (n_warp_handles > 0), else the "
-                             "handles would have no effect at all")
+            raise ValueError(
+                "SDFDecoder: handle_input=False needs the handle warp (n_warp_handles > 0), else the "
+                "handles would have no effect at all"
+            )
         self.n_warp_handles = int(n_warp_handles)
         self.handle_input = bool(handle_input)
         if self.n_warp_handles:
             self.register_buffer("reference_handles", torch.zeros(self.n_warp_handles, 3))
             self.log_warp_sigma = nn.Parameter(torch.tensor(math.log(float(warp_sigma))))
         if latent_dim < 0 or width <= 0 or depth <= 0:
-            raise ValueError(f"SDFDecoder: need latent_dim >= 0, width > 0, depth > 0, got {latent_dim}, {width}, {depth}")
+            raise ValueError(
+                f"SDFDecoder: need latent_dim >= 0, width > 0, depth > 0, got {latent_dim}, {width}, {depth}"
+            )
         skips = sorted({int(s) for s in skip_layers})
         for s in skips:
             if not 1 <= s < depth:
@@ -179,9 +194,18 @@ class SDFDecoder(nn.Module):
     @classmethod
     def from_config(cls, cfg) -> "SDFDecoder":
         """Build from a NetworkConfig: latent = 3 * n_handles + style_dim."""
-        return cls(3 * cfg.n_handles + cfg.style_dim, cfg.decoder_width, cfg.decoder_depth, cfg.decoder_skip_layers,
-                   cfg.negative_slope, cfg.n_handles if cfg.decoder_handle_warp else 0, cfg.decoder_warp_sigma,
-                   cfg.decoder_handle_input, cfg.decoder_fourier_bands, cfg.decoder_init)
+        return cls(
+            3 * cfg.n_handles + cfg.style_dim,
+            cfg.decoder_width,
+            cfg.decoder_depth,
+            cfg.decoder_skip_layers,
+            cfg.negative_slope,
+            cfg.n_handles if cfg.decoder_handle_warp else 0,
+            cfg.decoder_warp_sigma,
+            cfg.decoder_handle_input,
+            cfg.decoder_fourier_bands,
+            cfg.decoder_init,
+        )
 
     @torch.no_grad()
     def geometric_init(self, radius: float = 0.5) -> None:
@@ -198,11 +222,11 @@ class SDFDecoder(nn.Module):
             layer.bias.zero_()
             if i == 0:
                 layer.weight.zero_()
-                layer.weight[:, xyz_first:xyz_first + 3].normal_(0.0, std)
+                layer.weight[:, xyz_first : xyz_first + 3].normal_(0.0, std)
             else:
                 layer.weight.normal_(0.0, std)
                 if i in self.skip_layers:
-                    layer.weight[:, self.width:].zero_()
+                    layer.weight[:, self.width :].zero_()
         self.output.weight.normal_(math.sqrt(math.pi) / math.sqrt(self.width), 1e-4)
         self.output.bias.fill_(-radius)
 
@@ -274,7 +298,7 @@ class SDFDecoder(nn.Module):
             if i == 0:
                 pre = F.linear(xyz, w[:, L:]) + cache.first.unsqueeze(1)
             elif i in cache.skips:
-                pre = F.linear(h, w[:, : self.width]) + F.linear(xyz, w[:, self.width + L:])
+                pre = F.linear(h, w[:, : self.width]) + F.linear(xyz, w[:, self.width + L :])
                 pre = pre + cache.skips[i].unsqueeze(1)
             else:
                 pre = layer(h)
@@ -285,7 +309,9 @@ class SDFDecoder(nn.Module):
         """`(xyz_dim, width (1 + skips))`: the point features' columns of layer 0 and of every skip layer, side by
         side, so that one product gives what the points add to all of them."""
         W, L = self.width, self.latent_dim
-        return torch.cat([self.layers[0].weight[:, L:]] + [self.layers[s].weight[:, W + L:] for s in self.skip_layers]).t()
+        return torch.cat(
+            [self.layers[0].weight[:, L:]] + [self.layers[s].weight[:, W + L :] for s in self.skip_layers]
+        ).t()
 
     def _forward_fused(self, cache: DecoderCache, xyz: torch.Tensor) -> torch.Tensor:
         """The training path: the same function as `_forward_plain`, its forward and backward written out
@@ -299,10 +325,12 @@ class SDFDecoder(nn.Module):
             skip = i in self.skip_layers
             hidden += [layer.weight[:, :W] if skip else layer.weight, None if skip else layer.bias]
         xyz, rows, xyz_weight, out_weight, out_bias, *hidden = autocast_inputs(
-            xyz, rows, xyz_weight, self.output.weight, self.output.bias, *hidden)
+            xyz, rows, xyz_weight, self.output.weight, self.output.bias, *hidden
+        )
         with torch.autocast(xyz.device.type, enabled=False):
-            return _FusedMLP.apply(xyz, rows, xyz_weight, out_weight, out_bias, self.negative_slope,
-                                   tuple(self.skip_layers), *hidden)
+            return _FusedMLP.apply(
+                xyz, rows, xyz_weight, out_weight, out_bias, self.negative_slope, tuple(self.skip_layers), *hidden
+            )
 
     def _forward_inference(self, cache: DecoderCache, xyz: torch.Tensor) -> torch.Tensor:
         """cache (B shapes), xyz `(B, N, 3)` -> `(B, N)`, gradients off: shape by shape, in chunks of
@@ -318,9 +346,15 @@ class SDFDecoder(nn.Module):
         sdf = []
         for b in range(xyz.shape[0]):
             rows = torch.cat([cache.first[b]] + [cache.skips[s][b] for s in self.skip_layers])
-            handles = None if cache.handles is None else cache.handles[b:b + 1]
-            sdf.append(torch.cat([self._inference_chunk(rows, xyz_weight, self.mlp_input(part[None], handles)[0])
-                                  for part in xyz[b].split(self.inference_chunk_points)]))
+            handles = None if cache.handles is None else cache.handles[b : b + 1]
+            sdf.append(
+                torch.cat(
+                    [
+                        self._inference_chunk(rows, xyz_weight, self.mlp_input(part[None], handles)[0])
+                        for part in xyz[b].split(self.inference_chunk_points)
+                    ]
+                )
+            )
         return torch.stack(sdf)
 
     def _inference_chunk(self, rows: torch.Tensor, xyz_weight: torch.Tensor, xyz: torch.Tensor) -> torch.Tensor:
@@ -333,7 +367,7 @@ class SDFDecoder(nn.Module):
         for i in range(1, self.depth):
             layer = self.layers[i]
             if i in self.skip_layers:
-                h = torch.addmm(xyz_terms[:, block * W:(block + 1) * W], h, layer.weight[:, :W].t())
+                h = torch.addmm(xyz_terms[:, block * W : (block + 1) * W], h, layer.weight[:, :W].t())
                 block += 1
             else:
                 h = torch.addmm(layer.bias, h, layer.weight.t())

@@ -1,6 +1,6 @@
 """Encoders of the main network: handles f_H, style f_S and residual f_R from 4D SDF samples."""
 
-from typing import Iterable
+from collections.abc import Iterable
 
 import torch
 import torch.nn.functional as F
@@ -8,7 +8,6 @@ from torch import nn
 
 from lightning_modules.components.mlp import MLP
 from lightning_modules.components.pointnet import PointNetEmbedding
-
 
 FRAMES = ("absolute", "surface_centroid")
 
@@ -28,17 +27,30 @@ class LocalHandleRefiner(nn.Module):
     samples `(B, N, 4)`, handles `(B, k, 3)` -> handles `(B, k, 3)`.
     """
 
-    def __init__(self, n_handles: int, point_widths: list[int], head_widths: list[int], radius: float,
-                 neighbours: int, rounds: int = 1, negative_slope: float = 0.01) -> None:
+    def __init__(
+        self,
+        n_handles: int,
+        point_widths: list[int],
+        head_widths: list[int],
+        radius: float,
+        neighbours: int,
+        rounds: int = 1,
+        negative_slope: float = 0.01,
+    ) -> None:
         super().__init__()
         if not point_widths or radius <= 0 or neighbours < 1 or rounds < 1:
-            raise ValueError(f"LocalHandleRefiner: need point widths, radius > 0, neighbours >= 1 and rounds >= 1, got "
-                             f"{point_widths}, {radius}, {neighbours}, {rounds}")
+            raise ValueError(
+                f"LocalHandleRefiner: need point widths, radius > 0, neighbours >= 1 and rounds >= 1, got "
+                f"{point_widths}, {radius}, {neighbours}, {rounds}"
+            )
         self.radius, self.neighbours, self.rounds = float(radius), int(neighbours), int(rounds)
         self.first = nn.Linear(4, int(point_widths[0]))
         self.handle_bias = nn.Parameter(torch.zeros(n_handles, int(point_widths[0])))
-        self.point_mlp = MLP(int(point_widths[0]), list(point_widths[1:-1]), int(point_widths[-1]), negative_slope) \
-            if len(point_widths) > 1 else None
+        self.point_mlp = (
+            MLP(int(point_widths[0]), list(point_widths[1:-1]), int(point_widths[-1]), negative_slope)
+            if len(point_widths) > 1
+            else None
+        )
         self.head = MLP(int(point_widths[-1]), list(head_widths), 3, negative_slope)
         last = self.head.net[-1]
         nn.init.zeros_(last.weight)
@@ -83,27 +95,59 @@ class HandleEncoderNet(nn.Module):
     Input `(B, N, 4)`, output `(B, k, 3)`.
     """
 
-    def __init__(self, n_handles: int, embed_widths: list[int], head_widths: list[int], negative_slope: float = 0.01,
-                 frame: str = "absolute", frame_temperature: float = 0.05, refine_rounds: int = 0,
-                 refine_widths: tuple[int, ...] = (32, 64), refine_radius: float = 0.4, refine_neighbours: int = 128) -> None:
+    def __init__(
+        self,
+        n_handles: int,
+        embed_widths: list[int],
+        head_widths: list[int],
+        negative_slope: float = 0.01,
+        frame: str = "absolute",
+        frame_temperature: float = 0.05,
+        refine_rounds: int = 0,
+        refine_widths: tuple[int, ...] = (32, 64),
+        refine_radius: float = 0.4,
+        refine_neighbours: int = 128,
+    ) -> None:
         super().__init__()
         if n_handles <= 0:
             raise ValueError(f"HandleEncoderNet: n_handles must be > 0, got {n_handles}")
         if frame not in FRAMES or frame_temperature <= 0:
-            raise ValueError(f"HandleEncoderNet: frame must be one of {FRAMES} and frame_temperature > 0, got {frame!r}, {frame_temperature}")
+            raise ValueError(
+                f"HandleEncoderNet: frame must be one of {FRAMES} and frame_temperature > 0, got {frame!r}, {frame_temperature}"
+            )
         self.n_handles = int(n_handles)
         self.frame, self.frame_temperature = frame, float(frame_temperature)
         self.embedding = PointNetEmbedding(4, embed_widths, negative_slope)
         self.head = MLP(self.embedding.out_dim, list(head_widths), 3 * self.n_handles, negative_slope)
-        self.refiner = LocalHandleRefiner(self.n_handles, list(refine_widths), [int(refine_widths[-1])], refine_radius,
-                                          refine_neighbours, refine_rounds, negative_slope) if refine_rounds > 0 else None
+        self.refiner = (
+            LocalHandleRefiner(
+                self.n_handles,
+                list(refine_widths),
+                [int(refine_widths[-1])],
+                refine_radius,
+                refine_neighbours,
+                refine_rounds,
+                negative_slope,
+            )
+            if refine_rounds > 0
+            else None
+        )
 
     @classmethod
     def from_config(cls, cfg) -> "HandleEncoderNet":
         """Build from a NetworkConfig."""
-        return cls(cfg.n_handles, cfg.embed_widths, cfg.handle_head_widths, cfg.negative_slope,
-                   cfg.handle_encoder_frame, cfg.handle_frame_temperature, cfg.handle_refine_rounds,
-                   cfg.handle_refine_widths, cfg.handle_refine_radius, cfg.handle_refine_neighbours)
+        return cls(
+            cfg.n_handles,
+            cfg.embed_widths,
+            cfg.handle_head_widths,
+            cfg.negative_slope,
+            cfg.handle_encoder_frame,
+            cfg.handle_frame_temperature,
+            cfg.handle_refine_rounds,
+            cfg.handle_refine_widths,
+            cfg.handle_refine_radius,
+            cfg.handle_refine_neighbours,
+        )
 
     def surface_centroid(self, samples: torch.Tensor) -> torch.Tensor:
         """samples `(B, N, 4)` -> c `(B, 3)`, the positions' mean weighted by softmax(-|d| / temperature)."""
@@ -145,8 +189,9 @@ class StyleResidualEncoderNet(nn.Module):
     ) -> None:
         super().__init__()
         if style_dim <= 0 or residual_dim < 0:
-            raise ValueError(f"StyleResidualEncoderNet: need style_dim > 0 and residual_dim >= 0, got {style_dim}, "
-                             f"{residual_dim}")
+            raise ValueError(
+                f"StyleResidualEncoderNet: need style_dim > 0 and residual_dim >= 0, got {style_dim}, {residual_dim}"
+            )
         self.style_dim, self.residual_dim, self.shared_trunk = int(style_dim), int(residual_dim), bool(shared_trunk)
         self.embedding = PointNetEmbedding(4, embed_widths, negative_slope)
         in_dim = self.embedding.out_dim
@@ -165,15 +210,24 @@ class StyleResidualEncoderNet(nn.Module):
             self.residual_out = nn.Linear(prev, self.residual_dim) if self.residual_dim > 0 else None
         else:
             self.style_head = MLP(in_dim, list(head_widths), self.style_dim, negative_slope)
-            self.residual_head = MLP(in_dim, list(head_widths), self.residual_dim, negative_slope) if self.residual_dim > 0 else None
+            self.residual_head = (
+                MLP(in_dim, list(head_widths), self.residual_dim, negative_slope) if self.residual_dim > 0 else None
+            )
 
     @classmethod
-    def from_config(cls, cfg, residual_dim: int | None = None, shared_trunk: bool | None = None) -> "StyleResidualEncoderNet":
+    def from_config(
+        cls, cfg, residual_dim: int | None = None, shared_trunk: bool | None = None
+    ) -> "StyleResidualEncoderNet":
         """Build from a NetworkConfig; `residual_dim` / `shared_trunk` override the config's values."""
-        return cls(cfg.embed_widths, cfg.style_head_widths, cfg.style_dim,
-                   cfg.residual_dim if residual_dim is None else residual_dim,
-                   cfg.shared_style_trunk if shared_trunk is None else shared_trunk, cfg.negative_slope,
-                   cfg.style_pool_batch_norm)
+        return cls(
+            cfg.embed_widths,
+            cfg.style_head_widths,
+            cfg.style_dim,
+            cfg.residual_dim if residual_dim is None else residual_dim,
+            cfg.shared_style_trunk if shared_trunk is None else shared_trunk,
+            cfg.negative_slope,
+            cfg.style_pool_batch_norm,
+        )
 
     def forward(self, samples: torch.Tensor, track_stats: bool = True) -> tuple[torch.Tensor, torch.Tensor]:
         """samples `(B, N, 4)` -> (style `(B, S)`, residual `(B, R)`).
@@ -183,8 +237,16 @@ class StyleResidualEncoderNet(nn.Module):
         pooled = self.embedding.pool(self.embedding.point_features(samples))
         if self.pool_norm is not None:
             norm = self.pool_norm
-            pooled = F.batch_norm(pooled, norm.running_mean, norm.running_var, norm.weight, norm.bias,
-                                  self.training and samples.shape[0] > 1, norm.momentum if track_stats else 0.0, norm.eps)
+            pooled = F.batch_norm(
+                pooled,
+                norm.running_mean,
+                norm.running_var,
+                norm.weight,
+                norm.bias,
+                self.training and samples.shape[0] > 1,
+                norm.momentum if track_stats else 0.0,
+                norm.eps,
+            )
         return self._heads(pooled)
 
     @torch.no_grad()

@@ -55,7 +55,7 @@ class _LinearLeakyChain(torch.autograd.Function):
     @once_differentiable
     def backward(ctx, grad):
         n_layers = (len(ctx.saved_tensors) - 1) // 2
-        kept, weights = ctx.saved_tensors[:n_layers + 1], ctx.saved_tensors[n_layers + 1:]
+        kept, weights = ctx.saved_tensors[: n_layers + 1], ctx.saved_tensors[n_layers + 1 :]
         g = grad.reshape(-1, grad.shape[-1]).to(kept[-1].dtype)
         d_params: list = [None] * (2 * n_layers)
         d_points = None
@@ -101,7 +101,9 @@ class PointNetEmbedding(nn.Module):
     def __init__(self, in_channels: int, widths: list[int], negative_slope: float = 0.01) -> None:
         super().__init__()
         if in_channels <= 0 or len(widths) == 0:
-            raise ValueError(f"PointNetEmbedding: need in_channels > 0 and at least one width, got {in_channels}, {widths}")
+            raise ValueError(
+                f"PointNetEmbedding: need in_channels > 0 and at least one width, got {in_channels}, {widths}"
+            )
         layers: list[nn.Module] = []
         prev = in_channels
         for w in widths:

@@ -53,13 +53,23 @@ def test_default_spec_parses_as_a_wandb_sweep():
     raw = yaml.safe_load(DEFAULT_SPEC.read_text())
     assert {"method", "metric", "parameters", "command", "run_cap"} <= set(raw)
     assert "${args_no_hyphens}" in raw["command"]
-    assert spec.method == "grid" and spec.goal == "minimize" and spec.metric_key == "recon_chamfer_x100"
+    assert spec.method == "grid" and spec.goal == "maximize" and spec.metric_key == "toward_shape_kept_mean"
     assert spec.experiment.resolve() == AIRPLANES.resolve()
-    assert set(spec.swept) == {"losses.lambda_d", "losses.lambda_ind"}
-    assert spec.fixed["autoencoder.max_minutes"] == 6.0
-    assert spec.fixed["losses.use_d"] is True  # the cpu preset leaves L_d out; its weight is swept
+    assert set(spec.swept) == {"losses"} and spec.fixed["autoencoder.max_steps"] == 1200
     trials = generate_trials(spec)
-    assert len(trials) == 4 and len({trial_name(spec, t) for t in trials}) == 4
+    assert len(trials) == 11 and len({trial_name(spec, t) for t in trials}) == 11
+    # The preset first, then each of the five lambdas alone at 0.3x and 3x its cpu-preset value.
+    from experiments.config import load_config
+
+    base = load_config(AIRPLANES).losses
+    assert trials[0] == {"losses": {}}
+    changed = [next(iter(t["losses"].items())) for t in trials[1:]]
+    assert [k for k, _ in changed] == [
+        f"lambda_{n}" for n in ("rec", "rec", "d", "d", "ind", "ind", "rpen", "rpen", "spen", "spen")
+    ]
+    assert all(v == pytest.approx(f * base[k]) for (k, v), f in zip(changed, [0.3, 3.0] * 5))
+    cfg = trial_config(spec, trials[3], [], Path("base"))  # the dict value reaches the config as one key
+    assert cfg.losses.lambda_d == pytest.approx(0.3 * base.lambda_d) and cfg.losses.lambda_ind == base.lambda_ind
 
 
 def test_grid_order_and_run_cap(tmp_path):
@@ -151,4 +161,6 @@ def test_two_trial_sweep_shares_stages_1_to_4(tiny_pipeline, tmp_path):
     # Stages 1-4 ran once, in the base run, before the sweep.
     assert {s: json.loads((base / s / "stage.json").read_text())["finished"] for s in BASE_STAGES} == before
     md = Path(result["path"])
-    assert md.is_file() and "tinysweep" in md.read_text() and md.with_suffix(".json").is_file()
+    text = md.read_text()
+    assert md.is_file() and "tinysweep" in text and md.with_suffix(".json").is_file()
+    assert "toward a shape" in text and "Paired effects against trial 0" in text

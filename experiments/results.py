@@ -1,0 +1,280 @@
+"""The current figures as one table, generated from the runs' `metrics.json`: the README's results block
+(`shape-edit results`), the ladder's table (experiments/ladder.py) and the sweep's share the measures below.
+
+Every latent figure here is taken through the paper's projection with the trained encoders only (no decoder fit,
+no symmetry filter); the editor's inference-time options have rows of their own, and a figure a design choice
+makes true by construction is marked so.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from geometry.io import atomic_write_bytes
+
+README_BEGIN = "<!-- results-table:begin -->"
+README_END = "<!-- results-table:end -->"
+
+
+def _num(metrics: dict, key: str) -> float | None:
+    value = metrics.get(key)
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(float(value)):
+        return None
+    return float(value)
+
+
+def _fmt(metrics: dict, key: str, fmt: str = "{:.2f}") -> str:
+    value = _num(metrics, key)
+    return "n/a" if value is None else fmt.format(value)
+
+
+def _with_se(key: str, fmt: str = "{:.2f}") -> Callable[[dict], str]:
+    def cell(m: dict) -> str:
+        value, se = _num(m, f"{key}_mean"), _num(m, f"{key}_se")
+        if value is None:
+            return "n/a"
+        return fmt.format(value) + (f" ± {fmt.format(se)}" if se is not None else "")
+
+    return cell
+
+
+def _pair(a: str, b: str, fmt: str = "{:.2f}") -> Callable[[dict], str]:
+    return lambda m: f"{_fmt(m, a, fmt)} / {_fmt(m, b, fmt)}"
+
+
+def _gap(key: str, fmt: str = "{:+.3f}") -> Callable[[dict], str]:
+    return lambda m: f"{_fmt(m, key, fmt)} ± {_fmt(m, key + '_se', '{:.3f}')}"
+
+
+def _surface(m: dict) -> str:
+    cell = _fmt(m, "surface_follows_median")
+    return cell + " (by construction)" if m.get("surface_follows_by_construction") else cell
+
+
+def _leg_iou(m: dict) -> str:
+    return _fmt(m, "recon_iou_leg") if "recon_iou_leg" in m else "-"
+
+
+@dataclass(frozen=True)
+class Measure:
+    """One row of the tables: what it is, how a run's metrics give its cell, and the paper's figure or the
+    target it is read against."""
+
+    label: str
+    cell: Callable[[dict], str]
+    reference: str = ""
+
+
+#: The measures of the results, ladder and sweep tables, in order.
+MEASURES: tuple[Measure, ...] = (
+    Measure("autoencoder steps", lambda m: str(m.get("autoencoder_steps", "n/a"))),
+    Measure(
+        "Chamfer x100, held out (mean) / nearest-shape retrieval",
+        _pair("recon_chamfer_x100", "retrieval_chamfer_x100"),
+        "below retrieval",
+    ),
+    Measure("chair leg IoU", _leg_iou, ">= 0.5"),
+    Measure("toward a shape: share of a 0.3 move to another's handles kept", _with_se("toward_shape_kept"), ">= 0.8"),
+    Measure("off the manifold: handle noise U[-0.03, 0.03] left", _with_se("handle_noise_left"), "<= 0.5"),
+    Measure("SDF noise U[-0.03, 0.03] left (mean)", lambda m: _fmt(m, "noise_left_mean", "{:.1%}"), "paper 59.5%"),
+    Measure(
+        "edit lost, most / least unique (paper's measure, means)",
+        _pair("unique_edit_lost_mean", "common_edit_lost_mean", "{:.1%}"),
+        "paper 75% / 58%",
+    ),
+    Measure("... most minus least unique lost (± s.e.)", _gap("uniqueness_lost_gap"), "> 2 s.e."),
+    Measure(
+        "learned propagation: full 0.2 edit kept / mirrored handle",
+        _pair("full_edit_kept_median", "full_edit_mirror_ratio_median"),
+        ">= 0.6 / >= 0.5",
+    ),
+    Measure(
+        "asymmetric input (x > 0 stretched 15%): stretched tip / other tip",
+        _pair("asymmetric_stretched_tip", "asymmetric_other_tip"),
+        ">= 0.8 / <= 0.2",
+    ),
+    Measure("surface follows a handle moved 0.15", _surface),
+    Measure(
+        "editor with fit (10 steps): full edit kept / mirrored",
+        _pair("full_edit_with_fit_kept_median", "full_edit_with_fit_mirror_ratio_median"),
+        "an option, not learned",
+    ),
+    Measure(
+        "editor with mirror: full edit kept / mirrored",
+        _pair("full_edit_with_mirror_kept_median", "full_edit_with_mirror_mirror_ratio_median"),
+        "an option; mirrored by construction",
+    ),
+    Measure(
+        "COV % / MMD x100 (rescaled)",
+        lambda m: f"{_fmt(m, 'cov_percent', '{:.1f}')} / {_fmt(m, 'mmd_x100_rescaled')}",
+        "paper chairs 52.3 / 4.20",
+    ),
+    Measure(
+        "segmentation accuracy",
+        lambda m: _fmt(m, "segmentation_accuracy", "{:.1%}"),
+        "paper airplane 67.5%, chair 65.7%",
+    ),
+)
+
+
+#: Per-shape (or per-draw) measures two runs evaluated with the same seed share, for paired differences:
+#: (label, details key, row filter, value key, row identity keys).
+PAIRED_MEASURES: tuple[tuple[str, str, Callable[[dict], bool], str, tuple[str, ...]], ...] = (
+    ("Chamfer x100", "per_shape", lambda r: True, "recon", ("shape",)),
+    ("toward a shape kept", "editability_rows", lambda r: "toward_shape_kept" in r, "toward_shape_kept", ("shape",)),
+    ("handle noise left", "editability_rows", lambda r: "handle_noise_left" in r, "handle_noise_left", ("shape",)),
+    ("random shift kept", "edit_draws", lambda r: True, "kept", ("shape", "seed")),
+    ("full edit kept", "editability_rows", lambda r: r.get("edit") == "learned", "kept", ("shape",)),
+    ("mirrored handle", "editability_rows", lambda r: r.get("edit") == "learned", "mirror_ratio", ("shape",)),
+)
+
+
+def _details(run: Path) -> dict:
+    path = Path(run) / "evaluate" / "details.json"
+    return json.loads(path.read_text()) if path.is_file() else {}
+
+
+def paired_effects(run: Path, reference: Path) -> dict[str, tuple[float, float, int]]:
+    """{label: (mean of run - reference, its standard error, pairs)} over the rows both runs measured alike
+    (PAIRED_MEASURES; finite values only); a measure either run lacks is left out."""
+    mine, theirs = _details(run), _details(reference)
+    out = {}
+    for label, key, keep, value, identity in PAIRED_MEASURES:
+        a = {tuple(r.get(k) for k in identity): r.get(value) for r in mine.get(key, []) if keep(r)}
+        b = {tuple(r.get(k) for k in identity): r.get(value) for r in theirs.get(key, []) if keep(r)}
+        diffs = [
+            a[k] - b[k]
+            for k in a.keys() & b.keys()
+            if isinstance(a[k], (int, float))
+            and isinstance(b[k], (int, float))
+            and math.isfinite(a[k])
+            and math.isfinite(b[k])
+        ]
+        if len(diffs) >= 2:
+            mean = sum(diffs) / len(diffs)
+            var = sum((d - mean) ** 2 for d in diffs) / (len(diffs) - 1)
+            out[label] = (mean, math.sqrt(var / len(diffs)), len(diffs))
+    return out
+
+
+def effects_table(pairs: Sequence[tuple[RunFigures, RunFigures]]) -> str:
+    """A Markdown table of each (run, reference) pair's paired effect, run minus reference (± s.e.; bold where it
+    exceeds 2 s.e.)."""
+    labels = [m[0] for m in PAIRED_MEASURES]
+    lines = ["| run | " + " | ".join(labels) + " |", "|" + "---|" * (len(labels) + 1)]
+    for run, reference in pairs:
+        effects = paired_effects(run.path, reference.path)
+        cells = []
+        for label in labels:
+            if label not in effects:
+                cells.append("n/a")
+                continue
+            mean, se, _ = effects[label]
+            text = f"{mean:+.3f} ± {se:.3f}"
+            cells.append(f"**{text}**" if abs(mean) > 2 * se else text)
+        lines.append("| " + " | ".join([run.title, *cells]) + " |")
+    return "\n".join(lines)
+
+
+@dataclass
+class RunFigures:
+    """A finished run's figures: its folder, a column title, its metrics (with the autoencoder's step count)
+    and where they were measured."""
+
+    path: Path
+    title: str
+    metrics: dict
+
+    @property
+    def environment(self) -> dict:
+        return self.metrics.get("environment") or {}
+
+
+def load_run(path: str | Path, title: str | None = None) -> RunFigures:
+    """A run folder's `metrics.json` (FileNotFoundError naming it when the evaluation has not run) and its
+    autoencoder's steps (`autoencoder/stage_times.json`)."""
+    path = Path(path)
+    metrics_file = path / "metrics.json"
+    if not metrics_file.is_file():
+        raise FileNotFoundError(f"{metrics_file} missing: the run {path} has not finished its evaluate stage")
+    metrics = json.loads(metrics_file.read_text())
+    times = path / "autoencoder" / "stage_times.json"
+    if times.is_file():
+        metrics["autoencoder_steps"] = json.loads(times.read_text()).get("steps")
+    return RunFigures(path, title or path.name, metrics)
+
+
+def measure_table(
+    runs: Sequence[RunFigures], measures: Sequence[Measure] = MEASURES, reference_title: str = "paper / target"
+) -> str:
+    """A Markdown table: one row per measure, one column per run, then the reference column."""
+    header = ["measure", *[r.title for r in runs], reference_title]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for measure in measures:
+        lines.append(
+            "| " + " | ".join([measure.label, *[measure.cell(r.metrics) for r in runs], measure.reference]) + " |"
+        )
+    return "\n".join(lines)
+
+
+def provenance(runs: Sequence[RunFigures]) -> str:
+    """One line per run: where and when its figures were measured."""
+    lines = []
+    for r in runs:
+        env = r.environment
+        where = (
+            f"{env.get('cpu', 'unknown CPU')} ({env.get('cpu_kind', '?')}, {env.get('cores', '?')} cores)"
+            if env
+            else "machine not recorded"
+        )
+        lines.append(f"- {r.title}: `{r.path}`, {where}, commit {env.get('commit', '?')}, {env.get('date', '?')}")
+    return "\n".join(lines)
+
+
+#: The README's results table: (run folder, column title) of the default and the faithful presets.
+README_RUNS = (
+    ("runs/airplanes", "airplanes, cpu"),
+    ("runs/airplanes-paper", "airplanes, paper-small"),
+    ("runs/chairs", "chairs, cpu"),
+    ("runs/chairs-paper", "chairs, paper-small"),
+)
+
+
+def results_block(runs: Sequence[RunFigures], command: str) -> str:
+    """The README block: the table, where each column was measured and the command that regenerates it."""
+    return "\n".join(
+        [measure_table(runs), "", provenance(runs), "", f"Generated by `{command}` from each run's `metrics.json`."]
+    )
+
+
+def write_readme_block(readme: Path, block: str) -> None:
+    """Replace the text between README_BEGIN and README_END of `readme` (atomically); ValueError naming the
+    file when the markers are missing."""
+    text = readme.read_text()
+    pattern = re.compile(re.escape(README_BEGIN) + r".*?" + re.escape(README_END), re.S)
+    if not pattern.search(text):
+        raise ValueError(f"{readme}: no {README_BEGIN} ... {README_END} block to fill")
+    atomic_write_bytes(readme, pattern.sub(lambda _: f"{README_BEGIN}\n{block}\n{README_END}", text).encode())
+
+
+def update_results(
+    readme: str | Path = "README.md", runs: Sequence[tuple[str, str]] = README_RUNS, console=None
+) -> str:
+    """Fill the README's results block from the runs that have finished (the others are named and left out)."""
+    found = []
+    for path, title in runs:
+        try:
+            found.append(load_run(path, title))
+        except FileNotFoundError as exc:
+            if console is not None:
+                console.print(f"results: {exc}; its column is left out")
+    if not found:
+        raise FileNotFoundError("results: none of the runs has finished: " + ", ".join(p for p, _ in runs))
+    block = results_block(found, "shape-edit results")
+    write_readme_block(Path(readme), block)
+    return block

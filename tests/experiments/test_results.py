@@ -1,0 +1,117 @@
+"""The results table, the ladder's rows and the paired effects, on hand-made run folders and a real tiny run."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from experiments.ladder import ladder_configs, ladder_rows, ladder_table, row_slug
+from experiments.presets import ladder
+from experiments.results import (
+    MEASURES,
+    README_BEGIN,
+    README_END,
+    load_run,
+    measure_table,
+    paired_effects,
+    update_results,
+    write_readme_block,
+)
+from experiments.runner import stage_keys
+from tests.experiments.tiny_pipeline import AIRPLANES
+
+
+def _run(folder: Path, metrics: dict, details: dict | None = None, steps: int | None = None) -> Path:
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "metrics.json").write_text(json.dumps(metrics))
+    if details is not None:
+        (folder / "evaluate").mkdir(exist_ok=True)
+        (folder / "evaluate" / "details.json").write_text(json.dumps(details))
+    if steps is not None:
+        (folder / "autoencoder").mkdir(exist_ok=True)
+        (folder / "autoencoder" / "stage_times.json").write_text(json.dumps({"steps": steps}))
+    return folder
+
+
+def test_measure_table_cells_and_the_by_construction_label(tmp_path):
+    run = load_run(
+        _run(
+            tmp_path / "a",
+            {
+                "toward_shape_kept_mean": 0.9,
+                "toward_shape_kept_se": 0.01,
+                "surface_follows_median": 0.97,
+                "surface_follows_by_construction": True,
+                "environment": {"cpu": "X", "cpu_kind": "AVX2", "cores": 2, "commit": "abc"},
+            },
+            steps=1200,
+        ),
+        "a",
+    )
+    table = measure_table([run])
+    rows = {line.split(" | ")[0].lstrip("| "): line for line in table.splitlines()[2:]}
+    assert "0.90 ± 0.01" in rows[MEASURES[3].label] and "| >= 0.8 |" in rows[MEASURES[3].label]
+    assert "0.97 (by construction)" in rows["surface follows a handle moved 0.15"]
+    assert "| 1200 |" in rows["autoencoder steps"]
+    assert rows["chair leg IoU"].split(" | ")[1] == "-"  # no legs in the collection
+    assert rows[MEASURES[1].label].split(" | ")[1] == "n/a / n/a"  # no reconstruction measured
+    with pytest.raises(FileNotFoundError, match="has not finished its evaluate stage"):
+        load_run(tmp_path / "missing")
+
+
+def test_paired_effects_by_hand(tmp_path):
+    rows = lambda values: [{"shape": s, "toward_shape_kept": v} for s, v in zip("abc", values)]  # noqa: E731
+    a = _run(
+        tmp_path / "a", {}, {"editability_rows": rows([0.9, 0.8, 0.7]), "per_shape": [{"shape": "a", "recon": 1.0}]}
+    )
+    b = _run(tmp_path / "b", {}, {"editability_rows": rows([0.8, 0.8, 0.6])})
+    effects = paired_effects(a, b)
+    mean, se, n = effects["toward a shape kept"]
+    # differences 0.1, 0.0, 0.1: mean 1/15, sample sd sqrt(1/300), s.e. sd / sqrt(3)
+    assert n == 3 and mean == pytest.approx(0.2 / 3) and se == pytest.approx((1 / 300) ** 0.5 / 3**0.5)
+    assert "Chamfer x100" not in effects  # the reference run has no per-shape reconstruction
+
+
+def test_readme_block_is_replaced_between_its_markers(tmp_path):
+    readme = tmp_path / "README.md"
+    readme.write_text(f"intro\n{README_BEGIN}\nold\n{README_END}\noutro\n")
+    write_readme_block(readme, "new table")
+    assert readme.read_text() == f"intro\n{README_BEGIN}\nnew table\n{README_END}\noutro\n"
+    readme.write_text("no markers")
+    with pytest.raises(ValueError, match="no <!-- results-table:begin -->"):
+        write_readme_block(readme, "x")
+    readme.write_text(f"{README_BEGIN}\n{README_END}\n")
+    _run(tmp_path / "runs" / "one", {"recon_chamfer_x100": 3.5, "retrieval_chamfer_x100": 4.1})
+    block = update_results(readme, runs=[(str(tmp_path / "runs" / "one"), "one"), (str(tmp_path / "absent"), "x")])
+    assert "3.50 / 4.10" in block and "| one |" in block.splitlines()[0] + " |" and "machine not recorded" in block
+    with pytest.raises(FileNotFoundError, match="none of the runs"):
+        update_results(readme, runs=[(str(tmp_path / "absent"), "x")])
+
+
+def test_ladder_rows_go_from_the_faithful_preset_to_the_cpu_preset(tmp_path):
+    rows = ladder_rows("airplanes")
+    assert rows == ladder("cpu") and rows[0] == "presets/paper-small"
+    assert ladder_rows("chairs")[-1] == "variants/collections/chairs-cpu"
+    configs = ladder_configs(AIRPLANES, [f"runs_dir={tmp_path}", "logger.mode=disabled"])
+    assert [i for i, _, _ in configs] == list(range(len(rows)))
+    first, last = configs[0][2], configs[-1][2]
+    assert first.preset == "paper-small" and not first.network.decoder_handle_warp and first.shared_run is None
+    assert Path(last.shared_run).name == row_slug(len(rows) - 2, rows[-2])
+    # The last row is the cpu preset, but for the ladder's fixed steps: every method value the same.
+    from experiments.config import load_config
+
+    cpu = load_config(AIRPLANES, [f"runs_dir={tmp_path}", "logger.mode=disabled", "+studies/ladder"])
+    assert last.network == cpu.network and last.losses == cpu.losses and last.handles == cpu.handles
+    assert last.handle_encoder.augment == cpu.handle_encoder.augment
+    # Every row trains the same steps, and a row shares the stages its switch leaves alone with the row before.
+    assert {c.autoencoder.max_steps for _, _, c in configs} == {1200}
+    keys = [stage_keys(c) for _, _, c in configs]
+    assert len({k["canonicalizer"] for k in keys}) == 1
+    decoder_rows = [i for i, r in enumerate(rows) if r.startswith("variants/decoder/")]
+    assert all(keys[i]["handle_encoder"] == keys[i - 1]["handle_encoder"] for i in decoder_rows)
+    assert all(keys[i]["autoencoder"] != keys[i - 1]["autoencoder"] for i in range(1, len(rows)))
+    seeds = ladder_configs(AIRPLANES, [f"runs_dir={tmp_path}"], seeds=[0, 1], rows=[0])
+    assert [(i, s) for i, s, _ in seeds] == [(0, 0), (0, 1)] and seeds[1][2].runs_dir.endswith("-ladder-seed1")
+    assert "no row has finished yet" in ladder_table(AIRPLANES, [f"runs_dir={tmp_path}"])
