@@ -12,11 +12,11 @@ Layout::
                                 when a mesh folder holds files no reader takes
         .lock                   inter-process lock file (filelock) serialising manifest updates
         stacked/<key16>.npz     every shape's arrays stacked, uncompressed, with their sha256: written and read
-                                by `datamodules.shape_datamodule.load_collection_arrays` (key: the shape ids and
+                                by `datamodules.stacked.load_collection_arrays` (key: the shape ids and
                                 file checksums it was made from); deleting it only costs the next setup time
         subsets/farthest-<n>-<seed>-<key16>.npz
                                 the farthest-point encode subset of n uniform positions (key: their sha1),
-                                kept by `datamodules.shape_datamodule.fixed_uniform_subset`; deleting it
+                                kept by `datamodules.subsets.fixed_uniform_subset`; deleting it
                                 only costs the next process its sampling (seconds)
 
 npz bytes are deterministic (fixed zip timestamps), so two processes preparing the same shape write

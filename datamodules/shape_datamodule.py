@@ -9,17 +9,12 @@ Every batch is a dict:
 - ``near``: (B, Ng, 4) xyz + sdf, a per-item subset of the near-surface samples;
 - ``handles``: (B, k, 3), only when ``handles_path`` was given.
 
-The collection is loaded into memory at setup (a 64-shape collection is about 45 MB), verifying each
-file against its manifest checksum.
+The collection is loaded into memory at setup (`datamodules.stacked`: at most 2 GiB of samples), verifying
+each file against its manifest checksum. The batch draws are `datamodules.sampling`'s kernels; validation,
+test and predict batches encode from the fixed subset of `datamodules.subsets`.
 """
 
 from __future__ import annotations
-
-import hashlib
-import json
-import math
-import zipfile
-from pathlib import Path
 
 import lightning as L
 import numpy as np
@@ -28,21 +23,13 @@ from torch.utils.data import DataLoader, Dataset
 
 from datamodules.augment import HandleAugmentation, principal_projection
 from datamodules.cache import PreparedCollection, open_collection
-from datamodules.config import ENCODE_SUBSETS, AugmentConfig, DataConfig
+from datamodules.config import AugmentConfig, DataConfig
 from datamodules.handles_file import load_handles
-from geometry.io import atomic_save_arrays
-from geometry.sampling import farthest_point_sampling
+from datamodules.sampling import gather_rows, random_subsets
+from datamodules.stacked import load_collection_arrays
+from datamodules.subsets import fixed_uniform_subset
 
-__all__ = [
-    "ShapeDataModule",
-    "ShapeDataset",
-    "split_indices",
-    "load_collection_arrays",
-    "random_subsets",
-    "gather_rows",
-]
-
-_MEMORY_LIMIT_BYTES = 2 * 1024**3
+__all__ = ["ShapeDataModule", "ShapeDataset", "UniformSubsetCollate", "split_indices"]
 
 
 def split_indices(
@@ -70,91 +57,6 @@ def split_indices(
     test = sorted(int(i) for i in order[n_val : n_val + n_test])
     train = sorted(int(i) for i in order[n_val + n_test :])
     return train, val, test
-
-
-#: Sub-folder of a prepared collection holding its shapes' arrays stacked, uncompressed (`load_collection_arrays`).
-STACKED_DIR = "stacked"
-_STACKED_CHECKSUM = "_sha256"
-#: Sub-folder of a prepared collection keeping its farthest-point encode subsets (`fixed_uniform_subset`).
-SUBSETS_DIR = "subsets"
-
-
-def _stacked_path(collection: PreparedCollection) -> Path:
-    """Where the stacked copy of exactly these shape files lives: named by their ids and checksums."""
-    shapes = collection.manifest["shapes"]
-    listing = json.dumps([[s, shapes[s].get("sha256")] for s in collection.shape_ids])
-    return collection.root / STACKED_DIR / f"{hashlib.sha256(listing.encode()).hexdigest()[:16]}.npz"
-
-
-def _arrays_digest(arrays: dict[str, np.ndarray]) -> np.ndarray:
-    digest = hashlib.sha256()
-    for key in sorted(arrays):
-        digest.update(key.encode())
-        digest.update(np.ascontiguousarray(arrays[key]).data)
-    return np.frombuffer(digest.digest(), dtype=np.uint8)
-
-
-def _read_stacked(path: Path) -> dict[str, np.ndarray] | None:
-    """The stacked arrays at `path`, None when the file is missing, unreadable or fails its checksum."""
-    try:
-        with np.load(path, allow_pickle=False) as npz:
-            arrays = {key: npz[key] for key in npz.files}
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile):
-        return None
-    expected = arrays.pop(_STACKED_CHECKSUM, None)
-    return arrays if expected is not None and np.array_equal(expected, _arrays_digest(arrays)) else None
-
-
-def _write_stacked(path: Path, arrays: dict[str, np.ndarray]) -> None:
-    """Write the stacked copy (atomically) and drop copies of other shape files; a full disk only costs speed."""
-    try:
-        atomic_save_arrays(path, {**arrays, _STACKED_CHECKSUM: _arrays_digest(arrays)}, compressed=False)
-        for other in path.parent.glob("*.npz"):
-            if other != path:
-                other.unlink(missing_ok=True)
-    except OSError as exc:
-        print(f"note: could not write the stacked copy {path} ({exc}); the collection loads shape by shape")
-
-
-def load_collection_arrays(collection: PreparedCollection) -> dict[str, np.ndarray]:
-    """Stack every shape of a collection: ``uniform_sdf (S, Nu)``, ``near_points (S, Ng, 3)``, ... (checksums verified).
-
-    The first call writes the stack, uncompressed with its own checksum, to `<root>/stacked/`; later calls
-    for the same shape files check their checksums and read it back (airplanes, 448 shapes: 7 s shape by
-    shape, inflating each file).
-
-    Raises:
-        ValueError: a file is corrupt (checksum) or shapes disagree in their sample counts.
-    """
-    if not collection.shape_ids:
-        raise ValueError(f"{collection.root}: the collection has no prepared shapes")
-    total = sum(
-        (collection.root / collection.manifest["shapes"][s]["file"]).stat().st_size for s in collection.shape_ids
-    )
-    if total > _MEMORY_LIMIT_BYTES:
-        raise ValueError(
-            f"{collection.root}: {total / 1e9:.1f} GB of samples is more than this in-memory datamodule holds "
-            f"({_MEMORY_LIMIT_BYTES / 1e9:.0f} GB); prepare fewer samples per shape or fewer shapes"
-        )
-    path = _stacked_path(collection)
-    # The shape files are still checked (a hash, no inflating): a corrupt one fails as it would without the copy.
-    if path.is_file() and all(collection.verify(s) for s in collection.shape_ids):
-        stacked_copy = _read_stacked(path)
-        if stacked_copy is not None:
-            return stacked_copy
-    first = collection.load(collection.shape_ids[0])
-    stacked = {key: np.empty((len(collection.shape_ids), *value.shape), value.dtype) for key, value in first.items()}
-    for i, shape_id in enumerate(collection.shape_ids):
-        arrays = first if i == 0 else collection.load(shape_id)
-        for key, out in stacked.items():
-            if key not in arrays or arrays[key].shape != out.shape[1:]:
-                raise ValueError(
-                    f"{collection.shape_path(shape_id)}: array {key!r} has shape "
-                    f"{None if key not in arrays else arrays[key].shape}, expected {out.shape[1:]}"
-                )
-            out[i] = arrays[key]
-    _write_stacked(path, stacked)
-    return stacked
 
 
 class ShapeDataset(Dataset):
@@ -228,122 +130,6 @@ class ShapeDataset(Dataset):
         if self.handles is not None:
             batch["handles"] = self.handles[index]
         return batch
-
-
-def gather_rows(array: torch.Tensor, index: torch.Tensor, columns: torch.Tensor) -> torch.Tensor:
-    """array `(S, N, ...)`, shapes `index (B,)`, per-shape sample indices `columns (B, k)` -> `(B, k, ...)`,
-    `array[index[:, None], columns]` as one `index_select` over the flattened first two axes (advanced
-    indexing with two index tensors ran 2x slower on a batch's 65,536 near samples)."""
-    flat = (index[:, None] * array.shape[1] + columns).flatten()
-    return array.flatten(0, 1).index_select(0, flat).view(*columns.shape, *array.shape[2:])
-
-
-def random_subsets(rows: int, n_total: int, k: int) -> torch.Tensor:
-    """`(rows, k)` long indices into range(n_total): each row a uniformly random k-subset in random order
-    (sampling without replacement), from the torch RNG.
-
-    Each row draws a little more than the expected number of uniform indices it takes to meet k distinct ones
-    (n_total ln(n_total / (n_total - k))) and keeps its first k distinct ones in draw order: sequential
-    sampling that skips repeats, which is sampling without replacement. A value's first draw is found by a
-    scatter of draw positions (min) into an `(rows, n_total)` int32 table, a fill where a permutation or the
-    top k of n_total random keys sorts or selects over n_total per row (2048 of 32,768 near samples for 32
-    shapes: the top-k draw was 16.5-19 ms of a 28 ms canonicalizer batch). A row that met fewer than k
-    distinct indices (improbable: the margin is 4 standard deviations and more) and every row of a large k
-    (k > n_total / 8, where the table is no cheaper than the keys) take the top k of random keys instead."""
-    if not 0 <= k <= n_total:
-        raise ValueError(f"random_subsets: need 0 <= k <= n_total, got k={k}, n_total={n_total}")
-
-    def top_k_keys(n_rows: int) -> torch.Tensor:  # sorted keys: the subset in random order
-        return torch.rand(n_rows, n_total).topk(k, dim=1).indices
-
-    if k > n_total // 8:
-        return top_k_keys(rows)
-    n_draws = int(math.ceil(n_total * math.log(n_total / (n_total - k)) + 4 * math.sqrt(k) + 16))
-    draws = torch.randint(n_total, (rows, n_draws))
-    position = torch.arange(n_draws, dtype=torch.int32).expand(rows, -1)
-    first_draw = torch.full((rows, n_total), n_draws, dtype=torch.int32).scatter_reduce_(1, draws, position, "amin")
-    kept = first_draw.gather(1, draws) == position  # (rows, n_draws): a value's first draw
-    rank = kept.cumsum(dim=1)
-    # The first k kept draws go to their columns; every other draw to a spare column k, then cut off.
-    column = torch.where(kept & (rank <= k), rank - 1, k)
-    subsets = torch.empty(rows, k + 1, dtype=torch.long).scatter_(1, column, draws)[:, :k]
-    short = rank[:, -1] < k
-    if bool(short.any()):
-        subsets[short] = top_k_keys(int(short.sum()))
-    return subsets
-
-
-_SUBSETS: dict[tuple, np.ndarray] = {}
-
-
-def fixed_uniform_subset(
-    positions: np.ndarray, n: int, seed: int = 0, method: str = "farthest", cache_root: str | Path | None = None
-) -> np.ndarray:
-    """Sorted row indices `(min(n, N),)` of the fixed subset of the shared uniform positions `(N, 3)` that
-    validation, evaluation and `ShapeEditor` encode from.
-
-    method "farthest": farthest-point sampling from row `seed mod N`. Evenly spread positions matter for
-    every reading that moves with the shape: an encoder reads a translated shape through the distances at
-    fixed positions, and the clumps and holes of a random subset make it misread the motion by an amount
-    that depends on the draw (a near-surface centroid of an airplane following a 0.08 shift: standard
-    deviation 0.2-0.3 of the shift over random draws of 2048 positions). The shapes of a collection are
-    aligned, so one draw's error is common to all of them instead of averaging out (held-out airplanes,
-    median over 24 shapes x 3 axes: 0.865 of the shift at the random subset of seed 0, 0.984 at this one).
-    method "random": drawn by a generator seeded with `seed`.
-
-    One subset for all of them: a PointNet max pool over one set of positions carries an offset common to
-    every shape, which a training batch's norm removes (one subset per batch) but running statistics do
-    not; the batch-norm refresh (`fixed_train_dataloader`) computes the statistics at these positions.
-
-    Farthest-point sampling takes seconds (2048 of 32,768 positions: 2.6 s), paid once per process (an
-    in-memory memo) and, with `cache_root` (a prepared collection's folder), once per collection: the
-    subset is kept in `<cache_root>/subsets/` and read back when it is a valid subset of this size."""
-    n_total = len(positions)
-    n = min(int(n), n_total)
-    digest = hashlib.sha1(np.ascontiguousarray(positions, dtype=np.float32).tobytes()).hexdigest()
-    key = (digest, n, int(seed), method)
-    if key in _SUBSETS:  # every callback's editor asks again
-        return _SUBSETS[key].copy()
-    if method not in ENCODE_SUBSETS:
-        raise ValueError(f"encode_subset must be one of {ENCODE_SUBSETS}, got {method!r}")
-    stored = (
-        None
-        if cache_root is None or method != "farthest"
-        else Path(cache_root) / SUBSETS_DIR / f"{method}-{n}-{int(seed)}-{digest[:16]}.npz"
-    )
-    chosen = _read_subset(stored, n, n_total) if stored is not None and stored.is_file() else None
-    if chosen is None:
-        if method == "farthest":
-            chosen = farthest_point_sampling(
-                np.asarray(positions, dtype=np.float64), n, start_index=int(seed) % n_total
-            )
-        else:
-            chosen = np.random.default_rng(int(seed)).choice(n_total, size=n, replace=False)
-        chosen = np.sort(chosen).astype(np.int64)
-        if stored is not None:
-            try:
-                atomic_save_arrays(stored, {"indices": chosen}, compressed=False)
-            except OSError as exc:
-                print(f"note: could not keep the encode subset in {stored} ({exc}); the next process samples it again")
-    _SUBSETS[key] = chosen
-    return _SUBSETS[key].copy()
-
-
-def _read_subset(path: Path, n: int, n_total: int) -> np.ndarray | None:
-    """The sorted indices kept at `path`, or None when the file is unreadable or not n distinct sorted indices
-    into range(n_total) (it is then sampled and written again)."""
-    try:
-        with np.load(path) as stored:
-            indices = np.asarray(stored["indices"])
-    except (OSError, ValueError, KeyError, zipfile.BadZipFile):
-        return None
-    valid = (
-        indices.shape == (n,)
-        and indices.dtype == np.int64
-        and (n == 0 or (indices[0] >= 0 and indices[-1] < n_total))
-        and bool(np.all(np.diff(indices) > 0))
-    )
-    return indices if valid else None
 
 
 class UniformSubsetCollate:

@@ -22,8 +22,9 @@ from callbacks.nan_guard import NonFiniteLossError
 from datamodules.prepare import PrepareError, prepare_collection
 from experiments import analysis_commands, edit_commands, editor_command
 from experiments.config import ConfigError, load_config, to_yaml
-from experiments.evaluation import evaluate_run, format_summary
+from experiments.evaluation import evaluate_run
 from experiments.runner import STAGES, format_plan, plan_stages, run_experiment
+from experiments.summary import format_summary
 
 
 def tune_allocator() -> None:

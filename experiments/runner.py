@@ -30,9 +30,9 @@ from rich.table import Table
 from datamodules.sources import generator_identity
 from editing.run_folder import is_done, read_state, shared_stage_dir, write_run_record
 from experiments.config import flatten, to_yaml
-from experiments.evaluation import format_summary
 from experiments.run_context import RunContext, StageResult, is_rank_zero
 from experiments.stages import STAGE_REGISTRY, Stage
+from experiments.summary import format_summary
 from geometry.io import atomic_write_json
 from lightning_modules.config import network_section_keys
 

@@ -12,16 +12,10 @@ import trimesh
 from datamodules.cache import open_collection
 from datamodules.config import DataConfig
 from datamodules.prepare import prepare_collection
-from datamodules.shape_datamodule import (
-    STACKED_DIR,
-    SUBSETS_DIR,
-    ShapeDataModule,
-    fixed_uniform_subset,
-    gather_rows,
-    load_collection_arrays,
-    random_subsets,
-    split_indices,
-)
+from datamodules.sampling import gather_rows, random_subsets
+from datamodules.shape_datamodule import ShapeDataModule, split_indices
+from datamodules.stacked import STACKED_DIR, load_collection_arrays
+from datamodules.subsets import SUBSETS_DIR, fixed_uniform_subset
 from geometry.sampling import uniform_positions
 
 N_SHAPES = 10
@@ -176,28 +170,28 @@ def test_farthest_encode_subset_spreads_evenly_and_reads_a_translation():
 
 
 def test_the_farthest_subset_is_kept_with_the_collection_and_resampled_when_damaged(tmp_path, monkeypatch, capsys):
-    import datamodules.shape_datamodule as shape_datamodule
+    import datamodules.subsets as subsets
 
     positions = uniform_positions(4096, seed=5)
     sampled = fixed_uniform_subset(positions, 256, seed=1, method="farthest")
-    monkeypatch.setattr(shape_datamodule, "_SUBSETS", {})  # a new process
+    monkeypatch.setattr(subsets, "_SUBSETS", {})  # a new process
     assert np.array_equal(fixed_uniform_subset(positions, 256, 1, "farthest", tmp_path), sampled)
     (kept,) = (tmp_path / SUBSETS_DIR).glob("farthest-256-1-*.npz")
     np.savez(kept, indices=np.arange(0, 512, 2, dtype=np.int64))  # another valid subset: read back as it is
-    monkeypatch.setattr(shape_datamodule, "_SUBSETS", {})
+    monkeypatch.setattr(subsets, "_SUBSETS", {})
     assert np.array_equal(fixed_uniform_subset(positions, 256, 1, "farthest", tmp_path), np.arange(0, 512, 2))
     for damage in (b"not an npz", None):
         if damage is None:
             np.savez(kept, indices=np.arange(255, dtype=np.int64))  # the wrong size
         else:
             kept.write_bytes(damage)
-        monkeypatch.setattr(shape_datamodule, "_SUBSETS", {})
+        monkeypatch.setattr(subsets, "_SUBSETS", {})
         assert np.array_equal(fixed_uniform_subset(positions, 256, 1, "farthest", tmp_path), sampled)
         with np.load(kept) as stored:
             assert np.array_equal(stored["indices"], sampled)  # written again
     blocked = tmp_path / "file"
     blocked.write_text("a file where the folder would go")
-    monkeypatch.setattr(shape_datamodule, "_SUBSETS", {})
+    monkeypatch.setattr(subsets, "_SUBSETS", {})
     assert np.array_equal(fixed_uniform_subset(positions, 256, 1, "farthest", blocked), sampled)
     assert "could not keep the encode subset" in capsys.readouterr().out
 

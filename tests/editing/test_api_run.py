@@ -281,7 +281,7 @@ def test_fit_samples_of_a_mesh_file_carry_its_exact_signed_distance(tiny_editor,
 
 def test_from_run_encodes_at_the_runs_subset(tiny_run, tmp_path) -> None:
     """The run's data.encode_subset picks the fixed positions; a config from before the option means "random"."""
-    from datamodules.shape_datamodule import fixed_uniform_subset
+    from datamodules.subsets import fixed_uniform_subset
 
     run = tmp_path / "run"
     for rel in ("autoencoder/autoencoder.ckpt", "prepare/collection.json"):

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from experiments.evaluation import near_surface_motion, style_spread_metrics, support_motion
+from experiments.demo_edit import near_surface_motion, support_motion
+from experiments.evaluation import style_spread_metrics
 
 
 def test_surface_next_to_a_handle_follows_a_translated_sphere():
@@ -76,7 +77,8 @@ def test_reconstruction_reports_hausdorff_and_an_empty_mesh_as_results(tiny_run)
 
     from datamodules.prepare import open_collection
     from experiments.config import load_config
-    from experiments.evaluation import format_summary, geometry_loader, reconstruction_metrics
+    from experiments.reconstruction import geometry_loader, reconstruction_metrics
+    from experiments.summary import format_summary
 
     collection = open_collection(json.loads((tiny_run / "prepare" / "collection.json").read_text())["root"])
     root = Path(__file__).resolve().parents[2]

@@ -26,7 +26,7 @@ from datamodules.cache import UNIFORM_NAME, open_collection
 from datamodules.config import DataConfig
 from datamodules.prepare import collection_root_for, prepare_collection
 from datamodules.sources import SAMPLE_KEYS
-from experiments import stages
+from experiments import trainers
 from experiments.cli import main as cli_main
 from experiments.config import load_config
 from experiments.run_context import RunContext
@@ -38,8 +38,9 @@ AIRPLANES = ROOT / "experiments" / "airplanes.yaml"
 # difference: 0 (bitwise equal weights) with EpochSeed, ~1e-3 without it.
 RESUME_RTOL = 1e-4
 
-# The resume test runs stages.py as it is: a repeatable resume needs EpochSeed among make_trainer's callbacks
-# and each training stage seeded before it builds its module (seed_stage). Without either it fails.
+# The resume test runs stages.py and trainers.py as they are: a repeatable resume needs EpochSeed among
+# make_trainer's callbacks and each training stage seeded before it builds its module (seed_stage). Without either
+# it fails.
 
 
 def _tiny(tmp: Path, name: str, **extra) -> list[str]:
@@ -67,7 +68,7 @@ def test_make_trainer_seeds_every_epoch(tmp_path):
     cfg = load_config(AIRPLANES, _tiny(tmp_path, "seeded"))
     ctx = RunContext(cfg=cfg, run_dir=tmp_path / "runs" / "seeded", keys=stage_keys(cfg))
     for stage in ("canonicalizer", "handle_encoder", "autoencoder"):
-        trainer = stages.make_trainer(ctx, stage, [])
+        trainer = trainers.make_trainer(ctx, stage, [])
         assert [cb.seed for cb in trainer.callbacks if isinstance(cb, EpochSeed)] == [cfg.seed], stage
 
 
@@ -213,7 +214,7 @@ def test_nan_loss_stops_stage_and_keeps_last_good_checkpoint(tmp_path):
     ctx = RunContext(cfg=cfg, run_dir=tmp_path / "runs" / "nan", keys=stage_keys(cfg))
     module = NanAtStep(network=section(cfg, "network"), losses=section(cfg, "losses"),
                        optim=section(cfg, "autoencoder.optim"), handle_encoder_checkpoint=None)  # fmt: skip
-    trainer = stages.make_trainer(ctx, "autoencoder", stages.make_loggers(ctx, "autoencoder"))
+    trainer = trainers.make_trainer(ctx, "autoencoder", trainers.make_loggers(ctx, "autoencoder"))
     with pytest.raises(NonFiniteLossError) as info:
         trainer.fit(module, datamodule=Data())
     message = str(info.value)
@@ -460,7 +461,7 @@ def _steps(path: Path) -> list[int]:
 def test_a_resumed_stage_keeps_its_csv_history_across_two_interruptions(tmp_path):
     """Lightning's CSVLogger deletes metrics.csv when a resumed fit starts; the rows before the checkpoint's
     step survive two interruptions and come back in front of the resumed fit's, replayed steps dropped."""
-    from experiments.stages import CSV_HISTORY, restore_csv_history, stash_csv_history
+    from experiments.csv_history import CSV_HISTORY, restore_csv_history, stash_csv_history
 
     _csv(
         tmp_path / "metrics.csv",

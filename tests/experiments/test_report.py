@@ -6,7 +6,9 @@ from pathlib import Path
 
 import pytest
 
-from experiments.report import PAPER, RunInfo, build_report, metrics_table, read_csv_log
+from experiments.report import build_report
+from experiments.report_figures import read_csv_log
+from experiments.report_table import PAPER, RunInfo, metrics_table
 
 
 def _info(name: str, family: str, **metrics) -> RunInfo:

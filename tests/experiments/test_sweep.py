@@ -10,15 +10,8 @@ import pytest
 import yaml
 
 from experiments import analysis_commands
-from experiments.sweep import (
-    BASE_STAGES,
-    generate_trials,
-    load_sweep_spec,
-    parse_trial_args,
-    run_sweep,
-    trial_config,
-    trial_name,
-)
+from experiments.sweep import BASE_STAGES, parse_trial_args, run_sweep, trial_config
+from experiments.sweep_spec import generate_trials, load_sweep_spec, trial_name
 from tests.experiments.tiny_pipeline import AIRPLANES, LIGHT_EVALUATION, ROOT, tiny_overrides
 
 DEFAULT_SPEC = ROOT / "experiments" / "sweeps" / "airplanes_lambdas.yaml"

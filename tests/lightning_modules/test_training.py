@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from experiments.stages import trainer_precision
+from experiments.trainers import trainer_precision
 from lightning_modules.training import has_native_bf16, resolve_precision
 
 
