@@ -12,8 +12,8 @@ FLOP per point = 2 x the multiply-accumulates of every layer per point, the late
 hidden layers ``W^2``, the output layer ``W``. Bias adds and activations are not counted.
 
 Peaks: theoretical fp32 = cores x clock x 64 FLOP/cycle (AVX-512: 2 FMA units x 16 fp32 lanes x 2);
-measured = the best GFLOP/s of a 4096^3 fp32 ``torch.matmul`` on the same threads (and bf16, which
-runs on AMX here, for context). The goal (>= 50% of the fp32 peak) is checked against the
+measured = the best GFLOP/s of a 4096^3 fp32 ``torch.matmul`` on the same threads (and bf16, for context:
+on a CPU with AMX it runs in hardware). The goal (>= 50% of the fp32 peak) is checked against the
 theoretical peak, by wall time and by process CPU time / threads (an estimate for dedicated cores
 when other jobs share the machine).
 Diagnostics: a batch-size sweep and the same layer GEMMs without activations (``gemm-only``, on the

@@ -56,8 +56,8 @@ def preset_decoder(preset: str) -> SDFDecoder:
 
 def geometric_init(dec: SDFDecoder, radius: float = 0.5) -> None:
     """SAL's geometric initialisation (Atzmon & Lipman 2020): the network starts close to the SDF of
-    a sphere, so a short fit converges to a clean, nearly 1-Lipschitz SDF (chamfer to the exact
-    airplane 0.019 after 300 steps against 0.056 from the default initialisation)."""
+    a sphere, so a short fit converges to a clean, nearly 1-Lipschitz SDF (closer to the exact airplane
+    after the same steps than from the default initialisation: docs/experiments/benchmarks.md)."""
     with torch.no_grad():
         for layer in dec.layers:
             torch.nn.init.normal_(layer.weight, 0.0, math.sqrt(2.0) / math.sqrt(layer.out_features))

@@ -2,7 +2,7 @@
 five code paths of the same computation side by side (`PATHS`), the memory each keeps for its backward
 pass, the counted FLOP rate against the matmul rate measured beside the steps, and (--profile) the time of each part
 of a cpu-preset bf16 step and the share of it spent in matrix products (torch.profiler: what a rewrite that keeps
-the FLOPs can gain at most). On a CPU without AVX512-BF16 or AMX (bf16 emulated, 100-300x slower than fp32) the bf16
+the FLOPs can gain at most). On a CPU without AVX512-BF16 or AMX (bf16 emulated, orders of magnitude slower than fp32) the bf16
 runs are skipped and fp32 is what counts.
 
 Paths (`PATHS`), each one change on the one before where it can be: `reference` (every layer through

@@ -1,4 +1,4 @@
-"""Batch-norm statistics recomputed for the weights being measured, at the positions the encoder reads after
+"""Batch-norm statistics recomputed for the weights being evaluated, at the positions the encoder reads after
 training (`<stage>.refresh_batch_norm`, beyond the paper)."""
 
 from __future__ import annotations
@@ -19,8 +19,8 @@ class BatchNormRefresh(Callback):
 
     Why the positions matter: training draws one random subset of the uniform samples per batch, and the
     batch's own mean removes what that subset adds to every shape's pooled features; running statistics
-    average over subsets and leave the fixed subset's offset in (on the cpu preset's airplanes 0.84 of the
-    normalising scale, rms over features), which every encoded style then carries.
+    average over subsets and leave the fixed subset's offset in (a large share of the normalising scale:
+    docs/experiments/batch-norm-statistics.md), which every encoded style then carries.
 
     The pass runs under a forked torch RNG, so the training batches drawn afterwards are the same as without
     it. Every rank reads all training shapes (the DataModule's loader, not the Trainer's distributed one), so

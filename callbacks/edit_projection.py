@@ -1,4 +1,4 @@
-"""Latent-space measurements on validation shapes during training (paper Section 4.3, measured so that each
+"""Latent-space measurements on validation shapes during training (paper Section 4.3, taken so that each
 number means one thing), all through the paper's projection with the trained encoders: a plausible edit kept and
 implausible handle noise left, SDF noise left, edit kept / base re-encoding error / the paper's edit lost, how far
 the surface follows a moved handle, and the full edit (kept, mirror ratio: learned propagation)."""

@@ -16,8 +16,9 @@ class TimeMilestones(Callback):
     (a `MultiStepLR`'s) and the start of a `WeightAverage` still ahead move to the next step.
 
     The presets count milestones in steps (the cpu preset's autoencoder drops its learning rate and starts
-    averaging at step 1000 of ~2,000 on an AMX CPU); a CPU that runs the same stage at a third of the steps
-    per minute would otherwise end it before either. Where the milestones come before `fraction` of the time
+    averaging at step 1000, about halfway through its time budget on a CPU with native bf16); a CPU that runs
+    the same stage at a fraction of the steps per minute would otherwise end it before either
+    (docs/experiments/amd-no-bf16.md). Where the milestones come before `fraction` of the time
     nothing moves. Elapsed time is the Trainer's `Timer` (restored on resume); the decision is broadcast from
     rank zero so every DDP rank moves at the same step; what moved lives in the scheduler's and the weight
     average's checkpointed state.

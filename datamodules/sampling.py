@@ -16,7 +16,7 @@ import torch
 def gather_rows(array: torch.Tensor, index: torch.Tensor, columns: torch.Tensor) -> torch.Tensor:
     """array `(S, N, ...)`, shapes `index (B,)`, per-shape sample indices `columns (B, k)` -> `(B, k, ...)`,
     `array[index[:, None], columns]` as one `index_select` over the flattened first two axes (advanced
-    indexing with two index tensors is slower on a batch's near samples: docs/experiments/training-speed.md)."""
+    indexing with two index tensors is slower on a batch's near samples: docs/experiments/benchmarks.md)."""
     flat = (index[:, None] * array.shape[1] + columns).flatten()
     return array.flatten(0, 1).index_select(0, flat).view(*columns.shape, *array.shape[2:])
 

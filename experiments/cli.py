@@ -31,7 +31,8 @@ def tune_allocator() -> None:
     """Keep freed memory in glibc's heap instead of returning it to the OS.
 
     Training allocates and frees the same large activation tensors every step; with glibc's defaults each
-    of them is a fresh mmap and pays its page faults again, which measured ~2x slower steps on CPU.
+    of them is a fresh mmap and pays its page faults again, which slows every training step on CPU
+    (docs/experiments/benchmarks.md).
     """
     import ctypes
 

@@ -133,8 +133,8 @@ class EvaluationConfig:
     edit_offset: float = 0.2  # outward move of the demo edit and the full-edit measure (normalised units)
     surface_follow_distance: float = 0.15  # handle move of the surface-follows-handle measure
     encoder_response_shapes: int = 8  # held-out shapes of the handle-encoder translation/stretch probe (0: off)
-    # Protocol sizes below default to the cpu preset (the whole stage in ~4 min on 2 cores); the paper's
-    # values are in brackets. 0 turns a protocol off.
+    # Protocol sizes below default to the cpu preset (sized for a whole evaluation in minutes on 2 CPU cores);
+    # the paper's values are in brackets. 0 turns a protocol off.
     noise_amplitude: float = 0.03  # 1a: SDF noise U[-a, a] per sample (paper 0.03)
     uniqueness_group: int = 8  # 1b: shapes in the most- and in the least-unique group (paper 100)
     uniqueness_shifts: int = 10  # 1b: random handle shifts per shape (paper 10)

@@ -1,4 +1,4 @@
-"""What a figure was measured on: the CPU (model and kind), torch, the commit and the date, recorded with every
+"""What a figure was computed on: the CPU (model and kind), torch, the commit and the date, recorded with every
 evaluation (`metrics.json`'s `environment`) and printed by the benchmarks."""
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
 """The ladder from the faithful small preset to the cpu preset: one switch per row, every row on the same stages,
-seed and step budget, so each departure from the paper is measured against it (docs/experiments/ladder.md).
+seed and step budget, so each departure from the paper is compared with it (docs/experiments/ladder.md).
 
     shape-edit ladder experiments/airplanes.yaml [key=value ...] [--seeds 0,1] [--rows 0,3,4] [--table-only]
 

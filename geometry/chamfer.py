@@ -154,7 +154,9 @@ def nearest_indices(x: torch.Tensor, y: torch.Tensor, max_elements: int = 1 << 2
     xy, yx = [], []
     for i in range(0, b, step):
         d = _pairwise_sq(x[i : i + step], y[i : i + step])
-        xy.append(d.min(dim=2).indices)  # min() with indices is ~2x faster than argmin() on CPU
+        xy.append(
+            d.min(dim=2).indices
+        )  # min() with indices: faster than argmin() on CPU (docs/experiments/benchmarks.md)
         yx.append(d.min(dim=1).indices)
     return torch.cat(xy), torch.cat(yx)
 

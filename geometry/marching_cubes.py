@@ -17,7 +17,7 @@ evaluates the next level's points only inside cells that may hold the level set:
   neighbours): that is where the spacing is far above the feature size and a learned SDF is least
   Lipschitz. ``dilate_all_levels=True`` dilates every level (about twice the evaluations).
 
-Sub-grids of stride ``s`` are ``{0, s, 2s, ...} + {resolution - 1}``, so the finest level is exactly
+Sub-grids of stride ``s`` are ``{0, s, 2 * s, ...} + {resolution - 1}``, so the finest level is exactly
 the requested grid for any resolution (e.g. 200, not only powers of two plus one). Grid points that
 were never evaluated lie in cells proven free of the level set; they are filled with a far value of
 the sign of the finest evaluated cell containing them, and one marching-cubes pass runs on the

@@ -11,10 +11,9 @@ junction. A face is internal when the winding number is above 0.5 with the same 
 it and just behind it. Open sheets (``w`` jumps from about +0.5 to -0.5 across them) and duplicated
 opposite faces are kept, so removal is conservative.
 
-Measured (box + icosphere overlap with a hole, 118k faces, 60k points, 2 cores): fast winding
-number and exact winding number give identical sign accuracy (99.99%), 0.6 s vs 2.7 s, so the
-fast variant is the default. Internal-face removal brings the mean absolute distance error from
-8e-3 to 7e-5 on that mesh.
+On an open mesh of overlapping parts the fast winding number gets the same signs as the exact one in a
+fraction of its time, so the fast variant is the default; internal-face removal is what brings the distance
+error at such junctions down to the sampling's (figures: docs/experiments/benchmarks.md).
 """
 
 from __future__ import annotations

@@ -143,7 +143,7 @@ class HausdorffDistance:
 
     distance: max of the two one-sided maxima (inf when the mesh has no surface).
     mesh_to_reference / reference_to_mesh: the one-sided maxima; *_mean: the one-sided means.
-    empty: the mesh had no surface, so nothing was measured (distances inf, means NaN).
+    empty: the mesh had no surface, so there was nothing to measure (distances inf, means NaN).
     """
 
     distance: float

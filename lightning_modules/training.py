@@ -11,8 +11,8 @@ SPLITS = ("train", "val", "test")
 
 def has_native_bf16(device: torch.device) -> bool:
     """Whether `device` multiplies bf16 matrices in hardware: CUDA as torch reports it, a CPU with
-    AVX512-BF16 or AMX-BF16. Elsewhere bf16 products are emulated: on a 2-core AVX2 EPYC a 2048^3 bf16
-    matmul ran 0.28 GFLOP/s against 91 GFLOP/s in fp32."""
+    AVX512-BF16 or AMX-BF16. Elsewhere bf16 products are emulated, orders of magnitude slower than fp32
+    (docs/experiments/benchmarks.md, docs/experiments/amd-no-bf16.md)."""
     if device.type == "cuda":
         return bool(torch.cuda.is_available() and torch.cuda.is_bf16_supported())
     if device.type == "cpu":

@@ -136,8 +136,8 @@ class ProceduralShape:
     def sdf(self, points: np.ndarray, dtype: type = np.float32) -> np.ndarray:
         """Exact union SDF at normalised ``points (N, 3)`` -> ``(N,)`` of ``dtype``.
 
-        float32 (the default) runs about five times faster than float64 and is accurate to ~1e-6,
-        far below any sampling or meshing resolution; pass ``dtype=np.float64`` for exact checks.
+        float32 (the default) runs several times faster than float64 (docs/experiments/benchmarks.md) and
+        is accurate to ~1e-6, far below any sampling or meshing resolution; pass ``dtype=np.float64`` for exact checks.
         """
         x, y, z = self._raw_columns(points, dtype)
         out = self.parts[0].primitive.sdf_columns(x, y, z)

@@ -15,7 +15,7 @@
   ||t||^2 over the three axes), and a shape stretched by 1 + s along x about the mirror plane x = 0
   should move the two outermost handles by s times their |x| (`stretch_response` = mean of
   d|x_j| / (s |x_j|)). Stretched shapes are meshed (marching cubes of the exact SDF), scaled and
-  measured again with the mesh signed distance; the unstretched one goes through the same meshing, so
+  their signed distance computed again from the mesh; the unstretched one goes through the same meshing, so
   the meshing error cancels. Shapes whose stretched half extent would leave the sampling box are skipped.
   Asymmetric input: only the x > 0 half stretched by 1 + s (x -> (1 + s) x where x > 0): the handle with the
   largest x should move by s times its x (`asymmetric_stretched_tip` = dx / (s x), 1 when read exactly) and the

@@ -3,7 +3,7 @@
 1a. Noise re-projection: N trials, each on a random shape (seeded): every fixed-position uniform sample's
     distance is shifted by U[-a, a] (a = 0.03), the cloud is encoded and decoded once, and the fraction of
     the noise left is `ShapeEditor.noise_left` (mean |dec(enc(d + e)) - dec(enc(d))| / mean |e|, i.e.
-    measured against the clean shape's reconstruction so the autoencoder's own error is not counted as
+    taken against the clean shape's reconstruction so the autoencoder's own error is not counted as
     noise). Mean and median over the trials (paper: 59.5% / 56.2% on ShapeNet chairs).
 1b. Uniqueness vs editability: every shape of the pool is encoded; a shape's uniqueness is the Euclidean
     distance of its flattened handle set (3k) to the nearest other shape's. The `group` most and the
@@ -203,7 +203,7 @@ def uniqueness_editability(
 
 def _retention_draws(editor, ids: Sequence[str], n_trials: int, shift: float, seed: int) -> dict:
     """`edit_{kept,base_error,lost}_{mean,median}` over n_trials random (shape, shift) draws, and the draws
-    themselves (`edit_draws`: shape, shift seed, kept, base_error, lost), so two runs measured with the same
+    themselves (`edit_draws`: shape, shift seed, kept, base_error, lost), so two runs evaluated with the same
     seed compare draw by draw (`paired_difference`)."""
     rng = np.random.default_rng(seed + 1)
     picks = [(ids[rng.integers(len(ids))], int(s)) for s in rng.integers(1 << 30, size=int(n_trials))]
@@ -229,7 +229,7 @@ def paired_difference(draws_a: Sequence[dict], draws_b: Sequence[dict], key: str
     return mean_se(differences[np.isfinite(differences)])
 
 
-#: The editor's inference-time options, measured on the full edit beside what was learned (`full_edit_*`), each in
+#: The editor's inference-time options, taken on the full edit beside what was learned (`full_edit_*`), each in
 #: its own row (`full_edit_<name>_*`): name -> ShapeEditor.edit keywords.
 EDIT_OPTIONS: dict[str, dict] = {
     "with_fit": {"fit_steps": 10},

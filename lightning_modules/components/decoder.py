@@ -211,9 +211,9 @@ class SDFDecoder(nn.Module):
     def geometric_init(self, radius: float = 0.5) -> None:
         """SAL's geometric initialisation (Atzmon & Lipman 2020): the MLP on the raw point alone is the SDF of
         a sphere of `radius`, |x'| - radius, up to the random features' spread, with hidden weights
-        N(0, 2 / width) so activations keep their scale through the layers (PyTorch's default shrinks
-        them ~0.4x per layer: the untrained cpu-preset decoder, depth 6, returns an SDF of std ~0.008
-        that its latent moves by ~0.004). Every column the point's raw coordinates do not feed (the
+        N(0, 2 / width) so activations keep their scale through the layers (PyTorch's default shrinks them
+        layer by layer, so the untrained decoder returns a near-constant SDF that its latent hardly moves:
+        docs/experiments/decoder-init.md). Every column the point's raw coordinates do not feed (the
         latent, the Fourier features, the input again at skip layers) starts at zero,
         as in IGR, and grows from its first gradient."""
         std = math.sqrt(2.0 / self.width)

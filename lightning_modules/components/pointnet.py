@@ -11,8 +11,7 @@ from lightning_modules.components.autocast import autocast_inputs
 class _MaxOverPoints(torch.autograd.Function):
     """`x.amax(dim=1)` with the same gradient (shared evenly among tied maxima) in fewer passes over x:
     one comparison, one count and one select, where autograd's amax backward also materialises the
-    scaled gradient and multiplies (measured 45 -> 28 ms forward + backward on a (16, 2048, 256) bf16
-    array, 2 cores)."""
+    scaled gradient and multiplies (the training step's figures: docs/experiments/benchmarks.md)."""
 
     @staticmethod
     def forward(ctx, x: torch.Tensor) -> torch.Tensor:
@@ -132,7 +131,7 @@ class PointNetEmbedding(nn.Module):
     @staticmethod
     def pool(feats: torch.Tensor) -> torch.Tensor:
         """per-point features `(B, N, W)` -> `(B, 2W)`: max ++ mean over the points."""
-        # amax, not max(dim): on CPU max-with-indices over the point axis is ~10x slower forward, which
-        # outweighs amax's heavier (mask-based) backward.
+        # amax, not max(dim): on CPU max-with-indices over the point axis is much slower forward, which
+        # outweighs amax's heavier (mask-based) backward (docs/experiments/benchmarks.md).
         top = max_over_points(feats) if PointNetEmbedding.fused_max_backward else feats.amax(dim=1)
         return torch.cat([top, feats.mean(dim=1)], dim=-1)
