@@ -25,7 +25,7 @@ import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
 from datamodules.sources import load_geometry, resolve_source
-from geometry.chamfer import chamfer_distance, normalize_to_unit_sphere
+from geometry.chamfer import chamfer_distance, normalize_to_unit_sphere, unit_sphere_frame
 from geometry.io import atomic_export_mesh
 from geometry.meshlab import hausdorff_distance, one_sided_hausdorff
 from geometry.sampling import sample_mesh_surface
@@ -39,14 +39,6 @@ def _cloud(points: np.ndarray) -> np.ndarray:
 
 def _chamfer_x100(a: np.ndarray, b: np.ndarray) -> float:
     return 100.0 * chamfer_distance(_cloud(a), _cloud(b))
-
-
-def unit_sphere_frame(points: np.ndarray) -> tuple[np.ndarray, float]:
-    """(centre (3,), radius) of `normalize_to_unit_sphere` for (N, 3) points: the bounding-box centre and
-    the largest distance from it."""
-    pts = np.asarray(points, dtype=np.float64)
-    centre = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
-    return centre, float(np.linalg.norm(pts - centre, axis=1).max())
 
 
 def hausdorff_x100(mesh, truth: np.ndarray, n_samples: int, seed: int = 3):

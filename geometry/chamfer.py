@@ -22,6 +22,7 @@ __all__ = [
     "chamfer_squared",
     "chamfer_euclidean",
     "nearest_indices",
+    "unit_sphere_frame",
     "normalize_to_unit_sphere",
     "level_to_ground",
 ]
@@ -189,21 +190,21 @@ def chamfer_euclidean(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
     return _gather_sq(x, y, i_xy).sqrt().mean(dim=1) + _gather_sq(y, x, i_yx).sqrt().mean(dim=1)
 
 
-def normalize_to_unit_sphere(points: np.ndarray) -> np.ndarray:
-    """Move the bounding-box centre to the origin and scale so the largest norm is 1.
-
-    Args:
-        points: (N, 3).
-
-    Returns:
-        (N, 3) float array (float32 input stays float32).
-    """
+def unit_sphere_frame(points: np.ndarray) -> tuple[np.ndarray, float]:
+    """The frame `normalize_to_unit_sphere` moves `points (N, 3)` into: (centre (3,), radius), the bounding-box
+    centre and the largest distance from it (float64), so other geometry can be moved into the same frame."""
     array = _cloud(points, "points")
-    centred = array - 0.5 * (array.min(axis=0) + array.max(axis=0))
-    radius = float(np.linalg.norm(centred, axis=1).max())
+    centre = 0.5 * (array.min(axis=0) + array.max(axis=0))
+    return centre, float(np.linalg.norm(array - centre, axis=1).max())
+
+
+def normalize_to_unit_sphere(points: np.ndarray) -> np.ndarray:
+    """`points (N, 3)` with the bounding-box centre moved to the origin and scaled so the largest norm is 1,
+    as a float array of the input's float dtype (float32 stays float32); `unit_sphere_frame` is the frame."""
+    centre, radius = unit_sphere_frame(points)
     if radius <= 0.0:
         raise ValueError("points are all identical; cannot scale to the unit sphere")
-    return _like(points, centred / radius)
+    return _like(points, (_cloud(points, "points") - centre) / radius)
 
 
 def _like(points: np.ndarray, out: np.ndarray) -> np.ndarray:

@@ -2,19 +2,15 @@
 experiments/handles.py's."""
 
 from collections.abc import Iterable
-from dataclasses import asdict
 
-import lightning as L
 import torch
-from torchmetrics import MeanMetric
 
 from geometry.chamfer import chamfer_euclidean, chamfer_squared
 from lightning_modules.components.canonicalizer_net import CanonicalizerNet
-from lightning_modules.config import network_config, optim_config
-from lightning_modules.training import SPLITS, SplitSteps, configure_adamw
+from lightning_modules.training import SingleNetModule
 
 
-class CanonicalizerModule(SplitSteps, L.LightningModule):
+class CanonicalizerModule(SingleNetModule):
     """PointNet point-cloud autoencoder trained with the (squared) Chamfer distance.
 
     Args: `network` (NetworkConfig fields as a plain dict; the `canonicalizer_*` ones are used), `optim`
@@ -22,15 +18,8 @@ class CanonicalizerModule(SplitSteps, L.LightningModule):
     Logs `{split}/loss` (squared Chamfer) and `{split}/chamfer` (mean Euclidean Chamfer, a MeanMetric).
     """
 
-    def __init__(self, network: dict | None = None, optim: dict | None = None) -> None:
-        super().__init__()
-        net_cfg, opt_cfg = network_config(network), optim_config(optim)
-        self.save_hyperparameters({"network": asdict(net_cfg), "optim": asdict(opt_cfg)})
-        self.net_cfg, self.optim_cfg = net_cfg, opt_cfg
-        self.net = CanonicalizerNet.from_config(net_cfg)
-        # One metric object per split (attributes, not a ModuleDict: "train" is an nn.Module method name).
-        for split in SPLITS:
-            setattr(self, f"{split}_chamfer", MeanMetric())
+    net_class = CanonicalizerNet
+    metric = "chamfer"
 
     def forward(self, points: torch.Tensor) -> torch.Tensor:
         """points `(B, N, 3)` -> decoded points `(B, P, 3)`."""
@@ -49,9 +38,6 @@ class CanonicalizerModule(SplitSteps, L.LightningModule):
             metric.update(chamfer_euclidean(pred.detach(), surface))
         self.log(f"{split}/chamfer", metric, batch_size=bs, on_step=False, on_epoch=True)
         return loss
-
-    def configure_optimizers(self):
-        return configure_adamw([{"params": list(self.net.parameters())}], self.optim_cfg)
 
     @torch.no_grad()
     def decode_all(self, dataloader: Iterable[dict], return_index: bool = False):

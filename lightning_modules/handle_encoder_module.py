@@ -1,18 +1,13 @@
 """Stage 4: the handle encoder f_H, trained with L2 to the canonical (or user-given) handles."""
 
-from dataclasses import asdict
-
-import lightning as L
 import torch
-from torchmetrics import MeanMetric
 
 from lightning_modules.components.encoders import HandleEncoderNet
-from lightning_modules.config import network_config, optim_config
 from lightning_modules.losses import handle_l2
-from lightning_modules.training import SPLITS, SplitSteps, configure_adamw
+from lightning_modules.training import SingleNetModule
 
 
-class HandleEncoderModule(SplitSteps, L.LightningModule):
+class HandleEncoderModule(SingleNetModule):
     """PointNet on 4D SDF samples -> k handles.
 
     Args: `network` (NetworkConfig fields as a plain dict), `optim` (OptimConfig fields). Geometric
@@ -24,14 +19,8 @@ class HandleEncoderModule(SplitSteps, L.LightningModule):
     The weights live in `self.net` (the stage-5 module loads the `net.*` entries of this checkpoint).
     """
 
-    def __init__(self, network: dict | None = None, optim: dict | None = None) -> None:
-        super().__init__()
-        net_cfg, opt_cfg = network_config(network), optim_config(optim)
-        self.save_hyperparameters({"network": asdict(net_cfg), "optim": asdict(opt_cfg)})
-        self.net_cfg, self.optim_cfg = net_cfg, opt_cfg
-        self.net = HandleEncoderNet.from_config(net_cfg)
-        for split in SPLITS:
-            setattr(self, f"{split}_handle_l2", MeanMetric())
+    net_class = HandleEncoderNet
+    metric = "handle_l2"
 
     def forward(self, uniform: torch.Tensor) -> torch.Tensor:
         """uniform `(B, N, 4)` -> handles `(B, k, 3)`."""
@@ -58,6 +47,3 @@ class HandleEncoderModule(SplitSteps, L.LightningModule):
         metric.update(dist.detach(), weight=bs)
         self.log(f"{split}/handle_l2", metric, batch_size=bs, on_step=False, on_epoch=True)
         return loss
-
-    def configure_optimizers(self):
-        return configure_adamw([{"params": list(self.net.parameters())}], self.optim_cfg)

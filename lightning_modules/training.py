@@ -1,9 +1,14 @@
 """What the three LightningModules share: the data splits they step on, the optimiser with its learning-rate
-drop, and the step methods that route each split to one `_common_step(batch, split)`."""
+drop, the step methods that route each split to one `_common_step(batch, split)`, and the base of the two
+stages that train one network (`SingleNetModule`)."""
 
+from dataclasses import asdict
+
+import lightning as L
 import torch
+from torchmetrics import MeanMetric
 
-from lightning_modules.config import OptimConfig
+from lightning_modules.config import OptimConfig, network_config, optim_config
 
 #: The data splits a module steps on; each has its own metric objects, named `<split>_<metric>`.
 SPLITS = ("train", "val", "test")
@@ -59,3 +64,30 @@ class SplitSteps:
 
     def test_step(self, batch: dict, batch_idx: int) -> torch.Tensor:
         return self._common_step(batch, "test")
+
+
+class SingleNetModule(SplitSteps, L.LightningModule):
+    """A stage that trains one network of `lightning_modules.components`, `self.net`, with AdamW over all its
+    weights and one MeanMetric per split: the canonicalizer and the handle encoder.
+
+    Args: `network` (NetworkConfig fields as a plain dict), `optim` (OptimConfig fields), both kept as the
+    checkpoint's hyperparameters. A subclass names its network class (`net_class`, built by its
+    `from_config(NetworkConfig)`) and the metric (`metric`: the attributes `<split>_<metric>`), and writes
+    `forward` and `_common_step`.
+    """
+
+    net_class: type
+    metric: str
+
+    def __init__(self, network: dict | None = None, optim: dict | None = None) -> None:
+        super().__init__()
+        net_cfg, opt_cfg = network_config(network), optim_config(optim)
+        self.save_hyperparameters({"network": asdict(net_cfg), "optim": asdict(opt_cfg)})
+        self.net_cfg, self.optim_cfg = net_cfg, opt_cfg
+        self.net = self.net_class.from_config(net_cfg)
+        # One metric object per split (attributes, not a ModuleDict: "train" is an nn.Module method name).
+        for split in SPLITS:
+            setattr(self, f"{split}_{self.metric}", MeanMetric())
+
+    def configure_optimizers(self):
+        return configure_adamw([{"params": list(self.net.parameters())}], self.optim_cfg)

@@ -6,7 +6,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from lightning_modules.components.mlp import MLP
+from lightning_modules.components.mlp import MLP, leaky_layers
 from lightning_modules.components.pointnet import PointNetEmbedding
 
 FRAMES = ("absolute", "surface_centroid")
@@ -200,11 +200,7 @@ class StyleResidualEncoderNet(nn.Module):
         # almost the same for every shape and the decoder learns to do without it.
         self.pool_norm = nn.BatchNorm1d(in_dim) if pool_batch_norm else None
         if self.shared_trunk:
-            layers: list[nn.Module] = []
-            prev = in_dim
-            for w in head_widths:
-                layers += [nn.Linear(prev, int(w)), nn.LeakyReLU(negative_slope)]
-                prev = int(w)
+            layers, prev = leaky_layers(in_dim, head_widths, negative_slope)
             self.trunk = nn.Sequential(*layers)
             self.style_out = nn.Linear(prev, self.style_dim)
             self.residual_out = nn.Linear(prev, self.residual_dim) if self.residual_dim > 0 else None

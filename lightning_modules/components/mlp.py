@@ -1,7 +1,18 @@
-"""Plain multilayer perceptron."""
+"""Plain multilayer perceptron, and the stack of linear layers with LeakyReLU every network here is built of."""
 
 import torch
 from torch import nn
+
+
+def leaky_layers(in_dim: int, widths: list[int], negative_slope: float = 0.01) -> tuple[list[nn.Module], int]:
+    """`[Linear(in_dim, widths[0]), LeakyReLU, Linear(widths[0], widths[1]), LeakyReLU, ...]` and the width they
+    end with (`in_dim` for no widths): the hidden part of an MLP, PointNet's per-point layers, a shared trunk."""
+    layers: list[nn.Module] = []
+    prev = int(in_dim)
+    for w in widths:
+        layers += [nn.Linear(prev, int(w)), nn.LeakyReLU(negative_slope)]
+        prev = int(w)
+    return layers, prev
 
 
 class MLP(nn.Module):
@@ -15,11 +26,7 @@ class MLP(nn.Module):
         super().__init__()
         if in_dim <= 0 or out_dim <= 0:
             raise ValueError(f"MLP: in_dim and out_dim must be > 0, got {in_dim}, {out_dim}")
-        layers: list[nn.Module] = []
-        prev = in_dim
-        for w in hidden:
-            layers += [nn.Linear(prev, int(w)), nn.LeakyReLU(negative_slope)]
-            prev = int(w)
+        layers, prev = leaky_layers(in_dim, hidden, negative_slope)
         layers.append(nn.Linear(prev, out_dim))
         self.net = nn.Sequential(*layers)
         self.in_dim, self.out_dim = in_dim, out_dim

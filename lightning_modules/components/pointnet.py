@@ -6,6 +6,7 @@ from torch import nn
 from torch.autograd.function import once_differentiable
 
 from lightning_modules.components.autocast import autocast_inputs
+from lightning_modules.components.mlp import leaky_layers
 
 
 class _MaxOverPoints(torch.autograd.Function):
@@ -103,11 +104,7 @@ class PointNetEmbedding(nn.Module):
             raise ValueError(
                 f"PointNetEmbedding: need in_channels > 0 and at least one width, got {in_channels}, {widths}"
             )
-        layers: list[nn.Module] = []
-        prev = in_channels
-        for w in widths:
-            layers += [nn.Linear(prev, int(w)), nn.LeakyReLU(negative_slope)]
-            prev = int(w)
+        layers, prev = leaky_layers(in_channels, widths, negative_slope)
         self.layers = nn.Sequential(*layers)
         self.in_channels = in_channels
         self.negative_slope = float(negative_slope)

@@ -11,6 +11,7 @@ from torch.utils.data import DataLoader, TensorDataset
 
 from callbacks.batch_norm_refresh import BatchNormRefresh
 from callbacks.weight_average import WeightAverage
+from tests.quiet_trainer import quiet_trainer
 
 
 class TinyNormed(L.LightningModule):
@@ -92,15 +93,10 @@ def _fit(tmp_path, refresh: bool):
     checker = Checker()
     callbacks = [WeightAverage(decay=0.8, start_step=2)] + ([BatchNormRefresh()] if refresh else []) + [checker]
     torch.manual_seed(1)
-    trainer = L.Trainer(
+    trainer = quiet_trainer(
         max_epochs=3,
         callbacks=callbacks,
-        logger=False,
-        enable_progress_bar=False,
-        enable_model_summary=False,
         num_sanity_val_steps=0,
-        accelerator="cpu",
-        devices=1,
         enable_checkpointing=False,
         default_root_dir=str(tmp_path),
     )
@@ -130,16 +126,8 @@ def test_a_module_without_refresh_batch_norm_is_named(tmp_path):
     class Plain(TinyNormed):
         refresh_batch_norm = None
 
-    trainer = L.Trainer(
-        max_epochs=1,
-        callbacks=[BatchNormRefresh()],
-        logger=False,
-        enable_progress_bar=False,
-        enable_model_summary=False,
-        accelerator="cpu",
-        devices=1,
-        enable_checkpointing=False,
-        default_root_dir=str(tmp_path),
+    trainer = quiet_trainer(
+        max_epochs=1, callbacks=[BatchNormRefresh()], enable_checkpointing=False, default_root_dir=str(tmp_path)
     )
     with pytest.raises(ValueError, match="Plain has no refresh_batch_norm"):
         trainer.fit(Plain(), datamodule=Data())

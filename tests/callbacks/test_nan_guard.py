@@ -12,6 +12,7 @@ from lightning.pytorch.callbacks import ModelCheckpoint
 from torch.utils.data import DataLoader, TensorDataset
 
 from callbacks.nan_guard import NanGuard, NonFiniteLossError
+from tests.quiet_trainer import quiet_trainer
 
 BATCHES_PER_EPOCH = 4
 
@@ -54,16 +55,12 @@ def _loader() -> DataLoader:
 
 
 def _trainer(tmp_path, epochs: int = 3) -> L.Trainer:
-    return L.Trainer(
+    return quiet_trainer(
         max_epochs=epochs,
         callbacks=[
             NanGuard(stage="unit"),
             ModelCheckpoint(dirpath=tmp_path / "ckpt", save_last=True, every_n_epochs=1),
         ],
-        logger=False,
-        enable_progress_bar=False,
-        enable_model_summary=False,
-        accelerator="cpu",
         default_root_dir=tmp_path,
     )
 

@@ -12,6 +12,7 @@ from torch.utils.data import DataLoader, TensorDataset
 
 from callbacks.time_milestones import TimeMilestones
 from callbacks.weight_average import WeightAverage
+from tests.quiet_trainer import quiet_trainer
 
 LR, LR_AFTER = 0.05, 0.01
 BUDGET_MINUTES = 10 / 60  # 10 "seconds" of the fake clock below: due at step 5 with fraction 0.5
@@ -59,15 +60,10 @@ def _fit(tmp_path, max_steps: int, milestone: int = 1000, start: int = 1000, res
         TimeMilestones(0.5, BUDGET_MINUTES),
         LrRecorder(),
     )
-    trainer = L.Trainer(
+    trainer = quiet_trainer(
         max_steps=max_steps,
         max_time={"minutes": 10},
         callbacks=[average, milestones, lrs, ModelCheckpoint(dirpath=tmp_path, save_last=True, every_n_train_steps=1)],
-        logger=False,
-        enable_progress_bar=False,
-        enable_model_summary=False,
-        accelerator="cpu",
-        devices=1,
     )
     last = tmp_path / "last.ckpt"
     trainer.fit(SteppedRegression(milestone), _loader(), ckpt_path=str(last) if resume else None)

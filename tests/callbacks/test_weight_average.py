@@ -10,6 +10,7 @@ from lightning.pytorch.callbacks import Callback, ModelCheckpoint
 from torch.utils.data import DataLoader, TensorDataset
 
 from callbacks.weight_average import WeightAverage
+from tests.quiet_trainer import quiet_trainer
 
 BATCHES_PER_EPOCH = 4
 DECAY = 0.8
@@ -63,19 +64,14 @@ def _loader() -> DataLoader:
 
 def _fit(tmp_path, epochs: int, start_step: int = 0, resume: bool = False):
     recorder = Recorder()
-    trainer = L.Trainer(
+    trainer = quiet_trainer(
         max_epochs=epochs,
         callbacks=[
             WeightAverage(decay=DECAY, start_step=start_step),
             recorder,
             ModelCheckpoint(dirpath=tmp_path / "ckpt", save_last=True, every_n_epochs=1),
         ],
-        logger=False,
-        enable_progress_bar=False,
-        enable_model_summary=False,
         num_sanity_val_steps=0,
-        accelerator="cpu",
-        devices=1,
     )
     module = TinyRegression()
     last = tmp_path / "ckpt" / "last.ckpt"

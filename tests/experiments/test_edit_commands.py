@@ -33,6 +33,11 @@ def cli(argv: list[str]) -> int:
     return local_cli(argv)
 
 
+def mesh_out(out, resolution: int, level: str) -> list[str]:
+    """The options every mesh-writing command takes: where to write, the marching-cubes resolution and level."""
+    return ["--out", str(out), "--resolution", str(resolution), "--level", level]
+
+
 def local_cli(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(prog="shape-edit")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -77,27 +82,9 @@ def test_handles_prints_and_writes_point_set(tiny_run, tmp_path, capsys) -> None
 
 def test_edit_writes_mesh_before_and_trajectory(tiny_run, level, tmp_path, capsys) -> None:
     out = tmp_path / "edited.ply"
+    moves = ["--move", "3:0.1,0.0,0.05", "--move", "1:-0.2,0.1,0.0"]
     rc = cli(
-        [
-            "edit",
-            str(tiny_run),
-            "--shape",
-            "0",
-            "--move",
-            "3:0.1,0.0,0.05",
-            "--move",
-            "1:-0.2,0.1,0.0",
-            "--out",
-            str(out),
-            "--resolution",
-            "20",
-            "--level",
-            level,
-            "--rounds",
-            "3",
-            "--step",
-            "0.05",
-        ]
+        ["edit", str(tiny_run), "--shape", "0", *moves, *mesh_out(out, 20, level), "--rounds", "3", "--step", "0.05"]
     )
     assert rc == 0, capsys.readouterr().err
     assert len(trimesh.load(out).vertices) > 0
@@ -107,25 +94,9 @@ def test_edit_writes_mesh_before_and_trajectory(tiny_run, level, tmp_path, capsy
     assert set(record["trajectory"][0]["distance_to_target"]) == {"1", "3"}
     assert record["moves"] == {"3": [0.1, 0.0, 0.05], "1": [-0.2, 0.1, 0.0]} and record["refine_steps"] == 0
     # --refine: the edit starts from the latent fitted to the shape's samples.
+    move = ["--move", "3:0.1,0.0,0.05"]
     rc = cli(
-        [
-            "edit",
-            str(tiny_run),
-            "--shape",
-            "0",
-            "--move",
-            "3:0.1,0.0,0.05",
-            "--out",
-            str(out),
-            "--resolution",
-            "20",
-            "--level",
-            level,
-            "--rounds",
-            "1",
-            "--refine",
-            "5",
-        ]
+        ["edit", str(tiny_run), "--shape", "0", *move, *mesh_out(out, 20, level), "--rounds", "1", "--refine", "5"]
     )
     assert rc == 0, capsys.readouterr().err
     refined = json.loads((tmp_path / "edited_trajectory.json").read_text())
@@ -134,49 +105,13 @@ def test_edit_writes_mesh_before_and_trajectory(tiny_run, level, tmp_path, capsy
 
 def test_transfer_writes_mixed_and_swapped(tiny_run, level, tmp_path) -> None:
     out = tmp_path / "mixed.obj"
-    assert (
-        cli(
-            [
-                "transfer",
-                str(tiny_run),
-                "--handles-from",
-                "0",
-                "--style-from",
-                "1",
-                "--out",
-                str(out),
-                "--resolution",
-                "16",
-                "--level",
-                level,
-            ]
-        )
-        == 0
-    )
+    assert cli(["transfer", str(tiny_run), "--handles-from", "0", "--style-from", "1", *mesh_out(out, 16, level)]) == 0
     assert out.is_file() and (tmp_path / "mixed_swapped.obj").is_file()
 
 
 def test_variations_writes_n_meshes(tiny_run, level, tmp_path) -> None:
     out = tmp_path / "variations"
-    assert (
-        cli(
-            [
-                "variations",
-                str(tiny_run),
-                "--shape",
-                "0",
-                "-n",
-                "3",
-                "--out",
-                str(out),
-                "--resolution",
-                "16",
-                "--level",
-                level,
-            ]
-        )
-        == 0
-    )
+    assert cli(["variations", str(tiny_run), "--shape", "0", "-n", "3", *mesh_out(out, 16, level)]) == 0
     assert sorted(p.name for p in out.iterdir()) == [
         "variation_000.ply",
         "variation_001.ply",
@@ -188,27 +123,8 @@ def test_variations_writes_n_meshes(tiny_run, level, tmp_path) -> None:
 
 def test_segment_colours_vertices_per_part(tiny_run, level, tmp_path) -> None:
     out = tmp_path / "seg.ply"
-    assert (
-        cli(
-            [
-                "segment",
-                str(tiny_run),
-                "--shape",
-                "0",
-                "--parts",
-                "4",
-                "--shifts",
-                "8",
-                "--out",
-                str(out),
-                "--resolution",
-                "20",
-                "--level",
-                level,
-            ]
-        )
-        == 0
-    )
+    argv = ["segment", str(tiny_run), "--shape", "0", "--parts", "4", "--shifts", "8", *mesh_out(out, 20, level)]
+    assert cli(argv) == 0
     mesh = trimesh.load(out)
     colours = np.unique(np.asarray(mesh.visual.vertex_colors)[:, :3], axis=0)
     assert len(mesh.vertices) > 0 and 1 <= len(colours) <= 4
