@@ -199,20 +199,35 @@ def save_ground_truth_meshes(cfg: DictConfig, ids: list[str], out_dir: Path, res
 
 @dataclass
 class EvaluationContext:
-    """What every evaluation protocol reads: the editor on the trained run, its collection and config, the
-    run and output folders, the seeded splits (held: the first `evaluation.n_shapes` held-out shapes) and the
-    seed."""
+    """What every evaluation protocol reads: the editor on the trained run, its config and folder, the seeded
+    splits the DataModule trained on (train, held out) and the shapes' exact geometry; the collection, the
+    output folder, the protocols' shapes and the seed follow from these."""
 
     editor: Any
-    collection: Any
     cfg: DictConfig
     run_dir: Path
-    out_dir: Path
     train_ids: list[str]
     held_out: list[str]
-    held: list[str]
-    seed: int
     geometry: Any  # `geometry_loader(cfg)`: each shape's exact geometry loaded once for every protocol
+
+    @property
+    def collection(self):
+        """The run's prepared collection (the editor's)."""
+        return self.editor.collection
+
+    @property
+    def out_dir(self) -> Path:
+        """`<run>/evaluate/`, where the protocols write."""
+        return self.run_dir / "evaluate"
+
+    @property
+    def held(self) -> list[str]:
+        """The first `evaluation.n_shapes` held-out shapes."""
+        return self.held_out[: int(self.cfg.evaluation.n_shapes)]
+
+    @property
+    def seed(self) -> int:
+        return int(self.cfg.seed)
 
 
 @dataclass(frozen=True)
@@ -300,22 +315,16 @@ def evaluate_run(run_dir: Path, cfg: DictConfig) -> dict[str, Any]:
     device = resolve_device(OmegaConf.select(cfg, "trainer.accelerator", default="auto"))
     out_dir.mkdir(parents=True, exist_ok=True)
     editor = ShapeEditor.from_run(run_dir, device=device)
-    collection = editor.collection
-    train_ids, val_ids, test_ids = _splits(cfg, collection)
-    held_out = test_ids or val_ids
-    held = held_out[: int(cfg.evaluation.n_shapes)]
+    train_ids, val_ids, test_ids = _splits(cfg, editor.collection)
     ctx = EvaluationContext(
         editor=editor,
-        collection=collection,
         cfg=cfg,
         run_dir=run_dir,
-        out_dir=out_dir,
         train_ids=train_ids,
-        held_out=held_out,
-        held=held,
-        seed=int(cfg.seed),
+        held_out=test_ids or val_ids,
         geometry=geometry_loader(cfg),
     )
+    held = ctx.held
     t0 = time.perf_counter()
     metrics: dict[str, Any] = {}
     timings: dict[str, float] = {}

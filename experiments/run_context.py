@@ -1,5 +1,6 @@
-"""What every stage function receives and reports, and which process writes: shared by the runner and the
-stage functions (experiments/stages.py), which import it and not each other."""
+"""What every stage function receives and reports, and which process writes: shared by the runner, the
+stage functions (experiments/stages.py) and what they train with (experiments/trainers.py,
+experiments/wandb_logging.py), which import it and not the runner."""
 
 from __future__ import annotations
 

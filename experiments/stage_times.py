@@ -5,7 +5,7 @@ callbacks' work, checkpoint writes), from the actions Lightning's profiler hooks
 (`part_of`) and adds up, per part, the time of the outermost action that belongs to a part, so nested
 actions (a checkpoint write inside `ModelCheckpoint`'s hook, a strategy's `training_step` inside
 `run_training_batch`) count once. `stage_times` turns its totals and the stage's wall time into the
-figures `fit_stage` writes to `<stage>/stage_times.json`.
+figures `fit_stage` (`experiments/trainers.py`) writes to `<stage>/stage_times.json`.
 """
 
 from __future__ import annotations
