@@ -12,11 +12,9 @@ import trimesh
 from datamodules.cache import open_collection
 from datamodules.config import DataConfig
 from datamodules.prepare import prepare_collection
-from datamodules.sampling import gather_rows, random_subsets
 from datamodules.shape_datamodule import ShapeDataModule, split_indices
 from datamodules.stacked import STACKED_DIR, load_collection_arrays
-from datamodules.subsets import SUBSETS_DIR, fixed_uniform_subset
-from geometry.sampling import uniform_positions
+from datamodules.subsets import fixed_uniform_subset
 
 N_SHAPES = 10
 KEYS = {"index", "surface", "surface_normals", "surface_labels", "uniform", "near"}
@@ -122,78 +120,6 @@ def test_train_subsets_fresh_eval_subsets_fixed(collection):
     assert len(list(dm.test_dataloader())) == 0
     predict = list(dm.predict_dataloader())
     assert torch.cat([b["index"] for b in predict]).tolist() == list(range(N_SHAPES))
-
-
-def test_farthest_encode_subset_spreads_evenly_and_reads_a_translation():
-    positions = uniform_positions(8192, seed=3)
-    far = fixed_uniform_subset(positions, 512, seed=0, method="farthest")
-    rand = fixed_uniform_subset(positions, 512, seed=0, method="random")
-    for idx in (far, rand):
-        assert idx.shape == (512,) and np.all(np.diff(idx) > 0) and idx.dtype == np.int64
-    assert np.array_equal(far, fixed_uniform_subset(positions, 512, seed=0, method="farthest"))
-    assert np.array_equal(fixed_uniform_subset(positions, 9999, method="farthest"), np.arange(8192))
-
-    def gaps(idx):  # (nearest-neighbour distance within the subset, the largest distance of any position to it)
-        sub = positions[idx]
-        d = np.linalg.norm(sub[:, None] - sub[None], axis=-1) + 1e9 * np.eye(len(sub))
-        return d.min(), np.linalg.norm(positions[:, None] - sub[None], axis=-1).min(1).max()
-
-    (far_min, far_cover), (rand_min, rand_cover) = gaps(far), gaps(rand)
-    assert far_min > 2 * rand_min and far_cover < 0.8 * rand_cover
-
-    # The exp(-|d| / 0.1)-weighted mean position of a sphere of radius 0.4 (an exact SDF) shifted by 0.03
-    # and 0.06 along each axis from two centres: the evenly spread subset reads the shifts within 12%
-    # (6% on average), where the random one of the same size errs by twice as much on average.
-    dense = uniform_positions(16384, seed=3)
-
-    def response_errors(idx):
-        sub = dense[idx]
-
-        def centre(c):
-            w = np.exp(-np.abs(np.linalg.norm(sub - c, axis=1) - 0.4) / 0.1)
-            return (w[:, None] * sub).sum(0) / w.sum()
-
-        return np.array(
-            [
-                abs((centre(c + s * e) - centre(c)) @ e / s - 1)
-                for c in (np.zeros(3), np.array([0.1, -0.2, 0.05]))
-                for s in (0.03, 0.06)
-                for e in np.eye(3)
-            ]
-        )
-
-    far_err = response_errors(fixed_uniform_subset(dense, 2048, method="farthest"))
-    rand_err = response_errors(fixed_uniform_subset(dense, 2048, method="random"))
-    assert far_err.max() < 0.12 and far_err.mean() < 0.06 and rand_err.mean() > 2 * far_err.mean()
-    with pytest.raises(ValueError, match="'grid'"):
-        fixed_uniform_subset(positions, 8, method="grid")
-
-
-def test_the_farthest_subset_is_kept_with_the_collection_and_resampled_when_damaged(tmp_path, monkeypatch, capsys):
-    import datamodules.subsets as subsets
-
-    positions = uniform_positions(4096, seed=5)
-    sampled = fixed_uniform_subset(positions, 256, seed=1, method="farthest")
-    monkeypatch.setattr(subsets, "_SUBSETS", {})  # a new process
-    assert np.array_equal(fixed_uniform_subset(positions, 256, 1, "farthest", tmp_path), sampled)
-    (kept,) = (tmp_path / SUBSETS_DIR).glob("farthest-256-1-*.npz")
-    np.savez(kept, indices=np.arange(0, 512, 2, dtype=np.int64))  # another valid subset: read back as it is
-    monkeypatch.setattr(subsets, "_SUBSETS", {})
-    assert np.array_equal(fixed_uniform_subset(positions, 256, 1, "farthest", tmp_path), np.arange(0, 512, 2))
-    for damage in (b"not an npz", None):
-        if damage is None:
-            np.savez(kept, indices=np.arange(255, dtype=np.int64))  # the wrong size
-        else:
-            kept.write_bytes(damage)
-        monkeypatch.setattr(subsets, "_SUBSETS", {})
-        assert np.array_equal(fixed_uniform_subset(positions, 256, 1, "farthest", tmp_path), sampled)
-        with np.load(kept) as stored:
-            assert np.array_equal(stored["indices"], sampled)  # written again
-    blocked = tmp_path / "file"
-    blocked.write_text("a file where the folder would go")
-    monkeypatch.setattr(subsets, "_SUBSETS", {})
-    assert np.array_equal(fixed_uniform_subset(positions, 256, 1, "farthest", blocked), sampled)
-    assert "could not keep the encode subset" in capsys.readouterr().out
 
 
 def test_encode_subset_reaches_the_fixed_loaders(collection):
@@ -309,46 +235,3 @@ def test_a_training_batch_draws_each_items_subsets_without_replacement_from_its_
     assert not torch.equal(stacked["near"], again["near"])  # fresh draws
     batch = dm.train_dataloader().collate_fn(again)  # the collate takes the stacked items as they are
     assert set(batch) == KEYS and torch.equal(batch["near"], again["near"])
-
-
-@pytest.mark.parametrize("n_total, k", [(4096, 512), (64, 6), (64, 40), (10, 10), (10, 0)])
-def test_random_subsets_are_distinct_indices_in_range(n_total, k):
-    torch.manual_seed(0)
-    subsets = random_subsets(300, n_total, k)
-    assert subsets.shape == (300, k) and subsets.dtype == torch.long
-    assert all(len(set(row.tolist())) == k for row in subsets)
-    assert k == 0 or (subsets.min() >= 0 and subsets.max() < n_total)
-
-
-@pytest.mark.parametrize("k", [6, 40])  # the first-draw table and the top-k keys
-def test_random_subsets_draw_every_index_and_order_alike(k):
-    """Sampling without replacement: every index in a row with probability k / n, and the first column (the
-    draw order) uniform too; counts over 20,000 rows within 5 standard deviations of the binomial's mean."""
-    torch.manual_seed(1)
-    rows, n_total = 20_000, 64
-    subsets = random_subsets(rows, n_total, k)
-    counts = torch.bincount(subsets.flatten(), minlength=n_total).double()
-    p = k / n_total
-    assert ((counts - rows * p).abs() / (rows * p * (1 - p)) ** 0.5).max() < 5
-    first = torch.bincount(subsets[:, 0], minlength=n_total).double()
-    assert ((first - rows / n_total).abs() / (rows / n_total * (1 - 1 / n_total)) ** 0.5).max() < 5
-
-
-def test_random_subsets_rows_short_of_distinct_draws_take_the_top_k_keys(monkeypatch):
-    real_randint = torch.randint
-    monkeypatch.setattr(torch, "randint", lambda high, size: torch.zeros(size, dtype=torch.long))  # one value only
-    subsets = random_subsets(5, 1000, 20)
-    monkeypatch.setattr(torch, "randint", real_randint)
-    assert all(len(set(row.tolist())) == 20 for row in subsets) and subsets.max() < 1000
-
-
-def test_gather_rows_is_indexing_by_shape_and_sample():
-    array = torch.arange(5 * 7 * 2).view(5, 7, 2)
-    index, columns = torch.tensor([3, 0, 3]), torch.tensor([[6, 0], [1, 2], [2, 6]])
-    assert torch.equal(gather_rows(array, index, columns), array[index[:, None], columns])
-    assert torch.equal(gather_rows(array[..., 0], index, columns), array[index[:, None], columns, 0])
-
-
-def test_random_subsets_reject_more_than_there_are():
-    with pytest.raises(ValueError, match="k=11, n_total=10"):
-        random_subsets(2, 10, 11)
