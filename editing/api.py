@@ -205,11 +205,12 @@ class ShapeEditor:
 
     @property
     def surface_follows_by_construction(self) -> bool:
-        """Whether the decoder reads the handles only through its warp of the query points: a moved handle
-        then moves the surface near it because it moves the space, so `surface_follows_handle` holds by
-        construction and measures nothing learned."""
+        """Whether the decoder reads the handles only through its warp of the query points, as they are (no
+        learned handle prior before it): a moved handle then moves the surface near it because it moves the
+        space, so `surface_follows_handle` holds by construction and measures nothing learned."""
         decoder = getattr(self.module, "decoder", None)
-        return bool(getattr(decoder, "n_warp_handles", 0)) and not getattr(decoder, "handle_input", True)
+        warp_only = bool(getattr(decoder, "n_warp_handles", 0)) and not getattr(decoder, "handle_input", True)
+        return warp_only and getattr(self.module, "handle_prior", None) is None
 
     @property
     def ground_z(self) -> float:

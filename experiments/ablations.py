@@ -28,6 +28,7 @@ from omegaconf import DictConfig, OmegaConf
 from experiments.config import load_config
 from experiments.protocols.ablation_measures import ABLATION_COLUMNS
 from experiments.protocols.latent_properties import paired_difference
+from experiments.results import effects_table, load_run, measure_table
 from experiments.runner import run_experiment
 from geometry.io import atomic_write_bytes, atomic_write_json
 
@@ -174,6 +175,27 @@ def _cell(value: object) -> str:
     return str(value)
 
 
+def _learned_measures(runs: Sequence[tuple[str, Path]]) -> list[str]:
+    """The results table's measures for every run, and each ablation paired against the full run (lines)."""
+    figures = {name: load_run(run_dir, name) for name, run_dir in runs}
+    full = figures.get("full")
+    lines = [
+        "The measures through the paper's projection (experiments/results.py), one column per run:",
+        "",
+        measure_table(list(figures.values())),
+        "",
+    ]
+    if full is not None and len(figures) > 1:
+        lines += [
+            "Each ablation paired against the full run over the held-out shapes and draws both evaluated alike "
+            "(ablation minus full, ± s.e.; bold: beyond 2 s.e.):",
+            "",
+            effects_table([(f, full) for name, f in figures.items() if name != "full"]),
+            "",
+        ]
+    return lines
+
+
 def write_ablation_table(
     runs: Sequence[tuple[str, Path]], out_dir: Path, not_run: dict[str, str] | None = None
 ) -> dict:
@@ -212,6 +234,7 @@ def write_ablation_table(
             "",
             *[f"Not run: {name} ({why})." for name, why in not_run.items()],
             *([""] if not_run else []),
+            *_learned_measures(runs),
         ]
     )
     out_dir.mkdir(parents=True, exist_ok=True)

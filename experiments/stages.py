@@ -220,6 +220,8 @@ def run_autoencoder(ctx: RunContext) -> dict:
     )
     if module.decoder.n_warp_handles:  # the warp's reference frame: the collection's mean canonical handles
         module.decoder.reference_handles.copy_(mean_canonical_handles(ctx))
+    if module.handle_prior is not None:  # the prior reads handle sets relative to the same mean
+        module.handle_prior.reference.copy_(mean_canonical_handles(ctx))
     return fit_stage(ctx, "autoencoder", module, make_datamodule(ctx, "autoencoder"), autoencoder_callbacks(ctx))
 
 

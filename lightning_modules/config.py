@@ -64,6 +64,9 @@ class NetworkConfig:
         decoder_init: "default" (PyTorch's nn.Linear init, the paper names none) or "geometric" (beyond the
             paper: the SAL/IGR initialisation, so the untrained decoder is the SDF of a sphere and its hidden
             activations keep their scale through the layers; the latent and Fourier columns start at zero).
+        handle_prior_widths: hidden widths of a learned prior over handle sets that the decoder reads the handles
+            through (`HandlePrior`, beyond the paper; empty: none, the paper), trained as a denoiser of the
+            collection's handle sets (`losses.lambda_prior`, `losses.prior_noise`).
         style_pool_batch_norm: batch-normalise the style/residual encoder's pooled embedding (running
             statistics at evaluation), so the style differs between shapes from the first step (beyond the
             paper, whose Appendix A names no normalisation).
@@ -98,6 +101,7 @@ class NetworkConfig:
     decoder_handle_input: bool = field(default=True, metadata=_part("decoder"))
     decoder_fourier_bands: int = field(default=0, metadata=_part("decoder"))
     decoder_init: str = field(default="default", metadata=_part("decoder"))
+    handle_prior_widths: list[int] = field(default_factory=list, metadata=_part("decoder"))
     style_pool_batch_norm: bool = field(default=False, metadata=_part("decoder"))
     negative_slope: float = field(default=0.01, metadata=_part("canonicalizer"))
     canonicalizer_points: int = field(default=2048, metadata=_part("canonicalizer"))
@@ -149,6 +153,8 @@ class LossConfig:
             at ~0.1, less than the handle term alone, and squeeze the style to one point).
         ind_style_weight: weight of L_ind's style term against its handle term (1: the paper; 0: L_ind asks only
             that the handles survive a decode and re-encode, with any style).
+        lambda_prior, prior_noise: with `network.handle_prior_widths`, the weight of its denoising loss and the
+            standard deviation of the noise it removes (normalised units per coordinate).
     """
 
     lambda_rec: float = 100.0
@@ -169,6 +175,8 @@ class LossConfig:
     ind_trains: str = "all"
     d_relative: bool = False
     ind_style_weight: float = 1.0
+    lambda_prior: float = 100.0
+    prior_noise: float = 0.05
 
 
 @dataclass
@@ -256,6 +264,10 @@ def loss_config(values: dict | LossConfig | None) -> LossConfig:
         )
     if cfg.ind_points is not None and cfg.ind_points <= 0:
         raise ValueError(f"loss config: ind_points must be > 0 or None, got {cfg.ind_points}")
+    if cfg.lambda_prior < 0 or cfg.prior_noise <= 0:
+        raise ValueError(
+            f"loss config: lambda_prior must be >= 0 and prior_noise > 0, got {cfg.lambda_prior}, {cfg.prior_noise}"
+        )
     if cfg.ind_style_weight < 0:
         raise ValueError(f"loss config: ind_style_weight must be >= 0, got {cfg.ind_style_weight}")
     if cfg.ind_trains not in ("all", "decoder"):

@@ -11,6 +11,7 @@ from torchmetrics import MeanMetric
 
 from lightning_modules.components.decoder import DecoderCache, SDFDecoder
 from lightning_modules.components.encoders import HandleEncoderNet, StyleResidualEncoderNet
+from lightning_modules.components.handle_prior import HandlePrior
 from lightning_modules.config import loss_config, network_config, optim_config
 from lightning_modules.losses import (
     distance_loss,
@@ -102,6 +103,11 @@ class StyleAutoencoderModule(SplitSteps, L.LightningModule):
         residual_dim = net_cfg.residual_dim if loss_cfg.use_residual else 0
         self.style_encoder = StyleResidualEncoderNet.from_config(net_cfg, residual_dim=residual_dim)
         self.decoder = SDFDecoder.from_config(net_cfg)
+        self.handle_prior = (
+            HandlePrior(net_cfg.n_handles, net_cfg.handle_prior_widths, net_cfg.negative_slope)
+            if net_cfg.handle_prior_widths
+            else None
+        )
         self.handle_weight_raw = nn.Parameter(
             torch.full((net_cfg.n_handles,), raw_from_handle_weight(loss_cfg.handle_weight_init)),
             requires_grad=loss_cfg.use_d,
@@ -169,11 +175,13 @@ class StyleAutoencoderModule(SplitSteps, L.LightningModule):
         return h.detach(), s.detach()
 
     def latent(self, handles: torch.Tensor, style: torch.Tensor) -> torch.Tensor:
-        """handles `(B, k, 3)`, style `(B, S)` -> decoder latent `(B, 3k + S)` (handles flattened first)."""
+        """handles `(B, k, 3)`, style `(B, S)` -> decoder latent `(B, 3k + S)` (handles flattened first, through the handle prior when there is one)."""
         if handles.dim() != 3 or handles.shape[1:] != (self.n_handles, 3):
             raise ValueError(
                 f"StyleAutoencoderModule: expected handles (B, {self.n_handles}, 3), got {tuple(handles.shape)}"
             )
+        if self.handle_prior is not None:  # the decoder draws the nearest plausible shape of the handle set
+            handles = self.handle_prior(handles)
         return torch.cat([handles.flatten(1), style.to(handles.dtype)], dim=-1)
 
     def decoder_cache(self, handles: torch.Tensor, style: torch.Tensor) -> DecoderCache:
@@ -297,6 +305,9 @@ class StyleAutoencoderModule(SplitSteps, L.LightningModule):
         if cfg.use_ind and b >= 2 and ramp > 0:
             terms["ind"] = self._independence(uniform, handles, style)
             total = total + ramp * cfg.lambda_ind * terms["ind"]
+        if self.handle_prior is not None:
+            terms["prior"] = self.handle_prior.denoising_loss(handles, cfg.prior_noise)
+            total = total + cfg.lambda_prior * terms["prior"]
         terms["spen"] = vector_penalty(style)
         terms["style_spread"] = style_spread(style) if b >= 2 else style.new_zeros(())
         if cfg.use_spen:
@@ -313,7 +324,7 @@ class StyleAutoencoderModule(SplitSteps, L.LightningModule):
         sync = split != "train"
         self.log(f"{split}/loss", total, batch_size=bs, prog_bar=split == "train", sync_dist=sync)
         for name, value in terms.items():
-            key = f"{split}/loss_{name}" if name in ("rec", "d", "ind", "spen", "rpen") else f"{split}/{name}"
+            key = f"{split}/loss_{name}" if name in ("rec", "d", "ind", "spen", "rpen", "prior") else f"{split}/{name}"
             self.log(key, value, batch_size=bs, sync_dist=sync)
         metric = getattr(self, f"{split}_sdf_mae")
         metric.update(abs_err.mean(dim=1))
@@ -325,8 +336,9 @@ class StyleAutoencoderModule(SplitSteps, L.LightningModule):
     def configure_optimizers(self):
         # The frozen handle encoder is left out; the positive handle weights are not decayed toward
         # softplus(0) = 0.69, they have their own meaning (each handle's influence on the SDF).
+        prior = list(self.handle_prior.parameters()) if self.handle_prior is not None else []
         groups = [
-            {"params": list(self.style_encoder.parameters()) + list(self.decoder.parameters())},
+            {"params": list(self.style_encoder.parameters()) + list(self.decoder.parameters()) + prior},
         ]
         if self.handle_weight_raw.requires_grad:
             groups.append({"params": [self.handle_weight_raw], "weight_decay": 0.0})

@@ -442,3 +442,35 @@ def test_configs_are_omegaconf_structured():
         OmegaConf.structured(cls)
     merged = OmegaConf.merge(OmegaConf.structured(NetworkConfig), preset_config("cpu")["network"])
     assert network_config(OmegaConf.to_container(merged)).decoder_skip_layers == [3]
+
+
+def test_handle_prior_starts_as_the_identity_and_learns_the_collections_handle_sets():
+    """Handle sets of a mirror-symmetric collection: two handles at (-w, 0, 0) and (w, 0, 0), w in [0.3, 0.9]. The
+    trained denoiser keeps a move along the collection (both handles out), removes most of a move across it, and
+    draws a one-sided move of one handle as the pair moved: half of it reaches the mirrored handle."""
+    from lightning_modules.components.handle_prior import HandlePrior
+
+    torch.manual_seed(0)
+    prior = HandlePrior(2, [64, 64])
+    h = torch.randn(5, 2, 3)
+    assert torch.equal(prior(h), h)  # untrained: the identity
+    opt = torch.optim.Adam(prior.parameters(), lr=3e-3)
+    for _ in range(600):
+        w = 0.3 + 0.6 * torch.rand(64)
+        sets = torch.zeros(64, 2, 3)
+        sets[:, 0, 0], sets[:, 1, 0] = -w, w
+        loss = prior.denoising_loss(sets, noise=0.05)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    base = torch.tensor([[[-0.6, 0.0, 0.0], [0.6, 0.0, 0.0]]])
+    with torch.no_grad():
+        g0 = prior(base)
+        along = prior(base + torch.tensor([[[-0.05, 0.0, 0.0], [0.05, 0.0, 0.0]]])) - g0
+        across = prior(base + torch.tensor([[[0.0, 0.05, 0.0], [0.0, -0.05, 0.03]]])) - g0
+        one_sided = prior(base + torch.tensor([[[0.0, 0.0, 0.0], [0.05, 0.0, 0.0]]])) - g0
+    assert along[0, 1, 0] / 0.05 > 0.8 and -along[0, 0, 0] / 0.05 > 0.8
+    assert across.norm() / torch.tensor([0.05, 0.05, 0.03]).norm() < 0.3
+    assert 0.3 < one_sided[0, 1, 0] / 0.05 < 0.7 and 0.3 < -one_sided[0, 0, 0] / 0.05 < 0.7
+    with pytest.raises(ValueError, match="hidden widths"):
+        HandlePrior(2, [])

@@ -20,6 +20,7 @@ defaults:
   - variants/losses/ind_decoder_only
   - variants/losses/d_relative
   - variants/losses/cpu_weights
+  - variants/decoder/handle_prior
 # Variants for one collection (data.family), applied after the preset and before the experiment YAML.
 collections:
   chairs:
