@@ -4,10 +4,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from geometry.axes import AXES
+
 __all__ = ["AugmentConfig", "DataConfig", "SOURCES", "UP_AXES", "SIGN_TYPES", "ENCODE_SUBSETS"]
 
 SOURCES = ("procedural", "mesh_folder")
-UP_AXES = ("auto", "z", "y", "x")
+UP_AXES = ("auto", *AXES)
 SIGN_TYPES = ("fast_winding_number", "winding_number")
 ENCODE_SUBSETS = ("farthest", "random")
 
@@ -26,7 +28,8 @@ class DataConfig:
             shapes; the others stay as with 0.
         root: mesh folder (source="mesh_folder"); a ShapeNet synset folder or any folder of meshes.
         max_meshes: take at most this many meshes of the folder in sorted order (0 = all).
-        up_axis: the meshes' up axis, converted to our z-up; "auto" = "y" for ShapeNet layouts, else "z".
+        up_axis: the meshes' up axis (x, y, z, -x, -y or -z), converted to our z-up; "auto" = "y" for ShapeNet
+            layouts, else "z". Mesh files given to the editing commands are converted the same way by default.
         ground_z: height of the ground plane; None = family default (-0.5 airplanes, else -1.0; for
             mesh folders -0.5 for the ShapeNet airplane synset 02691156, else -1.0).
         cache_dir: folder holding one sub-folder per collection and settings.

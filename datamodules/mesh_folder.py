@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
+from geometry.axes import AXES, rotate_points, up_rotation
 from geometry.mesh_sdf import validate_mesh_arrays
 from geometry.normalize import Normalization, normalize_vertices
 
@@ -187,19 +188,15 @@ def default_ground_z(entries: list[MeshEntry]) -> float:
 
 
 def convert_up_axis(vertices: np.ndarray, up_axis: str) -> np.ndarray:
-    """Rotate vertices (V, 3) whose up axis is ``up_axis`` ("z", "y" or "x") so that up is +z.
+    """Rotate vertices (V, 3) whose up axis is ``up_axis`` (one of ``geometry.axes.AXES``) so that up is +z.
 
-    y-up (ShapeNet): (x, y, z) -> (x, -z, y), a +90 degree rotation about x; x-up: (x, y, z) -> (-z, y, x).
-    Rotations keep face orientation.
+    y-up (ShapeNet): (x, y, z) -> (x, -z, y), a +90 degree rotation about x; x-up: (x, y, z) -> (-z, y, x)
+    (``geometry.axes.up_rotation``). Rotations keep face orientation.
     """
+    if up_axis not in AXES:
+        raise ValueError(f"up_axis must be one of {', '.join(AXES)}, got {up_axis!r}")
     v = np.asarray(vertices)
-    if up_axis == "z":
-        return v
-    if up_axis == "y":
-        return np.stack([v[:, 0], -v[:, 2], v[:, 1]], axis=1)
-    if up_axis == "x":
-        return np.stack([-v[:, 2], v[:, 1], v[:, 0]], axis=1)
-    raise ValueError(f"up_axis must be 'z', 'y' or 'x', got {up_axis!r}")
+    return v if up_axis == "z" else rotate_points(v, up_rotation(up_axis))
 
 
 def _first_line(exc: BaseException) -> str:
@@ -265,8 +262,10 @@ def _describe_faceless(file: Path) -> str:
     return f"{n_vertices} vertices but no triangles: points or lines only"
 
 
-def load_mesh(path: str | Path, up_axis: str = "z") -> trimesh.Trimesh:
-    """Load a mesh file as one triangle mesh (scenes concatenated), converted to z-up.
+def load_mesh(path: str | Path, up_axis: str = "z", rotation: np.ndarray | None = None) -> trimesh.Trimesh:
+    """Load a mesh file as one triangle mesh (scenes concatenated), converted to z-up: rotated by
+    :func:`convert_up_axis` for ``up_axis``, or by ``rotation`` (3, 3) when given (a proper rotation from
+    ``geometry.axes.up_rotation``, e.g. one that also turns a forward axis).
 
     Only vertices used by faces are kept. Returns ``trimesh.Trimesh`` (process=False: vertices exact).
     What is accepted: open, non-manifold, self-intersecting and multi-body meshes (the winding-number
@@ -308,7 +307,7 @@ def load_mesh(path: str | Path, up_axis: str = "z") -> trimesh.Trimesh:
     except ValueError as exc:
         raise ValueError(f"{file}: {exc}") from exc
     used, faces = np.unique(faces, return_inverse=True)
-    vertices = convert_up_axis(vertices[used], up_axis)
+    vertices = convert_up_axis(vertices[used], up_axis) if rotation is None else rotate_points(vertices[used], rotation)
     faces = faces.reshape(-1, 3).astype(np.int64)
     extent = np.ptp(vertices, axis=0)
     if not np.all(np.isfinite(extent)):  # validate_mesh_arrays checks this too; kept for the message
@@ -324,13 +323,13 @@ def load_mesh(path: str | Path, up_axis: str = "z") -> trimesh.Trimesh:
 
 
 def load_normalized_mesh(
-    path: str | Path, up_axis: str = "z", ground_z: float = -1.0
+    path: str | Path, up_axis: str = "z", ground_z: float = -1.0, rotation: np.ndarray | None = None
 ) -> tuple[trimesh.Trimesh, Normalization]:
     """:func:`load_mesh`, then the paper's normalisation (centred in x/y, largest side 2, lowest point at ground_z).
 
-    Returns the normalised mesh and the transform from file (z-up) coordinates.
+    Returns the normalised mesh and the transform from the rotated (z-up) file coordinates.
     """
-    mesh = load_mesh(path, up_axis)
+    mesh = load_mesh(path, up_axis, rotation)
     try:
         vertices, norm = normalize_vertices(np.asarray(mesh.vertices), ground_z=ground_z)
     except ValueError as exc:

@@ -6,12 +6,16 @@ Every caller (the ``shape-edit`` CLI, the callbacks, the evaluation and the brow
 restore the module's previous train/eval mode afterwards, so callbacks may call them during training.
 ShapeEditor ties together the modules that do the work: editing.run_folder (which files of a run folder),
 editing.shape_inputs (what a shape argument means), editing.codec (chunked encode/decode),
-editing.projection (the editing algorithm) and editing.measures (the measures).
+editing.projection (the editing algorithm), editing.variations, editing.segmentation, editing.measures (the
+measures) and editing.familiarity (how far a user's mesh lies from the training collection).
 
 Shapes are given as one of
 - a collection shape id (``str``) or index (``int``) of the run's prepared collection,
-- a mesh file path (``str`` / ``Path``; normalised like the collection, signed distance at the fixed
-  encoder positions),
+- a mesh file path (``str`` / ``Path``) or a :class:`MeshFile` (the path with its up / forward axis; a
+  bare path is read in the axes the run's collection was prepared in), converted to z-up, normalised like
+  the collection, signed distance at the fixed encoder positions; :meth:`ShapeEditor.frame` maps results
+  back into the file's own axes and scale, :meth:`ShapeEditor.fit_report` says how far the file lies
+  from the training collection,
 - SDF samples ``(N, 4)`` (xyz + signed distance), normally at :attr:`ShapeEditor.encode_positions`,
 - a :class:`Latent` (used as is).
 """
@@ -19,18 +23,16 @@ Shapes are given as one of
 from __future__ import annotations
 
 import math
-import warnings
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
-from scipy import sparse
 
 from datamodules.prepare import open_collection
 from datamodules.shape_datamodule import fixed_uniform_subset
-from editing import codec, measures
+from editing import codec, variations
 from editing.codec import (
     BOX_BOUND,
     MAX_POINTS_PER_PASS,
@@ -40,7 +42,7 @@ from editing.codec import (
     module_device,
     resolve_device,
 )
-from editing.measures import EditRetention, OutwardEdit, score_segmentation
+from editing.measures import EditRetention, MeasureMethods, OutwardEdit, score_segmentation
 from editing.projection import (
     EditResult,
     MirrorPlane,
@@ -49,11 +51,11 @@ from editing.projection import (
     gradual_edit,
     mirror_plane_of,
     mirror_symmetric,
-    step_toward,
     validate_moves,
 )
 from editing.run_folder import collection_root, read_config_value, stage_file
-from editing.shape_inputs import MESH_SUFFIXES, ShapeInputs, ShapeLike
+from editing.segmentation import SegmentationMethods
+from editing.shape_inputs import MESH_SUFFIXES, MeshFile, ShapeInputs, ShapeLike
 from geometry.marching_cubes import extract_mesh
 from lightning_modules.style_autoencoder_module import StyleAutoencoderModule
 
@@ -64,6 +66,7 @@ __all__ = [
     "EditResult",
     "EditRetention",
     "Latent",
+    "MeshFile",
     "OutwardEdit",
     "ShapeEditor",
     "ShapeLike",
@@ -72,7 +75,7 @@ __all__ = [
 ]
 
 
-class ShapeEditor:
+class ShapeEditor(MeasureMethods, SegmentationMethods):
     """Editing API on a trained StyleAutoencoderModule.
 
     module: a StyleAutoencoderModule (``encode(uniform (B,N,4))`` -> dict(handles (B,k,3), style (B,S), ...),
@@ -114,6 +117,8 @@ class ShapeEditor:
         self.encode_positions = positions[self.encode_index]  # (n, 3)
         self._encode_positions_t: torch.Tensor | None = None
         self.inputs = ShapeInputs(collection, self.encode_positions, self.encode_index)
+        #: The run folder (set by from_run): where the collection statistics of `fit_report` are kept.
+        self.run_dir: Path | None = None
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -150,7 +155,9 @@ class ShapeEditor:
         module = StyleAutoencoderModule.load_from_checkpoint(str(ckpt), map_location=target)
         module.to(target)
         module.eval()
-        return cls(module, collection.uniform_positions, collection=collection, device=target, **kwargs)
+        editor = cls(module, collection.uniform_positions, collection=collection, device=target, **kwargs)
+        editor.run_dir = run_dir
+        return editor
 
     # ------------------------------------------------------------------ internals
     @property
@@ -229,8 +236,12 @@ class ShapeEditor:
 
     # ------------------------------------------------------------------ public API
     @inference
-    def encode(self, shape: ShapeLike) -> Latent:
-        """Encode a shape (id, index, mesh path, (N,4) SDF samples or Latent) -> Latent (handles (k,3), style (S,))."""
+    def encode(self, shape: ShapeLike, up_axis: str | None = None, forward_axis: str | None = None) -> Latent:
+        """Encode a shape (id, index, mesh path or MeshFile, (N,4) SDF samples or Latent) -> Latent (handles
+        (k,3), style (S,)). up_axis / forward_axis: the axes of a mesh file (`geometry.axes.AXES`; None: the
+        run's convention, see :class:`MeshFile`); ValueError for any other shape."""
+        if up_axis is not None or forward_axis is not None:
+            shape = self.mesh_file(shape, up_axis, forward_axis)
         kind, value = self._shape_input(shape)
         if kind == "latent":
             return value.clone()
@@ -239,6 +250,32 @@ class ShapeEditor:
         else:
             h, s = self._encode_cloud(value[None])
         return Latent(h[0], s[0])
+
+    def mesh_file(self, shape: ShapeLike, up_axis: str | None = None, forward_axis: str | None = None) -> MeshFile:
+        """The MeshFile of a mesh path (or MeshFile) with the given axes; ValueError for any other shape or
+        a bad axis (checked here, before any mesh is read)."""
+        file = self.inputs.mesh_file(shape)
+        if file is None:
+            raise ValueError(f"up_axis / forward_axis apply to mesh files only, not to {shape!r}")
+        file = MeshFile(file.path, up_axis or file.up_axis, forward_axis or file.forward_axis)
+        self.inputs.orientation(file)
+        return file
+
+    def frame(self, shape: ShapeLike) -> Any:
+        """The `geometry.normalize.FileFrame` of a shape given as a mesh file (None for other shapes):
+        ``frame.to_file(points)`` takes model-frame points back into the file's axes and scale."""
+        return self.inputs.frame(shape)
+
+    def fit_report(
+        self, shape: ShapeLike, latent: Latent | None = None, mesh: Any = None, guess: bool | None = None
+    ) -> Any:
+        """How far a shape (a user's mesh file) lies from the training collection:
+        :func:`editing.familiarity.fit_report` (latent: its encoding, default `encode(shape)`; mesh: that
+        latent's mesh when already made at the reference resolution; guess: try the other orientations,
+        default only when the report warns)."""
+        from editing.familiarity import fit_report
+
+        return fit_report(self, shape, latent=latent, mesh=mesh, guess=guess)
 
     def refine(
         self,
@@ -298,19 +335,7 @@ class ShapeEditor:
 
     def sdf_function(self, latent: Latent) -> Callable[[np.ndarray], np.ndarray]:
         """A numpy SDF callable (N,3) -> (N,) for the latent, with the decoder cache built once."""
-        with self._inference_mode():
-            cache = self.module.decoder_cache(latent.handles[None].to(self.device), latent.style[None].to(self.device))
-
-        def sdf_fn(points: np.ndarray) -> np.ndarray:
-            with self._inference_mode():
-                pts = torch.from_numpy(np.ascontiguousarray(points, dtype=np.float32)).to(self.device)
-                out = np.empty(len(pts), dtype=np.float32)
-                for n0 in range(0, len(pts), MAX_POINTS_PER_PASS):
-                    chunk = pts[n0 : n0 + MAX_POINTS_PER_PASS][None]
-                    out[n0 : n0 + len(chunk[0])] = self.module.decode_cached(cache, chunk)[0].float().cpu().numpy()
-                return out
-
-        return sdf_fn
+        return codec.sdf_function(self.module, latent)
 
     @inference
     def decode_mesh(self, latent: Latent, resolution: int = 64, level: float = 0.0, **extract_kwargs: Any) -> Any:
@@ -402,6 +427,12 @@ class ShapeEditor:
         la, lb = self.encode(a), self.encode(b)
         return Latent(la.handles, lb.style), Latent(lb.handles, la.style)
 
+    # ---- segmentation (Appendix B)
+    def default_points(self, shape: ShapeLike, seed: int = 0) -> np.ndarray:
+        """Surface points (M, 3) to segment: the collection's surface points of a collection shape, or
+        2048 points sampled (seeded) on a mesh file's normalised surface."""
+        return self.inputs.default_points(shape, seed)
+
     @inference
     def variations(
         self,
@@ -412,163 +443,5 @@ class ShapeEditor:
         step: float = 0.075,
         seed: int = 0,
     ) -> list[Latent]:
-        """The paper's variation generator (Section 4.3): n latents, each moving one random handle toward
-        the same handle of another random pool shape over ``rounds`` projection rounds (at most ``step``
-        per round), style free (each round keeps the re-encoded style). All n variations are decoded and
-        encoded as one batch.
-
-        pool: shapes/latents to draw targets from; None = the collection (without the shape itself).
-        """
-        n, rounds = check_integer("n", n), check_integer("rounds", rounds)
-        check_positive("step", step)
-        base = self.encode(shape)
-        if pool is None:
-            if self.collection is None:
-                raise ValueError("variations needs a pool of shapes: give pool=[...] or an editor with a collection")
-            ids = list(self.collection.shape_ids)
-            own = self.inputs.own_id(shape)
-            pool = [s for s in ids if s != own] or ids
-        if len(pool) == 0:
-            raise ValueError("variations pool is empty: give at least one shape")
-        rng = np.random.default_rng(seed)
-        k = int(base.handles.shape[0])
-        picks = rng.integers(0, len(pool), size=n)
-        handle_idx = torch.from_numpy(rng.integers(0, k, size=n)).long()
-        uniq = sorted(set(int(p) for p in picks))
-        pool_latents = dict(zip(uniq, self.encode_many([pool[i] for i in uniq])))
-        targets = torch.stack([pool_latents[int(p)].handles[int(h)] for p, h in zip(picks, handle_idx)])  # (n, 3)
-        handles = base.handles[None].repeat(n, 1, 1)  # (n, k, 3)
-        style = base.style[None].repeat(n, 1)  # (n, S)
-        rows = torch.arange(n)
-        for _ in range(rounds):
-            moved = handles.clone()
-            moved[rows, handle_idx] = step_toward(handles[rows, handle_idx], targets, step)
-            handles, style = (t.cpu() for t in self._project(moved, style))
-        return [Latent(handles[i], style[i]) for i in range(n)]
-
-    # ---- segmentation (Appendix B)
-    def default_points(self, shape: ShapeLike, seed: int = 0) -> np.ndarray:
-        """Surface points (M, 3) to segment: the collection's surface points of a collection shape, or
-        2048 points sampled (seeded) on a mesh file's normalised surface."""
-        return self.inputs.default_points(shape, seed)
-
-    @inference
-    def segmentation_features(
-        self, shape: ShapeLike, points: np.ndarray, n_shifts: int = 1024, seed: int = 0
-    ) -> np.ndarray:
-        """Appendix B descriptors: (M, k * n_shifts) float32, l1-normalised per handle block, then per row.
-
-        Each handle separately gets n_shifts Gaussian 3D shifts with standard deviation = the minimum
-        per-axis standard deviation of the points; a feature is |SDF(shifted) - SDF(original)| at a point.
-        """
-        pts = np.asarray(points, dtype=np.float32)
-        if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) < 2:
-            raise ValueError(f"points must have shape (M, 3) with M >= 2, got {pts.shape}")
-        n_shifts = check_integer("n_shifts", n_shifts)
-        latent = self.encode(shape)
-        k = int(latent.handles.shape[0])
-        sigma = float(pts.std(axis=0).min())
-        gen = torch.Generator().manual_seed(int(seed))
-        shifts = torch.randn(k, n_shifts, 3, generator=gen) * sigma  # (k, n_shifts, 3)
-        base = self._decode_batch(latent.handles[None], latent.style[None], pts)[0]  # (M,)
-        feats = torch.empty(len(pts), k, n_shifts)
-        # One batch of latents per handle (n_shifts latents; _decode_batch chunks by memory).
-        for h in range(k):
-            hs = latent.handles[None].repeat(n_shifts, 1, 1)
-            hs[:, h] += shifts[h]
-            sdf = self._decode_batch(hs, latent.style[None].expand(n_shifts, -1), pts)  # (n_shifts, M)
-            feats[:, h, :] = (sdf - base[None]).abs().T.cpu()
-        feats = feats.double()
-        # Handles differ in how much they move the SDF; equalise each handle's block (joint l1 norm).
-        feats /= feats.sum(dim=(0, 2), keepdim=True).clamp_min(1e-30)
-        feats = feats.reshape(len(pts), k * n_shifts)
-        # Then remove the gap between very active and almost inactive points (row l1 norm).
-        feats /= feats.sum(dim=1, keepdim=True).clamp_min(1e-30)
-        return feats.float().numpy()
-
-    @inference
-    def segment(
-        self,
-        shape: ShapeLike,
-        n_parts: int,
-        points: np.ndarray | None = None,
-        n_shifts: int = 1024,
-        knn_fraction: float = 0.05,
-        seed: int = 0,
-    ) -> np.ndarray:
-        """Unsupervised part segmentation (Appendix B) -> (M,) int64 labels in 0..n_parts-1.
-
-        points: (M, 3) where to measure; default the collection's surface points of the shape (or 2048
-        points sampled on a mesh file's normalised surface).
-        Affinity: a kNN graph (n_neighbors = knn_fraction * M) in descriptor space with
-        s_ij = exp(-||f_i - f_j|| / (||f_i|| ||f_j||)), symmetrised, then sklearn SpectralClustering.
-        """
-        from sklearn.cluster import SpectralClustering  # sklearn is only needed here
-        from sklearn.neighbors import NearestNeighbors
-
-        check_integer("n_parts", n_parts)
-        if not (0 < knn_fraction <= 1):
-            raise ValueError(f"knn_fraction must be in (0, 1], got {knn_fraction}")
-        pts = self.default_points(shape, seed) if points is None else np.asarray(points, dtype=np.float32)
-        m = len(pts)
-        if m < max(2, int(n_parts)):
-            raise ValueError(f"segment needs at least max(2, n_parts) = {max(2, int(n_parts))} points, got {m}")
-        n_parts = int(n_parts)
-        if n_parts == 1:
-            return np.zeros(m, dtype=np.int64)
-        feats = self.segmentation_features(shape, pts, n_shifts=n_shifts, seed=seed).astype(np.float64)
-        n_neighbors = int(min(m - 1, max(1, round(knn_fraction * m))))
-        nn = NearestNeighbors(n_neighbors=n_neighbors + 1).fit(feats)
-        dist, nbr = nn.kneighbors(feats)
-        # Drop each point itself (the first neighbour at distance 0, unless duplicates reorder them).
-        rows = np.repeat(np.arange(m), n_neighbors + 1).reshape(m, -1)
-        keep = nbr != rows
-        keep[keep.sum(axis=1) > n_neighbors, -1] = False  # a point not found as its own neighbour
-        i_idx, j_idx, d = rows[keep], nbr[keep], dist[keep]
-        norms = np.linalg.norm(feats, axis=1)
-        ratio = d / np.maximum(norms[i_idx] * norms[j_idx], 1e-300)
-        # exp(-ratio) underflows for long descriptors; a global factor exp(min ratio) leaves the spectral
-        # embedding (normalised Laplacian) unchanged and keeps the weights representable.
-        weights = np.exp(-(ratio - ratio.min()))
-        affinity = sparse.csr_matrix((weights, (i_idx, j_idx)), shape=(m, m))
-        affinity = 0.5 * (affinity + affinity.T)
-        clustering = SpectralClustering(
-            n_clusters=n_parts, affinity="precomputed", random_state=int(seed), assign_labels="kmeans"
-        )
-        with warnings.catch_warnings():
-            warnings.filterwarnings("ignore", message=".*not fully connected.*")
-            labels = clustering.fit_predict(affinity)
-        return np.asarray(labels, dtype=np.int64)
-
-    # ---- latent-space measurements (Section 4.3; editing.measures)
-    def noise_left(self, shape: ShapeLike, noise: float = 0.03, seed: int = 0, n_trials: int = 1) -> float:
-        """:func:`editing.measures.noise_left` of a shape."""
-        return measures.noise_left(self, shape, noise=noise, seed=seed, n_trials=n_trials)
-
-    def edit_retention(self, shape: ShapeLike, shift: float = 0.1, seed: int = 0, n_trials: int = 1) -> EditRetention:
-        """:func:`editing.measures.edit_retention` of a shape."""
-        return measures.edit_retention(self, shape, shift=shift, seed=seed, n_trials=n_trials)
-
-    def toward_shape_kept(self, shape: ShapeLike, other: ShapeLike, fraction: float = 0.3) -> float:
-        """:func:`editing.measures.toward_shape_kept` of a shape toward another."""
-        return measures.toward_shape_kept(self, shape, other, fraction=fraction)
-
-    def handle_noise_left(self, shape: ShapeLike, amplitude: float = 0.03, seed: int = 0, n_trials: int = 1) -> float:
-        """:func:`editing.measures.handle_noise_left` of a shape."""
-        return measures.handle_noise_left(self, shape, amplitude=amplitude, seed=seed, n_trials=n_trials)
-
-    def directed_kept(self, shape: ShapeLike, shifts: Any) -> np.ndarray:
-        """:func:`editing.measures.directed_kept` of a shape."""
-        return measures.directed_kept(self, shape, shifts)
-
-    def edit_lost(self, shape: ShapeLike, shift: float = 0.1, seed: int = 0, n_trials: int = 1) -> float:
-        """:func:`editing.measures.edit_lost` of a shape."""
-        return measures.edit_lost(self, shape, shift=shift, seed=seed, n_trials=n_trials)
-
-    def surface_follows_handle(self, shape: ShapeLike, distance: float = 0.15, samples: int = 2048) -> float:
-        """:func:`editing.measures.surface_follows_handle` of a shape."""
-        return measures.surface_follows_handle(self, shape, distance=distance, samples=samples)
-
-    def outward_edit(self, shape: ShapeLike, offset: float = 0.2, pin: bool = False, **edit_kwargs: Any) -> OutwardEdit:
-        """:func:`editing.measures.outward_edit` of a shape."""
-        return measures.outward_edit(self, shape, offset=offset, pin=pin, **edit_kwargs)
+        """:func:`editing.variations.variations`: the paper's variation generator (Section 4.3), n latents."""
+        return variations.variations(self, shape, n, pool=pool, rounds=rounds, step=step, seed=seed)

@@ -4,232 +4,56 @@
 does every operation through :class:`editing.api.ShapeEditor` (no editing or meshing of its own). Every
 value that comes from a page (indices, targets, resolutions, counts, uploads) is validated here, so the
 GUI layer can pass raw widget values through. All public methods take the session lock: the GUI runs them
-on one worker thread, tests call them directly.
+on one worker thread, tests call them directly. The settings live in editing/editor_settings.py, the
+checks, axes and encoding of uploads in editing/uploads.py, the exports in editing/editor_exports.py.
 """
 
 from __future__ import annotations
 
 import hashlib
-import io
-import math
-import re
-import tempfile
 import threading
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from editing.api import EditResult, Latent, ShapeEditor
+from editing.editor_exports import ExportMethods
+from editing.editor_settings import PART_COLOURS, SETTING_BOUNDS, EditorSettings, check_setting, finite_number
 from editing.projection import validate_moves
-from geometry.io import atomic_export_mesh, atomic_save_npz
+from editing.uploads import (
+    MAX_UPLOAD_FACES,
+    MAX_UPLOAD_VERTICES,
+    UPLOAD_SUFFIXES,
+    Upload,
+    UploadMethods,
+    parse_upload,
+    safe_name,
+)
 
-#: Mesh formats an upload may have (by suffix; the content is also parsed). glTF/GLB are refused on
-#: purpose: they can reference external files.
-UPLOAD_SUFFIXES = (".obj", ".ply", ".off", ".stl")
-#: Largest uploaded mesh accepted (faces / vertices); the signed distance of bigger ones takes too long.
-MAX_UPLOAD_FACES = 500_000
-MAX_UPLOAD_VERTICES = 500_000
+__all__ = [
+    "MAX_UPLOAD_FACES",
+    "MAX_UPLOAD_VERTICES",
+    "PART_COLOURS",
+    "SETTING_BOUNDS",
+    "UPLOAD_SUFFIXES",
+    "EditorSession",
+    "EditorSettings",
+    "EditorState",
+    "check_setting",
+    "parse_upload",
+    "safe_name",
+]
+
 #: Stride of the coarsest marching-cubes level of preview meshes: the extractor's default keeps 24
 #: coarse cells per axis, which below resolution 49 means a dense grid; stride 4 halves the decoder
 #: evaluations of a 49^3 preview (the one-cell dilation still keeps thin parts).
 PREVIEW_COARSE_STRIDE = 4
 #: Undo history length (each entry holds a latent and its preview mesh).
 MAX_HISTORY = 100
-#: Colours of segmentation parts (RGB, uint8), repeated when there are more parts.
-PART_COLOURS = np.array(
-    [
-        [230, 85, 80],
-        [80, 160, 230],
-        [110, 200, 100],
-        [240, 180, 60],
-        [170, 110, 220],
-        [60, 200, 200],
-        [240, 120, 180],
-        [150, 150, 150],
-        [200, 140, 90],
-        [100, 120, 200],
-        [190, 210, 80],
-        [90, 90, 90],
-    ],
-    dtype=np.uint8,
-)
-
-
-# ---------------------------------------------------------------------- settings and validation
-#: (min, max) allowed for each setting; the page's widgets use the same bounds.
-SETTING_BOUNDS: dict[str, tuple[float, float]] = {
-    "step": (0.001, 0.5),
-    "max_rounds": (1, 50),
-    "min_progress": (0.0, 0.5),
-    "preview_resolution": (17, 129),
-    "final_resolution": (33, 257),
-    "level": (-0.5, 0.5),
-    "n_parts": (2, 12),
-    "n_shifts": (1, 1024),
-    "segment_points": (64, 4096),
-    "fit_steps": (0, 100),
-    "mirror": (0, 1),
-}
-_INT_SETTINGS = {
-    "max_rounds",
-    "preview_resolution",
-    "final_resolution",
-    "n_parts",
-    "n_shifts",
-    "segment_points",
-    "fit_steps",
-}
-#: Settings that are switches (given as booleans, or 0 / 1 from the page).
-_BOOL_SETTINGS = {"mirror"}
-
-
-@dataclass
-class EditorSettings:
-    """Editor settings (all validated against SETTING_BOUNDS).
-
-    step / max_rounds / min_progress: the gradual projection (paper: 0.075, 10, 0.03).
-    preview_resolution: marching-cubes grid points per axis after every edit (fast);
-    final_resolution: for "render final" and exports. level: the iso-level meshed.
-    n_parts: segmentation part count; n_shifts: handle shifts per handle (paper 1024; fewer is faster);
-    segment_points: mesh vertices the segmentation measures (labels spread to all vertices by nearest one).
-    fit_steps / mirror: the editor's inference-time options beyond the paper's projection (ShapeEditor.edit):
-    each round's handles fitted through the decoder, made mirror symmetric (symmetric editing). Off: what the
-    model learned.
-    """
-
-    step: float = 0.075
-    max_rounds: int = 10
-    min_progress: float = 0.03
-    preview_resolution: int = 49
-    final_resolution: int = 129
-    level: float = 0.0
-    n_parts: int = 4
-    n_shifts: int = 128
-    segment_points: int = 1024
-    fit_steps: int = 0
-    mirror: bool = False
-
-    def validated(self) -> EditorSettings:
-        """A copy with every field checked (ValueError naming the field and its allowed range)."""
-        return replace(self, **{f.name: check_setting(f.name, getattr(self, f.name)) for f in fields(self)})
-
-
-def _finite_number(name: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ValueError(f"{name} must be a number, got {value!r}")
-    v = float(value)
-    if not math.isfinite(v):
-        raise ValueError(f"{name} must be finite, got {value!r}")
-    return v
-
-
-def check_setting(name: str, value: Any) -> float | int | bool:
-    """Validate one setting value -> int, float or bool; ValueError naming the setting and the allowed range."""
-    if name not in SETTING_BOUNDS:
-        raise ValueError(f"unknown setting {name!r}; settings are {sorted(SETTING_BOUNDS)}")
-    if name in _BOOL_SETTINGS:
-        if isinstance(value, (bool, np.bool_)) or (isinstance(value, (int, float)) and value in (0, 1)):
-            return bool(value)
-        raise ValueError(f"{name} must be true or false, got {value!r}")
-    lo, hi = SETTING_BOUNDS[name]
-    v = _finite_number(name, value)
-    if name in _INT_SETTINGS:
-        if v != int(v):
-            raise ValueError(f"{name} must be an integer in {int(lo)}..{int(hi)}, got {value!r}")
-        if not lo <= v <= hi:
-            raise ValueError(f"{name} must be an integer in {int(lo)}..{int(hi)}, got {int(v)}")
-        return int(v)
-    if name == "step" and v <= 0:
-        raise ValueError(f"step must be > 0, got {v}")
-    if not lo <= v <= hi:
-        raise ValueError(f"{name} must be in [{lo}, {hi}], got {v}")
-    return v
-
-
-def safe_name(name: str, default: str = "upload") -> str:
-    """A file-name stem safe to write anywhere: the base name's [A-Za-z0-9._-] characters, at most 48."""
-    base = re.split(r"[\\/]", str(name))[-1]
-    stem = base.rsplit(".", 1)[0] if "." in base else base
-    clean = re.sub(r"[^A-Za-z0-9._-]+", "_", stem).strip("._")[:48]
-    return clean or default
-
-
-# ---------------------------------------------------------------------- uploads
-def _ply_header_counts(data: bytes) -> list[tuple[str, int]]:
-    """(element name, count) pairs of a PLY header; ValueError when the header is malformed."""
-    end = data.find(b"end_header")
-    if not data.startswith(b"ply") or end < 0 or end > 65536:
-        raise ValueError("not a PLY file (no 'ply' magic or no end_header in the first 64 KiB)")
-    counts = []
-    for line in data[:end].decode("ascii", errors="replace").splitlines():
-        parts = line.split()
-        if len(parts) == 3 and parts[0] == "element":
-            if not parts[2].isdigit():
-                raise ValueError(f"bad PLY element count {parts[2]!r}")
-            counts.append((parts[1], int(parts[2])))
-    return counts
-
-
-def parse_upload(name: str, data: bytes, max_bytes: int) -> Any:
-    """Check and parse an uploaded mesh file -> trimesh.Trimesh (not yet normalised).
-
-    Checks, in order: a bytes payload of 1..max_bytes bytes, a suffix in UPLOAD_SUFFIXES, a PLY header
-    whose element counts are within limits (checked before parsing so a hostile header cannot make the
-    parser allocate), a parse that yields one triangle mesh with 1..MAX_UPLOAD_FACES faces, finite
-    vertices and a bounding box of non-zero size. Raises ValueError naming the file and the problem.
-    The file is parsed from memory without a resolver, so references to other files (OBJ mtllib) are
-    never followed.
-    """
-    import trimesh
-
-    label = repr(str(name)[:80])
-    if not isinstance(data, (bytes, bytearray, memoryview)):
-        raise ValueError(f"upload {label}: expected file bytes, got {type(data).__name__}")
-    data = bytes(data)
-    if len(data) == 0:
-        raise ValueError(f"upload {label} is empty")
-    if len(data) > max_bytes:
-        raise ValueError(
-            f"upload {label} is {len(data) / 2**20:.1f} MB, over the limit of {max_bytes / 2**20:.1f} MB (--max-upload-mb)"
-        )
-    suffix = ("." + str(name).rsplit(".", 1)[-1].lower()) if "." in str(name) else ""
-    if suffix not in UPLOAD_SUFFIXES:
-        raise ValueError(
-            f"upload {label}: unsupported file type {suffix or '(none)'!r}; allowed: {', '.join(UPLOAD_SUFFIXES)}"
-        )
-    if suffix == ".ply":
-        for element, count in _ply_header_counts(data):
-            limit = MAX_UPLOAD_FACES if element == "face" else MAX_UPLOAD_VERTICES
-            if count > limit:
-                raise ValueError(f"upload {label}: PLY declares {count} {element} elements, over the limit of {limit}")
-    try:
-        loaded = trimesh.load(io.BytesIO(data), file_type=suffix[1:], force="mesh", process=False)
-    except Exception as exc:  # noqa: BLE001 - any parser failure is a bad upload
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise ValueError(f"upload {label} could not be read as {suffix[1:].upper()}: {first[:200]}") from None
-    if not isinstance(loaded, trimesh.Trimesh):
-        raise ValueError(f"upload {label} does not contain a triangle mesh (got {type(loaded).__name__})")
-    vertices = np.asarray(loaded.vertices, dtype=np.float64)
-    faces = np.asarray(loaded.faces)
-    if len(faces) == 0 or len(vertices) == 0:
-        raise ValueError(f"upload {label} contains no triangles")
-    if len(faces) > MAX_UPLOAD_FACES or len(vertices) > MAX_UPLOAD_VERTICES:
-        raise ValueError(
-            f"upload {label} has {len(vertices)} vertices / {len(faces)} faces, over the limit of "
-            f"{MAX_UPLOAD_VERTICES} / {MAX_UPLOAD_FACES}"
-        )
-    if not np.all(np.isfinite(vertices)):
-        raise ValueError(f"upload {label} has NaN or infinite vertex coordinates")
-    if faces.min() < 0 or faces.max() >= len(vertices):
-        raise ValueError(f"upload {label} has face indices outside 0..{len(vertices) - 1}")
-    used = vertices[np.unique(faces)]
-    if np.all(used.max(axis=0) - used.min(axis=0) <= 0):
-        raise ValueError(f"upload {label} has a bounding box of zero size")
-    return trimesh.Trimesh(vertices=vertices, faces=faces, process=False)
 
 
 # ---------------------------------------------------------------------- session
@@ -256,7 +80,7 @@ class Timings:
         return self.edit + self.mesh + self.other
 
 
-class EditorSession:
+class EditorSession(UploadMethods, ExportMethods):
     """The editor's state and operations on one ShapeEditor.
 
     editor: the editing API (its collection supplies the shape ids).
@@ -265,7 +89,8 @@ class EditorSession:
     max_upload_mb: upload size limit in MiB.
 
     State: ``shape_name`` (a collection id or ``"upload:<name>"``), ``state`` (current EditorState),
-    ``mesh_version`` (increments on every change of the displayed mesh), undo/redo stacks.
+    ``mesh_version`` (increments on every change of the displayed mesh), undo/redo stacks, ``upload`` (the
+    current upload with its axes, frame and fit report; None while a collection shape is shown).
     """
 
     def __init__(
@@ -277,7 +102,7 @@ class EditorSession:
     ) -> None:
         if editor.collection is None:
             raise ValueError("the editor needs a ShapeEditor with a collection (load it with ShapeEditor.from_run)")
-        max_upload_mb = _finite_number("max_upload_mb", max_upload_mb)
+        max_upload_mb = finite_number("max_upload_mb", max_upload_mb)
         if max_upload_mb <= 0:
             raise ValueError(f"max_upload_mb must be > 0, got {max_upload_mb}")
         self.editor = editor
@@ -298,6 +123,7 @@ class EditorSession:
         self.timings = Timings()
         self.last_edit: EditResult | None = None
         self.previous_handles: np.ndarray | None = None
+        self.upload: Upload | None = None
         self.lock = threading.RLock()
 
     @classmethod
@@ -406,6 +232,14 @@ class EditorSession:
         self._commit(state, record=False)
         self.previous_handles = None
 
+    def _start_upload(self, upload: Upload, latent: Latent, seconds: float) -> EditorState:
+        """Make an encoded upload current (history cleared)."""
+        self.timings = Timings(other=seconds)
+        state = EditorState(latent, self._mesh_of(latent), f"upload {upload.stem}")
+        self._start(f"upload:{upload.stem}", state)
+        self.upload = upload
+        return state
+
     # ------------------------------------------------------------------ operations
     def update_settings(self, **values: Any) -> bool:
         """Set settings (validated; nothing changes when one is invalid). Returns True when the preview
@@ -437,29 +271,7 @@ class EditorSession:
             self.timings = Timings(other=time.perf_counter() - t)
             state = EditorState(latent, self._mesh_of(latent), f"shape {shape_id}")
             self._start(shape_id, state)
-            return state
-
-    def load_upload(self, name: str, data: bytes) -> EditorState:
-        """Validate, normalise and encode an uploaded mesh file and make it current.
-
-        Raises ValueError (see parse_upload) with the session unchanged when the file is refused.
-        The validated mesh is re-written as PLY in a private temporary folder and encoded from there
-        (the API normalises it like the collection), so the original bytes never reach a file path.
-        """
-        with self.lock:
-            mesh = parse_upload(name, data, self.max_upload_bytes)
-            stem = safe_name(name)
-            t = time.perf_counter()
-            with tempfile.TemporaryDirectory(prefix="editor-upload-") as tmp:
-                path = Path(tmp) / f"{stem}.ply"
-                mesh.export(path)
-                try:
-                    latent = self.editor.encode(str(path))
-                except (ValueError, FileNotFoundError) as exc:
-                    raise ValueError(f"upload {str(name)[:80]!r} could not be encoded: {exc}") from None
-            self.timings = Timings(other=time.perf_counter() - t)
-            state = EditorState(latent, self._mesh_of(latent), f"upload {stem}")
-            self._start(f"upload:{stem}", state)
+            self.upload = None
             return state
 
     def apply_moves(
@@ -591,47 +403,6 @@ class EditorSession:
                 mesh.visual.vertex_colors = np.concatenate([colours, np.full((len(colours), 1), 255, np.uint8)], axis=1)
             return mesh
 
-    def _export_stem(self) -> str:
-        return f"{safe_name(self.shape_name or 'shape')}-v{self.mesh_version}"
-
-    def export_mesh(self, fmt: str = "ply") -> Path:
-        """Write the current mesh at the final resolution to downloads/<shape>-v<version>-r<res>.<fmt>
-        (fmt 'ply' or 'obj', atomic) -> the path."""
-        fmt = str(fmt).lower().lstrip(".")
-        if fmt not in ("ply", "obj"):
-            raise ValueError(f"mesh export format must be 'ply' or 'obj', got {fmt!r}")
-        with self.lock:
-            mesh = self.render_final()
-            path = self.downloads_dir / f"{self._export_stem()}-r{self.settings.final_resolution}.{fmt}"
-            path.parent.mkdir(parents=True, exist_ok=True)
-            return Path(atomic_export_mesh(mesh, path))
-
-    def export_latent(self) -> Path:
-        """Write the current latent to downloads/<shape>-v<version>-latent.npz (atomic) -> the path.
-
-        Keys: handles (k, 3), style (S,), original_handles (k, 3), original_style (S,), shape (str),
-        step / max_rounds / min_progress / level (the settings used)."""
-        with self.lock:
-            current = self._require()
-            path = self.downloads_dir / f"{self._export_stem()}-latent.npz"
-            path.parent.mkdir(parents=True, exist_ok=True)
-            s = self.settings
-            atomic_save_npz(
-                path,
-                handles=current.latent.handles.numpy().astype(np.float32),
-                style=current.latent.style.numpy().astype(np.float32),
-                original_handles=self.original.latent.handles.numpy().astype(np.float32),
-                original_style=self.original.latent.style.numpy().astype(np.float32),
-                shape=np.array(self.shape_name or ""),
-                step=np.float32(s.step),
-                max_rounds=np.int64(s.max_rounds),
-                min_progress=np.float32(s.min_progress),
-                level=np.float32(s.level),
-                fit_steps=np.int64(s.fit_steps),
-                mirror=np.bool_(s.mirror),
-            )
-            return path
-
     def summary(self) -> dict[str, Any]:
         """Plain description of the state for the page and for tests."""
         with self.lock:
@@ -645,4 +416,8 @@ class EditorSession:
                 "can_undo": self.can_undo,
                 "can_redo": self.can_redo,
                 "timings": {"edit": self.timings.edit, "mesh": self.timings.mesh, "other": self.timings.other},
+                "upload_axes": None if self.upload is None else (self.upload.up_axis, self.upload.forward_axis),
+                "fit_warning": bool(
+                    self.upload is not None and self.upload.report is not None and self.upload.report.warn
+                ),
             }

@@ -2,7 +2,7 @@
 the evaluation protocols (experiments/protocols/) and the training callbacks (callbacks/) report them.
 
 Each function takes a :class:`editing.api.ShapeEditor` first and runs under its inference mode; the editor
-exposes them as methods of the same names. Every latent measure goes through the paper's projection P(h, s) =
+exposes them as methods of the same names (:class:`MeasureMethods`). Every latent measure goes through the paper's projection P(h, s) =
 encode(decode(h, s)) with the trained encoders only; the editor's inference-time options (a decoder fit, symmetric
 editing) enter only :func:`outward_edit`, when asked for, and are reported apart. The paper's projection is
 two-sided, so the measures come in pairs: a plausible edit is kept (:func:`toward_shape_kept`), implausible
@@ -276,3 +276,39 @@ def score_segmentation(pred: np.ndarray, truth: np.ndarray, n_parts: int) -> dic
         union = np.sum((mapped == p) | (truth == p))
         ious.append(1.0 if union == 0 else float(inter / union))
     return {"accuracy": accuracy, "mean_iou": float(np.mean(ious)), "per_part_iou": ious, "mapping": mapping.tolist()}
+
+
+class MeasureMethods:
+    """The measures as methods of :class:`editing.api.ShapeEditor` (each calls the function of its name)."""
+
+    def noise_left(self, shape: Any, noise: float = 0.03, seed: int = 0, n_trials: int = 1) -> float:
+        """:func:`editing.measures.noise_left` of a shape."""
+        return noise_left(self, shape, noise=noise, seed=seed, n_trials=n_trials)
+
+    def edit_retention(self, shape: Any, shift: float = 0.1, seed: int = 0, n_trials: int = 1) -> EditRetention:
+        """:func:`editing.measures.edit_retention` of a shape."""
+        return edit_retention(self, shape, shift=shift, seed=seed, n_trials=n_trials)
+
+    def toward_shape_kept(self, shape: Any, other: Any, fraction: float = 0.3) -> float:
+        """:func:`editing.measures.toward_shape_kept` of a shape toward another."""
+        return toward_shape_kept(self, shape, other, fraction=fraction)
+
+    def handle_noise_left(self, shape: Any, amplitude: float = 0.03, seed: int = 0, n_trials: int = 1) -> float:
+        """:func:`editing.measures.handle_noise_left` of a shape."""
+        return handle_noise_left(self, shape, amplitude=amplitude, seed=seed, n_trials=n_trials)
+
+    def directed_kept(self, shape: Any, shifts: Any) -> np.ndarray:
+        """:func:`editing.measures.directed_kept` of a shape."""
+        return directed_kept(self, shape, shifts)
+
+    def edit_lost(self, shape: Any, shift: float = 0.1, seed: int = 0, n_trials: int = 1) -> float:
+        """:func:`editing.measures.edit_lost` of a shape."""
+        return edit_lost(self, shape, shift=shift, seed=seed, n_trials=n_trials)
+
+    def surface_follows_handle(self, shape: Any, distance: float = 0.15, samples: int = 2048) -> float:
+        """:func:`editing.measures.surface_follows_handle` of a shape."""
+        return surface_follows_handle(self, shape, distance=distance, samples=samples)
+
+    def outward_edit(self, shape: Any, offset: float = 0.2, pin: bool = False, **edit_kwargs: Any) -> OutwardEdit:
+        """:func:`editing.measures.outward_edit` of a shape."""
+        return outward_edit(self, shape, offset=offset, pin=pin, **edit_kwargs)

@@ -2,8 +2,10 @@
 
 A shape is one of
 - a collection shape id (``str``) or index (``int``) of the run's prepared collection,
-- a mesh file path (``str`` / ``Path``; normalised like the collection, signed distance at the fixed
-  encoder positions),
+- a mesh file path (``str`` / ``Path``), or a :class:`MeshFile` naming the file's up (and forward) axis:
+  converted to z-up (by default the way the run's collection was prepared), normalised like the collection,
+  signed distance at the fixed encoder positions; :meth:`ShapeInputs.frame` keeps the transform so that
+  what is made of it can be written back in the file's own axes and scale,
 - SDF samples ``(N, 4)`` (xyz + signed distance), normally at the fixed encoder positions,
 - a :class:`~editing.codec.Latent` (used as is).
 """
@@ -11,6 +13,7 @@ A shape is one of
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -18,16 +21,31 @@ import numpy as np
 import torch
 
 from datamodules.mesh_folder import load_normalized_mesh
-from datamodules.procedural import family_ground_z
+from datamodules.procedural import family_forward, family_ground_z
 from datamodules.sources import ShapeGeometry, compute_samples
 from editing.codec import Latent
+from geometry.axes import AXES, up_rotation
 from geometry.mesh_sdf import mesh_signed_distance
+from geometry.normalize import FileFrame
 from geometry.sampling import sample_mesh_surface, uniform_positions
 
 #: File suffixes treated as mesh paths even when the file is missing (to name the missing file).
 MESH_SUFFIXES = (".obj", ".ply", ".off", ".stl", ".glb", ".gltf")
 
-ShapeLike = str | int | Path | np.ndarray | torch.Tensor | Latent
+
+@dataclass(frozen=True)
+class MeshFile:
+    """A mesh file with the axes it was made in. up_axis: the file's up axis (one of
+    ``geometry.axes.AXES``); forward_axis: the file's axis its front points along, turned onto the
+    collection's forward direction (only where the collection has one, e.g. airplanes' nose toward +y).
+    None: the run's convention (the collection's up axis, ``data.up_axis``; no turn about the vertical)."""
+
+    path: str | Path
+    up_axis: str | None = None
+    forward_axis: str | None = None
+
+
+ShapeLike = str | int | Path | np.ndarray | torch.Tensor | Latent | MeshFile
 
 
 def describe(shape: Any) -> str:
@@ -58,6 +76,17 @@ def manifest_value(collection: Any, key: str) -> Any:
         if isinstance(value, dict) and value.get(key) is not None:
             return value[key]
     return None
+
+
+def in_file_frame(mesh: Any, frame: FileFrame | None) -> Any:
+    """A copy of a model-frame mesh or point cloud (trimesh) moved into a file's axes and scale by
+    ``frame.to_file`` (the mesh itself when frame is None). The rotation is proper and the scale positive,
+    so faces keep their orientation; vertex colours are kept."""
+    if frame is None:
+        return mesh
+    moved = mesh.copy()
+    moved.vertices = frame.to_file(np.asarray(mesh.vertices, dtype=np.float64))
+    return moved
 
 
 class ShapeInputs:
@@ -106,19 +135,72 @@ class ShapeInputs:
             self._ground_z = float(gz) if gz is not None else -1.0
         return self._ground_z
 
-    def load_mesh(self, path: str | Path) -> Any:
-        """Read a mesh file and normalise it like the collection (its up axis converted to z, centred,
-        largest side 2, lowest point on ground_z) -> trimesh.Trimesh.
+    @property
+    def default_up_axis(self) -> str:
+        """The up axis the run's collection was prepared in (its manifest's, e.g. "y" for a ShapeNet
+        folder): a mesh file is read the same way unless told otherwise. "z" without a collection."""
+        up_axis = None if self.collection is None else manifest_value(self.collection, "up_axis")
+        return up_axis if up_axis in AXES else "z"
 
-        Raises FileNotFoundError for a missing file, ValueError naming the file when it is unreadable.
+    @property
+    def forward(self) -> str | None:
+        """The collection's forward direction in the normalised frame (a procedural family's, e.g. "y" for
+        airplanes; a manifest's "forward" key), None where it has none."""
+        if self.collection is None:
+            return None
+        forward = manifest_value(self.collection, "forward")
+        family = manifest_value(self.collection, "family")
+        if forward is None and family and manifest_value(self.collection, "source") == "procedural":
+            try:
+                forward = family_forward(str(family))
+            except ValueError:  # an unknown family: no forward direction
+                forward = None
+        return forward if forward in AXES else None
+
+    def mesh_file(self, shape: Any) -> MeshFile | None:
+        """The MeshFile a shape argument names (a MeshFile, or a path that is not a collection id), else None."""
+        if isinstance(shape, MeshFile):
+            return shape
+        if isinstance(shape, (str, Path)) and not self.is_collection_id(shape):
+            return MeshFile(shape)
+        return None
+
+    def orientation(self, file: MeshFile) -> tuple[str, str | None]:
+        """(up axis, forward axis or None) a file is read with: its own, else the run's default up axis.
+        Raises ValueError naming a bad axis, or a forward axis where the collection defines no front."""
+        up = self.default_up_axis if file.up_axis is None else file.up_axis
+        if up not in AXES:
+            raise ValueError(f"up axis must be one of {', '.join(AXES)}, got {up!r}")
+        if file.forward_axis is not None and self.forward is None:
+            raise ValueError(
+                f"forward axis {file.forward_axis!r} given, but this run's collection defines no forward "
+                "direction (only the up axis can be set)"
+            )
+        up_rotation(up, file.forward_axis, self.forward)  # checks the forward axis against the up axis
+        return up, file.forward_axis
+
+    def load_file(self, shape: MeshFile | str | Path) -> tuple[Any, FileFrame]:
+        """Read a mesh file, convert its axes to z-up and normalise it like the collection (centred, largest
+        side 2, lowest point on ground_z) -> (trimesh.Trimesh, the FileFrame from the file's coordinates).
+
+        Raises FileNotFoundError for a missing file, ValueError naming the file when it is unreadable or
+        an axis when it is not allowed.
         """
-        up_axis = None
-        if self.collection is not None:
-            up_axis = manifest_value(self.collection, "up_axis")
-        if up_axis not in ("x", "y", "z"):
-            up_axis = "z"
-        mesh, _ = load_normalized_mesh(path, up_axis=up_axis, ground_z=self.ground_z)
-        return mesh
+        file = shape if isinstance(shape, MeshFile) else MeshFile(shape)
+        up, forward = self.orientation(file)
+        rotation = up_rotation(up, forward, self.forward)
+        mesh, norm = load_normalized_mesh(file.path, ground_z=self.ground_z, rotation=rotation)
+        return mesh, FileFrame(rotation, norm)
+
+    def load_mesh(self, path: MeshFile | str | Path) -> Any:
+        """:meth:`load_file`'s normalised mesh (trimesh.Trimesh)."""
+        return self.load_file(path)[0]
+
+    def frame(self, shape: Any) -> FileFrame | None:
+        """The FileFrame of a shape given as a mesh file (None for any other shape): ``frame.to_file``
+        takes what is made in the model's frame back over the file."""
+        file = self.mesh_file(shape)
+        return None if file is None else self.load_file(file)[1]
 
     def resolve(self, shape: ShapeLike) -> tuple[str, Any]:
         """Resolve a shape to ("sdf", (n,) tensor at the fixed positions), ("cloud", (N, 4) tensor) or
@@ -140,8 +222,9 @@ class ShapeInputs:
             return "sdf", self.collection_sdf(self.collection_id(shape))
         if isinstance(shape, str) and self.is_collection_id(shape):
             return "sdf", self.collection_sdf(shape)
-        if isinstance(shape, (str, Path)):
-            p = Path(shape)
+        if isinstance(shape, (str, Path, MeshFile)):
+            file = self.mesh_file(shape)
+            p = Path(file.path)
             if not p.exists() and p.suffix.lower() not in MESH_SUFFIXES:
                 if self.collection is None:
                     raise ValueError(
@@ -151,7 +234,7 @@ class ShapeInputs:
                 raise ValueError(
                     f"shape {str(shape)!r} is neither a collection shape id (e.g. {ids[:3]}), an index 0..{len(ids) - 1}, nor a mesh file"
                 )
-            mesh = self.load_mesh(p)
+            mesh = self.load_mesh(file)
             sdf = mesh_signed_distance(
                 np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces), self.encode_positions
             )
@@ -187,9 +270,10 @@ class ShapeInputs:
             data = self.collection.load(self.collection_id(shape))  # type: ignore[arg-type]
             positions = self.collection.uniform_positions
         else:
-            if not isinstance(shape, (str, Path)) or not Path(shape).exists():
+            file = self.mesh_file(shape)
+            if file is None or not Path(file.path).exists():
                 self.resolve(shape)  # raises the error that names what the shape is not
-            mesh = self.load_mesh(shape)  # type: ignore[arg-type]
+            mesh = self.load_mesh(file)  # type: ignore[arg-type]
             vertices, faces = np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces)
             geometry = ShapeGeometry(
                 lambda p: mesh_signed_distance(vertices, faces, p),
@@ -210,7 +294,7 @@ class ShapeInputs:
         if is_index(shape) or self.is_collection_id(shape):
             sid = self.collection_id(shape)  # type: ignore[arg-type]
             return np.asarray(self.collection.load(sid)["surface_points"], dtype=np.float32)
-        if isinstance(shape, (str, Path)):
+        if isinstance(shape, (str, Path, MeshFile)):
             mesh = self.load_mesh(shape)
             pts, _, _ = sample_mesh_surface(mesh, 2048, seed)
             return np.asarray(pts, dtype=np.float32)

@@ -1,10 +1,14 @@
 """The editing subcommands of `shape-edit`, all built on :class:`editing.api.ShapeEditor`.
 
-    shape-edit handles    RUN --shape ID|INDEX|mesh.obj [--out handles.ply]
+    shape-edit handles    RUN --shape ID|INDEX|mesh.obj [--up-axis y] [--forward-axis z] [--out handles.ply]
     shape-edit edit       RUN --shape ... --move 3:0.1,0.0,0.05 [--move ...] --out edited.ply
     shape-edit transfer   RUN --handles-from A --style-from B --out mixed.ply
     shape-edit variations RUN --shape ... -n 20 --out DIR
     shape-edit segment    RUN --shape ... --parts 4 --out seg.ply
+
+A mesh file is read in the axes --up-axis / --forward-axis name (default: as the run's collection was
+prepared), its fit to the training collection is printed, with a warning when it lies outside what the
+model learned, and every mesh written for it is in its own axes and scale (experiments/mesh_files.py).
 
 Bad input (an index out of range, a NaN or out-of-box target, an unreadable mesh, a run folder without
 checkpoints, a malformed --move) prints one error line naming the value and what is allowed, exits with
@@ -23,6 +27,8 @@ from typing import Any
 import numpy as np
 
 from editing.api import ShapeEditor, score_segmentation
+from experiments.mesh_files import add_axis_options, file_mesh, handles_text, report_fit, shape_argument
+from experiments.mesh_files import resolve_shape as resolve_shape
 from geometry.io import atomic_export_mesh, atomic_write_json
 
 MESH_OUT_SUFFIXES = (".ply", ".obj", ".off", ".stl")
@@ -87,17 +93,6 @@ def _sibling(out: Path, tag: str, suffix: str | None = None) -> Path:
     return out.with_name(f"{out.stem}{tag}{suffix if suffix is not None else out.suffix}")
 
 
-def resolve_shape(editor: Any, text: str) -> str | int:
-    """A --shape value: a collection shape id, else an integer index, else a mesh file path."""
-    coll = editor.collection
-    if coll is not None and text in set(coll.shape_ids):
-        return text
-    stripped = text.strip()
-    if stripped.lstrip("-").isdigit():
-        return int(stripped)
-    return text
-
-
 def _positive_int(name: str) -> Callable[[str], int]:
     def parse(text: str) -> int:
         try:
@@ -141,10 +136,6 @@ def _mesh_or_error(editor: Any, latent: Any, args: argparse.Namespace, what: str
     return mesh
 
 
-def _handles_text(handles: Any) -> str:
-    return "\n".join(f"{i:3d}: {x: .4f} {y: .4f} {z: .4f}" for i, (x, y, z) in enumerate(np.asarray(handles).tolist()))
-
-
 # ---------------------------------------------------------------------- commands
 def cmd_handles(args: argparse.Namespace) -> int:
     import trimesh
@@ -153,13 +144,17 @@ def cmd_handles(args: argparse.Namespace) -> int:
     if out is not None and out.suffix.lower() != ".ply":
         raise ValueError(f"--out {args.out!r}: handles are written as a PLY point set; use a .ply file")
     editor = _load_editor(args)
-    latent = editor.encode(resolve_shape(editor, args.shape))
+    shape = shape_argument(editor, args.shape, args)
+    latent = editor.encode(shape)
     handles = latent.handles.numpy()
-    print(f"{len(handles)} handles of {args.shape} (index: x y z, normalised coordinates, z up)")
-    print(_handles_text(handles))
+    frame = editor.frame(shape)
+    where = "the model's normalised frame, z up: what --move takes" + ("; then the file's coordinates" if frame else "")
+    print(f"{len(handles)} handles of {args.shape} (index: x y z, {where})")
+    print(handles_text(handles, frame))
+    report_fit(editor, shape, latent, args)
     if out is not None:
-        atomic_export_mesh(trimesh.PointCloud(handles), out)
-        print(f"wrote {out}")
+        atomic_export_mesh(file_mesh(editor, shape, trimesh.PointCloud(handles)), out)
+        print(f"wrote {out}" + (" (in the file's axes and scale)" if frame else ""))
     return 0
 
 
@@ -167,7 +162,7 @@ def cmd_edit(args: argparse.Namespace) -> int:
     out = _mesh_out(args.out)
     moves = parse_moves(args.move)
     editor = _load_editor(args)
-    shape = resolve_shape(editor, args.shape)
+    shape = shape_argument(editor, args.shape, args)
     before = editor.refine(shape, steps=args.refine) if args.refine else editor.encode(shape)
     result = editor.edit(
         before,
@@ -180,6 +175,8 @@ def cmd_edit(args: argparse.Namespace) -> int:
     )
     mesh_before = _mesh_or_error(editor, before, args, "shape before the edit")
     mesh_after = _mesh_or_error(editor, result.latent, args, "edited shape")
+    fit = report_fit(editor, shape, before, args, mesh=mesh_before)
+    frame = editor.frame(shape)
     record = {
         "shape": args.shape,
         "moves": {str(i): list(t) for i, t in moves.items()},
@@ -197,27 +194,35 @@ def cmd_edit(args: argparse.Namespace) -> int:
         "resolution": args.resolution,
         "level": args.level,
     }
+    if frame is not None:  # handles and moves above are in the model's frame; the meshes in the file's
+        record.update(file_frame=frame.to_dict(), fit=fit)
     # All computation is done; only now touch the disk.
-    atomic_export_mesh(mesh_before, _sibling(out, "_before"))
+    atomic_export_mesh(file_mesh(editor, shape, mesh_before), _sibling(out, "_before"))
     atomic_write_json(_sibling(out, "_trajectory", ".json"), record)
-    atomic_export_mesh(mesh_after, out)
+    atomic_export_mesh(file_mesh(editor, shape, mesh_after), out)
     last = result.trajectory[-1]["distance_to_target"]
     dist = ", ".join(f"handle {i}: {d:.4f}" for i, d in last.items())
     print(f"{result.rounds} rounds, stopped because {result.stopped_because}; distance to target {dist}")
-    print(f"wrote {out}, {_sibling(out, '_before')}, {_sibling(out, '_trajectory', '.json')}")
+    axes = " (meshes in the file's axes and scale)" if frame is not None else ""
+    print(f"wrote {out}, {_sibling(out, '_before')}, {_sibling(out, '_trajectory', '.json')}{axes}")
     return 0
 
 
 def cmd_transfer(args: argparse.Namespace) -> int:
     out = _mesh_out(args.out)
     editor = _load_editor(args)
-    mixed, swapped = editor.transfer_style(
-        resolve_shape(editor, args.handles_from), resolve_shape(editor, args.style_from)
-    )
+    a = shape_argument(editor, args.handles_from, args, axes_needed=False)
+    b = shape_argument(editor, args.style_from, args, axes_needed=False)
+    if (args.up_axis or args.forward_axis) and editor.frame(a) is None and editor.frame(b) is None:
+        raise ValueError("--up-axis / --forward-axis apply to mesh files; neither shape is one")
+    mixed, swapped = editor.transfer_style(a, b)
     mesh_mixed = _mesh_or_error(editor, mixed, args, "mixed shape")
     mesh_swapped = _mesh_or_error(editor, swapped, args, "swapped shape")
-    atomic_export_mesh(mesh_swapped, _sibling(out, "_swapped"))
-    atomic_export_mesh(mesh_mixed, out)
+    for shape in (a, b):
+        report_fit(editor, shape, None, args)
+    # Each result keeps the handles (the layout) of one shape: it is written in that shape's file frame.
+    atomic_export_mesh(file_mesh(editor, b, mesh_swapped), _sibling(out, "_swapped"))
+    atomic_export_mesh(file_mesh(editor, a, mesh_mixed), out)
     print(f"wrote {out} (handles of {args.handles_from}, style of {args.style_from})")
     print(f"wrote {_sibling(out, '_swapped')} (handles of {args.style_from}, style of {args.handles_from})")
     return 0
@@ -228,24 +233,24 @@ def cmd_variations(args: argparse.Namespace) -> int:
     if out_dir.exists() and not out_dir.is_dir():
         raise ValueError(f"--out {args.out!r} exists and is not a folder; variations are written into a folder")
     editor = _load_editor(args)
-    latents = editor.variations(
-        resolve_shape(editor, args.shape), args.n, rounds=args.rounds, step=args.step, seed=args.seed
-    )
+    shape = shape_argument(editor, args.shape, args)
+    latents = editor.variations(shape, args.n, rounds=args.rounds, step=args.step, seed=args.seed)
     meshes = [_mesh_or_error(editor, lat, args, f"variation {i}") for i, lat in enumerate(latents)]
+    fit = report_fit(editor, shape, None, args)
     out_dir.mkdir(parents=True, exist_ok=True)
     for i, mesh in enumerate(meshes):
-        atomic_export_mesh(mesh, out_dir / f"variation_{i:03d}.ply")
-    atomic_write_json(
-        out_dir / "variations.json",
-        {
-            "shape": args.shape,
-            "n": args.n,
-            "rounds": args.rounds,
-            "step": args.step,
-            "seed": args.seed,
-            "latents": [{"handles": lat.handles.tolist(), "style": lat.style.tolist()} for lat in latents],
-        },
-    )
+        atomic_export_mesh(file_mesh(editor, shape, mesh), out_dir / f"variation_{i:03d}.ply")
+    record = {
+        "shape": args.shape,
+        "n": args.n,
+        "rounds": args.rounds,
+        "step": args.step,
+        "seed": args.seed,
+        "latents": [{"handles": lat.handles.tolist(), "style": lat.style.tolist()} for lat in latents],
+    }
+    if fit is not None:
+        record.update(file_frame=editor.frame(shape).to_dict(), fit=fit)
+    atomic_write_json(out_dir / "variations.json", record)
     print(f"wrote {len(meshes)} variations to {out_dir}")
     return 0
 
@@ -256,7 +261,7 @@ def cmd_segment(args: argparse.Namespace) -> int:
 
     out = _mesh_out(args.out)
     editor = _load_editor(args)
-    shape = resolve_shape(editor, args.shape)
+    shape = shape_argument(editor, args.shape, args)
     latent = editor.encode(shape)
     points = editor.default_points(shape, args.seed)
     labels = editor.segment(latent, args.parts, points=points, n_shifts=args.shifts, seed=args.seed)
@@ -275,9 +280,12 @@ def cmd_segment(args: argparse.Namespace) -> int:
             truth = np.asarray(data["surface_labels"]).astype(np.int64)
     if truth is not None and len(truth) == len(labels) and truth.max() < args.parts:
         record["score"] = score_segmentation(labels, truth, args.parts)
-    atomic_export_mesh(cloud, _sibling(out, "_points"))
+    fit = report_fit(editor, shape, latent, args, mesh=mesh)
+    if fit is not None:
+        record.update(file_frame=editor.frame(shape).to_dict(), fit=fit)
+    atomic_export_mesh(file_mesh(editor, shape, cloud), _sibling(out, "_points"))
     atomic_write_json(_sibling(out, "_labels", ".json"), record)
-    atomic_export_mesh(mesh, out)
+    atomic_export_mesh(file_mesh(editor, shape, mesh), out)
     counts = np.bincount(labels, minlength=args.parts).tolist()
     print(f"segmented {len(labels)} points into {args.parts} parts (points per part: {counts})")
     if "score" in record:
@@ -323,18 +331,20 @@ def register(subparsers: Any) -> None:
     p = subparsers.add_parser("handles", help="print a shape's handles and write them as a PLY point set")
     _common(p, mesh_defaults=False)
     p.add_argument("--shape", required=True, help="collection shape id, index, or mesh file")
-    p.add_argument("--out", default=None, help="PLY point set of the handles")
+    add_axis_options(p)
+    p.add_argument("--out", default=None, help="PLY point set of the handles (a mesh file's: in its axes and scale)")
     p.set_defaults(func=_guarded(cmd_handles), command="handles")
 
     p = subparsers.add_parser("edit", help="move handles with the paper's gradual projection")
     _common(p)
     p.add_argument("--shape", required=True, help="collection shape id, index, or mesh file")
+    add_axis_options(p)
     p.add_argument(
         "--move",
         action="append",
         required=True,
         metavar="INDEX:X,Y,Z",
-        help="move handle INDEX toward (X,Y,Z) in [-1.1,1.1]^3; repeatable",
+        help="move handle INDEX toward (X,Y,Z) in [-1.1,1.1]^3, the model's frame (as `handles` prints); repeatable",
     )
     p.add_argument(
         "--out",
@@ -379,12 +389,14 @@ def register(subparsers: Any) -> None:
     _common(p)
     p.add_argument("--handles-from", required=True, dest="handles_from", help="shape giving the handles")
     p.add_argument("--style-from", required=True, dest="style_from", help="shape giving the style")
+    add_axis_options(p)
     p.add_argument("--out", required=True, help="mixed mesh; also writes <stem>_swapped (the other pairing)")
     p.set_defaults(func=_guarded(cmd_transfer), command="transfer")
 
     p = subparsers.add_parser("variations", help="generate plausible variations of a shape")
     _common(p)
     p.add_argument("--shape", required=True, help="collection shape id, index, or mesh file")
+    add_axis_options(p)
     p.add_argument("-n", type=_positive_int("-n"), default=20, help="number of variations")
     p.add_argument("--rounds", type=_positive_int("--rounds"), default=4, help="projection rounds per variation")
     p.add_argument(
@@ -397,6 +409,7 @@ def register(subparsers: Any) -> None:
     p = subparsers.add_parser("segment", help="unsupervised part segmentation from handle perturbations")
     _common(p)
     p.add_argument("--shape", required=True, help="collection shape id, index, or mesh file")
+    add_axis_options(p)
     p.add_argument("--parts", type=_positive_int("--parts"), required=True, help="number of parts")
     p.add_argument(
         "--shifts", type=_positive_int("--shifts"), default=1024, help="random shifts per handle (paper: 1024)"

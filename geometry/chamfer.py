@@ -18,6 +18,7 @@ from geometry.sampling import as_points as _cloud
 
 __all__ = [
     "chamfer_distance",
+    "unit_sphere_chamfer_x100",
     "chamfer_matrix",
     "chamfer_squared",
     "chamfer_euclidean",
@@ -43,6 +44,14 @@ def chamfer_distance(a: np.ndarray, b: np.ndarray) -> float:
     """
     pa, pb = _cloud(a, "a"), _cloud(b, "b")
     return _one_way(cKDTree(pb), pa) + _one_way(cKDTree(pa), pb)
+
+
+def unit_sphere_chamfer_x100(a: np.ndarray, b: np.ndarray) -> float:
+    """100 x :func:`chamfer_distance` of two clouds (N, 3), (M, 3), each first moved into its own unit
+    sphere (:func:`normalize_to_unit_sphere`): the reconstruction Chamfer the evaluation reports."""
+    pa = normalize_to_unit_sphere(np.asarray(a, dtype=np.float64))
+    pb = normalize_to_unit_sphere(np.asarray(b, dtype=np.float64))
+    return 100.0 * chamfer_distance(pa, pb)
 
 
 #: Distances one torch block of the GPU backend holds (pairs x N x M).

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["Normalization", "fit_normalization", "normalize_vertices"]
+__all__ = ["FileFrame", "Normalization", "fit_normalization", "normalize_vertices"]
 
 
 def _as_points(points: np.ndarray, name: str) -> np.ndarray:
@@ -107,3 +107,45 @@ def normalize_vertices(vertices: np.ndarray, ground_z: float = -1.0) -> tuple[np
         raise ValueError(f"vertices contain NaN or inf coordinates ({bad} of {array.shape[0]} rows)")
     norm = fit_normalization(array.min(axis=0), array.max(axis=0), ground_z=ground_z)
     return norm.apply(array), norm
+
+
+@dataclass
+class FileFrame:
+    """Where a mesh file's coordinates go in the model's frame, and back: first the proper rotation that
+    converts the file's axes (``geometry.axes.up_rotation``), then the normalisation of the rotated mesh.
+    ``to_file`` is the exact inverse of ``to_model``, so what is made in the model's frame (a reconstruction,
+    an edit, handles) can be written back over the file in its own axes and scale.
+
+    Attributes:
+        rotation: (3, 3) proper rotation, ``rotated = points @ rotation.T``.
+        normalization: the Normalization of the rotated points.
+    """
+
+    rotation: np.ndarray
+    normalization: Normalization
+
+    def __post_init__(self) -> None:
+        r = np.asarray(self.rotation, dtype=np.float64)
+        if r.shape != (3, 3) or not np.allclose(r @ r.T, np.eye(3), atol=1e-9) or np.linalg.det(r) < 0:
+            raise ValueError(f"FileFrame.rotation must be a proper 3x3 rotation, got {self.rotation!r}")
+        self.rotation = r
+
+    def to_model(self, points: np.ndarray) -> np.ndarray:
+        """File coordinates (N, 3) -> the model's normalised frame (N, 3)."""
+        array = _as_points(points, "points")
+        return self.normalization.apply((array.astype(np.float64) @ self.rotation.T).astype(_out_dtype(array)))
+
+    def to_file(self, points: np.ndarray) -> np.ndarray:
+        """Model-frame points (N, 3) -> the file's coordinates (N, 3)."""
+        array = _as_points(points, "points")
+        back = self.normalization.invert(array.astype(np.float64)) @ self.rotation
+        return back.astype(_out_dtype(array))
+
+    def to_dict(self) -> dict:
+        """Plain-JSON form ``{"rotation": 3x3 nested list, "scale": float, "offset": [x, y, z]}``."""
+        return {"rotation": self.rotation.tolist(), **self.normalization.to_dict()}
+
+    @classmethod
+    def from_dict(cls, data: dict) -> FileFrame:
+        """Inverse of :meth:`to_dict`."""
+        return cls(np.asarray(data["rotation"], dtype=np.float64), Normalization.from_dict(data))

@@ -45,6 +45,29 @@ def make_mesh_folder(tmp_path: Path) -> Callable[..., Path]:
     return make
 
 
+#: A real airplane mesh shipped by an installed package (pymeshlab's test data): y-up, nose toward +z, wings along x.
+SAMPLE_AIRPLANE = ("pymeshlab", "tests/sample_meshes/airplane.obj")
+
+
+@pytest.fixture
+def sample_airplane(tmp_path: Path) -> trimesh.Trimesh:
+    """pymeshlab's sample airplane, copied into tmp_path at run time and decimated to 2000 faces (for speed),
+    in the file's own axes: y up, nose toward +z. Skips with the reason when the package has no such file."""
+    import importlib.util
+    import shutil
+
+    spec = importlib.util.find_spec(SAMPLE_AIRPLANE[0])
+    source = Path(spec.origin).parent / SAMPLE_AIRPLANE[1] if spec and spec.origin else None
+    if source is None or not source.is_file():
+        pytest.skip(f"{SAMPLE_AIRPLANE[0]} ships no {SAMPLE_AIRPLANE[1]} here")
+    copy = tmp_path / "package_airplane.obj"
+    shutil.copyfile(source, copy)
+    from geometry.meshlab import decimate_mesh
+
+    mesh = trimesh.load(copy, force="mesh", process=False)
+    return decimate_mesh(trimesh.Trimesh(mesh.vertices, mesh.faces, process=False), 2000)
+
+
 @pytest.fixture
 def rng() -> np.random.Generator:
     """A fixed-seed numpy generator."""

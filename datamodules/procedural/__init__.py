@@ -24,6 +24,7 @@ __all__ = [
     "Part",
     "ProceduralShape",
     "check_rare_share",
+    "family_forward",
     "family_ground_z",
     "family_label_names",
     "family_version",
@@ -38,10 +39,13 @@ FAMILIES: dict[str, Family] = {
         airplanes.build_airplane,
         airplanes.SEGMENTATION_PARTS,
         airplanes.RARE_DESIGNS,
+        forward="y",
     ),
-    "chairs": Family("chairs", chairs.LABEL_NAMES, chairs.GROUND_Z, chairs.build_chair, chairs.SEGMENTATION_PARTS),
+    "chairs": Family(
+        "chairs", chairs.LABEL_NAMES, chairs.GROUND_Z, chairs.build_chair, chairs.SEGMENTATION_PARTS, forward="-y"
+    ),
     "tables": Family("tables", tables.LABEL_NAMES, tables.GROUND_Z, tables.build_table, tables.SEGMENTATION_PARTS),
-    "cars": Family("cars", cars.LABEL_NAMES, cars.GROUND_Z, cars.build_car, cars.SEGMENTATION_PARTS),
+    "cars": Family("cars", cars.LABEL_NAMES, cars.GROUND_Z, cars.build_car, cars.SEGMENTATION_PARTS, forward="y"),
 }
 
 
@@ -63,6 +67,11 @@ def family_version(family: str) -> int:
 def family_label_names(family: str) -> list[str]:
     """Part label names of ``family``, in label-index order."""
     return list(_family(family).label_names)
+
+
+def family_forward(family: str) -> str | None:
+    """The horizontal axis ``family``'s shapes point along ("y" airplanes and cars, "-y" chairs; None tables)."""
+    return _family(family).forward
 
 
 def family_ground_z(family: str) -> float:

@@ -242,6 +242,9 @@ class Family:
     #: The generator's version: raise it with every change that changes the family's shapes, so the caches and
     #: the stage keys an older generator made go stale. Version 1 enters neither (they predate the field).
     version: int = 1
+    #: The horizontal axis the shapes point along in the normalised frame ("y", "-y", ...; None: no front, as
+    #: tables), so a user's mesh can be turned to face the same way (`geometry.axes.up_rotation`).
+    forward: str | None = None
 
     def make(
         self, rng: np.random.Generator, extra_params: dict[str, Any] | None = None, design: str | None = None

@@ -9,4 +9,6 @@ import pytest
 def tiny_editor(tiny_run):
     from editing.api import ShapeEditor
 
-    return ShapeEditor.from_run(tiny_run, n_encode_points=1024)
+    editor = ShapeEditor.from_run(tiny_run, n_encode_points=1024)
+    editor.run_dir = None  # the collection statistics of fit reports stay in memory: no test writes into the run
+    return editor

@@ -2,8 +2,9 @@
 
 Loads the page, selects a shape with the page's dropdown, edits numerically (handle index + target +
 "Apply edit"), checks the updated mesh in the page (mesh version) and in the server's state (version and
-vertex hash), uploads an invalid file through the page's file input and checks the error shown, and
-saves a screenshot (tmp_path/editor.png, copied to test-artifacts/editor.png at the repository root).
+vertex hash), uploads an invalid file through the page's file input and checks the error shown, sets the
+upload's axes (y up, nose +z) and uploads a real y-up mesh shipped by an installed package, checks that it
+was read in those axes with its fit to the collection shown, edits it, and saves a screenshot (tmp_path/editor.png, copied to test-artifacts/editor.png at the repository root).
 
 Needs /usr/bin/chromium (apt-get install chromium) and the playwright Python package; nothing is
 downloaded (never `playwright install`). Skips with the reason when either is missing
@@ -134,10 +135,20 @@ def _close_notifications(page) -> None:
     page.wait_for_timeout(500)
 
 
+def _pick(page, label: str, option: str) -> None:
+    """Choose an option of the page's dropdown labelled `label`."""
+    page.get_by_label(label, exact=True).click()
+    page.get_by_role("option", name=option, exact=True).click()
+
+
 def test_editor_in_browser(request, tmp_path):
     _require_browser()  # before the app (and the tiny run it needs) is built
     from playwright.sync_api import sync_playwright
 
+    from geometry.axes import up_rotation
+
+    airplane = request.getfixturevalue("sample_airplane")  # as shipped: y up, nose +z
+    plane = airplane.export(file_type="ply")
     app = request.getfixturevalue("app")
     ses = app.session
     ids = ses.shape_ids
@@ -178,6 +189,27 @@ def test_editor_in_browser(request, tmp_path):
             assert app.wait_idle(30)
             assert ses.shape_name == ids[2] and ses.mesh_version == version + 1
             assert _mesh_version(page) == version + 1
+
+            # A y-up mesh (nose +z) uploaded with its axes set in the page, then edited.
+            _close_notifications(page)
+            _pick(page, "Up axis", "y")
+            _pick(page, "Forward axis", "z")
+            page.wait_for_timeout(300)  # let the choices reach the server before the upload
+            page.locator("input[type=file]").set_input_files(
+                files=[{"name": "plane.ply", "mimeType": "application/octet-stream", "buffer": plane}]
+            )
+            _wait_text(page, rf"Mesh v{version + 2} · upload:plane")
+            assert app.wait_idle(60)
+            assert ses.shape_name == "upload:plane" and (ses.upload.up_axis, ses.upload.forward_axis) == ("y", "z")
+            np.testing.assert_array_equal(ses.upload.frame.rotation, up_rotation("y", "z", "y"))
+            _wait_text(page, "fit to the training collection: handles")
+            handles = ses.handles.copy()
+            target = np.clip(handles[1] + np.array([0.0, 0.0, 0.2]), -1.0, 1.0)
+            _numeric_edit(page, 1, target, handles[1])
+            _wait_text(page, rf"Mesh v{version + 3} ")
+            assert app.wait_idle(30)
+            assert ses.shape_name == "upload:plane" and ses.mesh_version == version + 3
+            assert list(ses.last_edit.trajectory[0]["distance_to_target"]) == [1]
             page.wait_for_timeout(1000)  # let the renderer draw the latest mesh
             shot = tmp_path / "editor.png"
             page.screenshot(path=str(shot))
