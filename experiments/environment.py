@@ -65,8 +65,13 @@ def git_commit(root: Path | None = None) -> str:
     return head + ("+changes" if dirty else "")
 
 
+#: The commit of the code this process loaded (read when the module is first imported: a long run keeps the code it
+#: started with, whatever the checkout's HEAD says later).
+COMMIT_AT_START = git_commit()
+
+
 def environment() -> dict:
-    """{cpu, cpu_kind, cores, torch, commit, date} of this process."""
+    """{cpu, cpu_kind, cores, torch, commit (of the code this process loaded), date} of this process."""
     import os
 
     return {
@@ -74,6 +79,6 @@ def environment() -> dict:
         "cpu_kind": cpu_kind(),
         "cores": len(os.sched_getaffinity(0)),
         "torch": torch.__version__,
-        "commit": git_commit(),
+        "commit": COMMIT_AT_START,
         "date": datetime.date.today().isoformat(),
     }
