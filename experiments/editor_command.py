@@ -63,8 +63,8 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--preview-resolution", type=int, default=49, help="marching-cubes points per axis after each edit")
     p.add_argument("--final-resolution", type=int, default=129, help="points per axis for 'show final' and exports")
     p.add_argument("--level", type=float, default=0.0, help="iso-level to mesh (default 0)")
-    # One thread: on the 2-core CPU, edit + preview took 0.41 s with 1 thread and 1.49 s with 2 while
-    # other jobs shared the cores (OpenMP threads wait on each other), and it leaves a core to the server.
+    # One thread: an edit's small products gain little from a second thread, whose OpenMP workers wait on each
+    # other when other jobs share the cores (docs/experiments/benchmarks.md), and it leaves a core to the server.
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1; 0 = torch's default)")
     p.add_argument(
         "--device",
