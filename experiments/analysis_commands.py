@@ -7,6 +7,7 @@ experiments/cli.py).
     shape-edit sweep --trial SPEC [EXPERIMENT.yaml] key=value ...     (what `wandb agent` runs per trial)
     shape-edit report RUN [RUN ...] --out report.md [--wandb offline|online|disabled]
     shape-edit results [--readme README.md]
+    shape-edit compare-weights RUN_A RUN_B [--stages canonicalizer,handle_encoder,autoencoder]
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from experiments.ladder import run_ladder
 from experiments.report import build_report
 from experiments.results import update_results
 from experiments.sweep import run_sweep, run_trial
+from experiments.weight_diff import TRAINED_STAGES, compare_runs, format_diffs
 
 
 def _cmd_ablations(args: argparse.Namespace) -> int:
@@ -74,8 +76,16 @@ def _cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_compare_weights(args: argparse.Namespace) -> int:
+    stages = [s.strip() for s in args.stages.split(",") if s.strip()]
+    diffs = compare_runs(args.run_a, args.run_b, stages)
+    print(format_diffs(diffs))
+    return 0 if all(d.identical for d in diffs) else 1
+
+
 def register(subparsers) -> None:
-    """Add the `ladder`, `ablations`, `sweep`, `report` and `results` subcommands (each sets `func`)."""
+    """Add the `ladder`, `ablations`, `sweep`, `report`, `results` and `compare-weights` subcommands (each sets
+    `func`)."""
     p = subparsers.add_parser(
         "ladder", help="from preset paper-small to cpu, one variant per row, same stages and steps"
     )
@@ -120,3 +130,11 @@ def register(subparsers) -> None:
         help="also log the table and images to a wandb run",
     )
     p.set_defaults(func=_cmd_report)
+
+    p = subparsers.add_parser(
+        "compare-weights", help="largest difference of two runs' checkpoint tensors per stage (exit 1 if any differ)"
+    )
+    p.add_argument("run_a", help="run folder")
+    p.add_argument("run_b", help="run folder")
+    p.add_argument("--stages", default=",".join(TRAINED_STAGES), help="comma-separated stages to compare")
+    p.set_defaults(func=_cmd_compare_weights)
