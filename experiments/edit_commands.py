@@ -312,7 +312,9 @@ def _guarded(command: Callable[[argparse.Namespace], int]) -> Callable[[argparse
     return run
 
 
-def _common(p: argparse.ArgumentParser, mesh_defaults: bool = True) -> None:
+def _common(p: argparse.ArgumentParser, mesh_defaults: bool = True, shape: bool = True) -> None:
+    """The options every subcommand takes: the run, the device, the meshing (mesh_defaults) and, with shape,
+    the one shape it works on (--shape and the axes a mesh file is read in)."""
     p.add_argument("run", help="run folder (made by `shape-edit train`)")
     p.add_argument(
         "--device",
@@ -324,21 +326,32 @@ def _common(p: argparse.ArgumentParser, mesh_defaults: bool = True) -> None:
             "--resolution", type=_positive_int("--resolution"), default=128, help="marching-cubes grid points per axis"
         )
         p.add_argument("--level", type=_finite_float("--level"), default=0.0, help="iso level (paper: 0 to 0.05)")
+    if shape:
+        p.add_argument("--shape", required=True, help="collection shape id, index, or mesh file")
+        add_axis_options(p)
+
+
+def _step_option(p: argparse.ArgumentParser) -> None:
+    """--step: the gradual projection's largest handle move per round (edit and variations)."""
+    p.add_argument(
+        "--step", type=_finite_float("--step", positive=True), default=0.075, help="max handle move per round"
+    )
+
+
+def _fit_steps_option(p: argparse.ArgumentParser, flag: str, text: str) -> None:
+    """An optional count of decoder-fit steps (STEPS >= 1; unset: no fit), stored under the flag's name."""
+    p.add_argument(flag, type=_positive_int(flag), default=None, metavar="STEPS", help=text)
 
 
 def register(subparsers: Any) -> None:
     """Add handles/edit/transfer/variations/segment to the `shape-edit` subparsers; each sets ``func``."""
     p = subparsers.add_parser("handles", help="print a shape's handles and write them as a PLY point set")
     _common(p, mesh_defaults=False)
-    p.add_argument("--shape", required=True, help="collection shape id, index, or mesh file")
-    add_axis_options(p)
     p.add_argument("--out", default=None, help="PLY point set of the handles (a mesh file's: in its axes and scale)")
     p.set_defaults(func=_guarded(cmd_handles), command="handles")
 
     p = subparsers.add_parser("edit", help="move handles with the paper's gradual projection")
     _common(p)
-    p.add_argument("--shape", required=True, help="collection shape id, index, or mesh file")
-    add_axis_options(p)
     p.add_argument(
         "--move",
         action="append",
@@ -351,9 +364,7 @@ def register(subparsers: Any) -> None:
         required=True,
         help="edited mesh (.ply/.obj/.off/.stl); also writes <stem>_before and <stem>_trajectory.json",
     )
-    p.add_argument(
-        "--step", type=_finite_float("--step", positive=True), default=0.075, help="max handle move per round"
-    )
+    _step_option(p)
     p.add_argument("--rounds", type=_positive_int("--rounds"), default=10, help="max projection rounds")
     p.add_argument(
         "--min-progress",
@@ -362,20 +373,15 @@ def register(subparsers: Any) -> None:
         dest="min_progress",
         help="stop when a round brings the handle less than this closer",
     )
-    p.add_argument(
+    _fit_steps_option(
+        p,
         "--refine",
-        type=_positive_int("--refine"),
-        default=None,
-        metavar="STEPS",
-        help="start from the encoding fitted to the shape's SDF samples for STEPS steps (ShapeEditor.refine)",
+        "start from the encoding fitted to the shape's SDF samples for STEPS steps (ShapeEditor.refine)",
     )
-    p.add_argument(
+    _fit_steps_option(
+        p,
         "--fit-steps",
-        type=_positive_int("--fit-steps"),
-        default=None,
-        dest="fit_steps",
-        metavar="STEPS",
-        help="an option beyond the paper's projection: fit each round's re-encoded handles through the "
+        "an option beyond the paper's projection: fit each round's re-encoded handles through the "
         "decoder for STEPS steps, so the edit keeps what the decoder draws",
     )
     p.add_argument(
@@ -386,7 +392,7 @@ def register(subparsers: Any) -> None:
     p.set_defaults(func=_guarded(cmd_edit), command="edit")
 
     p = subparsers.add_parser("transfer", help="combine one shape's handles with another's style")
-    _common(p)
+    _common(p, shape=False)
     p.add_argument("--handles-from", required=True, dest="handles_from", help="shape giving the handles")
     p.add_argument("--style-from", required=True, dest="style_from", help="shape giving the style")
     add_axis_options(p)
@@ -395,21 +401,15 @@ def register(subparsers: Any) -> None:
 
     p = subparsers.add_parser("variations", help="generate plausible variations of a shape")
     _common(p)
-    p.add_argument("--shape", required=True, help="collection shape id, index, or mesh file")
-    add_axis_options(p)
     p.add_argument("-n", type=_positive_int("-n"), default=20, help="number of variations")
     p.add_argument("--rounds", type=_positive_int("--rounds"), default=4, help="projection rounds per variation")
-    p.add_argument(
-        "--step", type=_finite_float("--step", positive=True), default=0.075, help="max handle move per round"
-    )
+    _step_option(p)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True, help="folder for variation_NNN.ply and variations.json")
     p.set_defaults(func=_guarded(cmd_variations), command="variations")
 
     p = subparsers.add_parser("segment", help="unsupervised part segmentation from handle perturbations")
     _common(p)
-    p.add_argument("--shape", required=True, help="collection shape id, index, or mesh file")
-    add_axis_options(p)
     p.add_argument("--parts", type=_positive_int("--parts"), required=True, help="number of parts")
     p.add_argument(
         "--shifts", type=_positive_int("--shifts"), default=1024, help="random shifts per handle (paper: 1024)"
