@@ -434,15 +434,5 @@ class ShapeEditor(MeasureMethods, SegmentationMethods):
         2048 points sampled (seeded) on a mesh file's normalised surface."""
         return self.inputs.default_points(shape, seed)
 
-    @inference
-    def variations(
-        self,
-        shape: ShapeLike,
-        n: int,
-        pool: Sequence[ShapeLike] | None = None,
-        rounds: int = 4,
-        step: float = 0.075,
-        seed: int = 0,
-    ) -> list[Latent]:
-        """:func:`editing.variations.variations`: the paper's variation generator (Section 4.3), n latents."""
-        return variations.variations(self, shape, n, pool=pool, rounds=rounds, step=step, seed=seed)
+    #: :func:`editing.variations.variations`: the paper's variation generator (Section 4.3), n latents.
+    variations = inference(variations.variations)

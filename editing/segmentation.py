@@ -108,23 +108,8 @@ def segment(
 
 
 class SegmentationMethods:
-    """The segmentation as methods of :class:`editing.api.ShapeEditor`."""
+    """The segmentation as methods of :class:`editing.api.ShapeEditor`: the functions above, whose first
+    argument is the editor, run in its inference mode."""
 
-    @inference
-    def segmentation_features(self, shape: Any, points: np.ndarray, n_shifts: int = 1024, seed: int = 0) -> np.ndarray:
-        """:func:`editing.segmentation.segmentation_features` (Appendix B descriptors, (M, k * n_shifts))."""
-        return segmentation_features(self, shape, points, n_shifts=n_shifts, seed=seed)
-
-    @inference
-    def segment(
-        self,
-        shape: Any,
-        n_parts: int,
-        points: np.ndarray | None = None,
-        n_shifts: int = 1024,
-        knn_fraction: float = 0.05,
-        seed: int = 0,
-    ) -> np.ndarray:
-        """:func:`editing.segmentation.segment`: unsupervised part segmentation (Appendix B) -> (M,) labels
-        in 0..n_parts-1 of `points` (default: the shape's surface points, see :meth:`default_points`)."""
-        return segment(self, shape, n_parts, points=points, n_shifts=n_shifts, knn_fraction=knn_fraction, seed=seed)
+    segmentation_features = inference(segmentation_features)
+    segment = inference(segment)
