@@ -357,23 +357,23 @@ class EditorSession(UploadMethods, ExportMethods):
                 self.state = replace(self.state, labels=None)
                 self.mesh_version += 1
 
+    def _step_history(self, source: list[EditorState], target: list[EditorState], what: str) -> EditorState:
+        """Make the last state of `source` current, the current one going onto `target` (undo: from the undo
+        stack to the redo stack, redo: back); ValueError naming `what` when `source` is empty."""
+        with self.lock:
+            if not source:
+                raise ValueError(f"nothing to {what}")
+            target.append(self.state)
+            self._commit(source.pop(), record=False)
+            return self.state
+
     def undo(self) -> EditorState:
         """Go back one step (ValueError when there is nothing to undo)."""
-        with self.lock:
-            if not self.undo_stack:
-                raise ValueError("nothing to undo")
-            self.redo_stack.append(self.state)
-            self._commit(self.undo_stack.pop(), record=False)
-            return self.state
+        return self._step_history(self.undo_stack, self.redo_stack, "undo")
 
     def redo(self) -> EditorState:
         """Re-apply the last undone step (ValueError when there is nothing to redo)."""
-        with self.lock:
-            if not self.redo_stack:
-                raise ValueError("nothing to redo")
-            self.undo_stack.append(self.state)
-            self._commit(self.redo_stack.pop(), record=False)
-            return self.state
+        return self._step_history(self.redo_stack, self.undo_stack, "redo")
 
     def reset(self) -> EditorState:
         """Back to the shape as first encoded (recorded, so it can be undone)."""
