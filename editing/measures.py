@@ -19,7 +19,31 @@ import torch
 from scipy.optimize import linear_sum_assignment
 
 from editing.codec import BOX_BOUND, inference
-from editing.projection import EditResult, check_integer, check_positive
+from editing.projection import EditResult, check_integer, check_positive, plain_numbers
+
+
+@dataclass(frozen=True)
+class EditProbe:
+    """The sizes of the editability measures below, one set for the training-time check
+    (callbacks/edit_projection.py) and the evaluation's protocol 1c (experiments/protocols/latent_properties.py),
+    so that both take the same edits.
+
+    shift: random handle shifts U[-shift, shift] per coordinate (:func:`edit_retention`); noise: the amplitude
+    of the handle noise U[-noise, noise] (:func:`handle_noise_left`; the training-time check adds as much SDF
+    noise, :func:`noise_left`); trials: random draws per shape of those measures; toward_fraction: how far a
+    shape moves toward another's handles (:func:`toward_shape_kept`); surface_distance: the handle move of
+    :func:`surface_follows_handle`; edit_offset: the outward move of the full edit (:func:`outward_edit`).
+    """
+
+    shift: float = 0.1
+    noise: float = 0.03
+    trials: int = 4
+    toward_fraction: float = 0.3
+    surface_distance: float = 0.15
+    edit_offset: float = 0.2
+
+    def __post_init__(self) -> None:
+        plain_numbers(self)
 
 
 @dataclass
@@ -241,6 +265,15 @@ def labelled_subset(labels: np.ndarray, n_points: int, rng: np.random.Generator)
     if n_points <= 0:
         return known
     return np.sort(rng.choice(known, size=min(int(n_points), len(known)), replace=False))
+
+
+def labelled_points(
+    data: Any, labels: np.ndarray, n_points: int, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """Up to `n_points` of a collection shape's labelled surface points, drawn by :func:`labelled_subset` from
+    `labels (M,)` (the labels of `data["surface_points"] (M, 3)`) -> (points (m, 3) float32, their labels (m,))."""
+    pick = labelled_subset(labels, n_points, rng)
+    return np.asarray(data["surface_points"], dtype=np.float32)[pick], np.asarray(labels)[pick]
 
 
 def score_segmentation(pred: np.ndarray, truth: np.ndarray, n_parts: int) -> dict:

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
@@ -16,6 +16,8 @@ import torch
 
 from editing.codec import BOX_BOUND, Latent
 from editing.shape_inputs import is_index
+
+_NUMBER_KINDS = {"int": int, "float": float}
 
 #: One projection round: handles (B, k, 3), style (B, S) -> re-encoded handles (B, k, 3), style (B, S).
 Project = Callable[[torch.Tensor, torch.Tensor], tuple[torch.Tensor, torch.Tensor]]
@@ -32,6 +34,15 @@ def check_integer(name: str, value: Any, minimum: int = 1) -> int:
     ):
         raise ValueError(f"{name} must be an integer >= {minimum}, got {value}")
     return int(value)
+
+
+def plain_numbers(instance: Any) -> None:
+    """Make every `int` / `float` field of a dataclass instance (a frozen one too) a plain number of that kind:
+    configs give OmegaConf values, arrays numpy scalars, and results written as JSON should not depend on which."""
+    for f in fields(instance):
+        kind = _NUMBER_KINDS.get(f.type if isinstance(f.type, str) else getattr(f.type, "__name__", ""))
+        if kind is not None:
+            object.__setattr__(instance, f.name, kind(getattr(instance, f.name)))
 
 
 def check_positive(name: str, value: float) -> float:

@@ -25,6 +25,7 @@ from omegaconf import DictConfig, OmegaConf
 from datamodules.shape_datamodule import split_indices
 from datamodules.sources import load_geometry, resolve_source
 from editing.api import ShapeEditor, resolve_device
+from editing.measures import EditProbe
 from editing.run_folder import stage_file
 from experiments.demo_edit import demo_edit, demo_transfer
 from experiments.environment import environment
@@ -60,9 +61,9 @@ def latent_metrics(editor, cfg: DictConfig, ids: list[str], seed: int = 0) -> di
             editor,
             ids,
             int(ev.n_edit_trials),
-            shift=float(ev.uniqueness_shift),
-            surface_distance=float(ev.surface_follow_distance),
-            edit_offset=float(ev.edit_offset),
+            EditProbe(
+                shift=ev.uniqueness_shift, surface_distance=ev.surface_follow_distance, edit_offset=ev.edit_offset
+            ),
             seed=seed,
         )
     )

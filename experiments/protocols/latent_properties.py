@@ -36,6 +36,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from editing.measures import EditProbe
+
 
 def noise_reprojection(editor, ids: Sequence[str], n_trials: int, noise: float = 0.03, seed: int = 0) -> dict:
     """Protocol 1a. Returns noise_left_mean/median (fractions), noise_trials, per-trial values, params."""
@@ -238,52 +240,41 @@ EDIT_OPTIONS: dict[str, dict] = {
 }
 
 
-def editability(
-    editor,
-    ids: Sequence[str],
-    n_trials: int,
-    shift: float = 0.1,
-    surface_distance: float = 0.15,
-    edit_offset: float = 0.2,
-    toward_fraction: float = 0.3,
-    handle_noise: float = 0.03,
-    handle_noise_trials: int = 4,
-    seed: int = 0,
-) -> dict:
-    """Protocol 1c (see the module docstring): `edit_kept_*`, `edit_base_error_*`, `edit_lost_*` over n_trials
-    random (shape, shift) draws; `toward_shape_kept_mean` / `_se` (every shape moved `toward_fraction` of the way
-    to another held-out shape's handles, drawn with the seed) and `handle_noise_left_mean` / `_se` (handle
-    noise U[-handle_noise, handle_noise], `handle_noise_trials` draws per shape) over the shapes;
-    `surface_follows_median` (and `surface_follows_by_construction`: the decoder reads the handles only through
-    its warp, so the surface moves with the space); `full_edit_kept_median`, `full_edit_mirror_ratio_median`
-    (what was learned) and the same for every entry of EDIT_OPTIONS (`full_edit_<option>_*`)."""
+def editability(editor, ids: Sequence[str], n_trials: int, probe: EditProbe | None = None, seed: int = 0) -> dict:
+    """Protocol 1c (see the module docstring) at the sizes of `probe` (`editing.measures.EditProbe`; None: its
+    defaults): `edit_kept_*`, `edit_base_error_*`, `edit_lost_*` over n_trials random (shape, shift) draws;
+    `toward_shape_kept_mean` / `_se` (every shape moved `probe.toward_fraction` of the way to another held-out
+    shape's handles, drawn with the seed) and `handle_noise_left_mean` / `_se` (handle noise U[-noise, noise],
+    `probe.trials` draws per shape) over the shapes; `surface_follows_median` (and
+    `surface_follows_by_construction`: the decoder reads the handles only through its warp, so the surface moves
+    with the space); `full_edit_kept_median`, `full_edit_mirror_ratio_median` (what was learned) and the same for
+    every entry of EDIT_OPTIONS (`full_edit_<option>_*`)."""
     ids = list(ids)
+    p = probe or EditProbe()
     if not ids or n_trials < 1:
         raise ValueError(f"editability needs shapes and n_trials >= 1, got {len(ids)} shapes, {n_trials} trials")
     t0 = time.perf_counter()
-    out = _retention_draws(editor, ids, n_trials, shift, seed)
+    out = _retention_draws(editor, ids, n_trials, p.shift, seed)
     rows = []
     rng = np.random.default_rng(seed + 2)
     if len(ids) >= 2:
         others = [ids[(j + 1 + int(rng.integers(len(ids) - 1))) % len(ids)] for j in range(len(ids))]
-        toward = [editor.toward_shape_kept(i, o, fraction=float(toward_fraction)) for i, o in zip(ids, others)]
+        toward = [editor.toward_shape_kept(i, o, fraction=p.toward_fraction) for i, o in zip(ids, others)]
         out["toward_shape_kept_mean"], out["toward_shape_kept_se"] = mean_se(toward)
         rows += [{"shape": i, "toward": o, "toward_shape_kept": float(v)} for i, o, v in zip(ids, others, toward)]
     noise = [
-        editor.handle_noise_left(
-            i, amplitude=float(handle_noise), seed=int(seed) * 31 + j, n_trials=int(handle_noise_trials)
-        )
+        editor.handle_noise_left(i, amplitude=p.noise, seed=int(seed) * 31 + j, n_trials=p.trials)
         for j, i in enumerate(ids)
     ]
     out["handle_noise_left_mean"], out["handle_noise_left_se"] = mean_se(noise)
     rows += [{"shape": i, "handle_noise_left": float(v)} for i, v in zip(ids, noise)]
-    follows = np.array([editor.surface_follows_handle(i, distance=float(surface_distance)) for i in ids])
+    follows = np.array([editor.surface_follows_handle(i, distance=p.surface_distance) for i in ids])
     out["surface_follows_median"] = float(np.nanmedian(follows)) if np.isfinite(follows).any() else float("nan")
     out["surface_follows_missing"] = int((~np.isfinite(follows)).sum())
     out["surface_follows_by_construction"] = bool(editor.surface_follows_by_construction)
     for name, options in {"": {}, **EDIT_OPTIONS}.items():
         prefix = f"full_edit_{name}" if name else "full_edit"
-        edits = [editor.outward_edit(i, offset=float(edit_offset), **options) for i in ids]
+        edits = [editor.outward_edit(i, offset=p.edit_offset, **options) for i in ids]
         kept = np.array([e.kept for e in edits])
         ratio = np.array([e.mirror_ratio for e in edits])
         out[f"{prefix}_kept_median"] = float(np.median(kept))
@@ -296,12 +287,12 @@ def editability(
     out["editability_seconds"] = time.perf_counter() - t0
     out["editability_params"] = {
         "trials": int(n_trials),
-        "shift": float(shift),
-        "surface_distance": float(surface_distance),
-        "edit_offset": float(edit_offset),
-        "toward_fraction": float(toward_fraction),
-        "handle_noise": float(handle_noise),
-        "handle_noise_trials": int(handle_noise_trials),
+        "shift": p.shift,
+        "surface_distance": p.surface_distance,
+        "edit_offset": p.edit_offset,
+        "toward_fraction": p.toward_fraction,
+        "handle_noise": p.noise,
+        "handle_noise_trials": p.trials,
         "shapes": len(ids),
         "seed": int(seed),
         "options": EDIT_OPTIONS,

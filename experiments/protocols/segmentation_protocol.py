@@ -17,7 +17,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from datamodules.procedural import FAMILIES
-from editing.measures import labelled_subset, score_segmentation
+from editing.measures import labelled_points, score_segmentation
 
 #: The paper's part names per class (Table 2 / BAE-Net), as the procedural families declare them
 #: (`Family.segmentation_parts`; class = family name without the plural s); label names map onto them.
@@ -97,9 +97,7 @@ def segmentation_protocol(
         truth_all = apply_remap(data["surface_labels"], mapping)
         if np.count_nonzero(truth_all >= 0) < max(2, n_parts):
             continue
-        pick = labelled_subset(truth_all, int(n_points), rng)
-        points = np.asarray(data["surface_points"], dtype=np.float32)[pick]
-        truth = truth_all[pick]
+        points, truth = labelled_points(data, truth_all, int(n_points), rng)
         pred = editor.segment(shape_id, n_parts, points=points, n_shifts=int(n_shifts), seed=seed)
         score = score_segmentation(pred, truth, n_parts)
         rows.append(
