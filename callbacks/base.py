@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -10,23 +11,32 @@ from lightning.pytorch.callbacks import Callback
 
 from datamodules.prepare import open_collection
 from editing.api import ShapeEditor
+from editing.projection import plain_numbers
 
 
+@dataclass(eq=False, kw_only=True)
 class PeriodicEditorCallback(Callback):
     """Runs `measure(trainer, pl_module, editor, shape_ids)` every N epochs (after validation) and at the end.
 
     Works on rank zero only, through the editing API (which switches the module to eval/no_grad and back),
     on the first `n_shapes` validation shapes. Results go to the logger and, one JSON line per call, to
     `<out_dir>/<name>.jsonl` under the run folder.
+
+    collection_root: the prepared collection the shapes are read from; every_n_epochs: how often (0: only at
+    the end of training); out_dir: where the JSON lines go (None: the trainer's root folder). A subclass is a
+    keyword-only dataclass too: its options are fields beside these, and it re-declares a field of the schedule
+    to give it another default. Every int / float field holds a plain number (`editing.projection.plain_numbers`).
     """
 
     name = "editor_callback"
 
-    def __init__(self, collection_root: str, every_n_epochs: int, n_shapes: int, out_dir: str | None = None) -> None:
-        self.collection_root = collection_root
-        self.every_n_epochs = int(every_n_epochs)
-        self.n_shapes = int(n_shapes)
-        self.out_dir = out_dir
+    collection_root: str
+    every_n_epochs: int = 50
+    n_shapes: int = 3
+    out_dir: str | None = None
+
+    def __post_init__(self) -> None:
+        plain_numbers(self)
         self._collection = None
         self.last_metrics: dict[str, Any] = {}
 

@@ -6,6 +6,7 @@ does not become a many-megabyte object in every logged epoch of the dashboard.""
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -17,28 +18,22 @@ from geometry.meshlab import decimate_mesh
 from geometry.render import render_mesh, save_png
 
 
+@dataclass(eq=False, kw_only=True)
 class MeshExport(PeriodicEditorCallback):
     """Every N epochs and at the end: `<out_dir>/epoch_XXXX/<shape>.ply` and `.png` for `n_shapes` validation
     shapes; the wandb copies have at most `max_faces` faces (0: every face)."""
 
     name = "mesh_export"
 
-    def __init__(
-        self,
-        out_dir: str,
-        collection_root: str,
-        every_n_epochs: int = 50,
-        resolution: int = 96,
-        level: float = 0.0,
-        n_shapes: int = 3,
-        max_faces: int = 20000,
-    ) -> None:
-        super().__init__(collection_root, every_n_epochs, n_shapes, out_dir=out_dir)
-        self.resolution = int(resolution)
-        self.level = float(level)
-        if int(max_faces) < 0:
-            raise ValueError(f"max_faces must be >= 0 (0: every face), got {max_faces}")
-        self.max_faces = int(max_faces)
+    out_dir: str = field()  # required here (a bare annotation would keep the base's default None)
+    resolution: int = 96
+    level: float = 0.0
+    max_faces: int = 20000
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.max_faces < 0:
+            raise ValueError(f"max_faces must be >= 0 (0: every face), got {self.max_faces}")
 
     def wandb_mesh(self, mesh):
         """The copy of an exported mesh that goes to wandb: at most `max_faces` faces."""

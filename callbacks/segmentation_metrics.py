@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from callbacks.base import PeriodicEditorCallback
-from editing.measures import labelled_subset, score_segmentation
+from editing.measures import labelled_points, score_segmentation
 
 
 def segment_and_score(
@@ -32,6 +33,7 @@ def segment_and_score(
     return score
 
 
+@dataclass(eq=False, kw_only=True)
 class SegmentationMetrics(PeriodicEditorCallback):
     """Point accuracy and mean IoU after Hungarian mapping on labelled validation shapes, each shape segmented
     into the parts it shows (`val/seg_present_accuracy`, `val/seg_present_miou`), plus IoU per class.
@@ -43,17 +45,10 @@ class SegmentationMetrics(PeriodicEditorCallback):
 
     name = "segmentation"
 
-    def __init__(
-        self,
-        collection_root: str,
-        every_n_epochs: int = 0,
-        n_shapes: int = 3,
-        n_shifts: int = 128,
-        seed: int = 0,
-        n_points: int = 1024,
-    ) -> None:
-        super().__init__(collection_root, every_n_epochs, n_shapes)
-        self.n_shifts, self.seed, self.n_points = int(n_shifts), int(seed), int(n_points)
+    every_n_epochs: int = 0
+    n_shifts: int = 128
+    seed: int = 0
+    n_points: int = 1024
 
     def measure(self, trainer, pl_module, editor, shape_ids: list[str], final: bool) -> dict[str, Any]:
         names = list(self.collection.label_names or [])
@@ -61,9 +56,8 @@ class SegmentationMetrics(PeriodicEditorCallback):
         rng = np.random.default_rng(self.seed)
         for shape_id in shape_ids:
             data = self.collection.load(shape_id)
-            pick = labelled_subset(data["surface_labels"], self.n_points, rng)
-            points = np.asarray(data["surface_points"], dtype=np.float32)[pick]
-            score = segment_and_score(editor, shape_id, data["surface_labels"][pick], self.n_shifts, self.seed, points)
+            points, truth = labelled_points(data, data["surface_labels"], self.n_points, rng)
+            score = segment_and_score(editor, shape_id, truth, self.n_shifts, self.seed, points)
             if score is None:
                 continue
             accs.append(score["accuracy"])
