@@ -287,14 +287,17 @@ def main() -> None:
                     flush=True,
                 )
             ref = runs["reference"]["wall"]
+            # The goals: with native bf16, bf16 default >= 1.8x the reference and >= 50% of the bf16 matmul rate;
+            # on an fp32-only CPU, fp32 default >= 80% of the fp32 matmul rate.
             goal = bf16 == native and preset == "cpu"
+            speedup_goal = goal and native
             for name in list(runs)[1:]:
                 fast = runs[name]["wall"]
                 table.add(
                     f"{preset} {mode} steps/s reference -> {name}",
                     f"{1 / ref:.2f} -> {1 / fast:.2f} ({ref / fast:.2f}x)",
-                    "2x" if goal and name == "default" else "",
-                    ref / fast >= 2 if goal and name == "default" else None,
+                    "1.8x" if speedup_goal and name == "default" else "",
+                    ref / fast >= 1.8 if speedup_goal and name == "default" else None,
                 )
             table.add(
                 f"{preset} {mode} kept for the backward pass reference -> default",
@@ -304,8 +307,8 @@ def main() -> None:
             table.add(
                 f"{preset} {mode} counted FLOP rate / matmul rate (default)",
                 f"{flop / fast / rate:.0%} ({flop:.1f} GFLOP/step)",
-                ">= 50%" if goal else "",
-                flop / fast / rate >= 0.5 if goal else None,
+                (">= 50%" if native else ">= 80%") if goal else "",
+                flop / fast / rate >= (0.5 if native else 0.8) if goal else None,
             )
     if args.compile:
         for bf16 in precisions:

@@ -27,27 +27,12 @@ from typing import Any
 import numpy as np
 
 from editing.api import ShapeEditor, score_segmentation
+from editing.editor_settings import PART_COLOURS
 from experiments.mesh_files import add_axis_options, file_mesh, handles_text, report_fit, shape_argument
 from experiments.mesh_files import resolve_shape as resolve_shape
 from geometry.io import atomic_export_mesh, atomic_write_json
 
 MESH_OUT_SUFFIXES = (".ply", ".obj", ".off", ".stl")
-#: Distinct colours for segmentation parts (RGBA, uint8), cycled beyond 10 parts.
-PART_COLOURS = np.array(
-    [
-        [228, 26, 28],
-        [55, 126, 184],
-        [77, 175, 74],
-        [152, 78, 163],
-        [255, 127, 0],
-        [255, 255, 51],
-        [166, 86, 40],
-        [247, 129, 191],
-        [153, 153, 153],
-        [0, 206, 209],
-    ],
-    dtype=np.uint8,
-)
 
 
 # ---------------------------------------------------------------------- parsing helpers
