@@ -3,7 +3,8 @@
 #   local, offline:  shape-edit sweep experiments/sweeps/airplanes_lambdas.yaml      (or `make sweep-airplanes`)
 #   online:          wandb sweep experiments/sweeps/airplanes_lambdas.yaml && wandb agent <entity/project/id>
 # Stages 1-4 do not depend on the lambdas: the base run trains them once and every trial shares them. Each trial
-# trains the autoencoder for the same 1200 steps and runs the evaluation without COV/MMD and the ablation probes.
+# trains the autoencoder for the same 1200 steps and runs the evaluation without COV/MMD, the ablation probes and
+# the segmentation (the lambdas' effects are read on Chamfer and the latent measures; segmentation costs the most).
 # Results: docs/experiments/sweep-airplanes.md
 name: airplanes-lambdas
 description: lambda_1..lambda_5 (L_rec, L_d, L_ind, L_rpen, L_spen) one at a time, x0.3 and x3 around the cpu preset
@@ -42,6 +43,8 @@ parameters:
   evaluation.ablation_shapes:
     value: 0
   evaluation.ablation_topology_shapes:
+    value: 0
+  evaluation.segmentation_shapes:
     value: 0
 command:
   - ${env}

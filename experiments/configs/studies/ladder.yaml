@@ -1,6 +1,6 @@
 # The ladder from the faithful small preset to the cpu preset (docs/experiments/ladder.md): every row trains its
 # stages for the same number of steps whatever its speed, so a switch that costs time does not lose steps, and
-# evaluates with the same protocols (COV/MMD and the ablation probes left out to keep a row short).
+# evaluates with the same protocols (COV/MMD, the ablation probes and the segmentation left out to keep a row short).
 canonicalizer:
   max_steps: 1000
   max_minutes: null
@@ -19,3 +19,4 @@ evaluation:
   cov_a: 0
   ablation_shapes: 0
   ablation_topology_shapes: 0
+  segmentation_shapes: 0
