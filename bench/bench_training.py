@@ -23,7 +23,7 @@ with exact SDFs, ``uniform`` at one shared random subset of positions (as the da
 per shape.
 
 shapes/s = batch / step time; points/s counts the SDF samples of the batch (batch x (uniform +
-near)); the L_ind decode/re-encode runs on top (ind_points per pair, all uniform points when None).
+near)); the L_ind decode/re-encode runs on top (`losses.ind.points` per pair, all uniform points when None).
 The paths take their steps in turn (step i of every path, then step i + 1), each with its own module built
 from the same seed, so a host whose speed drifts slows all of them alike; `kept for the backward pass` is
 the bytes of the distinct storages one forward pass saves for its backward pass (the activation memory).
@@ -36,7 +36,7 @@ the `shape-edit` CLI tunes it (large arrays stay on the heap instead of fresh mm
 
 Counted FLOP = 2 x the multiply-adds of the per-point layers (decoder on the L_rec and L_ind points, the
 PointNet layers of every encoder pass), x 3 where gradients flow (forward, input and weight gradients;
-x 2 for the frozen handle encoder's L_ind pass and, with `losses.ind_trains=decoder`, the style
+x 2 for the frozen handle encoder's L_ind pass and, with `losses.ind.strategy=decoder_only`, the style
 encoder's, which need input gradients only), latent columns and the per-shape heads excluded.
 """
 
@@ -88,23 +88,29 @@ def counted_gflop(preset: str, batch: int, n_uniform: int, n_near: int) -> float
     """Counted GFLOP of one training step (see the module docstring)."""
     cfg = preset_config(preset)
     net = network_config(cfg["network"])
-    w, depth, skips = net.decoder_width, net.decoder_depth, set(net.decoder_skip_layers)
+    w, depth, skips = net.decoder.width, net.decoder.depth, set(net.decoder.skip_layers)
     xyz = SDFDecoder.from_config(net).xyz_dim  # what the MLP reads of a point
     decoder = xyz * w + sum(w * w + (xyz * w if i in skips else 0) for i in range(1, depth)) + w  # per point
-    widths = [4] + list(net.embed_widths)
-    pointnet = sum(a * b for a, b in zip(widths[:-1], widths[1:]))
-    losses = cfg["losses"]
-    ind = losses.get("ind_points") or n_uniform
+
+    def pointnet(embed_widths: list[int]) -> int:
+        widths = [4] + list(embed_widths)
+        return sum(a * b for a, b in zip(widths[:-1], widths[1:]))
+
+    f_h, f_s = pointnet(net.handle_encoder.embed_widths), pointnet(net.style_encoder.embed_widths)
+    ind_cfg = cfg["losses"]["ind"]
+    ind = ind_cfg["points"] or n_uniform
     pairs = batch - 1
-    # L_ind's style half (decode + f_S re-encode) is skipped at style weight 0; with ind_trains=decoder its
+    # L_ind's style half (decode + f_S re-encode) is skipped at style weight 0; with the decoder_only strategy its
     # f_S re-encode needs input gradients only, like f_H's.
-    style_half = losses.get("ind_style_weight", 1.0) > 0
-    f_s_factor = 2 if losses.get("ind_trains", "all") == "decoder" else 3
+    style_half = ind_cfg["style_weight"] > 0
+    f_s_factor = 2 if ind_cfg["strategy"] == "decoder_only" else 3
     macs = (
         decoder * 3 * (batch * (n_uniform + n_near) + (2 if style_half else 1) * pairs * ind)  # L_rec, L_ind decodes
-        + pointnet * (3 * batch * n_uniform + batch * n_uniform)  # f_S trained, f_H forward only
-        + pointnet * ((f_s_factor if style_half else 0) * pairs * ind + 2 * pairs * ind)
-    )  # L_ind re-encodes
+        + f_s * 3 * batch * n_uniform  # f_S trained
+        + f_h * batch * n_uniform  # f_H forward only
+        + f_s * (f_s_factor if style_half else 0) * pairs * ind  # L_ind's f_S re-encode
+        + f_h * 2 * pairs * ind  # L_ind's f_H re-encode (input gradients)
+    )
     return 2.0 * macs / 1e9
 
 
@@ -213,7 +219,7 @@ def bench(
             "first": r["first"],
             "finite": bool(np.isfinite(r["losses"]).all()),
             "loss_last": r["losses"][-1],
-            "ind_points": cfg["losses"].get("ind_points"),
+            "ind_points": cfg["losses"]["ind"]["points"],
         }
         for path, r in runs.items()
     }

@@ -215,8 +215,7 @@ class ShapeEditor(MeasureMethods, SegmentationMethods):
         """Whether the decoder reads the handles only through its warp of the query points, as they are (no
         learned handle prior before it): a moved handle then moves the surface near it because it moves the
         space, so `surface_follows_handle` holds by construction and measures nothing learned."""
-        decoder = getattr(self.module, "decoder", None)
-        warp_only = bool(getattr(decoder, "n_warp_handles", 0)) and not getattr(decoder, "handle_input", True)
+        warp_only = bool(getattr(getattr(self.module, "decoder", None), "handles_through_inputs_only", False))
         return warp_only and getattr(self.module, "handle_prior", None) is None
 
     @property

@@ -22,6 +22,7 @@ from typing import Any
 from omegaconf import OmegaConf
 
 from geometry.io import atomic_write_bytes, atomic_write_json
+from lightning_modules.config_migration import migrate_config
 
 CONFIG_FILE = "config.yaml"
 KEYS_FILE = "stage_keys.json"
@@ -102,7 +103,8 @@ def read_config_value(run_dir: Path, key: str, default: Any = None) -> Any:
     config = Path(run_dir) / CONFIG_FILE
     if not config.is_file():
         return default
-    return OmegaConf.select(OmegaConf.load(config), key, default=default)
+    saved = migrate_config(OmegaConf.to_container(OmegaConf.load(config)))  # older runs' flat network keys
+    return OmegaConf.select(OmegaConf.create(saved), key, default=default)
 
 
 def stage_file(run_dir: Path, stage: str, name: str) -> Path:

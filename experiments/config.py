@@ -10,7 +10,7 @@ under `experiments/configs/` (experiments.presets); the files that made a config
 from __future__ import annotations
 
 import difflib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, is_dataclass
 from pathlib import Path
 from typing import Any
 
@@ -20,6 +20,7 @@ from omegaconf.errors import ConfigKeyError, OmegaConfBaseException, ValidationE
 from datamodules.config import AugmentConfig, DataConfig
 from experiments.presets import CompositionError, compose, compose_preset, split_composition
 from lightning_modules.config import LossConfig, NetworkConfig, OptimConfig
+from lightning_modules.config_migration import migrate_config
 
 
 @dataclass
@@ -203,6 +204,9 @@ def _valid_keys(node: DictConfig, prefix: str = "") -> list[str]:
     for key, value in node.items_ex(resolve=False) if hasattr(node, "items_ex") else node.items():
         full = f"{prefix}{key}"
         keys.append(full)
+        if isinstance(value, DictConfig) and value._is_none():  # an optional section that is off: its schema's keys
+            ref = value._metadata.ref_type
+            value = OmegaConf.structured(ref) if is_dataclass(ref) else None
         if isinstance(value, DictConfig):
             keys.extend(_valid_keys(value, full + "."))
     return keys
@@ -263,6 +267,7 @@ def _read_experiment(yaml_path: str | Path | None) -> tuple[list[str], DictConfi
         raise ConfigError(str(exc)) from exc
     if collections:
         raise ConfigError(f"{path}: 'collections' belongs in a preset file (experiments/configs/presets/)")
+    own = migrate_config(own)  # a run's config.yaml from before the network's sections
     own.pop("composed_from", None)  # a saved run config's record of its own composition is rewritten below
     return defaults, OmegaConf.create(own)
 

@@ -21,6 +21,7 @@ import re
 import sys
 import textwrap
 import tokenize
+import types
 import typing
 from pathlib import Path
 from typing import Any
@@ -114,12 +115,35 @@ def field_docs(cls: type) -> dict[str, str]:
 
 
 def _type_name(annotation: Any) -> str:
-    """An annotation as written: "Optional[float]", "list[int]" (string annotations are kept as they are)."""
+    """An annotation as written: "Optional[float]", "list[int]", "WarpConfig | None" (string annotations are kept
+    as they are)."""
     if isinstance(annotation, str):
         return annotation
+    if annotation is type(None):
+        return "None"
     if isinstance(annotation, type):
         return annotation.__name__
+    if isinstance(annotation, types.UnionType):
+        return " | ".join(_type_name(arg) for arg in typing.get_args(annotation))
     return str(annotation).replace("typing.", "")
+
+
+def _optional_section(annotation: Any) -> type | None:
+    """The dataclass of an optional section (`WarpConfig | None`: on with a mapping, off with null), else None."""
+    args = typing.get_args(annotation)
+    if type(None) not in args:
+        return None
+    classes = [arg for arg in args if dataclasses.is_dataclass(arg)]
+    return classes[0] if len(classes) == 1 and len(args) == 2 else None
+
+
+def _lookup(tree: Any, key: str) -> tuple[bool, Any]:
+    """(whether `tree` holds the dotted `key`, its value there)."""
+    for part in key.split("."):
+        if not isinstance(tree, dict) or part not in tree:
+            return False, None
+        tree = tree[part]
+    return True, tree
 
 
 def _default(f: dataclasses.Field) -> Any:
@@ -136,8 +160,10 @@ def _summary(cls: type) -> str:
 
 
 def sections(cls: type = ExperimentConfig) -> list[SectionDoc]:
-    """The reference's sections: the top-level keys, then each nested dataclass (depth first)."""
-    presets = {name: flatten(preset_overrides(name)) for name in PRESET_NAMES}
+    """The reference's sections: the top-level keys, then each nested dataclass (depth first); an optional section
+    (`X | None`) is a key of its parent and a section of its own, whose keys show X's defaults."""
+    trees = {name: preset_overrides(name) for name in PRESET_NAMES}
+    presets = {name: flatten(tree) for name, tree in trees.items()}
     out: list[SectionDoc] = []
 
     def walk(klass: type, prefix: str) -> None:
@@ -150,6 +176,12 @@ def sections(cls: type = ExperimentConfig) -> list[SectionDoc]:
             key = f"{prefix}.{f.name}" if prefix else f.name
             if dataclasses.is_dataclass(hints.get(f.name)):
                 nested.append((hints[f.name], key))
+                continue
+            optional = _optional_section(hints.get(f.name))
+            if optional is not None:  # the section's own key (null: off; a preset's mapping turns it on), then its keys
+                values = {n: v for n, tree in trees.items() for held, v in [_lookup(tree, key)] if held}
+                section.keys.append(KeyDoc(key, _type_name(hints[f.name]), None, values, docs.get(f.name, "")))
+                nested.append((optional, key))
                 continue
             default = _default(f)
             # A preset's value where it differs from the default (composed presets repeat their bases' values).

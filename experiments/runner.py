@@ -34,7 +34,7 @@ from experiments.run_context import RunContext, StageResult, is_rank_zero
 from experiments.stages import STAGE_REGISTRY, Stage
 from experiments.summary import format_summary
 from geometry.io import atomic_write_json
-from lightning_modules.config import network_section_keys
+from lightning_modules.config_migration import is_flat_part, migrate_config, migrate_network
 
 #: The stages by name, in order (the registry is experiments.stages.STAGE_REGISTRY).
 STAGE_SPECS: dict[str, Stage] = {stage.name: stage for stage in STAGE_REGISTRY}
@@ -43,9 +43,6 @@ TRAINING_STAGES = tuple(stage.name for stage in STAGE_REGISTRY if stage.trains)
 
 
 def _select_for_hash(cfg: DictConfig, key: str) -> Any:
-    if key.startswith("network."):
-        network = OmegaConf.to_container(cfg.network, resolve=True)
-        return {f: network[f] for f in network_section_keys(key.split(".", 1)[1])}
     value = OmegaConf.select(cfg, key)
     return OmegaConf.to_container(value, resolve=True) if isinstance(value, DictConfig) else value
 
@@ -121,36 +118,64 @@ class StagePlan:
     fresh: bool = False
 
 
-def _section_prefix(section: str) -> str:
-    # A "network.<part>" section holds NetworkConfig fields by name: they are network.<field> keys.
-    return "network" if section.startswith("network.") else section
-
-
-def _changed_keys(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
-    """'key: old -> new' for every leaf that differs between two stage_sections() dicts."""
+def _changed_keys(old: dict[str, Any], new: dict[str, Any], old_complete: bool = True) -> list[str]:
+    """'key: old -> new' for every leaf that differs between two stage_sections() dicts (with `old_complete` False,
+    a record that holds only some of the keys, only for the keys it holds)."""
     before: dict[str, Any] = {}
     after: dict[str, Any] = {}
     for section in set(old) | set(new):
-        before.update(flatten(old.get(section), _section_prefix(section)))
-        after.update(flatten(new.get(section), _section_prefix(section)))
+        before.update(flatten(old.get(section), section))
+        after.update(flatten(new.get(section), section))
     changes = []
     for key in sorted(set(before) | set(after)):
         a, b = before.get(key, "<unset>"), after.get(key, "<unset>")
+        if key not in before and not old_complete:
+            continue
         if json.dumps(a, sort_keys=True, default=str) != json.dumps(b, sort_keys=True, default=str):
             changes.append(f"{key}: {a!r} -> {b!r}")
     return changes
 
 
-def _previous_sections(state: dict, run_dir: Path, stage: str) -> dict[str, Any] | None:
-    """The sections a stage last ran with: recorded in its stage.json, else (older runs) read from the run's
-    config.yaml, which holds the config of the last `train`."""
+#: The sections stages recorded before the network had sections of its own: "network.<part>" held the flat
+#: NetworkConfig fields of that part (lightning_modules/config_migration.py).
+_FLAT_NETWORK_PARTS = ("network.canonicalizer", "network.n_handles", "network.encoder", "network.decoder")
+
+
+def _recorded_sections(sections: dict[str, Any], stage: str) -> tuple[dict[str, Any], bool]:
+    """A stage.json's sections as today's, and whether they are complete: flat network parts of older runs
+    rewritten into the network's sections this stage keys (incomplete: the keys they did not hold are left out)."""
+    parts = [
+        k
+        for k in _FLAT_NETWORK_PARTS
+        if isinstance(sections.get(k), dict)
+        and (k in ("network.n_handles", "network.encoder") or is_flat_part(sections[k]))
+    ]
+    if not parts:
+        return migrate_config(sections), True
+    flat: dict[str, Any] = {}
+    for part in parts:
+        flat.update(sections[part])
+    network = OmegaConf.create(migrate_network(flat))
+    out = {k: v for k, v in sections.items() if k not in parts}
+    for key in STAGE_SPECS[stage].sections:
+        if key.startswith("network."):
+            value = OmegaConf.select(network, key.split(".", 1)[1])
+            out[key] = OmegaConf.to_container(value) if isinstance(value, DictConfig) else value
+    return migrate_config(out), False
+
+
+def _previous_sections(state: dict, run_dir: Path, stage: str) -> tuple[dict[str, Any], bool] | None:
+    """The sections a stage last ran with and whether they are complete (`_recorded_sections`): recorded in its
+    stage.json, else (older runs) read from the run's config.yaml, which holds the config of the last `train`
+    (older layouts migrated)."""
     if isinstance(state.get("sections"), dict):
-        return state["sections"]
+        return _recorded_sections(state["sections"], stage)
     config = run_dir / "config.yaml"
     if not config.is_file():
         return None
     try:
-        return stage_sections(OmegaConf.load(config), stage)
+        saved = migrate_config(OmegaConf.to_container(OmegaConf.load(config)))
+        return stage_sections(OmegaConf.create(saved), stage), True
     except Exception:  # an unreadable or older config: no diff to show, the hash still decides
         return None
 
@@ -182,7 +207,7 @@ def plan_stages(cfg: DictConfig, stages: list[str] | None = None) -> list[StageP
         artifact = stage_artifact(cfg, stage)
         if state and state.get("key") != keys[stage]:
             previous = _previous_sections(state, run_dir, stage)
-            changes = _changed_keys(previous, stage_sections(cfg, stage)) if previous is not None else []
+            changes = _changed_keys(previous[0], stage_sections(cfg, stage), previous[1]) if previous else []
             if changes and changed_in is None:
                 changed_in = stage
         else:

@@ -160,7 +160,7 @@ def run_handles(ctx: RunContext) -> dict:
 
 def mean_canonical_handles(ctx: RunContext) -> torch.Tensor:
     """The collection's mean canonical handles `(k, 3)` (handles stage): the reference frame of the decoder's
-    warp."""
+    warp and of the handle prior."""
     with np.load(ctx.stage_dir("handles") / "handles.npz") as z:
         return torch.from_numpy(z["handles"].mean(axis=0))
 
@@ -218,10 +218,11 @@ def run_autoencoder(ctx: RunContext) -> dict:
         optim=section(ctx.cfg, "autoencoder.optim"),
         handle_encoder_checkpoint=str(ctx.stage_dir("handle_encoder") / "handle_encoder.ckpt"),
     )
-    if module.decoder.n_warp_handles:  # the warp's reference frame: the collection's mean canonical handles
-        module.decoder.reference_handles.copy_(mean_canonical_handles(ctx))
-    if module.handle_prior is not None:  # the prior reads handle sets relative to the same mean
-        module.handle_prior.reference.copy_(mean_canonical_handles(ctx))
+    references = module.handle_references()  # the warp's reference frame, the frame the prior reads handle sets in
+    if references:
+        mean = mean_canonical_handles(ctx)
+        for buffer in references:
+            buffer.copy_(mean)
     return fit_stage(ctx, "autoencoder", module, make_datamodule(ctx, "autoencoder"), autoencoder_callbacks(ctx))
 
 
@@ -235,8 +236,8 @@ class Stage:
     """One stage of the pipeline.
 
     name: its folder in the run folder; run: the function the runner calls; sections: the config keys its
-    result depends on beside those of the stages before it ("network.<part>": the NetworkConfig fields of
-    that part, see lightning_modules.config.NETWORK_PARTS); artifact: the file it leaves in its folder for
+    result depends on beside those of the stages before it (each `network.<section>` keys the stage whose network
+    it configures, lightning_modules/network_config.py); artifact: the file it leaves in its folder for
     the next stages (a finished stage without it runs again); main_metric: the metric the run summary
     shows; trains: a Lightning fit that every DDP rank joins and that resumes from its last checkpoint.
     """
@@ -256,7 +257,7 @@ STAGE_REGISTRY: tuple[Stage, ...] = (
     Stage(
         "canonicalizer",
         run_canonicalizer,
-        ("seed", "network.canonicalizer", "canonicalizer"),
+        ("seed", "network.negative_slope", "network.canonicalizer", "canonicalizer"),
         "canonicalizer.ckpt",
         "val/chamfer",
         trains=True,
@@ -267,7 +268,7 @@ STAGE_REGISTRY: tuple[Stage, ...] = (
     Stage(
         "handle_encoder",
         run_handle_encoder,
-        ("network.encoder", "handle_encoder"),
+        ("network.handle_encoder", "handle_encoder"),
         "handle_encoder.ckpt",
         "val/handle_l2",
         trains=True,
@@ -275,7 +276,7 @@ STAGE_REGISTRY: tuple[Stage, ...] = (
     Stage(
         "autoencoder",
         run_autoencoder,
-        ("network.decoder", "losses", "autoencoder"),
+        ("network.style_encoder", "network.decoder", "network.prior", "losses", "autoencoder"),
         "autoencoder.ckpt",
         "val/loss_rec",
         trains=True,

@@ -6,8 +6,8 @@ handles it blends them, and equal offsets move all of space rigidly):
 
     warp(x) = x + sum_k w_k(x) offset_k,      w(x) = softmax_k(-|x - h_k|^2 / (2 sigma^2)).
 
-The decoder's handle warp (`SDFDecoder(handle_warp=...)`) maps query points into the frame of the
-reference handles, and the handle encoder's augmentation moves sample clouds with their handles.
+The decoder's handle warp (`lightning_modules.components.query_warp.QueryWarp`) maps query points into the
+frame of the reference handles, and the handle encoder's augmentation moves sample clouds with their handles.
 """
 
 from __future__ import annotations

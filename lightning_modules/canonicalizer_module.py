@@ -13,7 +13,7 @@ from lightning_modules.training import SingleNetModule
 class CanonicalizerModule(SingleNetModule):
     """PointNet point-cloud autoencoder trained with the (squared) Chamfer distance.
 
-    Args: `network` (NetworkConfig fields as a plain dict; the `canonicalizer_*` ones are used), `optim`
+    Args: `network` (NetworkConfig sections as a plain dict; `canonicalizer` and `negative_slope` are used), `optim`
     (OptimConfig fields; the paper uses no weight decay here). Batch key: `surface (B, Ns, 3)`.
     Logs `{split}/loss` (squared Chamfer) and `{split}/chamfer` (mean Euclidean Chamfer, a MeanMetric).
     """

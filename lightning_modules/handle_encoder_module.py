@@ -10,12 +10,12 @@ from lightning_modules.training import SingleNetModule
 class HandleEncoderModule(SingleNetModule):
     """PointNet on 4D SDF samples -> k handles.
 
-    Args: `network` (NetworkConfig fields as a plain dict), `optim` (OptimConfig fields). Geometric
+    Args: `network` (NetworkConfig sections as a plain dict), `optim` (OptimConfig fields). Geometric
     augmentation of the training batches happens in the datamodule (`datamodules.augment`).
     Batch keys: `uniform (B, N, 4)`, `handles (B, k, 3)`. The loss is the mean squared Euclidean distance
     per handle (`{split}/loss`); `{split}/handle_l2` is the mean Euclidean distance per handle (MeanMetric).
     A batch with `pair_index (P, 2)` (a paired augmentation) adds the same loss on the pairs' differences
-    (`{split}/loss_pair`). The loss compares the encoder's unfiltered reading (`HandleEncoderNet.read`) with the targets.
+    (`{split}/loss_pair`).
     The weights live in `self.net` (the stage-5 module loads the `net.*` entries of this checkpoint).
     """
 

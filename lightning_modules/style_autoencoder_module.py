@@ -13,10 +13,11 @@ from lightning_modules.components.decoder import DecoderCache, SDFDecoder
 from lightning_modules.components.encoders import HandleEncoderNet, StyleResidualEncoderNet
 from lightning_modules.components.handle_prior import HandlePrior
 from lightning_modules.config import loss_config, network_config, optim_config
+from lightning_modules.config_migration import migrate_config
+from lightning_modules.independence import IND_STRATEGIES
 from lightning_modules.losses import (
     distance_loss,
     handle_weights_from_raw,
-    independence_loss,
     input_distance,
     output_distance,
     raw_from_handle_weight,
@@ -57,8 +58,8 @@ class StyleAutoencoderModule(SplitSteps, L.LightningModule):
     positive per-handle weights w_k of D_output.
 
     Args:
-        network: NetworkConfig fields (plain dict).
-        losses: LossConfig fields (lambdas, ablation switches, clamp, ind_points).
+        network: NetworkConfig sections (plain dict; a flat one of an older checkpoint is migrated).
+        losses: LossConfig fields (lambdas, ablation switches, clamp, L_ind's strategy; likewise migrated).
         optim: OptimConfig fields (AdamW + AMSGrad, weight decay 0.005, lr 1e-3 -> 2e-4 at lr_drop_epoch).
         handle_encoder_checkpoint: a HandleEncoderModule checkpoint whose weights become the frozen f_H.
             Not saved as a hyper-parameter: the weights are part of this module's state_dict, so
@@ -81,7 +82,8 @@ class StyleAutoencoderModule(SplitSteps, L.LightningModule):
         handle_encoder_source: str | None = None,
     ) -> None:
         super().__init__()
-        net_cfg, loss_cfg, opt_cfg = network_config(network), loss_config(losses), optim_config(optim)
+        saved = migrate_config({"network": network, "losses": losses})
+        net_cfg, loss_cfg, opt_cfg = network_config(saved["network"]), loss_config(saved["losses"]), optim_config(optim)
         source = str(handle_encoder_checkpoint) if handle_encoder_checkpoint is not None else handle_encoder_source
         self.save_hyperparameters(
             {
@@ -100,14 +102,15 @@ class StyleAutoencoderModule(SplitSteps, L.LightningModule):
         self.handle_encoder.requires_grad_(False)
         self.handle_encoder.eval()
 
-        residual_dim = net_cfg.residual_dim if loss_cfg.use_residual else 0
+        residual_dim = net_cfg.style_encoder.residual_dim if loss_cfg.use_residual else 0
         self.style_encoder = StyleResidualEncoderNet.from_config(net_cfg, residual_dim=residual_dim)
         self.decoder = SDFDecoder.from_config(net_cfg)
         self.handle_prior = (
-            HandlePrior(net_cfg.n_handles, net_cfg.handle_prior_widths, net_cfg.negative_slope)
-            if net_cfg.handle_prior_widths
+            HandlePrior(net_cfg.n_handles, net_cfg.prior.widths, net_cfg.negative_slope)
+            if net_cfg.prior is not None
             else None
         )
+        self.independence = IND_STRATEGIES[loss_cfg.ind.strategy](loss_cfg.ind)
         self.handle_weight_raw = nn.Parameter(
             torch.full((net_cfg.n_handles,), raw_from_handle_weight(loss_cfg.handle_weight_init)),
             requires_grad=loss_cfg.use_d,
@@ -123,6 +126,12 @@ class StyleAutoencoderModule(SplitSteps, L.LightningModule):
         return self
 
     # ------------------------------------------------------------------ inference API
+    def handle_references(self) -> list[torch.Tensor]:
+        """The buffers `(k, 3)` to be set to the collection's mean canonical handles before training: the
+        reference frame of every decoder input that has one (the warp's) and the handle prior's."""
+        out = [m.reference_handles for m in self.decoder.inputs.values() if hasattr(m, "reference_handles")]
+        return out + ([self.handle_prior.reference] if self.handle_prior is not None else [])
+
     @property
     def handle_weights(self) -> torch.Tensor:
         """The learned positive D_output weights w_k `(k,)`."""
@@ -203,55 +212,9 @@ class StyleAutoencoderModule(SplitSteps, L.LightningModule):
 
     # ------------------------------------------------------------------ losses
     def _independence(self, uniform: torch.Tensor, handles: torch.Tensor, style: torch.Tensor) -> torch.Tensor:
-        """L_ind over successive pairs: decode (h_i, s_{i+1}) and (h_{i+1}, s_i) at S_u^i positions,
-        re-encode with f_H (frozen, gradients pass through) and f_S."""
-        n = uniform.shape[1]
-        m = self.loss_cfg.ind_points
-        decoder_only = self.loss_cfg.ind_trains == "decoder"
-        # At style weight 0 the style half (its decode, its re-encode, its matched target) is not computed.
-        style_term = self.loss_cfg.ind_style_weight > 0
-        if decoder_only:
-            style = style.detach()
-        h_i, h_j = successive_pairs(handles)
-        s_i, s_j = successive_pairs(style)
-        target_h, target_s = h_i, s_i
-        if m is not None and m < n:
-            sel = (
-                torch.randperm(n, device=uniform.device)[:m]
-                if self.training
-                else torch.arange(m, device=uniform.device)
-            )
-            pts = uniform[:-1, sel]
-            if self.loss_cfg.ind_matched_targets:
-                # Targets read from the true SDF at the same m points: PointNet's count-dependent pooling
-                # then affects both sides of L_ind alike.
-                with torch.no_grad():
-                    target_h = self.handle_encoder(pts)
-                if style_term:
-                    target_s = self.style_encoder(pts, track_stats=False)[0]
-        else:
-            pts = uniform[:-1]
-        xyz = pts[..., :3]
-        # With ind_trains=all the style target keeps its gradient (the formula as written); detaching it alone
-        # let the style encoder run away (|s| ~ 1e3 within 200 steps) in our overfit runs. With "decoder" every
-        # input of the term is detached, the target too.
-        if decoder_only or not style_term:
-            target_s = target_s.detach()
-        # One decoder call for both swaps: rows [0, P) are (h_i, s_{i+1}), rows [P, 2P) are (h_{i+1}, s_i).
-        latents = [self.latent(h_i, s_j)] + ([self.latent(h_j, s_i)] if style_term else [])
-        xyz_rows = torch.cat([xyz] * len(latents), dim=0)
-        sdf = self.decoder(torch.cat(latents, dim=0), xyz_rows)
-        clouds = torch.cat([xyz_rows, sdf.unsqueeze(-1).to(xyz.dtype)], dim=-1)
-        p = h_i.shape[0]
-        h_re = self.handle_encoder(clouds[:p])
-        if not style_term:
-            s_re = target_s  # the style term is then 0, with no gradient
-        elif decoder_only:
-            fixed = {name: w.detach() for name, w in self.style_encoder.named_parameters()}
-            s_re = torch.func.functional_call(self.style_encoder, fixed, (clouds[p:],), {"track_stats": False})[0]
-        else:
-            s_re = self.style_encoder(clouds[p:], track_stats=False)[0]
-        return independence_loss(h_re, target_h.detach(), s_re, target_s, self.loss_cfg.ind_style_weight)
+        """L_ind over successive pairs by the strategy `losses.ind.strategy` names (lightning_modules/independence.py):
+        uniform `(B, N, 4)`, handles `(B, k, 3)`, style `(B, S)` -> scalar."""
+        return self.independence(self, uniform, handles, style)
 
     def pairwise_weight(self) -> float:
         """The warm-up factor of lambda_ind and lambda_d at this training step (1 outside training)."""

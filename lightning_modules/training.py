@@ -9,6 +9,7 @@ import torch
 from torchmetrics import MeanMetric
 
 from lightning_modules.config import OptimConfig, network_config, optim_config
+from lightning_modules.config_migration import migrate_config
 
 #: The data splits a module steps on; each has its own metric objects, named `<split>_<metric>`.
 SPLITS = ("train", "val", "test")
@@ -70,8 +71,8 @@ class SingleNetModule(SplitSteps, L.LightningModule):
     """A stage that trains one network of `lightning_modules.components`, `self.net`, with AdamW over all its
     weights and one MeanMetric per split: the canonicalizer and the handle encoder.
 
-    Args: `network` (NetworkConfig fields as a plain dict), `optim` (OptimConfig fields), both kept as the
-    checkpoint's hyperparameters. A subclass names its network class (`net_class`, built by its
+    Args: `network` (NetworkConfig sections as a plain dict; a flat one of an older checkpoint is migrated),
+    `optim` (OptimConfig fields), both kept as the checkpoint's hyperparameters. A subclass names its network class (`net_class`, built by its
     `from_config(NetworkConfig)`) and the metric (`metric`: the attributes `<split>_<metric>`), and writes
     `forward` and `_common_step`.
     """
@@ -81,7 +82,7 @@ class SingleNetModule(SplitSteps, L.LightningModule):
 
     def __init__(self, network: dict | None = None, optim: dict | None = None) -> None:
         super().__init__()
-        net_cfg, opt_cfg = network_config(network), optim_config(optim)
+        net_cfg, opt_cfg = network_config(migrate_config({"network": network})["network"]), optim_config(optim)
         self.save_hyperparameters({"network": asdict(net_cfg), "optim": asdict(opt_cfg)})
         self.net_cfg, self.optim_cfg = net_cfg, opt_cfg
         self.net = self.net_class.from_config(net_cfg)

@@ -37,13 +37,10 @@ class CanonicalizerNet(nn.Module):
 
     @classmethod
     def from_config(cls, cfg) -> "CanonicalizerNet":
-        """Build from a NetworkConfig."""
+        """Build from a NetworkConfig (`network.canonicalizer`)."""
+        section = cfg.canonicalizer
         return cls(
-            cfg.canonicalizer_points,
-            cfg.canonicalizer_embed_widths,
-            cfg.canonicalizer_encoder_widths,
-            cfg.canonicalizer_decoder_widths,
-            cfg.negative_slope,
+            section.points, section.embed_widths, section.encoder_widths, section.decoder_widths, cfg.negative_slope
         )
 
     def encode(self, points: torch.Tensor) -> torch.Tensor:

@@ -1,6 +1,7 @@
 """DeepSDF-style decoder g(handles, style, xyz) -> signed distance."""
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import torch
@@ -8,8 +9,8 @@ import torch.nn.functional as F
 from torch import nn
 from torch.autograd.function import once_differentiable
 
-from geometry.warp import handle_warp
 from lightning_modules.components.autocast import autocast_inputs
+from lightning_modules.components.registry import DECODER_INPUTS
 
 
 @dataclass
@@ -17,7 +18,7 @@ class DecoderCache:
     """The latent's contribution to the first layer and to every skip layer, computed once per shape.
 
     first: `(B, width)` = W0[:, latent] @ latent + b0; skips: {layer index: `(B, width)`} likewise;
-    handles: `(B, k, 3)` for a decoder with the handle warp, else None.
+    handles: `(B, k, 3)` for a decoder with an input that reads them (the warp), else None.
     """
 
     first: torch.Tensor
@@ -95,14 +96,18 @@ class _FusedMLP(torch.autograd.Function):
         return (d_feats, d_rows, d_xyz_weight, d_out_weight, d_out_bias, None, None, *d_hidden)
 
 
-#: SDFDecoder initialisations (`NetworkConfig.decoder_init`).
+#: SDFDecoder initialisations (`network.decoder.init`).
 DECODER_INITS = ("default", "geometric")
+
+#: State-dict names of the handle warp before it was a decoder input of its own -> its names now (checkpoints
+#: written before still load).
+LEGACY_STATE_KEYS = {"reference_handles": "inputs.warp.reference_handles", "log_warp_sigma": "inputs.warp.log_sigma"}
 
 
 class SDFDecoder(nn.Module):
-    """MLP on (latent ++ xyz): `depth` hidden layers of `width`, the full input (latent ++ xyz) concatenated
-    again to the input of every layer in `skip_layers` (0-based; the paper's "5th layer" = 4), LeakyReLU
-    after every hidden layer, a linear output layer `width -> 1` with no activation.
+    """MLP on (latent ++ what it reads of the query point): `depth` hidden layers of `width`, the full input
+    concatenated again to the input of every layer in `skip_layers` (0-based; the paper's "5th layer" = 4),
+    LeakyReLU after every hidden layer, a linear output layer `width -> 1` with no activation.
 
     Each layer that sees the input keeps ONE `nn.Linear` (columns ordered [hidden | latent | xyz] at skip
     layers, [latent | xyz] at layer 0) but is evaluated split: the latent columns once per shape
@@ -110,20 +115,11 @@ class SDFDecoder(nn.Module):
     `forward(latent, xyz) == forward_cached(latent_cache(latent), xyz)` exactly, and a shape's latent is
     never repeated over its N points.
 
-    With ``n_warp_handles = k > 0`` (an option beyond the paper) the latent's first 3k entries are the
-    handles h, and query points are first warped into the frame of fixed reference handles r (a buffer,
-    the collection's mean canonical handles): x' = x + sum_k w_k(x) (r_k - h_k), with w the softmax
-    blend of `geometry.warp` (width sigma, learned, initialised to ``warp_sigma``). Moving one handle then
-    moves the surface around it with it by construction, and the MLP models shapes in a common frame.
-
-    With the warp, ``handle_input=False`` (beyond the paper too) zeroes the handles' entries of the latent
-    the MLP reads: handles then act only through the warp, so a decoded shape is the style's shape in
-    the reference frame, moved with its handles, and an edit cannot be undone by the MLP reading the moved
-    handles as another shape.
-
-    With ``fourier_bands = F > 0`` (beyond the paper) the MLP reads every (warped) query point as
-    [x, sin(2^f pi x), cos(2^f pi x) for f < F] (3 + 6F numbers, `xyz_features`) instead of x alone:
-    a small MLP on raw coordinates is biased toward smooth functions and rounds thin parts away.
+    ``inputs`` (beyond the paper; none: the point itself, the paper) are the decoder inputs picked by name from
+    `components.registry.DECODER_INPUTS`, applied to every query point in order before the MLP reads it (e.g. the
+    handle warp `QueryWarp`, then `FourierFeatures`). An input with ``needs_handles`` reads the handles, the
+    latent's first 3k entries; one with ``handle_input=False`` (the warp's option) has the handles' entries of
+    the latent zeroed where the MLP reads them, so that they act only through it.
 
     Shapes: latent `(B, L)`, xyz `(B, N, 3)` -> sdf `(B, N)`.
     """
@@ -144,32 +140,22 @@ class SDFDecoder(nn.Module):
         depth: int,
         skip_layers: list[int] | tuple[int, ...] = (4,),
         negative_slope: float = 0.01,
-        n_warp_handles: int = 0,
-        warp_sigma: float = 0.3,
-        handle_input: bool = True,
-        fourier_bands: int = 0,
+        inputs: Mapping[str, nn.Module] | None = None,
         init: str = "default",
     ) -> None:
         super().__init__()
-        if fourier_bands < 0:
-            raise ValueError(f"SDFDecoder: fourier_bands must be >= 0, got {fourier_bands}")
-        self.fourier_bands = int(fourier_bands)
-        self.xyz_dim = 3 + 6 * self.fourier_bands
-        if n_warp_handles < 0 or 3 * n_warp_handles > latent_dim or warp_sigma <= 0:
+        self.inputs = nn.ModuleDict(dict(inputs or {}))
+        self.xyz_dim = 3
+        for module in self.inputs.values():
+            self.xyz_dim = module.out_dim(self.xyz_dim)
+        counts = {int(m.n_handles) for m in self.inputs.values() if m.needs_handles}
+        if len(counts) > 1 or 3 * max(counts, default=0) > latent_dim:
             raise ValueError(
-                f"SDFDecoder: need 0 <= 3 * n_warp_handles <= latent_dim and warp_sigma > 0, got "
-                f"{n_warp_handles}, {latent_dim}, {warp_sigma}"
+                f"SDFDecoder: the inputs that read handles must agree on k, with 3k <= latent_dim; got k in "
+                f"{sorted(counts)}, latent_dim {latent_dim}"
             )
-        if not handle_input and not n_warp_handles:
-            raise ValueError(
-                "SDFDecoder: handle_input=False needs the handle warp (n_warp_handles > 0), else the "
-                "handles would have no effect at all"
-            )
-        self.n_warp_handles = int(n_warp_handles)
-        self.handle_input = bool(handle_input)
-        if self.n_warp_handles:
-            self.register_buffer("reference_handles", torch.zeros(self.n_warp_handles, 3))
-            self.log_warp_sigma = nn.Parameter(torch.tensor(math.log(float(warp_sigma))))
+        self.n_handles = max(counts, default=0)
+        self.handle_input = all(getattr(m, "handle_input", True) for m in self.inputs.values())
         if latent_dim < 0 or width <= 0 or depth <= 0:
             raise ValueError(
                 f"SDFDecoder: need latent_dim >= 0, width > 0, depth > 0, got {latent_dim}, {width}, {depth}"
@@ -193,19 +179,27 @@ class SDFDecoder(nn.Module):
 
     @classmethod
     def from_config(cls, cfg) -> "SDFDecoder":
-        """Build from a NetworkConfig: latent = 3 * n_handles + style_dim."""
-        return cls(
-            3 * cfg.n_handles + cfg.style_dim,
-            cfg.decoder_width,
-            cfg.decoder_depth,
-            cfg.decoder_skip_layers,
-            cfg.negative_slope,
-            cfg.n_handles if cfg.decoder_handle_warp else 0,
-            cfg.decoder_warp_sigma,
-            cfg.decoder_handle_input,
-            cfg.decoder_fourier_bands,
-            cfg.decoder_init,
-        )
+        """Build from a NetworkConfig: latent = 3 * n_handles + style_dim, the inputs `network.decoder.inputs`
+        names, in the registry's order."""
+        dec = cfg.decoder
+        inputs = {
+            name: build.from_config(getattr(dec.inputs, name), cfg)
+            for name, build in DECODER_INPUTS.items()
+            if getattr(dec.inputs, name) is not None
+        }
+        latent_dim = 3 * cfg.n_handles + cfg.style_encoder.style_dim
+        return cls(latent_dim, dec.width, dec.depth, dec.skip_layers, cfg.negative_slope, inputs, dec.init)
+
+    @property
+    def handles_through_inputs_only(self) -> bool:
+        """Whether the handles reach the decoder only through its inputs (the warp without handle input)."""
+        return bool(self.n_handles) and not self.handle_input
+
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs) -> None:
+        for old, new in LEGACY_STATE_KEYS.items():  # checkpoints from before the decoder inputs
+            if prefix + old in state_dict:
+                state_dict[prefix + new] = state_dict.pop(prefix + old)
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
     @torch.no_grad()
     def geometric_init(self, radius: float = 0.5) -> None:
@@ -230,37 +224,22 @@ class SDFDecoder(nn.Module):
         self.output.weight.normal_(math.sqrt(math.pi) / math.sqrt(self.width), 1e-4)
         self.output.bias.fill_(-radius)
 
-    def warp(self, xyz: torch.Tensor, handles: torch.Tensor | None) -> torch.Tensor:
-        """Query points `(B, N, 3)` in the reference handles' frame (identity without the handle warp)."""
-        if handles is None:
-            return xyz
-        ref = self.reference_handles.to(handles.dtype).unsqueeze(0)
-        return handle_warp(xyz, handles, ref - handles, self.log_warp_sigma.exp().to(xyz.dtype))
-
     def mlp_input(self, xyz: torch.Tensor, handles: torch.Tensor | None) -> torch.Tensor:
-        """Query points `(B, N, 3)` -> what the MLP reads of them `(B, N, xyz_dim)`: warped, then featured."""
-        return self.xyz_features(self.warp(xyz, handles))
+        """Query points `(B, N, 3)` -> what the MLP reads of them `(B, N, xyz_dim)`: through every input in order."""
+        for module in self.inputs.values():
+            xyz = module(xyz, handles)
+        return xyz
 
     def split_latent(self, latent: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
         """latent `(B, L)` -> (what the latent columns read `(B, L)`, handles `(B, k, 3)` or None)."""
         if latent.dim() != 2 or latent.shape[1] != self.latent_dim:
             raise ValueError(f"SDFDecoder: expected latent (B, {self.latent_dim}), got {tuple(latent.shape)}")
-        k3 = 3 * self.n_warp_handles
-        handles = latent[:, :k3].reshape(-1, self.n_warp_handles, 3) if self.n_warp_handles else None
+        k3 = 3 * self.n_handles
+        handles = latent[:, :k3].reshape(-1, self.n_handles, 3) if self.n_handles else None
         code = latent
         if not self.handle_input:
             code = torch.cat([torch.zeros_like(code[:, :k3]), code[:, k3:]], dim=1)
         return code, handles
-
-    def xyz_features(self, xyz: torch.Tensor) -> torch.Tensor:
-        """Points `(..., 3)` -> what the MLP reads of them `(..., xyz_dim)` (the points themselves without
-        Fourier bands)."""
-        if not self.fourier_bands:
-            return xyz
-        # In float32 whatever the input: a bf16 angle of 8 pi carries an error of ~0.1 rad.
-        freqs = math.pi * 2.0 ** torch.arange(self.fourier_bands, device=xyz.device, dtype=torch.float32)
-        angles = (xyz.float().unsqueeze(-1) * freqs).flatten(-2)  # (..., 3F)
-        return torch.cat([xyz, angles.sin().to(xyz.dtype), angles.cos().to(xyz.dtype)], dim=-1)
 
     def _latent_columns(self, i: int) -> slice:
         start = 0 if i == 0 else self.width

@@ -1,6 +1,7 @@
 """Encoders of the main network: handles f_H, style f_S and residual f_R from 4D SDF samples."""
 
 from collections.abc import Iterable
+from functools import partial
 
 import torch
 import torch.nn.functional as F
@@ -8,161 +9,60 @@ from torch import nn
 
 from lightning_modules.components.mlp import MLP, leaky_layers
 from lightning_modules.components.pointnet import PointNetEmbedding
-
-FRAMES = ("absolute", "surface_centroid")
-
-
-class LocalHandleRefiner(nn.Module):
-    """Per-handle corrections read from each handle's own neighbourhood (an option beyond the paper).
-
-    A global PointNet pools the whole cloud into one vector, which reports moves of the whole shape
-    (translations, stretches) but hardly the move of one part. Here every handle h_k looks at its
-    `neighbours` nearest samples, expressed relative to it and scaled by `radius`:
-    (x_i - h_k, d_i) / radius. A per-point MLP (with a learned per-handle bias in its first layer, so
-    each handle knows which part it tracks) embeds them, a Gaussian-weighted mean (width `radius`)
-    pools them, and a linear-output MLP returns the correction delta_k (times `radius`). The output layer
-    starts at zero, so an untrained refiner leaves the handles as they are. `rounds` refinements run in
-    sequence, each from the previous handles, with the same weights.
-
-    samples `(B, N, 4)`, handles `(B, k, 3)` -> handles `(B, k, 3)`.
-    """
-
-    def __init__(
-        self,
-        n_handles: int,
-        point_widths: list[int],
-        head_widths: list[int],
-        radius: float,
-        neighbours: int,
-        rounds: int = 1,
-        negative_slope: float = 0.01,
-    ) -> None:
-        super().__init__()
-        if not point_widths or radius <= 0 or neighbours < 1 or rounds < 1:
-            raise ValueError(
-                f"LocalHandleRefiner: need point widths, radius > 0, neighbours >= 1 and rounds >= 1, got "
-                f"{point_widths}, {radius}, {neighbours}, {rounds}"
-            )
-        self.radius, self.neighbours, self.rounds = float(radius), int(neighbours), int(rounds)
-        self.first = nn.Linear(4, int(point_widths[0]))
-        self.handle_bias = nn.Parameter(torch.zeros(n_handles, int(point_widths[0])))
-        self.point_mlp = (
-            MLP(int(point_widths[0]), list(point_widths[1:-1]), int(point_widths[-1]), negative_slope)
-            if len(point_widths) > 1
-            else None
-        )
-        self.head = MLP(int(point_widths[-1]), list(head_widths), 3, negative_slope)
-        last = self.head.net[-1]
-        nn.init.zeros_(last.weight)
-        nn.init.zeros_(last.bias)
-        self.negative_slope = float(negative_slope)
-
-    def refine_once(self, samples: torch.Tensor, handles: torch.Tensor) -> torch.Tensor:
-        """One round: samples `(B, N, 4)`, handles `(B, k, 3)` -> handles + corrections `(B, k, 3)`."""
-        b, n = samples.shape[:2]
-        m = min(self.neighbours, n)
-        xyz = samples[..., :3]
-        with torch.no_grad():  # which samples are near is a selection; the values below carry the gradient
-            sq = (handles.detach().unsqueeze(2) - xyz.detach().unsqueeze(1)).pow(2).sum(-1)  # (B, k, N)
-            index = sq.topk(m, dim=-1, largest=False).indices  # (B, k, m)
-        k = handles.shape[1]
-        near = torch.gather(samples.unsqueeze(1).expand(b, k, n, 4), 2, index.unsqueeze(-1).expand(b, k, m, 4))
-        rel = torch.cat([near[..., :3] - handles.unsqueeze(2), near[..., 3:]], dim=-1) / self.radius  # (B, k, m, 4)
-        feats = F.leaky_relu(self.first(rel) + self.handle_bias[None, :, None], self.negative_slope)
-        if self.point_mlp is not None:
-            feats = F.leaky_relu(self.point_mlp(feats), self.negative_slope)
-        weights = torch.softmax(-0.5 * rel[..., :3].pow(2).sum(-1), dim=-1)  # (B, k, m), Gaussian of width radius
-        pooled = (weights.unsqueeze(-1) * feats).sum(dim=2)  # (B, k, W)
-        return handles + self.radius * self.head(pooled)
-
-    def forward(self, samples: torch.Tensor, handles: torch.Tensor) -> torch.Tensor:
-        """samples `(B, N, 4)`, handles `(B, k, 3)` -> the handles after `rounds` refinements `(B, k, 3)`."""
-        for _ in range(self.rounds):
-            handles = self.refine_once(samples, handles)
-        return handles
+from lightning_modules.components.registry import HANDLE_ENCODER_WRAPPERS
 
 
 class HandleEncoderNet(nn.Module):
-    """f_H: its own PointNet embedding of the 4D samples (xyz + distance), an MLP, k handles.
+    """f_H: its own PointNet embedding of the 4D samples (xyz + distance), an MLP, k handles (the MLP outputs
+    their coordinates, the paper), through the wrappers added by `add_wrapper` in order.
 
-    frame "absolute" (the paper): the MLP outputs the handles' coordinates. "surface_centroid": the
-    samples are first expressed relative to c, the mean of their positions weighted by
-    softmax(-|d| / frame_temperature) (the samples nearest the surface count), and the MLP's output is
-    added to c: a translated shape moves c, hence every handle, by the translation without the network
-    having to learn it. c is a smooth function of the distances, so gradients pass through it.
-    With `refine_rounds > 0` a `LocalHandleRefiner` then corrects every handle from its neighbourhood.
+    `from_config` adds the wrappers `network.handle_encoder.wrappers` names, picked by name from
+    `components.registry.HANDLE_ENCODER_WRAPPERS` in its order (beyond the paper: `CentroidFrame` reads the
+    samples relative to their near-surface centroid, `LocalHandleRefiner` corrects every handle from its
+    neighbourhood). A wrapper is registered under its name, so its weights are `<name>.*` of the state dict.
 
     Input `(B, N, 4)`, output `(B, k, 3)`.
     """
 
     def __init__(
-        self,
-        n_handles: int,
-        embed_widths: list[int],
-        head_widths: list[int],
-        negative_slope: float = 0.01,
-        frame: str = "absolute",
-        frame_temperature: float = 0.05,
-        refine_rounds: int = 0,
-        refine_widths: tuple[int, ...] = (32, 64),
-        refine_radius: float = 0.4,
-        refine_neighbours: int = 128,
+        self, n_handles: int, embed_widths: list[int], head_widths: list[int], negative_slope: float = 0.01
     ) -> None:
         super().__init__()
         if n_handles <= 0:
             raise ValueError(f"HandleEncoderNet: n_handles must be > 0, got {n_handles}")
-        if frame not in FRAMES or frame_temperature <= 0:
-            raise ValueError(
-                f"HandleEncoderNet: frame must be one of {FRAMES} and frame_temperature > 0, got {frame!r}, {frame_temperature}"
-            )
         self.n_handles = int(n_handles)
-        self.frame, self.frame_temperature = frame, float(frame_temperature)
         self.embedding = PointNetEmbedding(4, embed_widths, negative_slope)
         self.head = MLP(self.embedding.out_dim, list(head_widths), 3 * self.n_handles, negative_slope)
-        self.refiner = (
-            LocalHandleRefiner(
-                self.n_handles,
-                list(refine_widths),
-                [int(refine_widths[-1])],
-                refine_radius,
-                refine_neighbours,
-                refine_rounds,
-                negative_slope,
-            )
-            if refine_rounds > 0
-            else None
-        )
+        self.wrapper_names: tuple[str, ...] = ()
 
     @classmethod
     def from_config(cls, cfg) -> "HandleEncoderNet":
-        """Build from a NetworkConfig."""
-        return cls(
-            cfg.n_handles,
-            cfg.embed_widths,
-            cfg.handle_head_widths,
-            cfg.negative_slope,
-            cfg.handle_encoder_frame,
-            cfg.handle_frame_temperature,
-            cfg.handle_refine_rounds,
-            cfg.handle_refine_widths,
-            cfg.handle_refine_radius,
-            cfg.handle_refine_neighbours,
-        )
+        """Build from a NetworkConfig (`network.handle_encoder`), its wrappers after its own layers."""
+        section = cfg.handle_encoder
+        net = cls(cfg.n_handles, section.embed_widths, section.head_widths, cfg.negative_slope)
+        for name, build in HANDLE_ENCODER_WRAPPERS.items():
+            if getattr(section.wrappers, name) is not None:
+                net.add_wrapper(name, build.from_config(getattr(section.wrappers, name), cfg))
+        return net
 
-    def surface_centroid(self, samples: torch.Tensor) -> torch.Tensor:
-        """samples `(B, N, 4)` -> c `(B, 3)`, the positions' mean weighted by softmax(-|d| / temperature)."""
-        weights = torch.softmax(-samples[..., 3].float().abs() / self.frame_temperature, dim=1)
-        return (weights.unsqueeze(-1) * samples[..., :3].float()).sum(dim=1).to(samples.dtype)
+    def add_wrapper(self, name: str, wrapper: nn.Module) -> "HandleEncoderNet":
+        """Wrap the reading so far with `wrapper` (its `forward(samples, inner)`), registered as attribute `name`."""
+        if name in self.wrapper_names or hasattr(self, name):
+            raise ValueError(f"HandleEncoderNet: {name!r} is taken")
+        self.add_module(name, wrapper)
+        self.wrapper_names += (name,)
+        return self
+
+    def read(self, samples: torch.Tensor) -> torch.Tensor:
+        """The unwrapped reading: samples `(B, N, 4)` -> the MLP's handles `(B, k, 3)`."""
+        return self.head(self.embedding(samples)).view(samples.shape[0], self.n_handles, 3)
 
     def forward(self, samples: torch.Tensor) -> torch.Tensor:
         """samples `(B, N, 4)` -> handles `(B, k, 3)`."""
-        if self.frame == "absolute":
-            handles = self.head(self.embedding(samples)).view(samples.shape[0], self.n_handles, 3)
-        else:
-            centre = self.surface_centroid(samples)  # (B, 3)
-            local = torch.cat([samples[..., :3] - centre.unsqueeze(1), samples[..., 3:]], dim=-1)
-            handles = centre.unsqueeze(1) + self.head(self.embedding(local)).view(samples.shape[0], self.n_handles, 3)
-        return handles if self.refiner is None else self.refiner(samples, handles)
+        reading = self.read
+        for name in self.wrapper_names:
+            reading = partial(getattr(self, name), inner=reading)
+        return reading(samples)
 
 
 class StyleResidualEncoderNet(nn.Module):
@@ -214,15 +114,16 @@ class StyleResidualEncoderNet(nn.Module):
     def from_config(
         cls, cfg, residual_dim: int | None = None, shared_trunk: bool | None = None
     ) -> "StyleResidualEncoderNet":
-        """Build from a NetworkConfig; `residual_dim` / `shared_trunk` override the config's values."""
+        """Build from a NetworkConfig (`network.style_encoder`); `residual_dim` / `shared_trunk` override its values."""
+        section = cfg.style_encoder
         return cls(
-            cfg.embed_widths,
-            cfg.style_head_widths,
-            cfg.style_dim,
-            cfg.residual_dim if residual_dim is None else residual_dim,
-            cfg.shared_style_trunk if shared_trunk is None else shared_trunk,
+            section.embed_widths,
+            section.head_widths,
+            section.style_dim,
+            section.residual_dim if residual_dim is None else residual_dim,
+            section.shared_trunk if shared_trunk is None else shared_trunk,
             cfg.negative_slope,
-            cfg.style_pool_batch_norm,
+            section.pool_batch_norm,
         )
 
     def forward(self, samples: torch.Tensor, track_stats: bool = True) -> tuple[torch.Tensor, torch.Tensor]:

@@ -1,6 +1,7 @@
 from pathlib import Path
 
 import pytest
+import yaml
 from omegaconf import OmegaConf
 
 from experiments.config import ConfigError, load_config, to_yaml
@@ -32,12 +33,12 @@ def test_preset_then_yaml_then_overrides(tmp_path):
     from experiments.presets import preset_overrides
 
     tiny, cpu = (
-        preset_overrides("tiny")["network"]["decoder_width"],
-        preset_overrides("cpu")["network"]["decoder_width"],
+        preset_overrides("tiny")["network"]["decoder"]["width"],
+        preset_overrides("cpu")["network"]["decoder"]["width"],
     )
     assert tiny != cpu
-    assert cfg.network.decoder_width == tiny  # the tiny preset's value
-    assert load_config(yaml, ["preset=cpu"]).network.decoder_width == cpu
+    assert cfg.network.decoder.width == tiny  # the tiny preset's value
+    assert load_config(yaml, ["preset=cpu"]).network.decoder.width == cpu
 
 
 def test_unknown_key_names_nearest_valid(tmp_path):
@@ -85,3 +86,29 @@ def test_config_command_prints_the_resolved_config(capsys):
     assert main(["config", str(airplanes), "autoencoder.max_epoch=7"]) == 2
     assert "unknown config key 'autoencoder.max_epoch'" in capsys.readouterr().err
     assert main(["config", str(airplanes), "callbacks.mesh_max_faces=-1"]) == 2
+
+
+def test_a_run_config_of_the_flat_network_layout_loads(tmp_path):
+    """A run's config.yaml written before the network had sections (flat `network` and L_ind keys) loads as the
+    nested config of the same values, through `load_config` and `read_config_value` alike."""
+    from editing.run_folder import read_config_value
+
+    run = tmp_path / "run"
+    run.mkdir()
+    flat = {
+        "name": "old",
+        "preset": "tiny",
+        "network": {
+            "decoder_width": 64,
+            "decoder_handle_warp": True,
+            "decoder_warp_sigma": 0.2,
+            "embed_widths": [8, 16],
+        },
+        "losses": {"ind_trains": "decoder", "ind_points": 128},
+    }
+    (run / "config.yaml").write_text(yaml.safe_dump(flat))
+    cfg = load_config(run / "config.yaml")
+    assert cfg.network.decoder.width == 64 and cfg.network.decoder.inputs.warp.sigma == 0.2
+    assert cfg.network.handle_encoder.embed_widths == [8, 16] == cfg.network.style_encoder.embed_widths
+    assert cfg.losses.ind.strategy == "decoder_only" and cfg.losses.ind.points == 128
+    assert read_config_value(run, "network.decoder.width") == 64

@@ -32,7 +32,11 @@ def test_every_key_is_documented_and_listed():
     def walk(node, prefix=""):
         for key, value in node.items():
             full = f"{prefix}{key}"
-            if OmegaConf.is_dict(value):
+            child = node._get_node(key)
+            if OmegaConf.is_dict(child) and child._is_none():  # an optional section, off: a key and its schema's keys
+                leaves.add(full)
+                walk(OmegaConf.structured(child._metadata.ref_type), full + ".")
+            elif OmegaConf.is_dict(value):
                 walk(value, full + ".")
             else:
                 leaves.add(full)

@@ -28,18 +28,19 @@ SIZE_KEYS = (
     "data.uniform_per_item",
     "data.near_per_item",
     "data.surface_per_item",
-    "network.embed_widths",
-    "network.handle_head_widths",
-    "network.style_head_widths",
-    "network.style_dim",
-    "network.residual_dim",
-    "network.decoder_width",
-    "network.decoder_depth",
-    "network.decoder_skip_layers",
-    "network.canonicalizer_points",
-    "network.canonicalizer_embed_widths",
-    "network.canonicalizer_encoder_widths",
-    "network.canonicalizer_decoder_widths",
+    "network.handle_encoder.embed_widths",
+    "network.handle_encoder.head_widths",
+    "network.style_encoder.embed_widths",
+    "network.style_encoder.head_widths",
+    "network.style_encoder.style_dim",
+    "network.style_encoder.residual_dim",
+    "network.decoder.width",
+    "network.decoder.depth",
+    "network.decoder.skip_layers",
+    "network.canonicalizer.points",
+    "network.canonicalizer.embed_widths",
+    "network.canonicalizer.encoder_widths",
+    "network.canonicalizer.decoder_widths",
     "*.max_epochs",
     "*.max_steps",
     "*.max_minutes",
@@ -64,15 +65,15 @@ def test_the_faithful_small_preset_differs_from_the_paper_in_sizes_only():
     diff = _differences(preset_config("paper"), preset_config("paper-small"))
     method = {k: v for k, v in diff.items() if not any(fnmatch.fnmatch(k, pattern) for pattern in SIZE_KEYS)}
     assert method == {}, f"paper-small changes method values: {method}"
-    assert "network.decoder_width" in diff and "data.n_shapes" in diff  # it does shrink the sizes
+    assert "network.decoder.width" in diff and "data.n_shapes" in diff  # it does shrink the sizes
 
 
 def test_paper_small_keeps_every_method_choice_the_issue_names():
     cfg = load_config(None, ["preset=paper-small"])
     net, losses = cfg.network, cfg.losses
-    assert not net.decoder_handle_warp and net.decoder_handle_input and net.decoder_fourier_bands == 0
-    assert net.decoder_init == "default" and not net.style_pool_batch_norm
-    assert net.handle_encoder_frame == "absolute" and net.handle_refine_rounds == 0
+    assert net.decoder.inputs.warp is None and net.decoder.inputs.fourier is None and net.prior is None
+    assert net.decoder.init == "default" and not net.style_encoder.pool_batch_norm
+    assert net.handle_encoder.wrappers.centroid_frame is None and net.handle_encoder.wrappers.refiner is None
     assert cfg.handles.placement == "decoded" and cfg.handles.mirror_tolerance is None
     assert all(
         v == 0 for k, v in cfg.handle_encoder.augment.items() if k in ("translation", "scale", "blend", "perturb")
@@ -85,7 +86,8 @@ def test_paper_small_keeps_every_method_choice_the_issue_names():
         0.1,
     )
     assert losses.use_d and losses.use_ind and losses.use_spen and losses.use_residual
-    assert losses.ind_trains == "all" and losses.ind_style_weight == 1.0 and not losses.d_relative
+    assert losses.ind.strategy == "paper" and losses.ind.style_weight == 1.0 and not losses.d_relative
+    assert losses.ind.points is None and not losses.ind.matched_targets
     assert losses.clamp is None and losses.warmup_steps == 0 and cfg.autoencoder.ema_decay is None
 
 
@@ -132,7 +134,7 @@ def test_composition_records_its_files_and_extra_files_come_after_the_yaml(tmp_p
     own = tmp_path / "e.yaml"
     own.write_text("defaults:\n  - variants/decoder/fourier\nname: e\npreset: paper-small\n")
     cfg = load_config(own)
-    assert cfg.network.decoder_fourier_bands == 4 and "variants/decoder/fourier" in cfg.composed_from
+    assert cfg.network.decoder.inputs.fourier.bands == 4 and "variants/decoder/fourier" in cfg.composed_from
 
 
 def test_bad_references_name_the_file_and_what_exists(tmp_path):
@@ -145,8 +147,8 @@ def test_bad_references_name_the_file_and_what_exists(tmp_path):
     with pytest.raises(CompositionError, match="include each other"):
         compose(str(loop))
     bad = tmp_path / "b.yaml"
-    bad.write_text("defaults:\n  - variants/decoder/fourier\nnetwork:\n  decoder_widht: 3\n")
-    with pytest.raises(ConfigError, match="decoder_widht"):
+    bad.write_text("defaults:\n  - variants/decoder/fourier\nnetwork:\n  decoder:\n    widht: 3\n")
+    with pytest.raises(ConfigError, match="widht"):
         load_config(bad)
     with pytest.raises(ConfigError, match="not of the form key=value"):
         load_config(None, ["studies/ladder"])

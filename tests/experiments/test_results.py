@@ -97,7 +97,7 @@ def test_ladder_rows_go_from_the_faithful_preset_to_the_cpu_preset(tmp_path):
     configs = ladder_configs(AIRPLANES, [f"runs_dir={tmp_path}", "logger.mode=disabled"])
     assert [i for i, _, _ in configs] == list(range(len(rows)))
     first, last = configs[0][2], configs[-1][2]
-    assert first.preset == "paper-small" and not first.network.decoder_handle_warp and first.shared_run is None
+    assert first.preset == "paper-small" and first.network.decoder.inputs.warp is None and first.shared_run is None
     assert Path(last.shared_run).name == row_slug(len(rows) - 2, rows[-2])
     # The last row is the cpu preset, but for the ladder's fixed steps: every method value the same.
     from experiments.config import load_config

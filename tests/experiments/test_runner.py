@@ -289,27 +289,30 @@ def test_stage_keys_of_fixed_configs_are_unchanged():
     pinned = {
         ("airplanes.yaml", "preset=tiny data.rare_share=0"): {
             "prepare": "3cee0927f1fa4a4e",
-            "canonicalizer": "f858775fb8d69b3b",
-            "handles": "2e5c87d35de63cfb",
-            "handle_encoder": "00a1056fe43bfd1a",
-            "autoencoder": "4f2db9cafe293dad",
-            "evaluate": "85b0de59bf7d8718",
+            "canonicalizer": "dab46ac9cb1ecf21",
+            "handles": "7914cc8b6d5e16ea",
+            "handle_encoder": "35376bbd57dad930",
+            "autoencoder": "255df5b366424033",
+            "evaluate": "371a703b05a8d884",
         },
         ("airplanes.yaml", "preset=paper data.rare_share=0"): {
             "prepare": "59bbc6361597606a",
-            "canonicalizer": "982935ecd612b027",
-            "handles": "7d11cd3b99b9eb8a",
-            "handle_encoder": "8d2695092c68d5cf",
-            "autoencoder": "7508eefdf012e06f",
-            "evaluate": "ed5c16be8b105ace",
+            "canonicalizer": "a7a8a2bb5f3fd372",
+            "handles": "f4c8e050ef384630",
+            "handle_encoder": "1f7553396547655d",
+            "autoencoder": "4386d5a6e0de1fa3",
+            "evaluate": "d0063838ed574899",
         },
-        ("chairs.yaml", "preset=paper network.handle_encoder_frame=surface_centroid losses.use_d=false"): {
+        (
+            "chairs.yaml",
+            "preset=paper network.handle_encoder.wrappers.centroid_frame.temperature=0.05 losses.use_d=false",
+        ): {
             "prepare": "13f296a43895ea3f",
-            "canonicalizer": "d0c37675c317c34e",
-            "handles": "47987e49e4febd36",
-            "handle_encoder": "a7d08bd8f3f55b28",
-            "autoencoder": "57720dd7d9c4119c",
-            "evaluate": "90d308cc9c6d87fb",
+            "canonicalizer": "cbfe34f658e4dd33",
+            "handles": "c0346def246cc2af",
+            "handle_encoder": "a186b4f0c11fbe69",
+            "autoencoder": "ab14b0c5babe839d",
+            "evaluate": "9b85661f2c48796d",
         },
     }
     for (yaml, overrides), keys in pinned.items():
@@ -317,29 +320,48 @@ def test_stage_keys_of_fixed_configs_are_unchanged():
         assert {k: got[k] for k in keys} == keys, (yaml, overrides)
 
 
-def test_a_new_network_field_keys_the_stage_of_its_part():
-    """NetworkConfig declares which stage each field keys (field metadata): an encoder field changes the handle
-    encoder's key and the keys after it, not the earlier ones."""
-    from experiments.runner import stage_keys
-    from lightning_modules.config import NetworkConfig, network_section_keys
+def test_every_network_section_keys_the_stage_of_its_network():
+    """Each field of NetworkConfig (a section or a shared value) is a config section of exactly one stage: a change
+    in the handle encoder's section changes the handle encoder's key and the keys after it, not the earlier ones."""
+    from dataclasses import fields
 
-    assert set(network_section_keys("encoder")) == {
-        "embed_widths",
-        "handle_head_widths",
-        "handle_encoder_frame",
-        "handle_frame_temperature",
-        "handle_refine_rounds",
-        "handle_refine_widths",
-        "handle_refine_radius",
-        "handle_refine_neighbours",
-    }
-    all_fields = [
-        f for part in ("canonicalizer", "n_handles", "encoder", "decoder") for f in network_section_keys(part)
-    ]
-    assert sorted(all_fields) == sorted(NetworkConfig.__dataclass_fields__)
+    from experiments.runner import stage_keys
+    from experiments.stages import STAGE_REGISTRY
+    from lightning_modules.config import NetworkConfig
+
+    owners = {key: stage.name for stage in STAGE_REGISTRY for key in stage.sections if key.startswith("network.")}
+    assert sorted(owners) == sorted(f"network.{f.name}" for f in fields(NetworkConfig))
+    assert owners["network.handle_encoder"] == "handle_encoder" and owners["network.decoder"] == "autoencoder"
     base = stage_keys(load_config(AIRPLANES, ["preset=tiny"]))
-    changed = stage_keys(load_config(AIRPLANES, ["preset=tiny", "network.handle_frame_temperature=0.07"]))
+    changed = stage_keys(load_config(AIRPLANES, ["preset=tiny", "network.handle_encoder.head_widths=[64,16]"]))
     assert [s for s in STAGES if base[s] == changed[s]] == ["prepare", "canonicalizer", "handles"]
+    wrapped = stage_keys(load_config(AIRPLANES, ["preset=tiny", "network.handle_encoder.wrappers.refiner.rounds=1"]))
+    assert [s for s in STAGES if base[s] == wrapped[s]] == ["prepare", "canonicalizer", "handles"]
+
+
+def test_sections_recorded_in_the_flat_network_layout_read_as_the_nested_ones():
+    """A stage.json of a run before the network's sections ("network.<part>": flat fields) compares with today's
+    sections on the keys it holds: an unchanged record shows no change, a changed width shows as such."""
+    from experiments.runner import _changed_keys, _recorded_sections, stage_sections
+
+    cfg = load_config(AIRPLANES, ["preset=tiny"])
+    flat_decoder = {"style_head_widths": [64, 32], "shared_style_trunk": True, "style_dim": 16, "residual_dim": 8}
+    flat_decoder |= {"decoder_width": 80, "decoder_depth": 4, "decoder_skip_layers": [2], "decoder_init": "default"}
+    flat_decoder |= {"decoder_handle_warp": False, "decoder_fourier_bands": 0, "handle_prior_widths": []}
+    flat_decoder |= {"decoder_warp_sigma": 0.3, "decoder_handle_input": True, "style_pool_batch_norm": False}
+    now = stage_sections(cfg, "autoencoder")
+    old = {
+        "network.decoder": flat_decoder,
+        "losses": {**now["losses"], "ind_points": 256},
+        "autoencoder": now["autoencoder"],
+    }
+    old["losses"].pop("ind")
+    recorded, complete = _recorded_sections(old, "autoencoder")
+    assert not complete and recorded["network.prior"] is None and recorded["losses"]["ind"] == {"points": 256}
+    changes = _changed_keys(recorded, now, complete)
+    assert changes == ["network.decoder.width: 80 -> 96"]
+    for stage in ("canonicalizer", "handle_encoder", "autoencoder"):  # today's records as they are
+        assert _recorded_sections(stage_sections(cfg, stage), stage) == (stage_sections(cfg, stage), True), stage
 
 
 def test_every_trained_stage_writes_where_its_time_went(tiny_pipeline):

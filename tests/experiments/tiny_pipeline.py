@@ -42,7 +42,7 @@ def tiny_overrides(root: Path, name: str = NAME, **extra) -> list[str]:
     """
     items = {
         "preset": "tiny", "name": name, "runs_dir": str(root / "runs"), "data.cache_dir": str(root / "cache"),
-        "logger.mode": "disabled", "network.style_pool_batch_norm": True, "autoencoder.refresh_batch_norm": True,
+        "logger.mode": "disabled", "network.style_encoder.pool_batch_norm": True, "autoencoder.refresh_batch_norm": True,
         **TINY_EVALUATION, **extra,
     }  # fmt: skip
     return [f"{k}={v}" for k, v in items.items()]

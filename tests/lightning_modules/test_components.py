@@ -6,10 +6,14 @@ import torch
 from experiments.config import preset_config
 from experiments.presets import PRESET_NAMES
 from lightning_modules.components.canonicalizer_net import CanonicalizerNet
+from lightning_modules.components.centroid_frame import CentroidFrame
 from lightning_modules.components.decoder import SDFDecoder
 from lightning_modules.components.encoders import HandleEncoderNet, StyleResidualEncoderNet
+from lightning_modules.components.fourier_features import FourierFeatures
+from lightning_modules.components.local_handle_refiner import LocalHandleRefiner
 from lightning_modules.components.mlp import MLP
 from lightning_modules.components.pointnet import PointNetEmbedding, max_over_points
+from lightning_modules.components.query_warp import QueryWarp
 from lightning_modules.config import count_parameters, loss_config, network_config, optim_config
 
 
@@ -78,16 +82,16 @@ def test_pointnet_is_permutation_invariant():
 
 def test_network_output_shapes(cfg):
     b, n = 3, 70
-    assert CanonicalizerNet.from_config(cfg)(torch.randn(b, n, 3)).shape == (b, cfg.canonicalizer_points, 3)
+    assert CanonicalizerNet.from_config(cfg)(torch.randn(b, n, 3)).shape == (b, cfg.canonicalizer.points, 3)
     assert HandleEncoderNet.from_config(cfg)(torch.randn(b, n, 4)).shape == (b, cfg.n_handles, 3)
     style, residual = StyleResidualEncoderNet.from_config(cfg)(torch.randn(b, n, 4))
-    assert style.shape == (b, cfg.style_dim) and residual.shape == (b, cfg.residual_dim)
+    assert style.shape == (b, cfg.style_encoder.style_dim) and residual.shape == (b, cfg.style_encoder.residual_dim)
     style, residual = StyleResidualEncoderNet.from_config(cfg, shared_trunk=False)(torch.randn(b, n, 4))
-    assert style.shape == (b, cfg.style_dim) and residual.shape == (b, cfg.residual_dim)
+    assert style.shape == (b, cfg.style_encoder.style_dim) and residual.shape == (b, cfg.style_encoder.residual_dim)
     style, residual = StyleResidualEncoderNet.from_config(cfg, residual_dim=0)(torch.randn(b, n, 4))
     assert residual.shape == (b, 0)
     dec = SDFDecoder.from_config(cfg)
-    assert dec(torch.randn(b, 3 * cfg.n_handles + cfg.style_dim), torch.randn(b, n, 3)).shape == (b, n)
+    assert dec(torch.randn(b, 3 * cfg.n_handles + cfg.style_encoder.style_dim), torch.randn(b, n, 3)).shape == (b, n)
 
 
 def test_decoder_cached_path_matches_concatenated_reference():
@@ -161,13 +165,20 @@ def test_decoder_fused_training_path_matches_the_plain_path_in_values_and_gradie
     assert torch.allclose(f_bf16, p_bf16, atol=0.02 * p_out.abs().max().item())
 
 
+def decoder_inputs(k: int = 0, sigma: float = 0.3, handle_input: bool = True, bands: int = 0) -> dict:
+    """The decoder inputs of a test decoder: the warp for k > 0 handles, Fourier features for bands > 0."""
+    inputs = {"warp": QueryWarp(k, sigma, handle_input)} if k else {}
+    return inputs | ({"fourier": FourierFeatures(bands)} if bands else {})
+
+
 def test_fused_path_of_the_cpu_preset_decoder_matches_the_plain_path_in_values_and_gradients():
     """The preset's decoder (handle warp with a learned width, Fourier features, handles not read by the MLP):
     every parameter's gradient, the warp width's included (it flows back through the point features),
     and the latent's, in fp32 and under bf16 autocast."""
     torch.manual_seed(0)
     dec = SDFDecoder.from_config(network_config(preset_config("cpu")["network"]))
-    dec.reference_handles.normal_(0.0, 0.3)
+    assert list(dec.inputs) == ["warp", "fourier"] and dec.handles_through_inputs_only
+    dec.inputs["warp"].reference_handles.normal_(0.0, 0.3)
     lat = torch.randn(4, dec.latent_dim) * 0.3
     xyz = torch.rand(4, 96, 3) * 2 - 1
     runs = {}
@@ -193,27 +204,25 @@ def test_fused_path_of_the_cpu_preset_decoder_matches_the_plain_path_in_values_a
 
         assert torch.allclose(f_out, p_out, atol=scale(p_out)), bf16
         assert torch.allclose(f_lat, p_lat, atol=scale(p_lat)), bf16
-        assert p_par["log_warp_sigma"].abs().item() > 0
+        assert p_par["inputs.warp.log_sigma"].abs().item() > 0
         for name in p_par:
             assert torch.allclose(f_par[name], p_par[name], atol=scale(p_par[name])), (bf16, name)
 
 
 def test_decoder_fourier_features_are_exact_and_every_path_agrees():
     torch.manual_seed(0)
-    dec = SDFDecoder(
-        latent_dim=3 * 2 + 5, width=24, depth=5, skip_layers=[2], n_warp_handles=2, handle_input=False, fourier_bands=3
-    )
+    dec = SDFDecoder(latent_dim=3 * 2 + 5, width=24, depth=5, skip_layers=[2], inputs=decoder_inputs(2, 0.3, False, 3))
     assert (
         dec.xyz_dim == 3 + 6 * 3 and dec.layers[0].in_features == 11 + 21 and dec.layers[2].in_features == 24 + 11 + 21
     )
     point = torch.tensor([[0.25, -0.5, 1.0]])
-    feats = dec.xyz_features(point)[0]
+    feats = dec.inputs["fourier"](point)[0]
     # sin(2^f pi x), cos(2^f pi x) by hand: x = 0.25 -> sin(pi/4), sin(pi/2), sin(pi); x = -0.5 -> sin(-pi/2), ...
     assert torch.allclose(feats[:3], point[0])
     assert torch.allclose(feats[3:6], torch.tensor([2**-0.5, 1.0, 0.0]), atol=1e-6)  # sin, x = 0.25, f = 0..2
     assert torch.allclose(feats[6:9], torch.tensor([-1.0, 0.0, 0.0]), atol=1e-6)  # sin, x = -0.5
     assert torch.allclose(feats[12:15], torch.tensor([2**-0.5, 0.0, -1.0]), atol=1e-6)  # cos, x = 0.25
-    dec.reference_handles.normal_()
+    dec.inputs["warp"].reference_handles.normal_()
     lat, xyz = torch.randn(3, 11), torch.rand(3, 40, 3) * 2 - 1
     with torch.enable_grad():
         batched = dec(lat, xyz)
@@ -223,8 +232,16 @@ def test_decoder_fourier_features_are_exact_and_every_path_agrees():
         inference = dec(lat, xyz)
     assert torch.allclose(dec.forward_concat(lat, xyz), batched, atol=1e-5)
     assert torch.allclose(fused_training, batched, atol=1e-5) and torch.allclose(inference, batched, atol=1e-5)
-    with pytest.raises(ValueError, match="fourier_bands"):
-        SDFDecoder(latent_dim=5, width=8, depth=2, skip_layers=[], fourier_bands=-1)
+    with pytest.raises(ValueError, match="bands"):
+        FourierFeatures(0)
+    with pytest.raises(ValueError, match="before inputs that change them"):  # the warp reads 3D points
+        SDFDecoder(
+            latent_dim=11,
+            width=8,
+            depth=2,
+            skip_layers=[],
+            inputs={"fourier": FourierFeatures(2), "warp": QueryWarp(2)},
+        )
 
 
 def decoder_paths_agree(dec: SDFDecoder, lat: torch.Tensor, xyz: torch.Tensor) -> torch.Tensor:
@@ -241,11 +258,11 @@ def decoder_paths_agree(dec: SDFDecoder, lat: torch.Tensor, xyz: torch.Tensor) -
 def test_decoder_handle_warp_paths_agree_and_reduce_to_the_plain_decoder_at_the_reference():
     torch.manual_seed(0)
     k = 3
-    warped = SDFDecoder(latent_dim=3 * k + 2, width=24, depth=4, skip_layers=[2], n_warp_handles=k, warp_sigma=0.3)
+    warped = SDFDecoder(latent_dim=3 * k + 2, width=24, depth=4, skip_layers=[2], inputs=decoder_inputs(k, 0.3))
     plain = SDFDecoder(latent_dim=3 * k + 2, width=24, depth=4, skip_layers=[2])
     plain.load_state_dict({n: v for n, v in warped.state_dict().items() if n in plain.state_dict()})
     ref = torch.randn(k, 3) * 0.5
-    warped.reference_handles.copy_(ref)
+    warped.inputs["warp"].reference_handles.copy_(ref)
     lat, xyz = torch.randn(2, 3 * k + 2), torch.randn(2, 40, 3)
     decoder_paths_agree(warped, lat, xyz)
     at_ref = lat.clone()
@@ -260,22 +277,22 @@ def test_decoder_handle_warp_paths_agree_and_reduce_to_the_plain_decoder_at_the_
 def test_decoder_without_handle_input_is_the_reference_shape_moved_by_the_warp():
     torch.manual_seed(0)
     k = 3
-    dec = SDFDecoder(latent_dim=3 * k + 2, width=24, depth=4, skip_layers=[2], n_warp_handles=k, handle_input=False)
+    dec = SDFDecoder(latent_dim=3 * k + 2, width=24, depth=4, skip_layers=[2], inputs=decoder_inputs(k, 0.3, False))
     ref = torch.randn(k, 3) * 0.5
-    dec.reference_handles.copy_(ref)
+    dec.inputs["warp"].reference_handles.copy_(ref)
     style, xyz = torch.randn(1, 2), torch.randn(1, 40, 3)
     at_ref = torch.cat([ref.flatten()[None], style], dim=1)
     moved = at_ref.clone()
     moved[:, :3] += torch.tensor([0.3, 0.0, -0.2])
     with torch.enable_grad():
         batched = dec(moved, xyz)
-    warped_xyz = dec.warp(xyz, moved[:, : 3 * k].view(1, k, 3))
+    warped_xyz = dec.inputs["warp"](xyz, moved[:, : 3 * k].view(1, k, 3))
     assert torch.allclose(batched, dec(at_ref, warped_xyz), atol=1e-5)  # only the warp sees the handles
     with torch.no_grad():
         assert torch.allclose(dec(moved, xyz), batched, atol=1e-5)
     assert torch.allclose(dec.forward_concat(moved, xyz), batched, atol=1e-5)
-    with pytest.raises(ValueError, match="handle_input"):
-        SDFDecoder(latent_dim=5, width=8, depth=2, skip_layers=[], handle_input=False)
+    with pytest.raises(ValueError, match="3k <= latent_dim"):
+        SDFDecoder(latent_dim=5, width=8, depth=2, skip_layers=[], inputs=decoder_inputs(k, 0.3, False))
 
 
 def test_style_encoder_pool_batch_norm_separates_shapes_and_tracks_only_when_asked():
@@ -331,29 +348,23 @@ def test_style_encoder_recomputed_pool_statistics_are_the_population_statistics_
 
 def test_handle_encoder_surface_centroid_frame_is_translation_equivariant():
     torch.manual_seed(0)
-    enc = HandleEncoderNet(4, [8, 16], [16], frame="surface_centroid", frame_temperature=0.05)
+    enc = HandleEncoderNet(4, [8, 16], [16]).add_wrapper("centroid_frame", CentroidFrame(0.05))
     samples = torch.randn(2, 64, 4)
     t = torch.tensor([0.2, -0.1, 0.3])
     moved = torch.cat([samples[..., :3] + t, samples[..., 3:]], dim=-1)
     assert torch.allclose(enc(moved), enc(samples) + t, atol=1e-5)
-    with pytest.raises(ValueError, match="frame"):
-        HandleEncoderNet(4, [8], [8], frame="relative")
+    with pytest.raises(ValueError, match="temperature"):
+        CentroidFrame(0.0)
+    with pytest.raises(ValueError, match="taken"):
+        enc.add_wrapper("head", CentroidFrame())
 
 
 def test_local_refiner_starts_as_the_identity_and_is_translation_equivariant():
     torch.manual_seed(0)
-    enc = HandleEncoderNet(
-        4,
-        [8, 16],
-        [16],
-        frame="surface_centroid",
-        refine_rounds=2,
-        refine_widths=[8, 16],
-        refine_radius=0.5,
-        refine_neighbours=16,
-    )
+    enc = HandleEncoderNet(4, [8, 16], [16]).add_wrapper("centroid_frame", CentroidFrame(0.05))
+    enc.add_wrapper("refiner", LocalHandleRefiner(4, [8, 16], [16], radius=0.5, neighbours=16, rounds=2))
     samples = torch.randn(2, 64, 4)
-    centre = enc.surface_centroid(samples)
+    centre = enc.centroid_frame.centroid(samples)
     local = torch.cat([samples[..., :3] - centre[:, None], samples[..., 3:]], dim=-1)
     global_reading = centre[:, None] + enc.head(enc.embedding(local)).view(2, 4, 3)
     assert torch.equal(enc(samples), global_reading)  # the refiner's output layer starts at zero
@@ -375,7 +386,7 @@ def test_decoder_skip_layer_sees_the_input_again():
 
 def test_decoder_geometric_init_is_a_sphere_sdf_that_keeps_its_scale_and_ignores_the_latent_at_first():
     torch.manual_seed(0)
-    dec = SDFDecoder(24 + 16, 160, 6, [3], fourier_bands=4, init="geometric")
+    dec = SDFDecoder(24 + 16, 160, 6, [3], inputs=decoder_inputs(bands=4), init="geometric")
     xyz = torch.rand(2, 4096, 3) * 2 - 1
     latent = torch.randn(2, 24 + 16)
     with torch.no_grad():
@@ -385,7 +396,7 @@ def test_decoder_geometric_init_is_a_sphere_sdf_that_keeps_its_scale_and_ignores
         assert (sdf[truth < -0.3] < 0).float().mean() > 0.9 and (sdf[truth > 0.6] > 0).float().mean() > 0.9
         # the latent, Fourier and skip-input columns start at zero: the latent has no effect yet
         assert torch.equal(sdf, dec(torch.zeros_like(latent), xyz))
-        default = SDFDecoder(24 + 16, 160, 6, [3], fourier_bands=4)(latent, xyz)
+        default = SDFDecoder(24 + 16, 160, 6, [3], inputs=decoder_inputs(bands=4))(latent, xyz)
         assert sdf.std() > 10 * default.std()  # PyTorch's init shrinks the activations layer by layer
     # the zero columns get gradients, so the latent starts to act after one step
     dec(latent, xyz).square().mean().backward()
@@ -393,8 +404,8 @@ def test_decoder_geometric_init_is_a_sphere_sdf_that_keeps_its_scale_and_ignores
     assert dec.layers[3].weight.grad[:, 160:].abs().sum() > 0
     with pytest.raises(ValueError, match="init"):
         SDFDecoder(8, 16, 2, [1], init="sphere")
-    with pytest.raises(ValueError, match="decoder_init"):
-        network_config({"decoder_init": "sphere"})
+    with pytest.raises(ValueError, match="decoder.init"):
+        network_config({"decoder": {"init": "sphere"}})
 
 
 def test_paper_parameter_count():
@@ -425,8 +436,10 @@ def test_presets_build_and_reject_unknown_keys():
     assert preset_config("paper")["canonicalizer"]["optim"]["weight_decay"] == 0.0
     assert preset_config("paper")["autoencoder"]["optim"]["weight_decay"] == 0.005
     assert preset_config("cpu")["network"]["n_handles"] == 8 and preset_config("tiny")["network"]["n_handles"] == 8
-    with pytest.raises(ValueError, match="unknown key"):
+    with pytest.raises(ValueError, match="n_handle"):
         network_config({"n_handle": 8})
+    with pytest.raises(ValueError, match="sigmaa"):  # inside a component's section too
+        network_config({"decoder": {"inputs": {"warp": {"sigmaa": 0.1}}}})
     with pytest.raises(ValueError, match="unknown preset"):
         preset_config("huge")
     with pytest.raises(ValueError, match="lr_drop_unit"):
@@ -441,7 +454,7 @@ def test_configs_are_omegaconf_structured():
     for cls in (NetworkConfig, LossConfig, OptimConfig):
         OmegaConf.structured(cls)
     merged = OmegaConf.merge(OmegaConf.structured(NetworkConfig), preset_config("cpu")["network"])
-    assert network_config(OmegaConf.to_container(merged)).decoder_skip_layers == [3]
+    assert network_config(OmegaConf.to_container(merged)).decoder.skip_layers == [3]
 
 
 def test_handle_prior_starts_as_the_identity_and_learns_the_collections_handle_sets():

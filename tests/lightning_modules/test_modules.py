@@ -33,8 +33,9 @@ def handle_ckpt(tmp_path_factory, shapes4) -> str:
     return str(path)
 
 
-def ae_module(handle_ckpt: str | None, **loss_overrides) -> StyleAutoencoderModule:
-    losses = {**TINY["losses"], **loss_overrides}
+def ae_module(handle_ckpt: str | None, ind: dict | None = None, **loss_overrides) -> StyleAutoencoderModule:
+    """The tiny preset's autoencoder with LossConfig fields overridden (`ind`: fields of `losses.ind`)."""
+    losses = {**TINY["losses"], **loss_overrides, "ind": {**TINY["losses"]["ind"], **(ind or {})}}
     return StyleAutoencoderModule(
         TINY["network"], losses, tiny_optim("autoencoder", lr=3e-3), handle_encoder_checkpoint=handle_ckpt
     )
@@ -96,7 +97,7 @@ def test_decode_all_orders_by_index(shapes8):
     module = CanonicalizerModule(TINY["network"], tiny_optim("canonicalizer"))
     items = list(reversed(shapes8))
     decoded, index = module.decode_all(DataLoader(items, batch_size=3, collate_fn=collate), return_index=True)
-    assert decoded.shape == (8, TINY["network"]["canonicalizer_points"], 3)
+    assert decoded.shape == (8, TINY["network"]["canonicalizer"]["points"], 3)
     assert index.tolist() == list(range(8))
     with torch.no_grad():
         assert torch.allclose(decoded[2], module(shapes8[2]["surface"][None])[0], atol=1e-6)
@@ -151,16 +152,16 @@ def test_ind_gradients_pass_through_frozen_encoder(shapes4, handle_ckpt):
 
 
 @pytest.mark.parametrize("matched", [False, True])
-def test_ind_trains_decoder_leaves_the_style_encoder_alone(shapes4, handle_ckpt, matched):
-    """`losses.ind_trains=decoder`: L_ind's gradients reach the decoder only, with the same loss value (also with
+def test_ind_decoder_only_strategy_leaves_the_style_encoder_alone(shapes4, handle_ckpt, matched):
+    """`losses.ind.strategy=decoder_only`: L_ind's gradients reach the decoder only, with the same loss value (also with
     the targets re-encoded from a subset of the samples)."""
     batch = collate(shapes4)
     uniform = batch["uniform"]
-    subset = {"ind_points": uniform.shape[1] // 2, "ind_matched_targets": True} if matched else {}
+    subset = {"points": uniform.shape[1] // 2, "matched_targets": True} if matched else {}
     values = {}
-    for mode in ("all", "decoder"):
+    for mode in ("paper", "decoder_only"):
         torch.manual_seed(0)
-        module = ae_module(handle_ckpt, ind_trains=mode, **subset)
+        module = ae_module(handle_ckpt, ind={"strategy": mode, **subset})
         torch.manual_seed(1)  # the same random subset in both modes
         with torch.no_grad():
             handles = module.handle_encoder(uniform)
@@ -170,27 +171,27 @@ def test_ind_trains_decoder_leaves_the_style_encoder_alone(shapes4, handle_ckpt,
         values[mode] = loss.item()
         assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in module.decoder.parameters())
         style_grads = [p.grad for p in module.style_encoder.parameters()]
-        if mode == "all":
+        if mode == "paper":
             assert any(g is not None and g.abs().sum() > 0 for g in style_grads)
         else:
             assert all(g is None for g in style_grads)
-    assert values["decoder"] == pytest.approx(values["all"], rel=1e-6)
-    with pytest.raises(ValueError, match="ind_trains"):
-        ae_module(handle_ckpt, ind_trains="style")
+    assert values["decoder_only"] == pytest.approx(values["paper"], rel=1e-6)
+    with pytest.raises(ValueError, match="ind.strategy"):
+        ae_module(handle_ckpt, ind={"strategy": "style"})
 
 
 @pytest.mark.parametrize("matched", [False, True])
 def test_ind_without_its_style_term_skips_the_style_half(shapes4, handle_ckpt, matched):
-    """`losses.ind_style_weight=0` decodes and re-encodes the handle half alone: the same value and gradients
+    """`losses.ind.style_weight=0` decodes and re-encodes the handle half alone: the same value and gradients
     (decoder and style encoder, which the handle term reaches through s_{i+1}) as the whole term with a style
     weight too small to count."""
     batch = collate(shapes4)
     uniform = batch["uniform"]
-    subset = {"ind_points": uniform.shape[1] // 2, "ind_matched_targets": True} if matched else {}
+    subset = {"points": uniform.shape[1] // 2, "matched_targets": True} if matched else {}
     results = {}
     for weight in (0.0, 1e-30):
         torch.manual_seed(0)
-        module = ae_module(handle_ckpt, ind_style_weight=weight, **subset)
+        module = ae_module(handle_ckpt, ind={"style_weight": weight, **subset})
         torch.manual_seed(1)
         with torch.no_grad():
             handles = module.handle_encoder(uniform)
@@ -256,7 +257,7 @@ def test_encode_decode_api_shapes(shapes4):
     module = ae_module(None)
     batch = collate(shapes4)
     code = module.encode(batch["uniform"])
-    k, s = TINY["network"]["n_handles"], TINY["network"]["style_dim"]
+    k, s = TINY["network"]["n_handles"], TINY["network"]["style_encoder"]["style_dim"]
     assert code["handles"].shape == (4, k, 3) and code["style"].shape == (4, s)
     xyz = torch.rand(4, 100, 3)
     out = module.decode(code["handles"], code["style"], xyz)
@@ -382,8 +383,8 @@ def test_ind_matched_targets_cancel_the_count_bias(shapes4, handle_ckpt):
     uniform = batch["uniform"]
     values = {}
     for matched in (False, True):
-        module = ae_module(handle_ckpt, ind_points=64, ind_matched_targets=matched)
-        module.eval()  # the first ind_points samples, the same subset in both runs
+        module = ae_module(handle_ckpt, ind={"points": 64, "matched_targets": matched})
+        module.eval()  # the first `points` samples, the same subset in both runs
 
         def true_sdf(latent, xyz, _u=uniform):
             return _u[:1, : xyz.shape[1], 3].expand(xyz.shape[0], -1)
@@ -405,23 +406,21 @@ def test_handle_fit_recovers_moved_handles_of_a_warp_only_decoder():
     from editing import codec
 
     torch.manual_seed(0)
-    network = {
-        **TINY["network"],
-        "decoder_handle_warp": True,
-        "decoder_handle_input": False,
-        "decoder_warp_sigma": 0.15,
-    }
+    network = copy.deepcopy(TINY["network"])
+    network["decoder"]["inputs"]["warp"] = {"sigma": 0.15, "handle_input": False}
     module = StyleAutoencoderModule(network, TINY["losses"], tiny_optim("autoencoder")).eval()
     k = module.n_handles
     grid = torch.tensor([[x, y, z] for x in (-0.5, 0.5) for y in (-0.5, 0.5) for z in (-0.5, 0.5)])
     reference = grid[:k]
-    module.decoder.reference_handles.copy_(reference)
+    module.decoder.inputs["warp"].reference_handles.copy_(reference)
 
     def balls(_cache, xyz):
         return (torch.cdist(xyz, reference[None].expand(len(xyz), -1, -1)) - 0.25).amin(dim=-1)
 
     module.decoder._forward_plain = module.decoder._forward_fused = balls
-    module.decoder._forward_inference = lambda cache, xyz: balls(cache, module.decoder.warp(xyz, cache.handles))
+    module.decoder._forward_inference = lambda cache, xyz: balls(
+        cache, module.decoder.inputs["warp"](xyz, cache.handles)
+    )
     xyz = torch.rand(1, 4096, 3) * 2.2 - 1.1
     with torch.no_grad():
         style, _ = module.style_encoder(torch.cat([xyz, torch.zeros(1, 4096, 1)], dim=-1))

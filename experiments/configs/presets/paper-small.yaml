@@ -10,18 +10,23 @@ data:
   near_per_item: 2048
   surface_per_item: 512
 network:
-  embed_widths: [32, 64, 256]
-  handle_head_widths: [256, 128]
-  style_head_widths: [256, 128]
-  style_dim: 64
-  residual_dim: 32
-  decoder_width: 160
-  decoder_depth: 6
-  decoder_skip_layers: [3]  # the paper's skip at the 5th of 8 layers, scaled to 6
-  canonicalizer_points: 512
-  canonicalizer_embed_widths: [32, 64, 256]
-  canonicalizer_encoder_widths: [256, 128, 128]
-  canonicalizer_decoder_widths: [128, 256]
+  canonicalizer:
+    points: 512
+    embed_widths: [32, 64, 256]
+    encoder_widths: [256, 128, 128]
+    decoder_widths: [128, 256]
+  handle_encoder:
+    embed_widths: [32, 64, 256]
+    head_widths: [256, 128]
+  style_encoder:
+    embed_widths: [32, 64, 256]
+    head_widths: [256, 128]
+    style_dim: 64
+    residual_dim: 32
+  decoder:
+    width: 160
+    depth: 6
+    skip_layers: [3]  # the paper's skip at the 5th of 8 layers, scaled to 6
 canonicalizer:
   max_epochs: 400
   max_minutes: 3.0

@@ -11,20 +11,26 @@ data:
   surface_per_item: 128
   workers: 0
 network:
-  embed_widths: [16, 32, 64]
-  handle_head_widths: [64, 32]
-  style_head_widths: [64, 32]
-  style_dim: 16
-  residual_dim: 8
-  decoder_width: 96
-  decoder_depth: 4
-  decoder_skip_layers: [2]
-  canonicalizer_points: 128
-  canonicalizer_embed_widths: [16, 32, 64]
-  canonicalizer_encoder_widths: [64, 32, 32]
-  canonicalizer_decoder_widths: [64, 128]
+  canonicalizer:
+    points: 128
+    embed_widths: [16, 32, 64]
+    encoder_widths: [64, 32, 32]
+    decoder_widths: [64, 128]
+  handle_encoder:
+    embed_widths: [16, 32, 64]
+    head_widths: [64, 32]
+  style_encoder:
+    embed_widths: [16, 32, 64]
+    head_widths: [64, 32]
+    style_dim: 16
+    residual_dim: 8
+  decoder:
+    width: 96
+    depth: 4
+    skip_layers: [2]
 losses:
-  ind_points: 256
+  ind:
+    points: 256
 canonicalizer:
   max_epochs: 2
   batch_size: 4

@@ -4,8 +4,9 @@ defaults:
   - studies/ablations-airplanes
 name: airplanes-paper_decoder
 network:
-  decoder_handle_warp: false
-  decoder_handle_input: true
+  decoder:
+    inputs:
+      warp: null
 autoencoder:
   max_steps: 800
   ema_start_step: 600

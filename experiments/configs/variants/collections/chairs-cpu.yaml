@@ -2,6 +2,7 @@
 # with steps). Its effect: docs/experiments/train-chairs-cpu.md
 losses:
   lambda_ind: 30.0
-  ind_style_weight: 0.0
+  ind:
+    style_weight: 0.0
 autoencoder:
   max_minutes: 26.0

@@ -1,4 +1,7 @@
 # The decoder MLP reads 4 octaves of sin/cos features of the query point beside it (the paper: the point alone).
 # Its effect: docs/experiments/ladder.md, docs/experiments/reconstruction-one-change-at-a-time.md
 network:
-  decoder_fourier_bands: 4
+  decoder:
+    inputs:
+      fourier:
+        bands: 4

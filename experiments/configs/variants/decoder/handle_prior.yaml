@@ -3,7 +3,8 @@
 # projection removes what the collection does not hold and carries a one-sided edit where the collection does.
 # Its effect: docs/experiments/ladder.md
 network:
-  handle_prior_widths: [128, 128]
+  prior:
+    widths: [128, 128]
 losses:
   lambda_prior: 100.0
   prior_noise: 0.05

@@ -1,5 +1,7 @@
 # The query points are warped into the reference handles' frame before the decoder MLP (beyond the paper): a
 # moved handle moves the surface near it. The MLP still reads the handles. Its effect: docs/experiments/ladder.md
 network:
-  decoder_handle_warp: true
-  decoder_warp_sigma: 0.15
+  decoder:
+    inputs:
+      warp:
+        sigma: 0.15

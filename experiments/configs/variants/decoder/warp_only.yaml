@@ -1,4 +1,8 @@
-# The handles reach the decoder only through the warp, not as MLP input (beyond the paper). Under it "surface
-# follows handle" holds by construction. Its effect: docs/experiments/ladder.md
+# The handles reach the decoder only through the warp, not as MLP input (beyond the paper; on its own it turns the
+# warp on at its default width). Under it "surface follows handle" holds by construction. Its effect:
+# docs/experiments/ladder.md
 network:
-  decoder_handle_input: false
+  decoder:
+    inputs:
+      warp:
+        handle_input: false

@@ -2,4 +2,7 @@
 # translated shape moves every handle by the translation (beyond the paper's absolute output). Its effect:
 # docs/experiments/ladder.md
 network:
-  handle_encoder_frame: surface_centroid
+  handle_encoder:
+    wrappers:
+      centroid_frame:
+        temperature: 0.05

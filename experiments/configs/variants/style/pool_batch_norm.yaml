@@ -2,6 +2,7 @@
 # saved (the paper uses no normalisation). Its effect: docs/experiments/ladder.md,
 # docs/experiments/style-collapse.md, docs/experiments/batch-norm-statistics.md
 network:
-  style_pool_batch_norm: true
+  style_encoder:
+    pool_batch_norm: true
 autoencoder:
   refresh_batch_norm: true
