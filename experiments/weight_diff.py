@@ -13,6 +13,8 @@ from pathlib import Path
 
 import torch
 
+from lightning_modules.components.decoder import LEGACY_STATE_KEYS
+
 #: The stages whose `<stage>/<stage>.ckpt` hold trained weights.
 TRAINED_STAGES = ("canonicalizer", "handle_encoder", "autoencoder")
 
@@ -34,6 +36,15 @@ class StageDiff:
         return not (self.only_a or self.only_b or self.reshaped) and self.max_abs_diff == 0.0
 
 
+def _current_name(name: str) -> str:
+    """A tensor's name as the code names it now: the decoder's tensors renamed since (`LEGACY_STATE_KEYS`) take
+    their new names, so a checkpoint from before a rename compares with one from after it."""
+    for old, new in LEGACY_STATE_KEYS.items():
+        if name.endswith(f"decoder.{old}"):
+            return name[: -len(old)] + new
+    return name
+
+
 def _state_dict(run: Path, stage: str) -> dict[str, torch.Tensor]:
     path = run / stage / f"{stage}.ckpt"
     if not path.is_file():
@@ -41,7 +52,7 @@ def _state_dict(run: Path, stage: str) -> dict[str, torch.Tensor]:
     checkpoint = torch.load(path, map_location="cpu", weights_only=False)
     if "state_dict" not in checkpoint:
         raise ValueError(f"{path}: not a Lightning checkpoint (no 'state_dict')")
-    return checkpoint["state_dict"]
+    return {_current_name(k): v for k, v in checkpoint["state_dict"].items()}
 
 
 def compare_stage(run_a: str | Path, run_b: str | Path, stage: str) -> StageDiff:

@@ -39,3 +39,15 @@ def test_a_missing_checkpoint_names_the_file(tiny_run):
     # the tiny run holds the autoencoder stage only
     with pytest.raises(FileNotFoundError, match="canonicalizer.ckpt"):
         compare_runs(tiny_run, tiny_run)
+
+
+def test_a_renamed_decoder_tensor_compares_under_its_new_name(tiny_run, tmp_path):
+    runs = []
+    for side, name in (("old", "decoder.log_warp_sigma"), ("new", "decoder.inputs.warp.log_sigma")):
+        folder = tmp_path / side / "autoencoder"
+        folder.mkdir(parents=True)
+        checkpoint = torch.load(tiny_run / "autoencoder" / "autoencoder.ckpt", map_location="cpu", weights_only=False)
+        checkpoint["state_dict"][name] = torch.tensor(-1.2)
+        torch.save(checkpoint, folder / "autoencoder.ckpt")
+        runs.append(tmp_path / side)
+    assert compare_stage(*runs, "autoencoder").identical
