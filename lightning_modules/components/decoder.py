@@ -10,6 +10,7 @@ from torch import nn
 from torch.autograd.function import once_differentiable
 
 from lightning_modules.components.autocast import autocast_inputs
+from lightning_modules.components.products import row_reduction
 from lightning_modules.components.registry import DECODER_INPUTS
 
 
@@ -86,12 +87,12 @@ class _FusedMLP(torch.autograd.Function):
             g_pre = torch.ops.aten.leaky_relu_backward.grad_input(g, kept[i], slope, True, grad_input=target)
             if i == 0:
                 break
-            d_hidden[2 * i - 2] = torch.mm(g_pre.t(), kept[i - 1])
+            d_hidden[2 * i - 2] = row_reduction(g_pre, kept[i - 1])
             if has_bias[i - 1]:
                 d_hidden[2 * i - 1] = g_pre.sum(0)
             g = torch.mm(g_pre, weights[i - 1])
         d_feats = torch.mm(d_terms, xyz_weight.t()).view(b, n, -1) if ctx.needs_input_grad[0] else None
-        d_xyz_weight = torch.mm(x.t(), d_terms) if ctx.needs_input_grad[2] else None
+        d_xyz_weight = row_reduction(x, d_terms) if ctx.needs_input_grad[2] else None
         d_rows = d_terms.view(b, n, -1).sum(1) if ctx.needs_input_grad[1] else None
         return (d_feats, d_rows, d_xyz_weight, d_out_weight, d_out_bias, None, None, *d_hidden)
 

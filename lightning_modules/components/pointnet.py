@@ -7,6 +7,7 @@ from torch.autograd.function import once_differentiable
 
 from lightning_modules.components.autocast import autocast_inputs
 from lightning_modules.components.mlp import leaky_layers
+from lightning_modules.components.products import row_reduction
 
 
 class _MaxOverPoints(torch.autograd.Function):
@@ -65,7 +66,7 @@ class _LinearLeakyChain(torch.autograd.Function):
             else:
                 g = torch.ops.aten.leaky_relu_backward.grad_input(g, kept[i + 1], ctx.slope, True, grad_input=g)
             if ctx.needs_input_grad[2 + 2 * i]:
-                d_params[2 * i] = torch.mm(g.t(), kept[i])
+                d_params[2 * i] = row_reduction(g, kept[i])
             if ctx.needs_input_grad[3 + 2 * i]:
                 d_params[2 * i + 1] = g.sum(0)
             if i > 0 or ctx.needs_input_grad[0]:
