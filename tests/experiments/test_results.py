@@ -90,6 +90,30 @@ def test_readme_block_is_replaced_between_its_markers(tmp_path):
         update_results(readme, runs=[(str(tmp_path / "absent"), "x")])
 
 
+def test_a_run_not_present_keeps_its_column_and_provenance(tmp_path):
+    readme = tmp_path / "README.md"
+    readme.write_text(f"intro\n{README_BEGIN}\n{README_END}\noutro\n")
+    env = {"cpu": "CPU A", "cpu_kind": "AVX2", "cores": 2, "commit": "abc", "date": "2026-01-01"}
+    one, two = tmp_path / "runs" / "one", tmp_path / "runs" / "two"
+    _run(one, {"recon_chamfer_x100": 3.5, "retrieval_chamfer_x100": 4.1, "environment": env})
+    _run(two, {"recon_chamfer_x100": 9.0, "retrieval_chamfer_x100": 4.1})
+    runs = [(str(one), "one"), (str(two), "two"), (str(tmp_path / "never"), "never")]
+    update_results(readme, runs=runs)
+    (one / "metrics.json").unlink()
+    _run(two, {"recon_chamfer_x100": 8.0, "retrieval_chamfer_x100": 4.1})
+    block = update_results(readme, runs=runs)
+    header, chamfer = (
+        block.splitlines()[0],
+        next(r for r in block.splitlines() if r.startswith(f"| {MEASURES[1].label}")),
+    )
+    assert header == "| measure | one | two | paper / target |"  # order kept; a column never written stays out
+    assert chamfer.split(" | ")[1:3] == ["3.50 / 4.10", "8.00 / 4.10"]  # one's kept, two's regenerated
+    kept = next(r for r in block.splitlines() if r.startswith("- one: "))
+    assert "CPU A (AVX2, 2 cores), commit abc, 2026-01-01" in kept and kept.endswith("the run folder is not present)")
+    assert update_results(readme, runs=runs) == block  # kept again, marked once
+    assert readme.read_text().startswith("intro\n") and readme.read_text().endswith("outro\n")
+
+
 def test_ladder_rows_go_from_the_faithful_preset_to_the_cpu_preset(tmp_path):
     rows = ladder_rows("airplanes")
     assert rows == ladder("cpu") and rows[0] == "presets/paper-small"
