@@ -107,7 +107,7 @@ REPORT_RUNS ?= runs/airplanes
 REPORT_OUT ?= runs/report.md
 
 ladder-airplanes: $(STAMP) ## From preset paper-small to cpu, one variant per row, same steps and seed (docs/experiments/ladder.md)
-	$(PY) -m experiments.cli ladder experiments/airplanes.yaml $(ARGS)
+	$(PY) -m experiments.cli ladder experiments/airplanes.yaml --doc docs/experiments/ladder.md $(ARGS)
 
 ablations-airplanes: $(STAMP) ## The cpu preset's complete loss + the paper's 4 ablations on airplanes (5 runs, stages 1-4 shared)
 	$(PY) -m experiments.cli ablations experiments/airplanes.yaml +studies/ablations-airplanes $(ARGS)

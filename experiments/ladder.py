@@ -24,7 +24,7 @@ from omegaconf import DictConfig
 from experiments.config import load_config
 from experiments.environment import environment
 from experiments.presets import compose_preset, ladder
-from experiments.results import MEASURES, effects_table, load_run, measure_table
+from experiments.results import MEASURES, RunFigures, effects_table, kept_columns, load_run, measure_table, provenance
 from experiments.runner import run_experiment
 from geometry.io import atomic_write_bytes
 
@@ -75,47 +75,87 @@ def ladder_configs(
     return out
 
 
-def ladder_table(yaml_path: str | Path, overrides: Sequence[str] = (), seeds: Sequence[int] = (0,)) -> str:
-    """The Markdown table of every finished row: a row's switch and its figures, one column per row and seed
-    (seed columns side by side, so a difference smaller than the seeds' spread shows as such)."""
-    columns = []
+EFFECTS_INTRO = (
+    "Each row's switch, paired against the row before it over the held-out shapes and draws both evaluated alike "
+    "(row minus the row before, ± s.e.; bold: beyond 2 s.e.):"
+)
+
+
+def _title(row: int, seed: int) -> str:
+    return f"{row}{'' if seed == 0 else f' s{seed}'}"
+
+
+def _row_seed(title: str) -> tuple[int, int] | None:
+    match = re.fullmatch(r"(\d+)(?: s(\d+))?", title)
+    return (int(match.group(1)), int(match.group(2) or 0)) if match else None
+
+
+def _kept_effects(text: str) -> dict[str, str]:
+    """{column title: its line} of the effects table of an earlier ladder document."""
+    _, _, after = text.partition(EFFECTS_INTRO)
+    rows = [line for line in after.splitlines() if line.startswith("| ")][1:]
+    return {line.split(" | ", 1)[0].lstrip("| ").strip(): line for line in rows}
+
+
+def ladder_table(
+    yaml_path: str | Path, overrides: Sequence[str] = (), seeds: Sequence[int] = (0,), earlier: str = ""
+) -> str:
+    """The Markdown of every finished row: a row's switch and its figures, one column per row and seed (seed
+    columns side by side, so a difference smaller than the seeds' spread shows as such), where each column was
+    computed, and each row's paired effect against the row before it. A row whose folder is not here keeps its
+    column, provenance and effect from `earlier` (an earlier ladder document), so the ladder can be trained a
+    few rows at a time."""
+    present: dict[tuple[int, int], RunFigures] = {}
     for i, seed, cfg in ladder_configs(yaml_path, overrides, seeds):
-        run = Path(str(cfg.runs_dir)) / str(cfg.name)
-        title = f"{i}{'' if seed == 0 else f' s{seed}'}"
         try:
-            columns.append((i, seed, load_run(run, title)))
+            present[(i, seed)] = load_run(Path(str(cfg.runs_dir)) / str(cfg.name), _title(i, seed))
         except FileNotFoundError:
             continue
-    columns.sort(key=lambda c: (c[0], c[1]))
+    kept = {
+        key: column
+        for title, column in kept_columns(earlier).items()
+        if (key := _row_seed(title)) is not None and key not in present and key[1] in seeds
+    }
+    columns = [c for _, c in sorted({**kept, **present}.items())]
     refs = ladder_rows(str(load_config(yaml_path, list(overrides)).data.family))
     legend = "\n".join(
         f"- {i}: {'`preset=' + r.split('/', 1)[1] + '`' if i == 0 else '+ `' + r + '`'}" for i, r in enumerate(refs)
     )
     if not columns:
         return legend + "\n\n(no row has finished yet)"
-    by_key = {(i, seed): run for i, seed, run in columns}
-    pairs = [(run, by_key[(i - 1, seed)]) for i, seed, run in columns if (i - 1, seed) in by_key]
-    effects = (
-        (
-            "\n\nEach row's switch, paired against the row before it over the held-out shapes and draws both "
-            "evaluated alike (row minus the row before, ± s.e.; bold: beyond 2 s.e.):\n\n" + effects_table(pairs)
-        )
-        if pairs
-        else ""
+    pairs = [(run, present[(i - 1, seed)]) for (i, seed), run in present.items() if (i - 1, seed) in present]
+    computed = effects_table(sorted(pairs, key=lambda p: _row_seed(p[0].title))).splitlines()
+    by_title = {line.split(" | ", 1)[0].lstrip("| ").strip(): line for line in computed[2:]}
+    earlier_effects = _kept_effects(earlier)
+    effect_rows = [
+        by_title.get(c.title) or earlier_effects.get(c.title)
+        for c in columns
+        if by_title.get(c.title) or earlier_effects.get(c.title)
+    ]
+    effects = "\n\n" + EFFECTS_INTRO + "\n\n" + "\n".join(computed[:2] + effect_rows) if effect_rows else ""
+    return (
+        legend
+        + "\n\n"
+        + measure_table(columns, MEASURES)
+        + "\n\nWhere each column was computed:\n\n"
+        + provenance(columns)
+        + effects
     )
-    return legend + "\n\n" + measure_table([c[2] for c in columns], MEASURES) + effects
 
 
 def ladder_document(table: str, command: str) -> str:
-    """The study file: its header (date, commit, machine, the command that reproduces it), then the table."""
+    """The study file: its header (the date, commit and machine it was written on, the command that reproduces
+    it), then the table (each column's own date, commit and machine under it)."""
     env = environment()
     return "\n".join(
         [
             "# The ladder: from the paper's method to the cpu preset, one switch per row",
-            f"- Date: {datetime.date.today().isoformat()}",
-            f"- Commit: {env['commit']}",
-            f"- Machine: {env['cores']} cores, {env['cpu']} ({env['cpu_kind']}), torch {env['torch']}",
-            f"- Reproduce: `{command}`",
+            f"- Date: {datetime.date.today().isoformat()} (each column's date under the table)",
+            f"- Commit: {env['commit']} (each column's commit under the table)",
+            f"- Machine: {env['cores']} cores, {env['cpu']} ({env['cpu_kind']}), torch {env['torch']} "
+            "(each column's machine under the table)",
+            f"- Reproduce: `{command}` (`--rows` trains a few rows at a time; the rows not trained keep their "
+            "columns from the earlier file)",
             "",
             "Row 0 is the faithful small preset (`preset=paper-small`: the paper's method, only the sizes changed); each "
             "further row adds one variant of the cpu preset (experiments/configs/presets/cpu.yaml), so the last row is the "
@@ -139,7 +179,8 @@ def run_ladder(
     doc: str | Path | None = None,
     console=None,
 ) -> str:
-    """Train (or resume, or skip) the rows, then write the table to `ladder.md` beside them (and to `doc`)."""
+    """Train (or resume, or skip) the rows, then write the table to `ladder.md` beside them (and to `doc`); the
+    rows not here keep their columns from `doc` (or else that `ladder.md`) as it was."""
     from rich.console import Console
 
     console = console or Console()
@@ -148,12 +189,13 @@ def run_ladder(
         for i, seed, cfg in configs:
             console.rule(f"[bold]ladder row {i} (seed {seed}): {cfg.ablation}")
             run_experiment(cfg, console=console)
-    table = ladder_table(yaml_path, overrides, seeds)
+    base = load_config(yaml_path, list(overrides))
+    out = Path(str(base.runs_dir)) / f"{base.name}-ladder" / "ladder.md"
+    earlier = next((Path(f).read_text() for f in (doc, out) if f is not None and Path(f).is_file()), "")
+    table = ladder_table(yaml_path, overrides, seeds, earlier)
     seeds_arg = f" --seeds {','.join(map(str, seeds))}" if list(seeds) != [0] else ""
     command = f"shape-edit ladder {yaml_path}" + "".join(f" {shlex.quote(o)}" for o in overrides) + seeds_arg
     document = ladder_document(table, command)
-    base = load_config(yaml_path, list(overrides))
-    out = Path(str(base.runs_dir)) / f"{base.name}-ladder" / "ladder.md"
     out.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_bytes(out, document.encode())
     if doc is not None:

@@ -259,22 +259,25 @@ def provenance(runs: Sequence[RunFigures | KeptColumn]) -> str:
     return "\n".join(lines)
 
 
-def kept_columns(block: str) -> dict[str, KeptColumn]:
-    """{column title: KeptColumn} of a results block written by `results_block` (its table's run columns and
-    their provenance lines); {} for a block without a table."""
-    rows = [line for line in block.splitlines() if line.startswith("|")]
-    if len(rows) < 2:
+def kept_columns(text: str) -> dict[str, KeptColumn]:
+    """{column title: KeptColumn} of the first table of `text` written by `measure_table` (its run columns) and
+    the provenance lines that follow it; {} for a text without a table."""
+    lines = text.splitlines()
+    first = next((n for n, line in enumerate(lines) if line.startswith("|")), None)
+    if first is None:
         return {}
+    last = next((n for n in range(first, len(lines)) if not lines[n].startswith("|")), len(lines))
     split = lambda line: [c.strip() for c in line.strip().strip("|").split("|")]  # noqa: E731
-    titles = split(rows[0])[1:-1]
+    titles = split(lines[first])[1:-1]
     cells: dict[str, dict[str, str]] = {t: {} for t in titles}
-    for line in rows[2:]:
+    for line in lines[first + 2 : last]:
         row = split(line)
         if len(row) == len(titles) + 2:
             for title, cell in zip(titles, row[1:-1]):
                 cells[title][row[0]] = cell
-    lines = {t: line for t in titles for line in block.splitlines() if line.startswith(f"- {t}: ")}
-    return {t: KeptColumn(t, cells[t], lines.get(t, f"- {t}: machine not recorded")) for t in titles}
+    after = lines[last:]
+    found = {t: next((line for line in after if line.startswith(f"- {t}: ")), None) for t in titles}
+    return {t: KeptColumn(t, cells[t], found[t] or f"- {t}: machine not recorded") for t in titles}
 
 
 #: The README's results table: (run folder, column title) of the default and the faithful presets.

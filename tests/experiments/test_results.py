@@ -139,3 +139,27 @@ def test_ladder_rows_go_from_the_faithful_preset_to_the_cpu_preset(tmp_path):
     seeds = ladder_configs(AIRPLANES, [f"runs_dir={tmp_path}"], seeds=[0, 1], rows=[0])
     assert [(i, s) for i, s, _ in seeds] == [(0, 0), (0, 1)] and seeds[1][2].runs_dir.endswith("-ladder-seed1")
     assert "no row has finished yet" in ladder_table(AIRPLANES, [f"runs_dir={tmp_path}"])
+
+
+def test_the_ladder_keeps_the_rows_not_trained_here_from_its_earlier_file(tmp_path):
+    overrides = [f"runs_dir={tmp_path}", "logger.mode=disabled"]
+    configs = ladder_configs(AIRPLANES, overrides, rows=[0, 1, 2])
+    folder = {i: Path(str(c.runs_dir)) / str(c.name) for i, _, c in configs}
+    rows = lambda values: [{"shape": s, "toward_shape_kept": v} for s, v in zip("abc", values)]  # noqa: E731
+    env = {"cpu": "CPU B", "cpu_kind": "AVX2", "cores": 2, "commit": "new", "date": "2026-02-02"}
+    for i, values in ((0, [0.5, 0.5, 0.5]), (1, [0.6, 0.7, 0.8]), (2, [0.7, 0.7, 0.9])):
+        _run(folder[i], {"toward_shape_kept_mean": values[0], "environment": env}, {"editability_rows": rows(values)})
+    first = ladder_table(AIRPLANES, overrides)
+    assert "| 1 | n/a | **+0.200 ± 0.058** |" in first and first.count("CPU B") == 3
+    # Rows 0 and 1 are gone (another machine); row 1 is trained again with other figures, row 2 is not.
+    for i in (0, 2):
+        (folder[i] / "metrics.json").unlink()
+    env["cpu"] = "CPU C"
+    _run(folder[1], {"toward_shape_kept_mean": 0.9, "environment": env}, {"editability_rows": rows([0.9, 0.9, 0.9])})
+    again = ladder_table(AIRPLANES, overrides, earlier=first)
+    toward = next(r for r in again.splitlines() if r.startswith(f"| {MEASURES[3].label}"))
+    assert toward.split(" | ")[1:4] == ["0.50", "0.90", "0.70"]  # 0 and 2 kept, 1 from its new run
+    where = [r for r in again.split("Where each column was computed:")[1].splitlines() if r.startswith("- ")]
+    assert ["CPU C" in r for r in where] == [False, True, False] and where[0].endswith("folder is not present)")
+    effects = [r for r in again.splitlines() if r.startswith(("| 1 |", "| 2 |"))]
+    assert effects == [r for r in first.splitlines() if r.startswith(("| 1 |", "| 2 |"))]  # no pair trained here
