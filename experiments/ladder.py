@@ -24,7 +24,16 @@ from omegaconf import DictConfig
 from experiments.config import load_config
 from experiments.environment import environment
 from experiments.presets import compose_preset, ladder
-from experiments.results import MEASURES, RunFigures, effects_table, kept_columns, load_run, measure_table, provenance
+from experiments.results import (
+    MEASURES,
+    RunFigures,
+    effect_cells,
+    effects_lines,
+    kept_columns,
+    load_run,
+    measure_table,
+    provenance,
+)
 from experiments.runner import run_experiment
 from geometry.io import atomic_write_bytes
 
@@ -90,11 +99,15 @@ def _row_seed(title: str) -> tuple[int, int] | None:
     return (int(match.group(1)), int(match.group(2) or 0)) if match else None
 
 
-def _kept_effects(text: str) -> dict[str, str]:
-    """{column title: its line} of the effects table of an earlier ladder document."""
+def _kept_effects(text: str) -> dict[str, dict[str, str]]:
+    """{column title: {label: cell}} of the effects table of an earlier ladder document."""
     _, _, after = text.partition(EFFECTS_INTRO)
-    rows = [line for line in after.splitlines() if line.startswith("| ")][1:]
-    return {line.split(" | ", 1)[0].lstrip("| ").strip(): line for line in rows}
+    lines = [line for line in after.strip().splitlines() if line.startswith("|")]
+    if len(lines) < 2:
+        return {}
+    split = lambda line: [c.strip() for c in line.strip().strip("|").split("|")]  # noqa: E731
+    labels = split(lines[0])[1:]
+    return {row[0]: dict(zip(labels, row[1:])) for row in map(split, lines[2:])}
 
 
 def ladder_table(
@@ -123,16 +136,18 @@ def ladder_table(
     )
     if not columns:
         return legend + "\n\n(no row has finished yet)"
-    pairs = [(run, present[(i - 1, seed)]) for (i, seed), run in present.items() if (i - 1, seed) in present]
-    computed = effects_table(sorted(pairs, key=lambda p: _row_seed(p[0].title))).splitlines()
-    by_title = {line.split(" | ", 1)[0].lstrip("| ").strip(): line for line in computed[2:]}
+    computed = {
+        run.title: effect_cells(run.path, present[(i - 1, seed)].path)
+        for (i, seed), run in present.items()
+        if (i - 1, seed) in present
+    }
     earlier_effects = _kept_effects(earlier)
     effect_rows = [
-        by_title.get(c.title) or earlier_effects.get(c.title)
+        (c.title, computed[c.title] if c.title in computed else earlier_effects[c.title])
         for c in columns
-        if by_title.get(c.title) or earlier_effects.get(c.title)
+        if c.title in computed or c.title in earlier_effects
     ]
-    effects = "\n\n" + EFFECTS_INTRO + "\n\n" + "\n".join(computed[:2] + effect_rows) if effect_rows else ""
+    effects = "\n\n" + EFFECTS_INTRO + "\n\n" + effects_lines(effect_rows) if effect_rows else ""
     return (
         legend
         + "\n\n"

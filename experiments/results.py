@@ -123,12 +123,15 @@ MEASURES: tuple[Measure, ...] = (
 
 
 #: Per-shape (or per-draw) measures two runs evaluated with the same seed share, for paired differences:
-#: (label, details key, row filter, value key, row identity keys).
+#: (label, details key, row filter, value key, row identity keys); identity () pairs a list of plain numbers by
+#: position (the evaluation's seeded draws, the same in both runs).
 PAIRED_MEASURES: tuple[tuple[str, str, Callable[[dict], bool], str, tuple[str, ...]], ...] = (
     ("Chamfer x100", "per_shape", lambda r: True, "recon", ("shape",)),
     ("toward a shape kept", "editability_rows", lambda r: "toward_shape_kept" in r, "toward_shape_kept", ("shape",)),
     ("handle noise left", "editability_rows", lambda r: "handle_noise_left" in r, "handle_noise_left", ("shape",)),
+    ("SDF noise left", "noise_left_values", lambda r: True, "", ()),
     ("random shift kept", "edit_draws", lambda r: True, "kept", ("shape", "seed")),
+    ("edit lost, uniqueness groups", "uniqueness_rows", lambda r: True, "edit_lost", ("group", "rank", "shape")),
     ("full edit kept", "editability_rows", lambda r: r.get("edit") == "learned", "kept", ("shape",)),
     ("mirrored handle", "editability_rows", lambda r: r.get("edit") == "learned", "mirror_ratio", ("shape",)),
 )
@@ -139,14 +142,21 @@ def _details(run: Path) -> dict:
     return json.loads(path.read_text()) if path.is_file() else {}
 
 
+def _keyed(rows: list, keep: Callable[[dict], bool], value: str, identity: tuple[str, ...]) -> dict:
+    """{identity: value} of a details list (by position for a list of plain numbers)."""
+    if not identity:
+        return dict(enumerate(rows))
+    return {tuple(r.get(k) for k in identity): r.get(value) for r in rows if keep(r)}
+
+
 def paired_effects(run: Path, reference: Path) -> dict[str, tuple[float, float, int]]:
     """{label: (mean of run - reference, its standard error, pairs)} over the rows both runs evaluated alike
     (PAIRED_MEASURES; finite values only); a measure either run lacks is left out."""
     mine, theirs = _details(run), _details(reference)
     out = {}
     for label, key, keep, value, identity in PAIRED_MEASURES:
-        a = {tuple(r.get(k) for k in identity): r.get(value) for r in mine.get(key, []) if keep(r)}
-        b = {tuple(r.get(k) for k in identity): r.get(value) for r in theirs.get(key, []) if keep(r)}
+        a = _keyed(mine.get(key, []), keep, value, identity)
+        b = _keyed(theirs.get(key, []), keep, value, identity)
         diffs = [
             a[k] - b[k]
             for k in a.keys() & b.keys()
@@ -162,23 +172,31 @@ def paired_effects(run: Path, reference: Path) -> dict[str, tuple[float, float, 
     return out
 
 
+EFFECT_LABELS = [m[0] for m in PAIRED_MEASURES]
+
+
+def effect_cells(run: Path, reference: Path) -> dict[str, str]:
+    """{label: "mean ± s.e."} of `paired_effects` (bold where the mean exceeds two standard errors)."""
+    cells = {}
+    for label, (mean, se, _) in paired_effects(run, reference).items():
+        text = f"{mean:+.3f} ± {se:.3f}"
+        cells[label] = f"**{text}**" if abs(mean) > 2 * se else text
+    return cells
+
+
+def effects_lines(rows: Sequence[tuple[str, dict]]) -> str:
+    """A Markdown table of (run title, {label: cell}) rows over EFFECT_LABELS ("n/a" where a cell is missing)."""
+    lines = ["| run | " + " | ".join(EFFECT_LABELS) + " |", "|" + "---|" * (len(EFFECT_LABELS) + 1)]
+    lines += [
+        "| " + " | ".join([title, *[cells.get(lb, "n/a") for lb in EFFECT_LABELS]]) + " |" for title, cells in rows
+    ]
+    return "\n".join(lines)
+
+
 def effects_table(pairs: Sequence[tuple[RunFigures, RunFigures]]) -> str:
     """A Markdown table of each (run, reference) pair's paired effect, run minus reference (± s.e.; bold where it
     exceeds two standard errors)."""
-    labels = [m[0] for m in PAIRED_MEASURES]
-    lines = ["| run | " + " | ".join(labels) + " |", "|" + "---|" * (len(labels) + 1)]
-    for run, reference in pairs:
-        effects = paired_effects(run.path, reference.path)
-        cells = []
-        for label in labels:
-            if label not in effects:
-                cells.append("n/a")
-                continue
-            mean, se, _ = effects[label]
-            text = f"{mean:+.3f} ± {se:.3f}"
-            cells.append(f"**{text}**" if abs(mean) > 2 * se else text)
-        lines.append("| " + " | ".join([run.title, *cells]) + " |")
-    return "\n".join(lines)
+    return effects_lines([(run.title, effect_cells(run.path, reference.path)) for run, reference in pairs])
 
 
 @dataclass

@@ -72,6 +72,11 @@ def test_paired_effects_by_hand(tmp_path):
     # differences 0.1, 0.0, 0.1: mean 1/15, sample sd sqrt(1/300), s.e. sd / sqrt(3)
     assert n == 3 and mean == pytest.approx(0.2 / 3) and se == pytest.approx((1 / 300) ** 0.5 / 3**0.5)
     assert "Chamfer x100" not in effects  # the reference run has no per-shape reconstruction
+    # Plain lists of seeded draws pair by position.
+    c = _run(tmp_path / "c", {}, {"noise_left_values": [0.5, 0.4, 0.3, float("nan")]})
+    d = _run(tmp_path / "d", {}, {"noise_left_values": [0.3, 0.3, 0.3, 0.2]})
+    mean, se, n = paired_effects(c, d)["SDF noise left"]
+    assert n == 3 and mean == pytest.approx(0.1) and se == pytest.approx(0.1 / 3**0.5)
 
 
 def test_readme_block_is_replaced_between_its_markers(tmp_path):
