@@ -136,18 +136,27 @@ def ladder_table(
     )
     if not columns:
         return legend + "\n\n(no row has finished yet)"
+    present_titles = {run.title for run in present.values()}
     computed = {
         run.title: effect_cells(run.path, present[(i - 1, seed)].path)
         for (i, seed), run in present.items()
         if (i - 1, seed) in present
     }
+    # A row trained here pairs with the row before only where that row is here too: its earlier effect paired
+    # other weights (n/a cells); a row not here keeps its earlier effect with its column.
     earlier_effects = _kept_effects(earlier)
     effect_rows = [
-        (c.title, computed[c.title] if c.title in computed else earlier_effects[c.title])
+        (c.title, computed.get(c.title, {}) if c.title in present_titles else earlier_effects[c.title])
         for c in columns
         if c.title in computed or c.title in earlier_effects
     ]
+    unpaired = [run.title for (i, seed), run in sorted(present.items()) if i > 0 and (i - 1, seed) not in present]
     effects = "\n\n" + EFFECTS_INTRO + "\n\n" + effects_lines(effect_rows) if effect_rows else ""
+    if unpaired and effect_rows:
+        effects += (
+            f"\n\nn/a in run {', '.join(unpaired)}: trained here while the row before it is not, so it has "
+            "nothing to pair with (its earlier effect paired its earlier training)."
+        )
     return (
         legend
         + "\n\n"

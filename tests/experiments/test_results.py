@@ -166,5 +166,8 @@ def test_the_ladder_keeps_the_rows_not_trained_here_from_its_earlier_file(tmp_pa
     assert toward.split(" | ")[1:4] == ["0.50", "0.90", "0.70"]  # 0 and 2 kept, 1 from its new run
     where = [r for r in again.split("Where each column was computed:")[1].splitlines() if r.startswith("- ")]
     assert ["CPU C" in r for r in where] == [False, True, False] and where[0].endswith("folder is not present)")
-    effects = [r for r in again.splitlines() if r.startswith(("| 1 |", "| 2 |"))]
-    assert effects == [r for r in first.splitlines() if r.startswith(("| 1 |", "| 2 |"))]  # no pair trained here
+    effects = {r[:5]: r for r in again.splitlines() if r.startswith(("| 1 |", "| 2 |"))}
+    # Row 2 keeps its effect with its column; row 1's earlier effect paired its earlier weights, and the row
+    # before it is not here to pair the new ones with.
+    assert effects["| 2 |"] in first.splitlines()
+    assert set(effects["| 1 |"].strip("| ").split(" | ")[1:]) == {"n/a"} and "n/a in run 1: trained here" in again
