@@ -186,7 +186,8 @@ def ladder_document(table: str, command: str) -> str:
             "cpu preset. Every row trains the same steps per stage (experiments/configs/studies/ladder.yaml) on the same "
             "seed and shares the stages its switch does not change with the row before. Every latent figure is taken "
             "through the paper's projection with the trained encoders only; the editor's options have rows of their "
-            "own. Column titles are row numbers (`s1`: the second seed).",
+            "own. Column titles are row numbers (`s1`: the second seed). The paired s.e. is over one training's "
+            "held-out shapes and draws; how far a second training of a row lands is in [ladder-spread.md](ladder-spread.md).",
             "",
             table,
             "",
