@@ -129,30 +129,29 @@ def ladder_table(
         for title, column in kept_columns(earlier).items()
         if (key := _row_seed(title)) is not None and key not in present and key[1] in seeds
     }
-    columns = [c for _, c in sorted({**kept, **present}.items())]
+    ordered = sorted({**kept, **present}.items())
+    columns = [c for _, c in ordered]
     refs = ladder_rows(str(load_config(yaml_path, list(overrides)).data.family))
     legend = "\n".join(
         f"- {i}: {'`preset=' + r.split('/', 1)[1] + '`' if i == 0 else '+ `' + r + '`'}" for i, r in enumerate(refs)
     )
     if not columns:
         return legend + "\n\n(no row has finished yet)"
-    present_titles = {run.title for run in present.values()}
-    computed = {
-        run.title: effect_cells(run.path, present[(i - 1, seed)].path)
-        for (i, seed), run in present.items()
-        if (i - 1, seed) in present
-    }
-    # A row trained here pairs with the row before only where that row is here too: its earlier effect paired
-    # other weights (n/a cells); a row not here keeps its earlier effect with its column.
+    # A row trained here is paired with the row before only where that row is here too (else n/a cells: its
+    # earlier effect paired its earlier training); a row not here keeps its earlier effect with its column.
     earlier_effects = _kept_effects(earlier)
-    effect_rows = [
-        (c.title, computed.get(c.title, {}) if c.title in present_titles else earlier_effects[c.title])
-        for c in columns
-        if c.title in computed or c.title in earlier_effects
-    ]
-    unpaired = [run.title for (i, seed), run in sorted(present.items()) if i > 0 and (i - 1, seed) not in present]
+    effect_rows, unpaired = [], []
+    for (i, seed), column in ordered:
+        if (i, seed) not in present:
+            if column.title in earlier_effects:
+                effect_rows.append((column.title, earlier_effects[column.title]))
+        elif (i - 1, seed) in present:
+            effect_rows.append((column.title, effect_cells(column.path, present[(i - 1, seed)].path)))
+        elif i > 0:
+            effect_rows.append((column.title, {}))
+            unpaired.append(column.title)
     effects = "\n\n" + EFFECTS_INTRO + "\n\n" + effects_lines(effect_rows) if effect_rows else ""
-    if unpaired and effect_rows:
+    if unpaired:
         effects += (
             f"\n\nn/a in run {', '.join(unpaired)}: trained here while the row before it is not, so it has "
             "nothing to pair with (its earlier effect paired its earlier training)."

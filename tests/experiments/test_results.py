@@ -171,3 +171,9 @@ def test_the_ladder_keeps_the_rows_not_trained_here_from_its_earlier_file(tmp_pa
     # before it is not here to pair the new ones with.
     assert effects["| 2 |"] in first.splitlines()
     assert set(effects["| 1 |"].strip("| ").split(" | ")[1:]) == {"n/a"} and "n/a in run 1: trained here" in again
+    # Without an earlier file a row whose row before is gone still gets its (n/a) effect row.
+    (folder[1] / "metrics.json").unlink()
+    _run(folder[2], {"toward_shape_kept_mean": 0.7, "environment": env}, {"editability_rows": rows([0.7, 0.7, 0.9])})
+    alone = ladder_table(AIRPLANES, overrides)
+    row_2 = next(r for r in alone.splitlines() if r.startswith("| 2 |"))
+    assert set(row_2.strip("| ").split(" | ")[1:]) == {"n/a"} and "n/a in run 2: trained here" in alone
